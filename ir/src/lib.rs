@@ -1,0 +1,51 @@
+//! lalo's typed expression IR: types, the expression arena, kernels and modules, the builder API,
+//! the text format (printer and parser) and the verifier.
+
+pub mod arena;
+pub mod builder;
+pub mod eq;
+pub mod expr;
+pub mod module;
+pub mod span;
+pub mod types;
+
+pub use arena::{Arena, Handle};
+pub use expr::{Axis, Expr, ExprId, Literal, PrimOp, Var, VarId};
+pub use module::{Grid, Input, Kernel, Module, Output, Param, Scratch};
+pub use span::Span;
+pub use types::{Scalar, Type, MAX_VEC_LEN};
+
+/// How out-of-range `vec_index` / `vec_write` behave (naga's policy names).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum BoundsPolicy {
+    /// Clamp the index to `N - 1`.
+    #[default]
+    Restrict,
+    /// Out-of-range reads give zero; out-of-range writes are skipped.
+    ReadZeroSkipWrite,
+    /// No check: an out-of-range access is undefined on a GPU and an error in the interpreter.
+    Unchecked,
+}
+
+impl BoundsPolicy {
+    /// All policies, in a fixed order.
+    pub const ALL: [BoundsPolicy; 3] = [
+        BoundsPolicy::Restrict,
+        BoundsPolicy::ReadZeroSkipWrite,
+        BoundsPolicy::Unchecked,
+    ];
+
+    /// The policy's name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            BoundsPolicy::Restrict => "restrict",
+            BoundsPolicy::ReadZeroSkipWrite => "read-zero-skip-write",
+            BoundsPolicy::Unchecked => "unchecked",
+        }
+    }
+
+    /// Parses a policy name.
+    pub fn from_name(s: &str) -> Option<BoundsPolicy> {
+        BoundsPolicy::ALL.into_iter().find(|p| p.name() == s)
+    }
+}

@@ -1,0 +1,177 @@
+//! Kernels (Accelerate's `generate`) and modules.
+
+use crate::arena::Arena;
+use crate::expr::{Expr, ExprId, Var, VarId};
+use crate::span::Span;
+use crate::types::Scalar;
+
+/// Grid dimensionality and optional default size of a kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Grid {
+    /// 1 or 2.
+    pub dims: u8,
+    /// The size used when the user gives none: `(width, height)`, height 1 in 1D.
+    pub default: Option<(u32, u32)>,
+}
+
+/// A uniform scalar parameter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Param {
+    /// Name, unique among the kernel's parameters.
+    pub name: String,
+    /// Type.
+    pub ty: Scalar,
+}
+
+/// A read-only global buffer of scalars.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Input {
+    /// Name, unique among the kernel's buffers.
+    pub name: String,
+    /// Element type (not `bool`).
+    pub elem: Scalar,
+    /// Element count used for generated inputs when none is given.
+    pub default_len: Option<u32>,
+}
+
+/// An output buffer: one element per invocation, at the invocation's linear index `y * width + x`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Output {
+    /// Name, unique among the kernel's buffers.
+    pub name: String,
+    /// Element type (not `bool`).
+    pub elem: Scalar,
+}
+
+/// Where global-stack lowering put its scratch memory: `per_invocation` elements for each invocation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Scratch {
+    /// Element type of the scratch buffer.
+    pub elem: Scalar,
+    /// Elements reserved for each invocation; the buffer holds `invocations * per_invocation`.
+    pub per_invocation: u32,
+}
+
+impl Scratch {
+    /// Exact size in bytes of the scratch buffer for `invocations` invocations.
+    pub fn bytes(&self, invocations: u64) -> u64 {
+        invocations * u64::from(self.per_invocation) * 4
+    }
+}
+
+/// One kernel: a `generate` over a grid that returns one scalar per output for each invocation.
+#[derive(Clone, Debug, Default)]
+pub struct Kernel {
+    /// Name, unique in the module.
+    pub name: String,
+    /// Grid shape.
+    pub grid: Grid,
+    /// Uniform parameters, referenced by [`Expr::Param`] index.
+    pub params: Vec<Param>,
+    /// Input buffers, referenced by [`Expr::Load`] index.
+    pub inputs: Vec<Input>,
+    /// Output buffers; the body yields their values as a tuple (a bare scalar when there is one).
+    pub outputs: Vec<Output>,
+    /// Scratch memory, present only after global-stack lowering.
+    pub scratch: Option<Scratch>,
+    /// Expression nodes.
+    pub exprs: Arena<Expr>,
+    /// Source span of each node, parallel to `exprs` (unknown for built nodes).
+    pub spans: Vec<Span>,
+    /// Variables.
+    pub vars: Arena<Var>,
+    /// The expression evaluated per invocation.
+    pub body: ExprId,
+    /// Span of the kernel header, for messages about the kernel as a whole.
+    pub span: Span,
+}
+
+impl Default for Grid {
+    fn default() -> Self {
+        Grid {
+            dims: 1,
+            default: None,
+        }
+    }
+}
+
+impl Kernel {
+    /// An empty kernel named `name` (its body must be set before use).
+    pub fn new(name: impl Into<String>, grid: Grid) -> Kernel {
+        Kernel {
+            name: name.into(),
+            grid,
+            ..Kernel::default()
+        }
+    }
+
+    /// Adds a node without a source span.
+    pub fn add(&mut self, e: Expr) -> ExprId {
+        self.add_spanned(e, Span::default())
+    }
+
+    /// Adds a node with a source span.
+    pub fn add_spanned(&mut self, e: Expr, span: Span) -> ExprId {
+        self.spans.push(span);
+        self.exprs.append(e)
+    }
+
+    /// Adds a variable.
+    pub fn add_var(&mut self, name: impl Into<String>) -> VarId {
+        self.vars.append(Var { name: name.into() })
+    }
+
+    /// The node behind `e`.
+    pub fn expr(&self, e: ExprId) -> &Expr {
+        &self.exprs[e]
+    }
+
+    /// The source span of `e` (unknown for built nodes).
+    pub fn span(&self, e: ExprId) -> Span {
+        self.spans.get(e.index()).copied().unwrap_or_default()
+    }
+
+    /// The name of a variable.
+    pub fn var_name(&self, v: VarId) -> &str {
+        &self.vars[v].name
+    }
+
+    /// Index of the parameter called `name`.
+    pub fn param_index(&self, name: &str) -> Option<u32> {
+        self.params.iter().position(|p| p.name == name).map(|i| i as u32)
+    }
+
+    /// Index of the input buffer called `name`.
+    pub fn input_index(&self, name: &str) -> Option<u32> {
+        self.inputs.iter().position(|p| p.name == name).map(|i| i as u32)
+    }
+
+    /// Number of nodes reachable from the body, counting shared nodes once.
+    pub fn reachable_nodes(&self) -> usize {
+        let mut seen = vec![false; self.exprs.len()];
+        let mut stack = vec![self.body];
+        let mut n = 0;
+        while let Some(e) = stack.pop() {
+            if std::mem::replace(&mut seen[e.index()], true) {
+                continue;
+            }
+            n += 1;
+            self.exprs[e].for_each_child(|c| stack.push(c));
+        }
+        n
+    }
+}
+
+/// A compilation unit: one or more kernels.
+#[derive(Clone, Debug, Default)]
+pub struct Module {
+    /// Kernels in source order.
+    pub kernels: Vec<Kernel>,
+}
+
+impl Module {
+    /// The kernel called `name`.
+    pub fn kernel(&self, name: &str) -> Option<&Kernel> {
+        self.kernels.iter().find(|k| k.name == name)
+    }
+}
