@@ -1,0 +1,3 @@
+//! lalo's backends: code generation plus execution. For now the reference interpreter.
+
+pub mod interp;

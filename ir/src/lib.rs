@@ -6,8 +6,11 @@ pub mod builder;
 pub mod eq;
 pub mod expr;
 pub mod module;
+pub mod random;
 pub mod span;
+pub mod text;
 pub mod types;
+pub mod verify;
 
 pub use arena::{Arena, Handle};
 pub use expr::{Axis, Expr, ExprId, Literal, PrimOp, Var, VarId};

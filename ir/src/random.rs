@@ -1,0 +1,1 @@
+//! Deterministic random well-typed modules, for property tests across the workspace.

@@ -1,0 +1,1 @@
+//! The `.lalo` text format: lexer, parser and printer.

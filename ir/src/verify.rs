@@ -1,0 +1,1 @@
+//! The verifier: type checking and structural checks of kernels.

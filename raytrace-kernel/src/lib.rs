@@ -1,0 +1,1 @@
+//! Scenes, BVH builders, cameras, the f64 CPU reference renderer and image metrics.
