@@ -1,3 +1,4 @@
 //! lalo's backends: code generation plus execution. For now the reference interpreter.
 
+pub mod inputs;
 pub mod interp;
