@@ -1,0 +1,202 @@
+//! `lalo run`: run a kernel on given or generated inputs and summarise its outputs.
+
+use crate::source;
+use anyhow::{anyhow, bail, Context, Result};
+use lalo_backends::inputs::{self, BufferData, Inputs};
+use lalo_backends::interp::{self, InterpOptions};
+use lalo_ir::{BoundsPolicy, Kernel, Scalar};
+use std::path::PathBuf;
+
+/// Arguments of `lalo run`.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// The `.lalo` file (`-` for standard input).
+    file: String,
+    /// Which kernel to run (needed when the module has several).
+    #[arg(long)]
+    kernel: Option<String>,
+    /// Grid size `W` or `WxH` (default: the kernel's declared grid).
+    #[arg(long)]
+    grid: Option<String>,
+    /// A uniform parameter value, `NAME=VALUE` (repeatable).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    params: Vec<String>,
+    /// An input buffer as raw little-endian elements, `NAME=PATH.bin` (repeatable).
+    #[arg(long = "input", value_name = "NAME=PATH")]
+    inputs: Vec<String>,
+    /// Fill every input buffer and parameter not given explicitly from this seed.
+    #[arg(long, value_name = "SEED")]
+    random_inputs: Option<u64>,
+    /// Write each output buffer to DIR/NAME.bin.
+    #[arg(long, value_name = "DIR")]
+    out_dir: Option<PathBuf>,
+    /// Where to run: `interp` (the reference interpreter).
+    #[arg(long, default_value = "interp")]
+    backend: String,
+    /// Loop iterations allowed per invocation before the run fails.
+    #[arg(long, default_value_t = InterpOptions::default().fuel)]
+    fuel: u64,
+    /// Out-of-range vector access: restrict, read-zero-skip-write or unchecked.
+    #[arg(long, default_value = "restrict")]
+    bounds: String,
+}
+
+/// Parses `W` or `WxH`.
+pub fn parse_grid(s: &str) -> Result<(u32, u32)> {
+    let bad = || anyhow!("bad --grid `{s}`: expected W or WxH with positive integers, e.g. 640x480");
+    let (w, h) = match s.split_once('x') {
+        Some((w, h)) => (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?),
+        None => (s.parse().map_err(|_| bad())?, 1),
+    };
+    if w == 0 || h == 0 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+fn split_assignment<'a>(flag: &str, s: &'a str) -> Result<(&'a str, &'a str)> {
+    s.split_once('=')
+        .ok_or_else(|| anyhow!("bad {flag} `{s}`: expected NAME=VALUE"))
+}
+
+/// Resolves the grid: the flag, else the kernel's default.
+fn grid_of(k: &Kernel, flag: Option<&str>) -> Result<(u32, u32)> {
+    let grid = match flag {
+        Some(s) => parse_grid(s)?,
+        None => k.grid.default.ok_or_else(|| {
+            anyhow!(
+                "kernel `{}` declares no default grid; give --grid W{}",
+                k.name,
+                if k.grid.dims == 2 { "xH" } else { "" }
+            )
+        })?,
+    };
+    if k.grid.dims == 1 && grid.1 != 1 {
+        bail!(
+            "kernel `{}` has a 1D grid, but --grid gives height {}",
+            k.name,
+            grid.1
+        );
+    }
+    Ok(grid)
+}
+
+/// Builds the kernel's inputs from the flags.
+fn gather_inputs(k: &Kernel, args: &RunArgs, grid: (u32, u32)) -> Result<Inputs> {
+    let mut given_params = vec![None; k.params.len()];
+    for p in &args.params {
+        let (name, value) = split_assignment("--param", p)?;
+        let i = k
+            .param_index(name)
+            .ok_or_else(|| anyhow!("kernel `{}` has no parameter `{name}`", k.name))?;
+        let ty = k.params[i as usize].ty;
+        let lit = inputs::parse_literal(value, ty)
+            .map_err(|e| anyhow!("bad value for parameter `{name}: {ty}`: {e}"))?;
+        given_params[i as usize] = Some(lit);
+    }
+    let mut given_buffers: Vec<Option<BufferData>> = vec![None; k.inputs.len()];
+    for b in &args.inputs {
+        let (name, path) = split_assignment("--input", b)?;
+        let i = k
+            .input_index(name)
+            .ok_or_else(|| anyhow!("kernel `{}` has no input buffer `{name}`", k.name))?;
+        let bytes = std::fs::read(path).map_err(|e| anyhow!("cannot read `{path}`: {e}"))?;
+        let elem = k.inputs[i as usize].elem;
+        let data = BufferData::from_le_bytes(elem, &bytes)
+            .map_err(|e| anyhow!("input `{name}` from `{path}`: {e}"))?;
+        given_buffers[i as usize] = Some(data);
+    }
+    let random = args.random_inputs.map(|seed| inputs::random_inputs(k, seed, grid));
+    let mut params = Vec::new();
+    for (i, p) in k.params.iter().enumerate() {
+        match (given_params[i].take(), &random) {
+            (Some(v), _) => params.push(v),
+            (None, Some(r)) => params.push(r.params[i]),
+            (None, None) => bail!(
+                "parameter `{}: {}` needs a value: --param {}=VALUE, or --random-inputs SEED",
+                p.name,
+                p.ty,
+                p.name
+            ),
+        }
+    }
+    let mut buffers = Vec::new();
+    for (i, b) in k.inputs.iter().enumerate() {
+        match (given_buffers[i].take(), &random) {
+            (Some(v), _) => buffers.push(v),
+            (None, Some(r)) => buffers.push(r.buffers[i].clone()),
+            (None, None) => bail!(
+                "input buffer `{}` needs data: --input {}=PATH.bin, or --random-inputs SEED",
+                b.name,
+                b.name
+            ),
+        }
+    }
+    Ok(Inputs {
+        grid,
+        params,
+        buffers,
+    })
+}
+
+/// A one-line summary: count, type, checksum and the first values.
+pub fn summarize(name: &str, data: &BufferData) -> String {
+    let shown: Vec<String> = data
+        .words
+        .iter()
+        .take(8)
+        .map(|&w| match data.elem {
+            Scalar::I32 => (w as i32).to_string(),
+            Scalar::F32 => format!("{:?}", f32::from_bits(w)),
+            _ => w.to_string(),
+        })
+        .collect();
+    let more = if data.words.len() > 8 { ", ..." } else { "" };
+    format!(
+        "{name}: {} x {}, fnv1a 0x{:016x}, [{}{more}]",
+        data.words.len(),
+        data.elem,
+        inputs::fnv1a(&data.to_le_bytes()),
+        shown.join(", ")
+    )
+}
+
+/// Runs `lalo run`.
+pub fn run(args: &RunArgs) -> Result<()> {
+    if args.backend != "interp" {
+        bail!(
+            "unknown backend `{}`: available: interp (wgsl and spv come with the GPU runtime)",
+            args.backend
+        );
+    }
+    let bounds = BoundsPolicy::from_name(&args.bounds).ok_or_else(|| {
+        anyhow!(
+            "unknown bounds policy `{}`: restrict, read-zero-skip-write or unchecked",
+            args.bounds
+        )
+    })?;
+    let loaded = source::load(&args.file)?;
+    let k = loaded.kernel(args.kernel.as_deref())?;
+    let grid = grid_of(k, args.grid.as_deref())?;
+    let inputs = gather_inputs(k, args, grid)?;
+    inputs::check_inputs(k, &inputs).map_err(|e| anyhow!("kernel `{}`: {e}", k.name))?;
+    let opts = InterpOptions {
+        fuel: args.fuel,
+        bounds,
+        ..InterpOptions::default()
+    };
+    let outputs = interp::run_kernel(k, &inputs, &opts).map_err(|e| anyhow!("{}: {e}", loaded.file))?;
+    if let Some(dir) = &args.out_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create output directory `{}`", dir.display()))?;
+    }
+    for (o, data) in k.outputs.iter().zip(&outputs) {
+        if let Some(dir) = &args.out_dir {
+            let path = dir.join(format!("{}.bin", o.name));
+            std::fs::write(&path, data.to_le_bytes())
+                .with_context(|| format!("cannot write `{}`", path.display()))?;
+        }
+        println!("{}", summarize(&o.name, data));
+    }
+    Ok(())
+}
