@@ -1,0 +1,180 @@
+//! The `lalo` command line as a user drives it: exit codes, messages, files written.
+
+use assert_cmd::Command;
+
+fn lalo() -> Command {
+    Command::cargo_bin("lalo").unwrap()
+}
+
+fn example(name: &str) -> String {
+    format!("{}/examples/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn stderr_of(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn help_lists_every_subcommand() {
+    let out = lalo().arg("--help").output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for cmd in ["check", "dump-ir", "run", "render"] {
+        assert!(text.contains(cmd), "`{cmd}` missing from --help:\n{text}");
+    }
+}
+
+#[test]
+fn check_accepts_every_example() {
+    let files: Vec<String> = ["stack_dfs.lalo", "collatz.lalo", "tuples.lalo", "image.lalo"]
+        .iter()
+        .map(|f| example(f))
+        .collect();
+    let out = lalo().arg("check").args(&files).output().unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).matches(": ok").count(), 4);
+}
+
+#[test]
+fn check_reports_a_type_error_with_file_line_and_column_and_exits_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.lalo");
+    std::fs::write(
+        &path,
+        "kernel k dims(1) grid(4) {\n  output o: u32;\n  add(global_id.x, 1.5)\n}\n",
+    )
+    .unwrap();
+    let out = lalo().arg("check").arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr_of(&out);
+    assert!(err.contains("bad.lalo:3:3"), "{err}");
+    assert!(err.contains("u32") && err.contains("f32"), "{err}");
+    assert!(err.contains('^'), "a caret snippet: {err}");
+}
+
+#[test]
+fn check_of_a_missing_file_says_so() {
+    let out = lalo().args(["check", "no/such/file.lalo"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr_of(&out);
+    assert!(err.contains("cannot read `no/such/file.lalo`"), "{err}");
+}
+
+#[test]
+fn dump_ir_of_the_dump_is_the_same_text() {
+    for f in ["stack_dfs.lalo", "collatz.lalo", "tuples.lalo", "image.lalo"] {
+        let first = lalo().arg("dump-ir").arg(example(f)).output().unwrap();
+        assert!(first.status.success(), "{}", stderr_of(&first));
+        let second = lalo()
+            .args(["dump-ir", "-"])
+            .write_stdin(first.stdout.clone())
+            .output()
+            .unwrap();
+        assert!(second.status.success(), "{}", stderr_of(&second));
+        assert_eq!(
+            String::from_utf8_lossy(&first.stdout),
+            String::from_utf8_lossy(&second.stdout),
+            "{f}"
+        );
+    }
+}
+
+#[test]
+fn run_writes_outputs_as_little_endian_files_and_summarises_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = lalo()
+        .args(["run", &example("collatz.lalo"), "--grid", "8", "--out-dir"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let bytes = std::fs::read(dir.path().join("steps.bin")).unwrap();
+    let steps: Vec<u32> = bytes
+        .chunks(4)
+        .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    // Steps to reach 1 from 1..=8, counted by hand.
+    assert_eq!(steps, [0, 1, 7, 2, 5, 8, 16, 3]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.starts_with("steps: 8 x u32, fnv1a 0x"), "{stdout}");
+    assert!(stdout.contains("[0, 1, 7, 2, 5, 8, 16, 3]"), "{stdout}");
+}
+
+#[test]
+fn run_with_random_inputs_is_deterministic_and_needs_inputs_otherwise() {
+    let run = |seed: &str| {
+        let out = lalo()
+            .args(["run", &example("image.lalo"), "--random-inputs", seed])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr_of(&out));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    assert_eq!(run("7"), run("7"));
+    assert_ne!(run("7"), run("8"));
+    let out = lalo().args(["run", &example("image.lalo")]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr_of(&out).contains("parameter `scale: f32` needs a value"), "{}", stderr_of(&out));
+}
+
+#[test]
+fn run_with_explicit_params_and_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let image: Vec<u8> = (0..64 * 32).flat_map(|i| (i as f32).to_le_bytes()).collect();
+    let input = dir.path().join("image.bin");
+    std::fs::write(&input, image).unwrap();
+    let out = lalo()
+        .args(["run", &example("image.lalo"), "--param", "scale=2.0", "--param", "bias=-0.0"])
+        .arg("--input")
+        .arg(format!("image={}", input.display()))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    // Pixel 1 of row 0: (0 + 1 + 2) / 3 * 2 - 0 = 2.
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("filtered: 2048 x f32"), "{stdout}");
+    assert!(stdout.contains("[0.6666667, 2.0, 4.0"), "{stdout}");
+}
+
+#[test]
+fn run_reports_exhausted_fuel_naming_the_loop_and_invocation() {
+    let out = lalo()
+        .args(["run", &example("collatz.lalo"), "--grid", "4", "--fuel", "5"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr_of(&out);
+    assert!(err.contains("fuel") && err.contains("`while s`"), "{err}");
+    assert!(err.contains("(2, 0)"), "x = 2 (n = 3) is the first to need more than 5 steps: {err}");
+}
+
+#[test]
+fn run_rejects_unknown_kernel_grid_and_backend() {
+    let cases: [(&[&str], &str); 4] = [
+        (&["--kernel", "nope"], "no kernel `nope`"),
+        (&["--grid", "0"], "bad --grid"),
+        (&["--grid", "4x2"], "1D grid"),
+        (&["--backend", "cuda"], "unknown backend `cuda`"),
+    ];
+    for (args, expected) in cases {
+        let out = lalo()
+            .args(["run", &example("collatz.lalo")])
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        assert!(stderr_of(&out).contains(expected), "{args:?}: {}", stderr_of(&out));
+    }
+}
+
+#[test]
+fn a_module_with_several_kernels_needs_kernel() {
+    let out = lalo().args(["run", &example("tuples.lalo")]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr_of(&out).contains("--kernel"), "{}", stderr_of(&out));
+    let out = lalo()
+        .args(["run", &example("tuples.lalo"), "--kernel", "swaps"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+}
