@@ -1,0 +1,93 @@
+//! The binding layout shared by the SPIR-V and WGSL backends and the runtime.
+//!
+//! Everything is in descriptor set / bind group 0:
+//!
+//! | binding | what | SPIR-V | WGSL |
+//! |---|---|---|---|
+//! | 0 | the uniform block: grid width, grid height, grid offset x, grid offset y (u32 each), then the kernel's parameters in declaration order, one 4-byte word each (`bool` as u32 0/1) | `Uniform` `Block` struct | `var<uniform> params: Params` |
+//! | 1 .. 1+I | the input buffers, in declaration order | `StorageBuffer` `Block` struct with a `NonWritable` runtime array | `var<storage, read> NAME: array<T>` |
+//! | 1+I .. 1+I+O | the output buffers, in declaration order | `StorageBuffer` `Block` struct with a runtime array | `var<storage, read_write> NAME: array<T>` |
+//! | 1+I+O | the scratch buffer of global-stack, if the kernel has one (u32 words) | as outputs | `var<storage, read_write> scratch: array<u32>` |
+//!
+//! The grid offset lets the runtime split a large grid into several dispatches: the invocation's coordinate is
+//! `offset + gl_GlobalInvocationID`, and invocations outside the grid return at once.
+
+use lalo_ir::{Kernel, Scalar};
+
+/// What a binding holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BindingKind {
+    /// The uniform block of grid size, grid offset and parameters.
+    Params,
+    /// A read-only input buffer (index into the kernel's inputs).
+    Input(u32),
+    /// An output buffer (index into the kernel's outputs).
+    Output(u32),
+    /// The global-stack scratch buffer.
+    Scratch,
+}
+
+/// One binding of group 0.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Binding {
+    /// The binding number.
+    pub binding: u32,
+    /// What it holds.
+    pub kind: BindingKind,
+    /// The name used in generated code.
+    pub name: String,
+    /// Element type (u32 for the uniform block's words and for scratch).
+    pub elem: Scalar,
+}
+
+/// Number of u32 words in the uniform block before the kernel's parameters.
+pub const PARAMS_HEADER_WORDS: u32 = 4;
+
+/// The bindings of a kernel, in binding order.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BindingLayout {
+    /// All bindings, binding numbers 0, 1, 2, ... in order.
+    pub bindings: Vec<Binding>,
+    /// Size in bytes of the uniform block (a multiple of 16).
+    pub params_bytes: u32,
+}
+
+impl BindingLayout {
+    /// The layout of `k`.
+    pub fn of(k: &Kernel) -> BindingLayout {
+        let mut bindings = vec![Binding {
+            binding: 0,
+            kind: BindingKind::Params,
+            name: "params".into(),
+            elem: Scalar::U32,
+        }];
+        let mut push = |kind, name: &str, elem| {
+            let binding = bindings.len() as u32;
+            bindings.push(Binding {
+                binding,
+                kind,
+                name: name.to_string(),
+                elem,
+            });
+        };
+        for (i, b) in k.inputs.iter().enumerate() {
+            push(BindingKind::Input(i as u32), &b.name, b.elem);
+        }
+        for (i, b) in k.outputs.iter().enumerate() {
+            push(BindingKind::Output(i as u32), &b.name, b.elem);
+        }
+        if k.scratch.is_some() {
+            push(BindingKind::Scratch, "scratch", Scalar::U32);
+        }
+        let words = PARAMS_HEADER_WORDS + k.params.len() as u32;
+        BindingLayout {
+            bindings,
+            params_bytes: words.div_ceil(4) * 16,
+        }
+    }
+
+    /// The binding that holds `kind`.
+    pub fn binding_of(&self, kind: BindingKind) -> Option<&Binding> {
+        self.bindings.iter().find(|b| b.kind == kind)
+    }
+}
