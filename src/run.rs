@@ -1,5 +1,6 @@
 //! `lalo run`: run a kernel on given or generated inputs and summarise its outputs.
 
+use crate::lowering::ApproachArgs;
 use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::inputs::{self, BufferData, Inputs};
@@ -30,6 +31,9 @@ pub struct RunArgs {
     /// Write each output buffer to DIR/NAME.bin.
     #[arg(long, value_name = "DIR")]
     out_dir: Option<PathBuf>,
+    /// The lowering of local vectors applied before running.
+    #[command(flatten)]
+    approach: ApproachArgs,
     /// Where to run: `interp` (the reference interpreter).
     #[arg(long, default_value = "interp")]
     backend: String,
@@ -176,7 +180,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         )
     })?;
     let loaded = source::load(&args.file)?;
-    let k = loaded.kernel(args.kernel.as_deref())?;
+    let (module, _) = args.approach.apply(loaded.module.clone())?;
+    let k = source::pick_kernel(&loaded.file, &module, args.kernel.as_deref())?;
     let grid = grid_of(k, args.grid.as_deref())?;
     let inputs = gather_inputs(k, args, grid)?;
     inputs::check_inputs(k, &inputs).map_err(|e| anyhow!("kernel `{}`: {e}", k.name))?;

@@ -51,28 +51,31 @@ pub fn load(path: &str) -> Result<Loaded> {
 impl Loaded {
     /// The kernel called `name`, or the only kernel when `name` is `None`.
     pub fn kernel(&self, name: Option<&str>) -> Result<&Kernel> {
-        let names = || {
-            self.module
-                .kernels
-                .iter()
-                .map(|k| format!("`{}`", k.name))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        match name {
-            Some(n) => self
-                .module
-                .kernel(n)
-                .ok_or_else(|| anyhow!("{}: no kernel `{n}`; kernels: {}", self.file, names())),
-            None => match self.module.kernels.as_slice() {
-                [k] => Ok(k),
-                [] => Err(anyhow!("{}: the module has no kernel", self.file)),
-                _ => Err(anyhow!(
-                    "{}: the module has several kernels ({}); choose one with --kernel NAME",
-                    self.file,
-                    names()
-                )),
-            },
-        }
+        pick_kernel(&self.file, &self.module, name)
+    }
+}
+
+/// The kernel of `module` called `name`, or its only kernel when `name` is `None`.
+pub fn pick_kernel<'m>(file: &str, module: &'m Module, name: Option<&str>) -> Result<&'m Kernel> {
+    let names = || {
+        module
+            .kernels
+            .iter()
+            .map(|k| format!("`{}`", k.name))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match name {
+        Some(n) => module
+            .kernel(n)
+            .ok_or_else(|| anyhow!("{file}: no kernel `{n}`; kernels: {}", names())),
+        None => match module.kernels.as_slice() {
+            [k] => Ok(k),
+            [] => Err(anyhow!("{file}: the module has no kernel")),
+            _ => Err(anyhow!(
+                "{file}: the module has several kernels ({}); choose one with --kernel NAME",
+                names()
+            )),
+        },
     }
 }
