@@ -1249,3 +1249,44 @@ fn deep_input_does_not_overflow_the_stack() {
         )
     );
 }
+
+#[test]
+fn one_variable_bound_by_two_binders() {
+    // Copies of a `let` may share its variable (a pass duplicating an arm); the types must then agree.
+    let build = |second: Literal| {
+        let mut k = raw_kernel("k");
+        let x = k.add_var("x");
+        let one = u32c(&mut k, 1);
+        let use_ = k.add(Expr::Var(x));
+        let first = k.add(Expr::Let {
+            var: x,
+            value: one,
+            body: use_,
+        });
+        let value = k.add(Expr::Const(second));
+        let other = k.add(Expr::Var(x));
+        let copy = k.add_spanned(
+            Expr::Let {
+                var: x,
+                value,
+                body: other,
+            },
+            sp(6, 3),
+        );
+        let c = k.add(Expr::Const(Literal::Bool(true)));
+        k.body = k.add(Expr::Cond {
+            cond: c,
+            then: first,
+            els: copy,
+        });
+        k
+    };
+    assert!(verify_kernel(&build(Literal::U32(2)), &VerifyOptions::default()).is_ok());
+    let es = verify_kernel(&build(Literal::f32(2.0)), &VerifyOptions::default()).unwrap_err();
+    assert_eq!(es.len(), 1, "{es:#?}");
+    assert_eq!(
+        es[0].message,
+        "`let x` binds a value of type `f32`, but the same variable is bound to type `u32` elsewhere"
+    );
+    assert_eq!((es[0].span.line, es[0].span.col), (6, 3));
+}
