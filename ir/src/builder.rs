@@ -180,7 +180,13 @@ impl KernelBuilder {
     /// A builder for a kernel over a grid of `dims` (1 or 2) dimensions.
     pub fn new(name: impl Into<String>, dims: u8) -> KernelBuilder {
         KernelBuilder {
-            kernel: Kernel::new(name, Grid { dims, default: None }),
+            kernel: Kernel::new(
+                name,
+                Grid {
+                    dims,
+                    default: None,
+                },
+            ),
         }
     }
 

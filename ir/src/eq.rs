@@ -7,8 +7,7 @@ use std::collections::HashMap;
 /// Whether two modules are equal up to renaming of bound variables and node order.
 pub fn modules_equal(a: &Module, b: &Module) -> bool {
     a.kernels.len() == b.kernels.len()
-        && a
-            .kernels
+        && a.kernels
             .iter()
             .zip(&b.kernels)
             .all(|(x, y)| kernels_equal(x, y))
@@ -81,9 +80,7 @@ impl Cmp<'_> {
                     cond: cy,
                     body: by,
                 },
-            ) => {
-                self.eq(*ix, *iy) && self.bind(*u, *v) && self.eq(*cx, *cy) && self.eq(*bx, *by)
-            }
+            ) => self.eq(*ix, *iy) && self.bind(*u, *v) && self.eq(*cx, *cy) && self.eq(*bx, *by),
             _ => {
                 // Same node kind and payload (operands masked), then operands pairwise.
                 let mask = |e: &Expr| e.map_children(|_| ExprId::from_index(0));

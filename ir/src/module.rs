@@ -138,12 +138,18 @@ impl Kernel {
 
     /// Index of the parameter called `name`.
     pub fn param_index(&self, name: &str) -> Option<u32> {
-        self.params.iter().position(|p| p.name == name).map(|i| i as u32)
+        self.params
+            .iter()
+            .position(|p| p.name == name)
+            .map(|i| i as u32)
     }
 
     /// Index of the input buffer called `name`.
     pub fn input_index(&self, name: &str) -> Option<u32> {
-        self.inputs.iter().position(|p| p.name == name).map(|i| i as u32)
+        self.inputs
+            .iter()
+            .position(|p| p.name == name)
+            .map(|i| i as u32)
     }
 
     /// Number of nodes reachable from the body, counting shared nodes once.
