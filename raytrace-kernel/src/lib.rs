@@ -1,1 +1,16 @@
 //! Scenes, BVH builders, cameras, the f64 CPU reference renderer and image metrics.
+
+pub mod builtin;
+pub mod bvh;
+pub mod camera;
+pub mod metrics;
+mod obj;
+mod ply;
+pub mod reference;
+pub mod scene;
+
+pub use bvh::{Builder, Bvh, BvhStats, SahParams};
+pub use camera::{Camera, Projection, Ray};
+pub use metrics::{compare, hit_checksum, Comparison, Pixels};
+pub use reference::{render, Accel, Frame, Hit};
+pub use scene::{Aabb, LoadReport, Scene};
