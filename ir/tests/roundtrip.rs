@@ -633,3 +633,60 @@ fn spans_point_at_the_source() {
     };
     assert_eq!((k.span(args[0]).line, k.span(args[0]).col), (5, 7));
 }
+
+/// Every generated loop has the bounded shape: state `(counter, ...)`, condition `lt(s.0, K)` with
+/// `K <= 8`, possibly and-ed with more, and a body `(add(s.0, 1u), ...)`.
+#[test]
+fn generated_loops_are_bounded() {
+    let mut loops = 0;
+    for cfg in configs() {
+        for seed in 0..300 {
+            for k in random_module(seed, &cfg).kernels {
+                for (_, e) in k.exprs.iter() {
+                    let Expr::While {
+                        state, cond, body, ..
+                    } = e
+                    else {
+                        continue;
+                    };
+                    loops += 1;
+                    let counter = |e: ExprId| match k.expr(e) {
+                        Expr::Proj { tuple, index: 0 } => k.expr(*tuple) == &Expr::Var(*state),
+                        _ => false,
+                    };
+                    let bound = |e: ExprId| match k.expr(e) {
+                        Expr::Prim {
+                            op: PrimOp::Lt,
+                            args,
+                        } => {
+                            counter(args[0])
+                                && matches!(k.expr(args[1]), Expr::Const(Literal::U32(n)) if *n <= 8)
+                        }
+                        _ => false,
+                    };
+                    let bounded = match k.expr(*cond) {
+                        Expr::Prim {
+                            op: PrimOp::And,
+                            args,
+                        } => bound(args[0]),
+                        _ => bound(*cond),
+                    };
+                    assert!(bounded, "unbounded loop condition:\n{}", print_kernel(&k));
+                    let Expr::Tuple(next) = k.expr(*body) else {
+                        panic!("loop body is not a tuple:\n{}", print_kernel(&k));
+                    };
+                    let Expr::Prim {
+                        op: PrimOp::Add,
+                        args,
+                    } = k.expr(next[0])
+                    else {
+                        panic!("counter not incremented:\n{}", print_kernel(&k));
+                    };
+                    assert!(counter(args[0]));
+                    assert_eq!(k.expr(args[1]), &Expr::Const(Literal::U32(1)));
+                }
+            }
+        }
+    }
+    assert!(loops > 100, "only {loops} loops in 600 modules");
+}
