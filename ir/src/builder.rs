@@ -103,6 +103,9 @@ impl<T: ScalarType, const N: u32> IrType for Vector<T, N> {
     }
 }
 
+/// A `vec<T, N>` whose length is chosen at run time of the builder (e.g. a stack sized to a scene).
+pub struct DynVector<T>(PhantomData<T>);
+
 /// A tuple type whose component `I` has type `Out`.
 pub trait Component<const I: u32> {
     /// The component's type.
@@ -388,6 +391,33 @@ impl KernelBuilder {
         i: Ex<u32>,
         x: Ex<T>,
     ) -> Ex<Vector<T, N>> {
+        self.node(Expr::VecWrite {
+            vec: v.id,
+            index: i.id,
+            value: x.id,
+        })
+    }
+
+    /// A vector of `len` copies of `v`, with `len` known only when the kernel is built.
+    pub fn vec_fill_n<T: ScalarType>(&mut self, len: u32, v: Ex<T>) -> Ex<DynVector<T>> {
+        self.node(Expr::VecFill { len, value: v.id })
+    }
+
+    /// Element `i` of a vector of run-time length.
+    pub fn vec_index_n<T: ScalarType>(&mut self, v: Ex<DynVector<T>>, i: Ex<u32>) -> Ex<T> {
+        self.node(Expr::VecIndex {
+            vec: v.id,
+            index: i.id,
+        })
+    }
+
+    /// A copy of a vector of run-time length with element `i` set to `x`.
+    pub fn vec_write_n<T: ScalarType>(
+        &mut self,
+        v: Ex<DynVector<T>>,
+        i: Ex<u32>,
+        x: Ex<T>,
+    ) -> Ex<DynVector<T>> {
         self.node(Expr::VecWrite {
             vec: v.id,
             index: i.id,
