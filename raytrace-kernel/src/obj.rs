@@ -44,6 +44,10 @@ fn check_face_indices(file: &str, text: &str) -> Result<()> {
         match words.next() {
             Some("v") => seen += 1,
             Some("f") => {
+                let words: Vec<&str> = words.collect();
+                if words.is_empty() {
+                    bail!("{file}:{}: a face with no vertices", lineno + 1);
+                }
                 for w in words {
                     let first = w.split('/').next().unwrap_or("");
                     let Ok(i) = first.parse::<i64>() else {
@@ -94,7 +98,11 @@ pub(crate) fn parse(file: &str, data: &[u8]) -> Result<RawMesh> {
     });
     let models = match result {
         Ok((models, _materials)) => models,
-        Err(e) => bail!("{file}:{}: {e}", reader.lines.max(1)),
+        // tobj finds some errors only at the end of an object, so this is where reading stopped.
+        Err(e) => bail!(
+            "{file}: {e} (reading stopped at line {})",
+            reader.lines.max(1)
+        ),
     };
     let mut positions = Vec::new();
     let mut triangles = Vec::new();

@@ -36,6 +36,19 @@ impl Ty {
         })
     }
 
+    fn name(self) -> &'static str {
+        match self {
+            Ty::I8 => "char",
+            Ty::U8 => "uchar",
+            Ty::I16 => "short",
+            Ty::U16 => "ushort",
+            Ty::I32 => "int",
+            Ty::U32 => "uint",
+            Ty::F32 => "float",
+            Ty::F64 => "double",
+        }
+    }
+
     fn size(self) -> usize {
         match self {
             Ty::I8 | Ty::U8 => 1,
@@ -114,7 +127,7 @@ impl Source for Ascii<'_> {
         } else {
             token.parse::<f64>().ok()
         };
-        value.ok_or_else(|| format!("`{token}` is not a valid {ty:?} value"))
+        value.ok_or_else(|| format!("`{token}` is not a valid {} value", ty.name()))
     }
 
     fn location(&self) -> String {
@@ -225,7 +238,10 @@ fn parse_header(file: &str, lines: &[(usize, &str)]) -> Result<(Encoding, Vec<El
                     bail!("{file}:{n}: unknown property type in `{line}`");
                 };
                 if !count.is_int() {
-                    bail!("{file}:{n}: a list count must have an integer type, not {count:?}");
+                    bail!(
+                        "{file}:{n}: a list count must have an integer type, not {}",
+                        count.name()
+                    );
                 }
                 let Some(el) = elements.last_mut() else {
                     bail!("{file}:{n}: a property before any element");
@@ -248,7 +264,11 @@ fn parse_header(file: &str, lines: &[(usize, &str)]) -> Result<(Encoding, Vec<El
                     ty,
                 });
             }
-            _ => bail!("{file}:{n}: cannot read the header line `{line}`"),
+            [kw @ ("format" | "element" | "property"), ..] => {
+                bail!("{file}:{n}: cannot read the `{kw}` line `{line}`")
+            }
+            // Some exporters (Blender 2.4x) write free text without `comment`: skip it like a comment.
+            _ => {}
         }
     }
     let Some(encoding) = encoding else {
@@ -323,8 +343,9 @@ pub(crate) fn parse(file: &str, data: &[u8]) -> Result<RawMesh> {
             if let Prop::List { item, .. } = el.props[i] {
                 if !item.is_int() {
                     bail!(
-                        "{file}:{}: face vertex indices must have an integer type, not {item:?}",
-                        el.line
+                        "{file}:{}: face vertex indices must have an integer type, not {}",
+                        el.line,
+                        item.name()
                     );
                 }
             }
@@ -340,25 +361,20 @@ pub(crate) fn parse(file: &str, data: &[u8]) -> Result<RawMesh> {
             0
         });
         for index in 0..el.count {
-            let err = |src: &dyn Source, msg: String| {
-                anyhow!(
-                    "{file}: {}: element `{}` {index}: {msg}",
-                    src.location(),
-                    el.name
-                )
-            };
+            // Errors point at the start of the element instance.
+            let at = src.location();
+            let err = |msg: String| anyhow!("{file}: {at}: element `{}` {index}: {msg}", el.name);
             let mut xyz = [0f32; 3];
             for (pi, prop) in el.props.iter().enumerate() {
                 match prop {
                     Prop::Scalar { ty, .. } => {
-                        let loc = src.location();
-                        let v = src.read(*ty).map_err(|m| err(src, m))?;
+                        let v = src.read(*ty).map_err(err)?;
                         if let Some(axes) = what {
                             if let Some(k) = axes.iter().position(|&a| a == pi) {
                                 let c = v as f32;
                                 if !c.is_finite() {
                                     bail!(
-                                        "{file}: {loc}: vertex {index}: coordinate {} is {v}, not a finite f32",
+                                        "{file}: {at}: element `vertex` {index}: coordinate {} is {v}, not a finite f32",
                                         ["x", "y", "z"][k]
                                     );
                                 }
@@ -367,29 +383,25 @@ pub(crate) fn parse(file: &str, data: &[u8]) -> Result<RawMesh> {
                         }
                     }
                     Prop::List { count, item, .. } => {
-                        let n = src.read(*count).map_err(|m| err(src, m))?;
+                        let n = src.read(*count).map_err(err)?;
                         if n < 0.0 {
-                            return Err(err(src, format!("negative list length {n}")));
+                            return Err(err(format!("negative list length {n}")));
                         }
                         list.clear();
                         for _ in 0..n as usize {
-                            list.push(src.read(*item).map_err(|m| err(src, m))?);
+                            list.push(src.read(*item).map_err(err)?);
                         }
                         if face_list == Some(pi) {
                             if list.len() < 3 {
-                                return Err(err(
-                                    src,
-                                    format!(
-                                        "a face needs at least 3 vertices, this one has {}",
-                                        list.len()
-                                    ),
-                                ));
+                                return Err(err(format!(
+                                    "a face needs at least 3 vertices, this one has {}",
+                                    list.len()
+                                )));
                             }
                             if let Some(bad) =
                                 list.iter().find(|&&v| v < 0.0 || v >= vertex_total as f64)
                             {
                                 return Err(err(
-                                    src,
                                     format!("vertex index {bad} is out of range (the file has {vertex_total} vertices)"),
                                 ));
                             }

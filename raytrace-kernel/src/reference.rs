@@ -9,7 +9,9 @@
 //!   not depend on the order triangles are visited in.
 //! - Traversal: at an internal node test both children; if both are hit push the farther (the right one
 //!   on equal entry distances) and continue with the nearer; popped nodes farther than the closest hit are
-//!   skipped.
+//!   skipped. "Farther than the closest hit" means an entry distance above `closest * CULL_PAD`: rounding in
+//!   the slab test and in the triangle test can put a box's entry a few ulps beyond a hit inside it, and a
+//!   cull there would make ties on shared edges depend on the tree.
 
 use anyhow::{ensure, Context, Result};
 use glam::DVec3;
@@ -22,6 +24,8 @@ use crate::scene::{Aabb, Scene};
 
 /// Smallest magnitude a direction component keeps in the slab test (2^-80).
 pub const MIN_DIR: f64 = 8.271_806_125_530_277e-25;
+/// Boxes entered beyond `closest * CULL_PAD` are culled (2^-40 relative: far above f64 rounding).
+pub const CULL_PAD: f64 = 1.0 + 1.0 / (1u64 << 40) as f64;
 /// The miss marker in per-pixel triangle ids.
 pub const MISS: u32 = u32::MAX;
 /// The RGBA8 colour of a pixel that hits nothing.
@@ -162,6 +166,7 @@ pub fn trace_bvh(bvh: &Bvh, ray: &Ray, stats: &mut TraceStats) -> Option<Hit> {
     let r = Prepared::new(ray);
     let mut best: Option<Hit> = None;
     let tmax = |best: &Option<Hit>| best.map_or(f64::INFINITY, |h| h.t);
+    let cull = |best: &Option<Hit>| best.map_or(f64::INFINITY, |h| h.t * CULL_PAD);
     r.slab(&bvh.nodes[0].bounds, f64::INFINITY)?;
     let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
     let mut node = 0u32;
@@ -169,7 +174,7 @@ pub fn trace_bvh(bvh: &Bvh, ray: &Ray, stats: &mut TraceStats) -> Option<Hit> {
         stats.nodes_visited += 1;
         let n = &bvh.nodes[node as usize];
         if let Some([l, rt]) = n.children() {
-            let t = tmax(&best);
+            let t = cull(&best);
             let hl = r.slab(&bvh.nodes[l as usize].bounds, t);
             let hr = r.slab(&bvh.nodes[rt as usize].bounds, t);
             match (hl, hr) {
@@ -202,7 +207,7 @@ pub fn trace_bvh(bvh: &Bvh, ray: &Ray, stats: &mut TraceStats) -> Option<Hit> {
             }
         }
         while let Some((next, tnear)) = stack.pop() {
-            if tnear <= tmax(&best) {
+            if tnear <= cull(&best) {
                 node = next;
                 continue 'walk;
             }
