@@ -3,3 +3,4 @@
 pub mod inputs;
 pub mod interp;
 pub mod layout;
+pub mod wgsl;

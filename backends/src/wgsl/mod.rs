@@ -1,0 +1,225 @@
+//! The WGSL backend: a lowered kernel becomes a `naga::Module`, which naga's validator must accept before
+//! naga's WGSL writer prints it.
+//!
+//! Mapping (see docs/ir.md for the semantics it preserves):
+//! - tuples are flattened: a tuple value is a tree of naga expressions, never a struct;
+//! - `vec<T, N>` with `2 <= N <= 4` is a `vecN<T>` value, read with a dynamic `Access` and written through a
+//!   pointer into a function-local temporary;
+//! - other lengths (`N == 1` or `N > 4`) live in a function-local `var: array<T, N>` and are read and written
+//!   through `Access` pointers; a write updates its operand's variable in place when that operand is a fresh
+//!   vector used exactly once (otherwise it copies first);
+//! - `if` with a value assigns function-local result variables in each arm; `while` is a `loop` over
+//!   function-local state variables that breaks when the condition is false;
+//! - the scratch buffer of global-stack code is `var<storage, read_write> scratch: array<u32>`;
+//! - bindings follow [`crate::layout`].
+
+mod emit;
+
+use crate::layout::BindingLayout;
+use lalo_ir::{BoundsPolicy, Kernel, Span};
+use naga::valid::{Capabilities, ValidationFlags, Validator};
+
+/// WGSL's limit on the bytes of function-space variables of one function.
+pub const MAX_FUNCTION_SPACE_BYTES: u32 = 8192;
+
+/// WGSL's (and wgpu's default) limit on the invocations of one workgroup.
+pub const MAX_WORKGROUP_INVOCATIONS: u32 = 256;
+
+/// How to emit a kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WgslOptions {
+    /// What an out-of-range `vec_index` / `vec_write` does.
+    pub bounds: BoundsPolicy,
+    /// The workgroup size; `(0, 0, 0)` (the default) picks `(8, 8, 1)` for 2D kernels and `(64, 1, 1)` for 1D.
+    pub workgroup: (u32, u32, u32),
+}
+
+impl Default for WgslOptions {
+    fn default() -> Self {
+        WgslOptions {
+            bounds: BoundsPolicy::Restrict,
+            workgroup: (0, 0, 0),
+        }
+    }
+}
+
+impl WgslOptions {
+    /// The workgroup size used for `k`: the one given, or the default for its dimensionality.
+    pub fn workgroup_for(&self, k: &Kernel) -> (u32, u32, u32) {
+        match self.workgroup {
+            (0, 0, 0) if k.grid.dims == 2 => (8, 8, 1),
+            (0, 0, 0) => (64, 1, 1),
+            given => given,
+        }
+    }
+}
+
+/// Why a kernel could not be emitted as WGSL.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum WgslError {
+    /// The kernel is not well typed (it should have been verified first).
+    #[error("{span}: ill-typed {what}: {why} (the kernel does not verify)")]
+    IllTyped {
+        /// The construct, e.g. "projection".
+        what: &'static str,
+        /// What was wrong.
+        why: String,
+        /// Where.
+        span: Span,
+    },
+    /// A construct this backend cannot emit.
+    #[error("{span}: {what} is not supported by the WGSL backend: {why}")]
+    Unsupported {
+        /// The construct.
+        what: &'static str,
+        /// Why not.
+        why: String,
+        /// Where.
+        span: Span,
+    },
+    /// A constant vector index out of range under the `unchecked` policy, which promises none.
+    #[error("{span}: {what} at constant index {index} is out of range for vec<_, {len}> under the unchecked bounds policy")]
+    ConstIndexOutOfRange {
+        /// `vec_index` or `vec_write`.
+        what: &'static str,
+        /// The index.
+        index: u32,
+        /// The vector's length.
+        len: u32,
+        /// Where.
+        span: Span,
+    },
+    /// The kernel needs more function-space memory than WGSL allows.
+    #[error("kernel `{kernel}`: {bytes} bytes of function-space variables exceed WGSL's limit of {limit} bytes per function")]
+    FunctionSpaceLimit {
+        /// The kernel.
+        kernel: String,
+        /// Bytes the emitted function would declare.
+        bytes: u32,
+        /// The limit, [`MAX_FUNCTION_SPACE_BYTES`].
+        limit: u32,
+    },
+    /// The requested workgroup size is out of WGSL's limits.
+    #[error("kernel `{kernel}`: workgroup size {size:?} is out of range: each of x, y must be 1..=256, z 1..=64, and x*y*z at most {limit}")]
+    Workgroup {
+        /// The kernel.
+        kernel: String,
+        /// The size asked for.
+        size: (u32, u32, u32),
+        /// The limit on invocations, [`MAX_WORKGROUP_INVOCATIONS`].
+        limit: u32,
+    },
+    /// naga's validator rejected the module built (a bug of this backend, reported rather than written).
+    #[error("kernel `{kernel}`: naga's validator rejected the emitted module: {message}")]
+    Invalid {
+        /// The kernel.
+        kernel: String,
+        /// naga's message.
+        message: String,
+    },
+    /// naga's WGSL writer failed.
+    #[error("kernel `{kernel}`: naga's WGSL writer failed: {message}")]
+    Write {
+        /// The kernel.
+        kernel: String,
+        /// naga's message.
+        message: String,
+    },
+}
+
+/// Builds and validates the `naga::Module` of `k`: one compute entry point `main`.
+pub fn emit_module(k: &Kernel, o: &WgslOptions) -> Result<naga::Module, WgslError> {
+    emit_validated(k, o).map(|(m, _)| m)
+}
+
+/// Emits `k` as WGSL text, from a module that naga's validator accepted.
+pub fn emit(k: &Kernel, o: &WgslOptions) -> Result<String, WgslError> {
+    let (module, info) = emit_validated(k, o)?;
+    naga::back::wgsl::write_string(&module, &info, naga::back::wgsl::WriterFlags::empty()).map_err(
+        |e| WgslError::Write {
+            kernel: k.name.clone(),
+            message: e.to_string(),
+        },
+    )
+}
+
+fn emit_validated(
+    k: &Kernel,
+    o: &WgslOptions,
+) -> Result<(naga::Module, naga::valid::ModuleInfo), WgslError> {
+    let workgroup = o.workgroup_for(k);
+    check_workgroup(k, workgroup)?;
+    let layout = BindingLayout::of(k);
+    let module = emit::build(k, &layout, o.bounds, workgroup)?;
+    let bytes = function_space_bytes(&module);
+    if bytes > MAX_FUNCTION_SPACE_BYTES {
+        return Err(WgslError::FunctionSpaceLimit {
+            kernel: k.name.clone(),
+            bytes,
+            limit: MAX_FUNCTION_SPACE_BYTES,
+        });
+    }
+    let info = Validator::new(ValidationFlags::all(), Capabilities::default())
+        .validate(&module)
+        .map_err(|e| WgslError::Invalid {
+            kernel: k.name.clone(),
+            message: error_chain(&e),
+        })?;
+    Ok((module, info))
+}
+
+fn check_workgroup(k: &Kernel, (x, y, z): (u32, u32, u32)) -> Result<(), WgslError> {
+    let ok = (1..=256).contains(&x)
+        && (1..=256).contains(&y)
+        && (1..=64).contains(&z)
+        && u64::from(x) * u64::from(y) * u64::from(z) <= u64::from(MAX_WORKGROUP_INVOCATIONS);
+    if ok {
+        Ok(())
+    } else {
+        Err(WgslError::Workgroup {
+            kernel: k.name.clone(),
+            size: (x, y, z),
+            limit: MAX_WORKGROUP_INVOCATIONS,
+        })
+    }
+}
+
+/// Bytes of the entry point's function-space variables, as WGSL sizes them (`bool` takes 4 bytes).
+pub fn function_space_bytes(m: &naga::Module) -> u32 {
+    m.entry_points
+        .iter()
+        .map(|ep| {
+            ep.function
+                .local_variables
+                .iter()
+                .map(|(_, v)| type_bytes(m, v.ty))
+                .fold(0u32, u32::saturating_add)
+        })
+        .max()
+        .unwrap_or(0)
+}
+
+fn type_bytes(m: &naga::Module, ty: naga::Handle<naga::Type>) -> u32 {
+    match m.types[ty].inner {
+        naga::TypeInner::Scalar(_) => 4,
+        naga::TypeInner::Vector { size, .. } => 4 * size as u32,
+        naga::TypeInner::Array {
+            base,
+            size: naga::ArraySize::Constant(n),
+            ..
+        } => type_bytes(m, base).saturating_mul(n.get()),
+        ref other => other.size(m.to_ctx()),
+    }
+}
+
+/// An error and its sources, joined, since naga's top-level messages are terse.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(cause) = src {
+        s.push_str(": ");
+        s.push_str(&cause.to_string());
+        src = cause.source();
+    }
+    s
+}
