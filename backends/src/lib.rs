@@ -3,4 +3,5 @@
 pub mod inputs;
 pub mod interp;
 pub mod layout;
+pub mod spirv;
 pub mod wgsl;

@@ -1,0 +1,857 @@
+//! Tests of the SPIR-V backend: every module passes `spirv-val --target-env vulkan1.1` (run for real) and
+//! naga's spv-in + validator; shape assertions per lowering form; errors; disassembly snapshots.
+
+use lalo_backends::spirv::{disassemble, emit, SpirvError, SpirvOptions};
+use lalo_ir::{
+    BoundsPolicy, Expr, ExprId, Grid, Kernel, Literal, Output, PrimOp, Scalar, Type, VarId,
+};
+use rspirv::dr;
+use rspirv::spirv::{Op, StorageClass};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+// ----- helpers -----
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn parse(src: &str) -> Vec<Kernel> {
+    match lalo_ir::text::parse_module(src) {
+        Ok(m) => m.kernels,
+        Err(e) => panic!("test kernel does not parse: {}", e.render("<test>", src)),
+    }
+}
+
+fn parse_one(src: &str) -> Kernel {
+    parse(src).remove(0)
+}
+
+fn options(bounds: BoundsPolicy) -> SpirvOptions {
+    SpirvOptions {
+        bounds,
+        ..SpirvOptions::default()
+    }
+}
+
+/// Runs the real `spirv-val`; fails the test if it is missing or rejects the module.
+fn spirv_val(words: &[u32], what: &str) {
+    let dir = std::env::temp_dir().join(format!("lalo-spirv-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let name = what.replace(|c: char| !c.is_ascii_alphanumeric(), "_");
+    let path = dir.join(format!("{name}.spv"));
+    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+    std::fs::write(&path, bytes).unwrap();
+    let out = match Command::new("spirv-val").arg("--target-env").arg("vulkan1.1").arg(&path).output() {
+        Ok(out) => out,
+        Err(e) => panic!(
+            "spirv-val could not be run ({e}): install SPIRV-Tools (Debian package spirv-tools) so that \
+             `spirv-val` is on PATH; these tests validate every module with it"
+        ),
+    };
+    let _ = std::fs::remove_file(&path);
+    assert!(
+        out.status.success(),
+        "spirv-val rejects the module of {what}:\n{}{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+        disassemble(words)
+    );
+}
+
+/// Parses the module back with naga's SPIR-V frontend and validates it.
+fn naga_check(words: &[u32], what: &str) {
+    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+    let module = naga::front::spv::parse_u8_slice(&bytes, &naga::front::spv::Options::default())
+        .unwrap_or_else(|e| {
+            panic!(
+                "naga's spv-in rejects the module of {what}: {e:?}\n{}",
+                disassemble(words)
+            )
+        });
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::all(),
+    )
+    .validate(&module)
+    .unwrap_or_else(|e| {
+        panic!(
+            "naga's validator rejects the module of {what}: {e:?}\n{}",
+            disassemble(words)
+        )
+    });
+}
+
+/// Emits, validates with both tools, and returns the words.
+fn compile_checked(k: &Kernel, bounds: BoundsPolicy, what: &str) -> Vec<u32> {
+    let words =
+        emit(k, &options(bounds)).unwrap_or_else(|e| panic!("{what}: emission failed: {e}"));
+    let what = format!("{what} ({})", bounds.name());
+    spirv_val(&words, &what);
+    naga_check(&words, &what);
+    words
+}
+
+fn load(words: &[u32]) -> dr::Module {
+    dr::load_words(words).expect("our own output parses")
+}
+
+fn count_ops(m: &dr::Module, op: Op) -> usize {
+    m.all_inst_iter().filter(|i| i.class.opcode == op).count()
+}
+
+fn result_type_op(m: &dr::Module, id: u32) -> Option<&dr::Instruction> {
+    m.types_global_values
+        .iter()
+        .find(|i| i.result_id == Some(id))
+}
+
+/// Ids of Function-storage variables whose pointee is an `OpTypeArray`.
+fn function_array_vars(m: &dr::Module) -> Vec<u32> {
+    m.all_inst_iter()
+        .filter(|i| {
+            i.class.opcode == Op::Variable
+                && i.operands[0] == dr::Operand::StorageClass(StorageClass::Function)
+        })
+        .filter(|v| {
+            let ptr = result_type_op(m, v.result_type.unwrap()).unwrap();
+            let pointee = ptr.operands[1].unwrap_id_ref();
+            result_type_op(m, pointee).unwrap().class.opcode == Op::TypeArray
+        })
+        .map(|v| v.result_id.unwrap())
+        .collect()
+}
+
+/// The variable decorated with `name` (OpName).
+fn named(m: &dr::Module, name: &str) -> u32 {
+    m.debug_names
+        .iter()
+        .find(|i| {
+            i.class.opcode == Op::Name && i.operands[1] == dr::Operand::LiteralString(name.into())
+        })
+        .unwrap_or_else(|| panic!("no OpName {name}"))
+        .operands[0]
+        .unwrap_id_ref()
+}
+
+/// Ids of access chains whose base is `base`.
+fn chains_on(m: &dr::Module, base: u32) -> Vec<u32> {
+    m.all_inst_iter()
+        .filter(|i| i.class.opcode == Op::AccessChain && i.operands[0].unwrap_id_ref() == base)
+        .map(|i| i.result_id.unwrap())
+        .collect()
+}
+
+fn loads_from(m: &dr::Module, ptrs: &[u32]) -> usize {
+    m.all_inst_iter()
+        .filter(|i| i.class.opcode == Op::Load && ptrs.contains(&i.operands[0].unwrap_id_ref()))
+        .count()
+}
+
+fn stores_to(m: &dr::Module, ptrs: &[u32]) -> usize {
+    m.all_inst_iter()
+        .filter(|i| i.class.opcode == Op::Store && ptrs.contains(&i.operands[0].unwrap_id_ref()))
+        .count()
+}
+
+// ----- kernels in each lowered form, written by hand until the passes exist -----
+
+const EXAMPLES: [&str; 4] = ["collatz", "image", "stack_dfs", "tuples"];
+
+fn example(name: &str) -> Vec<Kernel> {
+    let path = repo_root().join("examples").join(format!("{name}.lalo"));
+    parse(&std::fs::read_to_string(&path).unwrap())
+}
+
+/// vector-locals with N <= 4: a `vec<f32, 3>` and a `vec<bool, 2>` indexed and written dynamically.
+const SMALL_VECS: &str = "
+kernel small dims(1) grid(64) {
+  input data: [f32; 64];
+  output out: f32;
+  output flag: u32;
+  let x = global_id.x;
+  let v = vec_write(vec_fill<3>(0.0), rem(x, 5u), data[x]);
+  let b = vec_write(vec_fill<2>(false), and(x, 3u), gt(data[x], 0.5));
+  (add(vec_index(v, rem(add(x, 1u), 5u)), vec_index(v, 2u)), select(vec_index(b, shr(x, 1u)), 1u, 0u))
+}";
+
+/// vector-locals with N > 4: a stack of 8 in a loop, and a `vec<u32, 1>`.
+const BIG_VEC: &str = "
+kernel big dims(2) grid(16, 16) {
+  param n: u32;
+  output out: u32;
+  let one = vec_write(vec_fill<1>(7u), global_id.y, global_id.x);
+  let r = while s = (0u, vec_fill<8>(vec_index(one, 0u))) { lt(s.0, $n) } do {
+    (add(s.0, 1u), vec_write(s.1, s.0, add(vec_index(s.1, sub(s.0, 1u)), s.0)))
+  };
+  vec_index(r.1, and(global_id.x, 7u))
+}";
+
+/// global-stack form: a slab of 4 u32 per invocation (thread-major), a linear token chain through a loop.
+const GLOBAL_STACK: &str = "
+kernel gs dims(1) grid(64) {
+  scratch: [u32; 4];
+  output out: u32;
+  output f: f32;
+  let base = mul(global_id.x, 4u);
+  let t1 = scratch_store(token_start, base, 7u);
+  let t2 = scratch_store(t1, add(base, 1u), global_id.x);
+  let r = while s = (t2, 0u, 0u) { lt(s.1, 2u) } do {
+    let v = scratch_load<u32>(s.0, add(base, s.1));
+    (scratch_store(s.0, add(base, add(s.1, 2u)), v), add(s.1, 1u), add(s.2, v))
+  };
+  let t3 = if gt(r.2, 3u) { scratch_store(r.0, base, 1.5) } else { r.0 };
+  (add(r.2, scratch_load<u32>(t3, add(base, 3u))), scratch_load<f32>(t3, base))
+}";
+
+/// Every kernel, in the form it is in, with a label.
+fn all_kernels() -> Vec<(String, Kernel)> {
+    let mut out = Vec::new();
+    for name in EXAMPLES {
+        for k in example(name) {
+            out.push((format!("{name}_{}", k.name), k));
+        }
+    }
+    for (name, src) in [
+        ("small", SMALL_VECS),
+        ("big", BIG_VEC),
+        ("global_stack", GLOBAL_STACK),
+    ] {
+        out.push((name.to_string(), parse_one(src)));
+    }
+    out
+}
+
+// ----- validity -----
+
+#[test]
+fn every_kernel_and_policy_passes_spirv_val_and_naga() {
+    for (name, k) in all_kernels() {
+        for bounds in BoundsPolicy::ALL {
+            compile_checked(&k, bounds, &name);
+        }
+    }
+}
+
+#[test]
+fn explicit_workgroups_are_used_and_checked() {
+    let k = parse_one(BIG_VEC);
+    let o = SpirvOptions {
+        workgroup: (16, 4, 1),
+        ..SpirvOptions::default()
+    };
+    let text = disassemble(&emit(&k, &o).unwrap());
+    assert!(text.contains("LocalSize 16 4 1"), "{text}");
+    let auto2d = disassemble(&emit(&k, &SpirvOptions::default()).unwrap());
+    assert!(auto2d.contains("LocalSize 8 8 1"), "{auto2d}");
+    let auto1d = disassemble(&emit(&parse_one(SMALL_VECS), &SpirvOptions::default()).unwrap());
+    assert!(auto1d.contains("LocalSize 64 1 1"), "{auto1d}");
+
+    let too_big = SpirvOptions {
+        workgroup: (16, 16, 1),
+        ..SpirvOptions::default()
+    };
+    match emit(&k, &too_big) {
+        Err(SpirvError::Limit {
+            value: 256,
+            max: 128,
+            ..
+        }) => {}
+        other => panic!("expected the invocation limit error, got {other:?}"),
+    }
+    let zero = SpirvOptions {
+        workgroup: (0, 1, 1),
+        ..SpirvOptions::default()
+    };
+    assert!(matches!(
+        emit(&k, &zero),
+        Err(SpirvError::Limit { value: 0, .. })
+    ));
+}
+
+// ----- shapes -----
+
+#[test]
+fn small_vectors_use_dynamic_extract_and_insert() {
+    let m = load(&compile_checked(
+        &parse_one(SMALL_VECS),
+        BoundsPolicy::Restrict,
+        "small",
+    ));
+    assert!(count_ops(&m, Op::VectorExtractDynamic) >= 3);
+    assert!(count_ops(&m, Op::VectorInsertDynamic) >= 2);
+    assert_eq!(count_ops(&m, Op::TypeArray), 0);
+    // The constant index 2 of a vec of 3 needs no clamp, the others do: 3 reads and 2 writes, 4 dynamic.
+    let umins = m
+        .all_inst_iter()
+        .filter(|i| {
+            i.class.opcode == Op::ExtInst && i.operands[1] == dr::Operand::LiteralExtInstInteger(38)
+        })
+        .count();
+    // 4 vec accesses plus the two input reads (`data[x]` is written twice, two nodes).
+    assert_eq!(umins, 6);
+}
+
+#[test]
+fn large_vectors_are_function_arrays_behind_access_chains() {
+    let m = load(&compile_checked(
+        &parse_one(BIG_VEC),
+        BoundsPolicy::Restrict,
+        "big",
+    ));
+    let arrays = function_array_vars(&m);
+    assert!(!arrays.is_empty(), "no Function-storage array variable");
+    let chains: Vec<u32> = arrays.iter().flat_map(|&v| chains_on(&m, v)).collect();
+    assert!(
+        loads_from(&m, &chains) >= 2,
+        "no element loads from the array"
+    );
+    assert!(
+        stores_to(&m, &chains) >= 1,
+        "no element stores to the array"
+    );
+    assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 0);
+    // vec<u32, 1> is a plain scalar.
+    assert_eq!(
+        count_ops(&m, Op::TypeVector),
+        1,
+        "only the uvec3 of gl_GlobalInvocationID"
+    );
+}
+
+#[test]
+fn global_stack_loads_and_stores_the_scratch_buffer() {
+    let m = load(&compile_checked(
+        &parse_one(GLOBAL_STACK),
+        BoundsPolicy::Restrict,
+        "global_stack",
+    ));
+    let scratch = named(&m, "scratch");
+    let chains = chains_on(&m, scratch);
+    assert_eq!(loads_from(&m, &chains), 3);
+    assert_eq!(stores_to(&m, &chains), 4);
+    assert_eq!(count_ops(&m, Op::TypeArray), 0);
+    // Bindings: the uniform block 0, the outputs 1 and 2, then scratch.
+    let binding = m
+        .annotations
+        .iter()
+        .find(|i| {
+            i.operands[0] == dr::Operand::IdRef(scratch)
+                && i.operands[1] == dr::Operand::Decoration(rspirv::spirv::Decoration::Binding)
+        })
+        .map(|i| i.operands[2].clone());
+    assert_eq!(binding, Some(dr::Operand::LiteralBit32(3)));
+}
+
+#[test]
+fn scalar_kernels_emit_no_arrays_and_no_dynamic_extracts() {
+    for name in ["collatz", "image", "tuples"] {
+        for k in example(name) {
+            let m = load(&compile_checked(&k, BoundsPolicy::Restrict, name));
+            assert_eq!(count_ops(&m, Op::TypeArray), 0, "{name}");
+            assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 0, "{name}");
+            assert_eq!(count_ops(&m, Op::VectorInsertDynamic), 0, "{name}");
+            assert_eq!(function_array_vars(&m).len(), 0, "{name}");
+        }
+    }
+}
+
+#[test]
+fn control_flow_is_structured() {
+    let k = &example("stack_dfs")[0];
+    let m = load(&compile_checked(k, BoundsPolicy::Restrict, "stack_dfs"));
+    assert_eq!(count_ops(&m, Op::LoopMerge), 1);
+    // The grid guard and the `if` of the loop body.
+    assert_eq!(count_ops(&m, Op::SelectionMerge), 2);
+    assert_eq!(count_ops(&m, Op::Phi), 0);
+}
+
+#[test]
+fn numerics_follow_the_ir() {
+    let src = "
+kernel num dims(1) grid(64) {
+  input a: [f32];
+  input n: [i32];
+  output o1: f32;
+  output o2: i32;
+  output o3: u32;
+  output o4: u32;
+  let x = a[global_id.x];
+  let i = n[global_id.x];
+  (add(max(x, neg(x)), abs(mul(x, x))),
+   add(div(i, n[1u]), cast<i32>(x)),
+   add(shl(cast<u32>(x), global_id.x), rem(global_id.x, cast<u32>(i))),
+   select(ne(x, x), 1u, 0u))
+}";
+    let m = load(&compile_checked(
+        &parse_one(src),
+        BoundsPolicy::Restrict,
+        "num",
+    ));
+    let ext: Vec<u32> = m
+        .all_inst_iter()
+        .filter(|i| i.class.opcode == Op::ExtInst)
+        .map(|i| match i.operands[1] {
+            dr::Operand::LiteralExtInstInteger(n) => n,
+            _ => unreachable!(),
+        })
+        .collect();
+    // Only UMin (38) for the buffer-read clamps: no FMin/FMax/FAbs/FClamp.
+    assert!(ext.iter().all(|&n| n == 38), "{ext:?}");
+    assert_eq!(count_ops(&m, Op::FNegate), 0);
+    assert_eq!(count_ops(&m, Op::FUnordNotEqual), 1);
+    assert!(
+        count_ops(&m, Op::FOrdGreaterThan) >= 1,
+        "max is compare + select"
+    );
+    // fadd and fmul are NoContraction.
+    let nocontract = m
+        .annotations
+        .iter()
+        .filter(|i| {
+            i.operands.get(1)
+                == Some(&dr::Operand::Decoration(
+                    rspirv::spirv::Decoration::NoContraction,
+                ))
+        })
+        .count();
+    assert_eq!(
+        nocontract,
+        count_ops(&m, Op::FAdd) + count_ops(&m, Op::FMul)
+    );
+    // Division and remainder run on a guarded divisor; the shift amount is masked.
+    assert_eq!(count_ops(&m, Op::SDiv), 1);
+    assert_eq!(count_ops(&m, Op::UMod), 1);
+    assert!(count_ops(&m, Op::Select) >= 8);
+    assert!(count_ops(&m, Op::ConvertFToS) == 1 && count_ops(&m, Op::ConvertFToU) == 1);
+}
+
+#[test]
+fn read_zero_skip_write_selects_and_unchecked_does_not_clamp() {
+    let k = parse_one(BIG_VEC);
+    let umin = |m: &dr::Module| {
+        m.all_inst_iter()
+            .filter(|i| {
+                i.class.opcode == Op::ExtInst
+                    && i.operands[1] == dr::Operand::LiteralExtInstInteger(38)
+            })
+            .count()
+    };
+    let restrict = load(&compile_checked(&k, BoundsPolicy::Restrict, "big"));
+    let rzsw = load(&compile_checked(&k, BoundsPolicy::ReadZeroSkipWrite, "big"));
+    let unchecked = load(&compile_checked(&k, BoundsPolicy::Unchecked, "big"));
+    // Three dynamic accesses of the vec of 8, clamped under restrict and read-zero-skip-write.
+    assert_eq!(umin(&restrict), 3);
+    assert_eq!(umin(&rzsw), 3);
+    assert_eq!(umin(&unchecked), 0);
+    assert!(count_ops(&rzsw, Op::Select) > count_ops(&restrict, Op::Select));
+}
+
+// ----- errors -----
+
+#[test]
+fn ill_typed_kernels_are_errors_with_spans() {
+    let src = "kernel bad dims(1) {\n  output o: u32;\n  add(1u, 2.0)\n}";
+    match emit(&parse_one(src), &SpirvOptions::default()) {
+        Err(
+            e @ SpirvError::Invalid {
+                construct: "add", ..
+            },
+        ) => {
+            assert!(e.to_string().starts_with("3:3: add:"), "{e}");
+        }
+        other => panic!("expected an error, got {other:?}"),
+    }
+    let src = "kernel bad dims(1) {\n  output o: u32;\n  1.5\n}";
+    let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("output `o` has type u32 but the body yields f32"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_load_through_an_overtaken_token_is_rejected() {
+    let src = "
+kernel stale dims(1) {
+  scratch: [u32; 2];
+  output o: u32;
+  let t0 = token_start;
+  let t1 = scratch_store(t0, 0u, 1u);
+  add(scratch_load<u32>(t0, 0u), scratch_load<u32>(t1, 0u))
+}";
+    match emit(&parse_one(src), &SpirvOptions::default()) {
+        Err(
+            e @ SpirvError::Unsupported {
+                construct: "scratch_load",
+                ..
+            },
+        ) => {
+            assert!(e.to_string().starts_with("7:7: scratch_load:"), "{e}")
+        }
+        other => panic!("expected an error, got {other:?}"),
+    }
+}
+
+#[test]
+fn deep_kernels_do_not_overflow_the_stack() {
+    let mut k = Kernel::new("deep", Grid::default());
+    k.outputs.push(Output {
+        name: "o".into(),
+        elem: Scalar::U32,
+    });
+    let mut e = k.add(Expr::GlobalId(lalo_ir::Axis::X));
+    for i in 0..100_000u32 {
+        let c = k.add(Expr::Const(Literal::U32(i)));
+        e = k.add(Expr::Prim {
+            op: PrimOp::Add,
+            args: vec![e, c],
+        });
+    }
+    k.body = e;
+    let words = emit(&k, &SpirvOptions::default()).unwrap();
+    assert_eq!(count_ops(&load(&words), Op::IAdd), 100_000 + 3);
+}
+
+// ----- random kernels -----
+
+/// A small generator of well-typed kernels: scalars of all types, lets, tuples, ifs, loops, casts, reads and
+/// vectors of lengths 1..=8 of every scalar type (vector-locals form).
+struct Gen {
+    state: u64,
+    k: Kernel,
+    scope: Vec<(VarId, Type)>,
+}
+
+impl Gen {
+    fn next(&mut self) -> u64 {
+        // xorshift64*
+        self.state ^= self.state >> 12;
+        self.state ^= self.state << 25;
+        self.state ^= self.state >> 27;
+        self.state.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+
+    fn add(&mut self, e: Expr) -> ExprId {
+        self.k.add(e)
+    }
+
+    fn scalar_ty(&mut self) -> Scalar {
+        Scalar::ALL[self.below(4) as usize]
+    }
+
+    fn literal(&mut self, s: Scalar) -> ExprId {
+        let specials = [0, 1, 0x8000_0000, 0x7f80_0000, 0x7fc0_0000, 0xffff_ffff];
+        let bits = if self.below(2) == 0 {
+            specials[self.below(6) as usize]
+        } else {
+            self.next() as u32
+        };
+        let lit = match s {
+            Scalar::Bool => Literal::Bool(bits & 1 == 1),
+            Scalar::I32 => Literal::I32(bits as i32),
+            Scalar::U32 => Literal::U32(bits),
+            Scalar::F32 => Literal::F32(bits),
+        };
+        self.add(Expr::Const(lit))
+    }
+
+    fn var_of(&mut self, t: &Type) -> Option<ExprId> {
+        let vars: Vec<VarId> = self
+            .scope
+            .iter()
+            .filter(|(_, vt)| vt == t)
+            .map(|(v, _)| *v)
+            .collect();
+        if vars.is_empty() {
+            return None;
+        }
+        let v = vars[self.below(vars.len() as u64) as usize];
+        Some(self.add(Expr::Var(v)))
+    }
+
+    fn leaf(&mut self, s: Scalar) -> ExprId {
+        if let Some(v) = (self.below(2) == 0)
+            .then(|| self.var_of(&Type::Scalar(s)))
+            .flatten()
+        {
+            return v;
+        }
+        match (s, self.below(4)) {
+            (Scalar::U32, 0) => self.add(Expr::GlobalId(lalo_ir::Axis::X)),
+            (Scalar::U32, 1) => self.add(Expr::GridSize(lalo_ir::Axis::Y)),
+            (_, 2) => {
+                let i = self.k.params.iter().position(|p| p.ty == s).unwrap() as u32;
+                self.add(Expr::Param(i))
+            }
+            (Scalar::I32 | Scalar::U32 | Scalar::F32, 3) => {
+                let b = self.k.inputs.iter().position(|p| p.elem == s).unwrap() as u32;
+                let index = self.leaf(Scalar::U32);
+                self.add(Expr::Load { buffer: b, index })
+            }
+            _ => self.literal(s),
+        }
+    }
+
+    fn prim(&mut self, op: PrimOp, args: Vec<ExprId>) -> ExprId {
+        self.add(Expr::Prim { op, args })
+    }
+
+    fn bind<R>(&mut self, t: Type, f: impl FnOnce(&mut Gen, VarId) -> R) -> R {
+        let v = self.k.add_var(format!("v{}", self.k.vars.len()));
+        self.scope.push((v, t));
+        let r = f(self, v);
+        self.scope.pop();
+        r
+    }
+
+    fn scalar(&mut self, s: Scalar, d: u32) -> ExprId {
+        if d == 0 {
+            return self.leaf(s);
+        }
+        use PrimOp as P;
+        match self.below(12) {
+            0 | 1 => {
+                let ops: &[PrimOp] = match s {
+                    Scalar::Bool => &[P::And, P::Or, P::Xor],
+                    Scalar::F32 => &[P::Add, P::Sub, P::Mul, P::Div, P::Min, P::Max],
+                    _ => &[
+                        P::Add,
+                        P::Sub,
+                        P::Mul,
+                        P::Div,
+                        P::Rem,
+                        P::Min,
+                        P::Max,
+                        P::And,
+                        P::Or,
+                        P::Xor,
+                    ],
+                };
+                let op = ops[self.below(ops.len() as u64) as usize];
+                let (a, b) = (self.scalar(s, d - 1), self.scalar(s, d - 1));
+                self.prim(op, vec![a, b])
+            }
+            2 => {
+                let ops: &[PrimOp] = match s {
+                    Scalar::Bool => &[P::Not],
+                    Scalar::F32 => &[P::Neg, P::Abs, P::Floor, P::Sqrt, P::Fma],
+                    _ => &[P::Neg, P::Abs, P::Not, P::Shl, P::Shr],
+                };
+                let op = ops[self.below(ops.len() as u64) as usize];
+                let a = self.scalar(s, d - 1);
+                let args = match op {
+                    P::Shl | P::Shr => vec![a, self.scalar(Scalar::U32, d - 1)],
+                    P::Fma => vec![a, self.scalar(s, d - 1), self.scalar(s, d - 1)],
+                    _ => vec![a],
+                };
+                self.prim(op, args)
+            }
+            3 if s == Scalar::Bool => {
+                let ops = [P::Eq, P::Ne, P::Lt, P::Le, P::Gt, P::Ge];
+                let op = ops[self.below(6) as usize];
+                let t = self.scalar_ty();
+                let (a, b) = (self.scalar(t, d - 1), self.scalar(t, d - 1));
+                self.prim(op, vec![a, b])
+            }
+            3 | 4 => {
+                let from = self.scalar_ty();
+                let arg = self.scalar(from, d - 1);
+                if s != Scalar::Bool && from != Scalar::Bool && self.below(2) == 0 {
+                    self.add(Expr::Bitcast { to: s, arg })
+                } else {
+                    self.add(Expr::Cast { to: s, arg })
+                }
+            }
+            5 => {
+                let c = self.scalar(Scalar::Bool, d - 1);
+                let (a, b) = (self.scalar(s, d - 1), self.scalar(s, d - 1));
+                if self.below(2) == 0 {
+                    self.prim(P::Select, vec![c, a, b])
+                } else {
+                    self.add(Expr::Cond {
+                        cond: c,
+                        then: a,
+                        els: b,
+                    })
+                }
+            }
+            6 => {
+                // let of a scalar, a vec or a tuple
+                let (value, t) = match self.below(3) {
+                    0 => {
+                        let t = self.scalar_ty();
+                        (self.scalar(t, d - 1), Type::Scalar(t))
+                    }
+                    1 => {
+                        let (elem, len) = (self.scalar_ty(), 1 + self.below(8) as u32);
+                        (self.vec(elem, len, d - 1), Type::Vec { elem, len })
+                    }
+                    _ => {
+                        let t = self.scalar_ty();
+                        let (a, b) = (self.scalar(t, d - 1), self.scalar(s, d - 1));
+                        (
+                            self.add(Expr::Tuple(vec![a, b])),
+                            Type::Tuple(vec![Type::Scalar(t), Type::Scalar(s)]),
+                        )
+                    }
+                };
+                self.bind(t, |g, var| {
+                    let body = g.scalar(s, d - 1);
+                    g.add(Expr::Let { var, value, body })
+                })
+            }
+            7 | 8 => {
+                let len = 1 + self.below(8) as u32;
+                let v = self.vec(s, len, d - 1);
+                let index = self.scalar(Scalar::U32, d - 1);
+                self.add(Expr::VecIndex { vec: v, index })
+            }
+            9 => {
+                // A counted loop over (counter, value, vec).
+                let len = 1 + self.below(8) as u32;
+                let init_n = self.literal(Scalar::U32);
+                let init_x = self.scalar(s, d - 1);
+                let init_v = self.vec(s, len, d - 1);
+                let init = self.add(Expr::Tuple(vec![init_n, init_x, init_v]));
+                let t = Type::Tuple(vec![Type::U32, Type::Scalar(s), Type::Vec { elem: s, len }]);
+                let w = self.bind(t, |g, state| {
+                    let sv = g.add(Expr::Var(state));
+                    let n = g.add(Expr::Proj {
+                        tuple: sv,
+                        index: 0,
+                    });
+                    let limit = g.add(Expr::Const(Literal::U32(3)));
+                    let and = g.add(Expr::Const(Literal::U32(3)));
+                    let masked = g.prim(P::And, vec![n, and]);
+                    let cond = g.prim(P::Lt, vec![masked, limit]);
+                    let one = g.add(Expr::Const(Literal::U32(1)));
+                    let n1 = g.prim(P::Add, vec![n, one]);
+                    let x = g.scalar(s, d - 1);
+                    let vec = g.add(Expr::Proj {
+                        tuple: sv,
+                        index: 2,
+                    });
+                    let v1 = g.add(Expr::VecWrite {
+                        vec,
+                        index: n,
+                        value: x,
+                    });
+                    let body = g.add(Expr::Tuple(vec![n1, x, v1]));
+                    g.add(Expr::While {
+                        state,
+                        init,
+                        cond,
+                        body,
+                    })
+                });
+                let index = self.below(3) as u32;
+                if index == 2 {
+                    let i = self.scalar(Scalar::U32, 0);
+                    let v = self.add(Expr::Proj { tuple: w, index: 2 });
+                    self.add(Expr::VecIndex { vec: v, index: i })
+                } else if index == 1 {
+                    self.add(Expr::Proj { tuple: w, index: 1 })
+                } else {
+                    let n = self.add(Expr::Proj { tuple: w, index: 0 });
+                    self.add(Expr::Cast { to: s, arg: n })
+                }
+            }
+            _ => self.leaf(s),
+        }
+    }
+
+    fn vec(&mut self, elem: Scalar, len: u32, d: u32) -> ExprId {
+        let t = Type::Vec { elem, len };
+        if let Some(v) = (self.below(2) == 0).then(|| self.var_of(&t)).flatten() {
+            return v;
+        }
+        if d == 0 {
+            let value = self.leaf(elem);
+            return self.add(Expr::VecFill { len, value });
+        }
+        match self.below(3) {
+            0 => {
+                let value = self.scalar(elem, d - 1);
+                self.add(Expr::VecFill { len, value })
+            }
+            1 => {
+                let v = self.vec(elem, len, d - 1);
+                let index = self.scalar(Scalar::U32, d - 1);
+                let value = self.scalar(elem, d - 1);
+                self.add(Expr::VecWrite {
+                    vec: v,
+                    index,
+                    value,
+                })
+            }
+            _ => {
+                let cond = self.scalar(Scalar::Bool, d - 1);
+                let (then, els) = (self.vec(elem, len, d - 1), self.vec(elem, len, d - 1));
+                self.add(Expr::Cond { cond, then, els })
+            }
+        }
+    }
+
+    fn kernel(seed: u64) -> Kernel {
+        let mut k = Kernel::new(
+            format!("random{seed}"),
+            Grid {
+                dims: 1 + (seed % 2) as u8,
+                default: None,
+            },
+        );
+        for s in Scalar::ALL {
+            k.params.push(lalo_ir::Param {
+                name: format!("p_{s}"),
+                ty: s,
+            });
+            if s != Scalar::Bool {
+                k.inputs.push(lalo_ir::Input {
+                    name: format!("in_{s}"),
+                    elem: s,
+                    default_len: None,
+                });
+                k.outputs.push(Output {
+                    name: format!("out_{s}"),
+                    elem: s,
+                });
+            }
+        }
+        let mut g = Gen {
+            state: seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1,
+            k,
+            scope: Vec::new(),
+        };
+        let outs: Vec<ExprId> = [Scalar::I32, Scalar::U32, Scalar::F32]
+            .into_iter()
+            .map(|s| g.scalar(s, 4))
+            .collect();
+        g.k.body = g.add(Expr::Tuple(outs));
+        g.k
+    }
+}
+
+#[test]
+fn random_kernels_pass_spirv_val_and_naga() {
+    for seed in 0..210u64 {
+        let k = Gen::kernel(seed);
+        let bounds = BoundsPolicy::ALL[(seed % 3) as usize];
+        compile_checked(&k, bounds, &format!("random kernel {seed}"));
+    }
+}
+
+// ----- snapshots -----
+
+#[test]
+fn disassembly_snapshots() {
+    for (name, k) in all_kernels() {
+        let words = emit(&k, &SpirvOptions::default()).unwrap();
+        insta::assert_snapshot!(name, disassemble(&words));
+    }
+}
