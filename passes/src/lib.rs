@@ -4,9 +4,22 @@
 //! rewritten one with statistics. Passes are looked up by name in the [`registry`] and composed into
 //! pipelines written as text, e.g. `lower-locals(approach=expand-tuples,variant=binary),simplify`.
 
+use lalo_ir::verify::Stage;
 use lalo_ir::{Module, Span};
 use std::collections::BTreeMap;
 use std::fmt;
+
+pub mod fuel;
+pub mod lower;
+pub mod manager;
+pub mod simplify;
+
+pub use lower::LOWER_LOCALS;
+pub use manager::{
+    format_timings, parse_pipeline, registry, run_pipeline, PassTiming, Pipeline, PipelineError,
+    RunOptions,
+};
+pub use simplify::SIMPLIFY;
 
 /// An option a pass accepts, for `lalo passes` and for checking pipelines.
 #[derive(Clone, Copy, Debug)]
@@ -89,4 +102,10 @@ pub trait Pass {
     fn info(&self) -> &'static PassInfo;
     /// Rewrites `module`.
     fn run(&self, module: Module) -> Result<(Module, PassStats), PassError>;
+
+    /// The invariants the result satisfies, if they differ from the input's (a lowering returns e.g.
+    /// [`Stage::NoVecs`]); `None` keeps the input's stage. The pass manager verifies against it.
+    fn stage_after(&self) -> Option<Stage> {
+        None
+    }
 }
