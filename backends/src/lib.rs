@@ -1,5 +1,6 @@
 //! lalo's backends: code generation plus execution. For now the reference interpreter.
 
+pub mod gpu;
 pub mod inputs;
 pub mod interp;
 pub mod layout;

@@ -1,0 +1,82 @@
+//! Benchmark: the three `lower-locals` approaches on examples/stack_dfs.lalo with stacks of N = 4, 16, 64
+//! over a 1024x1024 grid (as 1D, one invocation per point), WGSL and SPIR-V, on the chosen adapter.
+//!
+//! `cargo run --release -p lalo-backends --example gpu_bench [-- REPEATS]`; `LALO_ADAPTER` picks the adapter.
+
+use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
+use lalo_backends::inputs::random_inputs;
+use lalo_backends::{spirv, wgsl};
+use lalo_ir::text::parse_module;
+use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
+
+const APPROACHES: &[(&str, &str)] = &[
+    (
+        "expand-tuples",
+        "lower-locals(approach=expand-tuples,variant=binary),simplify",
+    ),
+    (
+        "global-stack",
+        "lower-locals(approach=global-stack,layout=interleaved),simplify",
+    ),
+    (
+        "vector-locals",
+        "lower-locals(approach=vector-locals),simplify",
+    ),
+];
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let repeats: u32 = std::env::args().nth(1).map_or(Ok(5), |s| s.parse())?;
+    let src = include_str!("../../examples/stack_dfs.lalo");
+    let gpu = Gpu::new(None)?;
+    let a = gpu.adapter();
+    println!(
+        "adapter: {} ({}, {}, {})",
+        a.name, a.driver, a.driver_info, a.device_type
+    );
+    println!("| N | approach | shader | median ms | min-max ms | timing |");
+    println!("|---|---|---|---|---|---|");
+    for n in [4u32, 16, 64] {
+        let text = src
+            .replace("vec_fill<16>", &format!("vec_fill<{n}>"))
+            .replace("grid(256)", "grid(1048576)");
+        let m = parse_module(&text).map_err(|e| e.render("stack_dfs.lalo", &text))?;
+        for (name, pipeline) in APPROACHES {
+            let p = parse_pipeline(pipeline).map_err(|e| e.render(pipeline))?;
+            let lowered = match run_pipeline(&p, m.clone(), &RunOptions::default(), &mut |_| {}) {
+                Ok((m, _)) => m,
+                Err(e) => {
+                    println!("| {n} | {name} | - | lowering failed: {e} | | |");
+                    continue;
+                }
+            };
+            let k = &lowered.kernels[0];
+            let inputs = random_inputs(k, 1, (1024 * 1024, 1));
+            let shaders = [
+                ShaderInput::Wgsl(wgsl::emit(k, &wgsl::WgslOptions::default())?),
+                ShaderInput::Spirv(spirv::emit(k, &spirv::SpirvOptions::default())?),
+            ];
+            for shader in &shaders {
+                let o = GpuRunOptions {
+                    warmup: 1,
+                    repeats,
+                    ..GpuRunOptions::default()
+                };
+                match gpu.run(k, shader, &inputs, &o) {
+                    Ok(r) => {
+                        let d = r.timing.dispatch_ms;
+                        println!(
+                            "| {n} | {name} | {} | {:.2} | {:.2}-{:.2} | {} |",
+                            shader.kind(),
+                            d.median,
+                            d.min,
+                            d.max,
+                            r.timing.source.name()
+                        );
+                    }
+                    Err(e) => println!("| {n} | {name} | {} | error: {e} | | |", shader.kind()),
+                }
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,481 @@
+//! The GPU runtime on a real Vulkan adapter (lavapipe on a machine without a GPU), against the interpreter.
+//!
+//! These tests fail when no adapter is found, saying how to install lavapipe; set `LALO_SKIP_GPU_TESTS=1`
+//! to skip them on a machine that cannot have one.
+
+use lalo_backends::gpu::{
+    Gpu, GpuError, GpuRun, GpuRunOptions, ShaderInput, TimingSource, FUEL_OUTPUT, INSTALL_HINT,
+};
+use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
+use lalo_backends::interp::{run_kernel, InterpOptions};
+use lalo_backends::{spirv, wgsl};
+use lalo_ir::random::{random_kernel, RandomConfig};
+use lalo_ir::text::parse_module;
+use lalo_ir::{Kernel, Module};
+use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
+use std::sync::Mutex;
+
+/// lavapipe uses every core: one GPU test at a time keeps the machine usable.
+static GPU_LOCK: Mutex<()> = Mutex::new(());
+
+/// Opens the default adapter, or returns `None` when the user opted out of GPU tests.
+fn gpu() -> Option<Gpu> {
+    match Gpu::new(None) {
+        Ok(g) => Some(g),
+        Err(e) if std::env::var("LALO_SKIP_GPU_TESTS").as_deref() == Ok("1") => {
+            eprintln!("skipping GPU test (LALO_SKIP_GPU_TESTS=1): {e}");
+            None
+        }
+        Err(e) => panic!(
+            "no usable Vulkan adapter: {e}\n{INSTALL_HINT}\n(set LALO_SKIP_GPU_TESTS=1 to skip the GPU tests)"
+        ),
+    }
+}
+
+/// Runs `body` with the GPU lock held and a device open (or not at all when skipping).
+fn with_gpu(body: impl FnOnce(&Gpu)) {
+    let _guard = GPU_LOCK.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(g) = gpu() {
+        body(&g);
+    }
+}
+
+fn kernel(src: &str) -> Kernel {
+    let m = parse_module(src).unwrap_or_else(|e| panic!("{}", e.render("test", src)));
+    m.kernels.into_iter().next().expect("one kernel")
+}
+
+/// Distance in units in the last place between two non-NaN floats (0 for -0.0 and +0.0).
+fn ulp_distance(a: u32, b: u32) -> u64 {
+    // Map the bits to integers that are ordered like the floats.
+    let key = |w: u32| -> i64 {
+        if w & 0x8000_0000 != 0 {
+            -i64::from(w & 0x7fff_ffff)
+        } else {
+            i64::from(w)
+        }
+    };
+    key(a).abs_diff(key(b))
+}
+
+/// Whether a GPU float matches the interpreter's within `ulps`. Any NaN matches any NaN: Vulkan defines
+/// neither NaN payloads nor whether a signalling NaN is quieted.
+fn float_matches(got: u32, want: u32, ulps: u32) -> bool {
+    let nan = |w: u32| f32::from_bits(w).is_nan();
+    got == want
+        || (nan(got) && nan(want))
+        || (!nan(got) && !nan(want) && ulp_distance(got, want) <= u64::from(ulps))
+}
+
+/// Panics with the first differing element if `got` does not match `want`: bit for bit (NaN for NaN)
+/// with `ulps == 0`; else floats within `ulps`, and other outputs exact wherever the floats are exact.
+fn assert_same(what: &str, k: &Kernel, got: &[BufferData], want: &[BufferData], ulps: u32) {
+    assert_eq!(got.len(), want.len(), "{what}: number of outputs");
+    let n = want.first().map_or(0, BufferData::len);
+    // Invocations whose float outputs are not bit-identical: their other outputs may follow the rounding.
+    let inexact = |i: usize| {
+        ulps > 0
+            && got
+                .iter()
+                .zip(want)
+                .any(|(g, w)| w.elem == lalo_ir::Scalar::F32 && g.words[i] != w.words[i])
+    };
+    for ((g, w), o) in got.iter().zip(want).zip(&k.outputs) {
+        assert_eq!(g.elem, w.elem, "{what}: type of output `{}`", o.name);
+        assert_eq!(g.len(), n, "{what}: length of output `{}`", o.name);
+        let ok = |i: usize| match w.elem {
+            lalo_ir::Scalar::F32 => float_matches(g.words[i], w.words[i], ulps),
+            _ => g.words[i] == w.words[i] || inexact(i),
+        };
+        if let Some(i) = (0..n).find(|&i| !ok(i)) {
+            panic!(
+                "{what}: output `{}` differs at element {i}: GPU {:#010x} ({:?}), interpreter {:#010x} ({:?})",
+                o.name,
+                g.words[i],
+                g.get(i),
+                w.words[i],
+                w.get(i)
+            );
+        }
+    }
+}
+
+/// ULPs allowed for a kernel: 0, or `INEXACT_ULPS` if it uses an f32 `div`, `sqrt` or `fma`, which Vulkan
+/// does not require to be correctly rounded (OpFDiv: 2.5 ULP; sqrt: inherited from inversesqrt; Fma may be
+/// a multiply and an add, rounded twice).
+fn allowed_ulps(k: &Kernel) -> u32 {
+    let info = lalo_ir::verify::verify_kernel(
+        k,
+        &lalo_ir::verify::VerifyOptions {
+            stage: lalo_ir::verify::Stage::Lowered,
+        },
+    )
+    .expect("lowered kernel verifies");
+    let inexact = k.exprs.iter().any(|(id, e)| match e {
+        lalo_ir::Expr::Prim { op, .. } => {
+            matches!(
+                op,
+                lalo_ir::PrimOp::Div | lalo_ir::PrimOp::Sqrt | lalo_ir::PrimOp::Fma
+            ) && info.get(id) == Some(&lalo_ir::Type::F32)
+        }
+        _ => false,
+    });
+    if inexact {
+        INEXACT_ULPS
+    } else {
+        0
+    }
+}
+
+/// The bound used for kernels with an inexact operation whose result reaches an output directly (the
+/// examples); random kernels with such operations are left out, since cancellation after them has no bound.
+const INEXACT_ULPS: u32 = 4;
+
+fn run(g: &Gpu, k: &Kernel, shader: &ShaderInput, inputs: &Inputs) -> Result<GpuRun, GpuError> {
+    g.run(k, shader, inputs, &GpuRunOptions::default())
+}
+
+/// Emits `k` (lowered) as WGSL and as SPIR-V, runs both and compares them with the interpreter.
+fn differential(g: &Gpu, what: &str, k: &Kernel, inputs: &Inputs) {
+    let want = run_kernel(k, inputs, &InterpOptions::default())
+        .unwrap_or_else(|e| panic!("{what}: interpreter: {e}"));
+    let ulps = allowed_ulps(k);
+    let text = wgsl::emit(k, &wgsl::WgslOptions::default())
+        .unwrap_or_else(|e| panic!("{what}: WGSL backend: {e}"));
+    let got = run(g, k, &ShaderInput::Wgsl(text.clone()), inputs)
+        .unwrap_or_else(|e| panic!("{what}: wgsl run: {e}\n{text}"));
+    assert_same(&format!("{what} (wgsl)"), k, &got.outputs, &want, ulps);
+    let words = spirv::emit(k, &spirv::SpirvOptions::default())
+        .unwrap_or_else(|e| panic!("{what}: SPIR-V backend: {e}"));
+    let got = run(g, k, &ShaderInput::Spirv(words), inputs)
+        .unwrap_or_else(|e| panic!("{what}: spv run: {e}"));
+    assert_same(&format!("{what} (spv)"), k, &got.outputs, &want, ulps);
+}
+
+/// Every lowering the pass manager offers, as pipeline text.
+const PIPELINES: &[&str] = &[
+    "lower-locals(approach=expand-tuples,variant=linear),simplify",
+    "lower-locals(approach=expand-tuples,variant=binary),simplify",
+    "lower-locals(approach=expand-tuples,variant=cond-tree),simplify",
+    "lower-locals(approach=global-stack,layout=thread-major),simplify",
+    "lower-locals(approach=global-stack,layout=interleaved),simplify",
+    "lower-locals(approach=vector-locals),simplify",
+];
+
+fn lower(m: &Module, pipeline: &str) -> Result<Module, String> {
+    let p = parse_pipeline(pipeline).map_err(|e| e.render(pipeline))?;
+    run_pipeline(&p, m.clone(), &RunOptions::default(), &mut |_| {})
+        .map(|(m, _)| m)
+        .map_err(|e| e.to_string())
+}
+
+// ---- hand-written shaders that follow layout.rs -------------------------------------------------
+
+/// The kernel the hand-written shaders implement.
+const HAND_KERNEL: &str = "kernel hand dims(2) {
+  input a: [f32];
+  param s: f32;
+  param m: u32;
+  output f: f32;
+  output u: u32;
+  let i = add(mul(global_id.y, grid_size.x), global_id.x);
+  (mul(a[add(i, 5u)], $s), xor(mul(i, $m), global_id.y))
+}";
+
+/// `HAND_KERNEL` in WGSL, with the binding layout of layout.rs and workgroup size `wg`.
+fn hand_wgsl(wg: (u32, u32)) -> String {
+    format!(
+        "struct Params {{ width: u32, height: u32, off_x: u32, off_y: u32, s: f32, m: u32 }}
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> a: array<f32>;
+@group(0) @binding(2) var<storage, read_write> f: array<f32>;
+@group(0) @binding(3) var<storage, read_write> u: array<u32>;
+@compute @workgroup_size({}, {}, 1)
+fn main(@builtin(global_invocation_id) g: vec3<u32>) {{
+  let x = params.off_x + g.x;
+  let y = params.off_y + g.y;
+  if (x >= params.width || y >= params.height) {{ return; }}
+  let i = y * params.width + x;
+  let j = i + 5u;
+  var v = 0.0;
+  if (j < arrayLength(&a)) {{ v = a[j]; }}
+  f[i] = v * params.s;
+  u[i] = (i * params.m) ^ y;
+}}",
+        wg.0, wg.1
+    )
+}
+
+fn hand_inputs(k: &Kernel, grid: (u32, u32)) -> Inputs {
+    let mut inputs = random_inputs(k, 7, grid);
+    // Normal floats and an exact scale keep the product exact-or-rounded the same way everywhere; the
+    // random buffer's NaNs, infinities and signed zeros stay in.
+    inputs.params[0] = lalo_ir::Literal::f32(-1.5);
+    inputs
+}
+
+#[test]
+fn hand_written_wgsl_matches_the_interpreter() {
+    with_gpu(|g| {
+        let k = kernel(HAND_KERNEL);
+        let inputs = hand_inputs(&k, (37, 19));
+        let want = run_kernel(&k, &inputs, &InterpOptions::default()).expect("interpreter");
+        let got = run(g, &k, &ShaderInput::Wgsl(hand_wgsl((8, 8))), &inputs).expect("wgsl run");
+        assert_same("hand wgsl", &k, &got.outputs, &want, 0);
+        assert_eq!(got.tiles.len(), 1);
+    });
+}
+
+#[test]
+fn a_grid_beyond_the_workgroup_limit_is_split_into_tiles() {
+    with_gpu(|g| {
+        let k = kernel(HAND_KERNEL);
+        let max = g.adapter().max_compute_workgroups_per_dimension;
+        // Workgroups of one invocation: a grid one wider than the limit needs two tiles along x.
+        let grid = (max + 1, 2);
+        let inputs = hand_inputs(&k, grid);
+        let want = run_kernel(&k, &inputs, &InterpOptions::default()).expect("interpreter");
+        let o = GpuRunOptions {
+            workgroup: (1, 1, 1),
+            ..GpuRunOptions::default()
+        };
+        let got = g
+            .run(&k, &ShaderInput::Wgsl(hand_wgsl((1, 1))), &inputs, &o)
+            .expect("tiled run");
+        assert_eq!(
+            got.tiles.iter().map(|t| t.offset).collect::<Vec<_>>(),
+            vec![(0, 0), (max, 0)]
+        );
+        assert_same("tiled wgsl", &k, &got.outputs, &want, 0);
+    });
+}
+
+#[test]
+fn timing_is_reported_with_its_source() {
+    with_gpu(|g| {
+        let k = kernel(HAND_KERNEL);
+        let inputs = hand_inputs(&k, (16, 16));
+        let o = GpuRunOptions {
+            warmup: 1,
+            repeats: 3,
+            ..GpuRunOptions::default()
+        };
+        let r = g
+            .run(&k, &ShaderInput::Wgsl(hand_wgsl((8, 8))), &inputs, &o)
+            .expect("run");
+        let t = r.timing;
+        let want = if g.has_timestamps() {
+            TimingSource::Timestamp
+        } else {
+            TimingSource::Host
+        };
+        assert_eq!(t.source, want);
+        let d = t.dispatch_ms;
+        assert!(d.min <= d.median && d.median <= d.max, "{d:?}");
+        assert!(d.min >= 0.0 && d.max.is_finite(), "{d:?}");
+        assert!(t.upload_ms >= 0.0 && t.readback_ms >= 0.0, "{t:?}");
+    });
+}
+
+#[test]
+fn adapter_is_described() {
+    with_gpu(|g| {
+        let a = g.adapter();
+        assert!(!a.name.is_empty());
+        assert_eq!(a.backend, "vulkan");
+        assert!(a.max_compute_workgroups_per_dimension >= 65535, "{a:?}");
+        let all = lalo_backends::gpu::list_adapters();
+        assert!(all.iter().any(|d| d.name == a.name), "{all:?}");
+        // Only a lone adapter must be the one chosen; with several, the best type comes first.
+        assert_eq!(all[0].device_type, a.device_type);
+    });
+}
+
+// ---- errors ---------------------------------------------------------------------------------------
+
+#[test]
+fn an_adapter_filter_that_matches_nothing_lists_the_adapters() {
+    with_gpu(|g| {
+        let e = Gpu::new(Some("no-such-adapter-3f9a")).expect_err("nothing matches");
+        let msg = e.to_string();
+        assert!(matches!(e, GpuError::NoMatchingAdapter { .. }), "{msg}");
+        assert!(msg.contains("no-such-adapter-3f9a"), "{msg}");
+        assert!(msg.contains(&g.adapter().name), "{msg}");
+    });
+}
+
+#[test]
+fn a_scratch_buffer_over_the_binding_limit_is_refused_by_name() {
+    with_gpu(|g| {
+        let k = kernel(
+            "kernel big dims(2) { scratch: [u32; 1024]; output r: u32; \
+             let t = scratch_store(token_start, 0u, 1u); scratch_load<u32>(t, 0u) }",
+        );
+        let limit = g.adapter().max_storage_buffer_binding_size;
+        // Enough invocations that 1024 words each exceed the limit.
+        let side = ((limit / 4096) as f64).sqrt() as u32 + 1;
+        let inputs = random_inputs(&k, 0, (side, side));
+        let e = run(g, &k, &ShaderInput::Wgsl(String::new()), &inputs).expect_err("too large");
+        let msg = e.to_string();
+        match e {
+            GpuError::BufferTooLarge {
+                buffer,
+                size,
+                limit: l,
+                ..
+            } => {
+                assert_eq!(buffer, "scratch");
+                assert_eq!(size, u64::from(side) * u64::from(side) * 1024 * 4);
+                assert_eq!(l, limit);
+                assert!(
+                    msg.contains(&size.to_string()) && msg.contains(&limit.to_string()),
+                    "{msg}"
+                );
+            }
+            other => panic!("expected BufferTooLarge, got {other}"),
+        }
+    });
+}
+
+#[test]
+fn invalid_shaders_are_errors_not_panics() {
+    with_gpu(|g| {
+        let k = kernel(HAND_KERNEL);
+        let inputs = hand_inputs(&k, (4, 4));
+        let shader_stage = |s: ShaderInput| match run(g, &k, &s, &inputs) {
+            Err(GpuError::Shader { stage, message, .. }) => (stage, message),
+            Err(other) => panic!("expected a shader error, got {other}"),
+            Ok(_) => panic!("an invalid shader ran"),
+        };
+        let (stage, msg) = shader_stage(ShaderInput::Wgsl("fn main( {".into()));
+        assert_eq!(stage, "wgsl", "{msg}");
+        // Valid WGSL with a binding the layout does not have: the explicit pipeline layout catches it.
+        let wrong = hand_wgsl((8, 8))
+            .replace(
+                "@compute",
+                "@group(0) @binding(9) var<storage, read> extra: array<u32>;\n@compute",
+            )
+            .replace("u[i] = (i * params.m) ^ y;", "u[i] = extra[i];");
+        let (stage, msg) = shader_stage(ShaderInput::Wgsl(wrong));
+        assert_eq!(stage, "pipeline", "{msg}");
+        let (stage, msg) = shader_stage(ShaderInput::Spirv(vec![1, 2, 3]));
+        assert_eq!(stage, "spir-v header", "{msg}");
+        let (stage, msg) = shader_stage(ShaderInput::Spirv(vec![
+            0x0723_0203,
+            0x0001_0300,
+            0,
+            10,
+            0,
+            99,
+        ]));
+        assert_eq!(stage, "spir-v (naga)", "{msg}");
+    });
+}
+
+#[test]
+fn a_flagged_fuel_output_names_the_first_invocation() {
+    with_gpu(|g| {
+        let k = kernel(&format!(
+            "kernel fuel dims(2) {{ output r: u32; output {FUEL_OUTPUT}: u32; \
+             (global_id.x, select(eq(global_id.y, 2u), 1u, 0u)) }}"
+        ));
+        let shader = "struct Params { width: u32, height: u32, off_x: u32, off_y: u32 }
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read_write> r: array<u32>;
+@group(0) @binding(2) var<storage, read_write> fuel: array<u32>;
+@compute @workgroup_size(8, 8, 1)
+fn main(@builtin(global_invocation_id) g: vec3<u32>) {
+  let x = params.off_x + g.x;
+  let y = params.off_y + g.y;
+  if (x >= params.width || y >= params.height) { return; }
+  let i = y * params.width + x;
+  r[i] = x;
+  fuel[i] = select(0u, 1u, y == 2u);
+}";
+        let inputs = random_inputs(&k, 0, (5, 4));
+        match run(g, &k, &ShaderInput::Wgsl(shader.into()), &inputs) {
+            Err(e @ GpuError::LoopFuelExhausted { .. }) => {
+                let msg = e.to_string();
+                assert!(
+                    msg.contains("loop fuel exhausted at invocation (0, 2)"),
+                    "{msg}"
+                );
+                assert!(msg.contains("5 invocations"), "{msg}");
+            }
+            Err(other) => panic!("expected LoopFuelExhausted, got {other}"),
+            Ok(_) => panic!("a flagged invocation was not reported"),
+        }
+    });
+}
+
+// ---- differential: backends x lowerings ----------------------------------------------------------
+
+#[test]
+fn every_example_and_lowering_matches_the_interpreter() {
+    with_gpu(|g| {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples");
+        let mut files: Vec<_> = std::fs::read_dir(dir)
+            .expect("examples folder")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
+            .collect();
+        files.sort();
+        assert!(!files.is_empty());
+        for path in files {
+            let src = std::fs::read_to_string(&path).expect("example");
+            let m = parse_module(&src).unwrap_or_else(|e| panic!("{}", e.render("example", &src)));
+            for pipeline in PIPELINES {
+                let lowered = lower(&m, pipeline)
+                    .unwrap_or_else(|e| panic!("{}: {pipeline}: {e}", path.display()));
+                for k in &lowered.kernels {
+                    let grid = k.grid.default.unwrap_or((64, 1));
+                    let inputs = random_inputs(k, 3, grid);
+                    let what = format!("{} `{}` {pipeline}", path.display(), k.name);
+                    differential(g, &what, k, &inputs);
+                }
+            }
+        }
+    });
+}
+
+#[test]
+fn random_kernels_match_the_interpreter() {
+    with_gpu(|g| {
+        let cfg = RandomConfig {
+            kernels: 1,
+            ..RandomConfig::default()
+        };
+        let (mut ran, mut inexact) = (0, 0);
+        let mut seed = 0u64;
+        while ran < 100 {
+            assert!(
+                seed < 600,
+                "only {ran} of 600 random kernels could be lowered and are exact"
+            );
+            let k = random_kernel(seed, &cfg);
+            let pipeline = PIPELINES[seed as usize % PIPELINES.len()];
+            seed += 1;
+            // Not every random program is linear, as global-stack needs: those are skipped.
+            let Ok(m) = lower(&Module { kernels: vec![k] }, pipeline) else {
+                continue;
+            };
+            let k = &m.kernels[0];
+            if allowed_ulps(k) > 0 {
+                inexact += 1;
+                continue;
+            }
+            let grid = if k.grid.dims == 2 { (7, 5) } else { (33, 1) };
+            let inputs = random_inputs(k, seed, grid);
+            differential(
+                g,
+                &format!("random seed {} {pipeline}", seed - 1),
+                k,
+                &inputs,
+            );
+            ran += 1;
+        }
+        eprintln!(
+            "{ran} random kernels bit-identical; {inexact} with an inexact f32 operation left out"
+        );
+    });
+}
