@@ -1,9 +1,15 @@
 //! `lalo`: the command-line interface of the lalo toolkit.
 
+use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod compile;
+mod lowering;
+mod opt;
 mod render;
+mod run;
+mod source;
 
 /// lalo: lowering local arrays for GPU kernels — compile, run and measure.
 #[derive(Parser)]
@@ -15,13 +21,69 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Parse and verify .lalo files; print every diagnostic and exit 1 if any file fails.
+    Check {
+        /// Files to check (`-` for standard input).
+        #[arg(required = true)]
+        files: Vec<String>,
+    },
+    /// Print a module in canonical text form.
+    DumpIr {
+        /// The `.lalo` file (`-` for standard input).
+        file: String,
+    },
+    /// Run a kernel (after an optional lowering) and write or summarise its output buffers.
+    Run(run::RunArgs),
+    /// List the registered passes with their options.
+    Passes,
+    /// Run a pass pipeline over a module and print the result.
+    Opt(opt::OptArgs),
+    /// Lower a kernel and emit SPIR-V, SPIR-V assembly, WGSL or the lowered IR.
+    Compile(compile::CompileArgs),
     /// Render a scene (CPU f64 reference for now) and write a PNG and a JSON report.
     Render(render::RenderArgs),
+}
+
+fn check(files: &[String]) -> Result<()> {
+    let mut failed = 0;
+    for f in files {
+        match source::load(f) {
+            Ok(l) => println!("{}: ok ({} kernel{})", l.file, l.module.kernels.len(), plural(l.module.kernels.len())),
+            Err(e) => {
+                eprintln!("{e:#}");
+                failed += 1;
+            }
+        }
+    }
+    if failed > 0 {
+        anyhow::bail!("{failed} of {} file{} failed the check", files.len(), plural(files.len()));
+    }
+    Ok(())
+}
+
+fn plural(n: usize) -> &'static str {
+    if n == 1 {
+        ""
+    } else {
+        "s"
+    }
+}
+
+fn dump_ir(file: &str) -> Result<()> {
+    let loaded = source::load(file)?;
+    print!("{}", lalo_ir::text::print_module(&loaded.module));
+    Ok(())
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Check { files } => check(files),
+        Command::DumpIr { file } => dump_ir(file),
+        Command::Run(args) => run::run(args),
+        Command::Passes => opt::list_passes(),
+        Command::Opt(args) => opt::run(args),
+        Command::Compile(args) => compile::run(args),
         Command::Render(args) => render::run(args),
     };
     match result {

@@ -9,8 +9,6 @@ use std::io::Read;
 pub struct Loaded {
     /// The file name as given (`-` for standard input).
     pub file: String,
-    /// The source text.
-    pub source: String,
     /// The verified module.
     pub module: Module,
 }
@@ -41,18 +39,7 @@ pub fn load(path: &str) -> Result<Loaded> {
             if n == 1 { "" } else { "s" }
         ));
     }
-    Ok(Loaded {
-        file,
-        source,
-        module,
-    })
-}
-
-impl Loaded {
-    /// The kernel called `name`, or the only kernel when `name` is `None`.
-    pub fn kernel(&self, name: Option<&str>) -> Result<&Kernel> {
-        pick_kernel(&self.file, &self.module, name)
-    }
+    Ok(Loaded { file, module })
 }
 
 /// The kernel of `module` called `name`, or its only kernel when `name` is `None`.
