@@ -1,0 +1,198 @@
+//! expand-tuples: every `vec<T, N>` becomes a tuple of `N` scalars.
+//!
+//! The tuple replaces the vector in place (also inside tuples and loop states), so projections keep their
+//! indices and only the three vec nodes change. Indexing compares the index with constants; the last position
+//! catches every index `>= N - 1`, which is exactly the `restrict` policy (`min(i, N - 1)`) without a `min`.
+
+use super::build::{Atom, Lets, Out};
+use super::Variant;
+use lalo_ir::verify::KernelInfo;
+use lalo_ir::{Expr, ExprId, Kernel, PrimOp, Span, Type};
+
+/// Lowers every vector of `k` (verified as `info`) to a tuple of scalars.
+pub(crate) fn expand_kernel(k: &Kernel, info: &KernelInfo, variant: Variant) -> Kernel {
+    let mut x = Expander {
+        src: k,
+        info,
+        variant,
+        out: Out::new(k),
+        memo: vec![None; k.exprs.len()],
+    };
+    let body = x.rw(k.body);
+    let mut out = x.out.k;
+    out.body = body;
+    out
+}
+
+struct Expander<'a> {
+    src: &'a Kernel,
+    info: &'a KernelInfo,
+    variant: Variant,
+    out: Out,
+    memo: Vec<Option<ExprId>>,
+}
+
+impl Expander<'_> {
+    fn rw(&mut self, e: ExprId) -> ExprId {
+        if let Some(done) = self.memo[e.index()] {
+            return done;
+        }
+        let new = stacker::maybe_grow(64 * 1024, 4 * 1024 * 1024, || self.rw_node(e));
+        self.memo[e.index()] = Some(new);
+        new
+    }
+
+    fn vec_len(&self, v: ExprId) -> u32 {
+        match self.info.ty(v) {
+            Type::Vec { len, .. } => *len,
+            other => unreachable!("a verified vec operand has a vec type, not {other}"),
+        }
+    }
+
+    fn rw_node(&mut self, e: ExprId) -> ExprId {
+        let span = self.src.span(e);
+        match self.src.expr(e) {
+            Expr::VecFill { len, value } => {
+                let value = self.rw(*value);
+                let mut lets = Lets::default();
+                let x = self.out.atom(value, "fill", span, &mut lets);
+                let parts = (0..*len).map(|_| self.out.get(x, span)).collect();
+                let t = self.out.add(Expr::Tuple(parts), span);
+                self.out.wrap(lets, t)
+            }
+            Expr::VecIndex { vec, index } => {
+                let n = self.vec_len(*vec);
+                let (v, i) = (self.rw(*vec), self.rw(*index));
+                let mut lets = Lets::default();
+                let v = self.out.atom(v, "vec", span, &mut lets);
+                let i = self.out.atom(i, "index", span, &mut lets);
+                let sel = match self.variant {
+                    Variant::Linear => self.index_linear(v, i, n, span),
+                    Variant::Binary => self.index_binary(v, i, 0, n, span),
+                    Variant::CondTree => self.index_cond_tree(v, i, n, span),
+                };
+                self.out.wrap(lets, sel)
+            }
+            Expr::VecWrite { vec, index, value } => {
+                let n = self.vec_len(*vec);
+                let (v, i, x) = (self.rw(*vec), self.rw(*index), self.rw(*value));
+                let mut lets = Lets::default();
+                let v = self.out.atom(v, "vec", span, &mut lets);
+                let i = self.out.atom(i, "index", span, &mut lets);
+                let x = self.out.atom(x, "value", span, &mut lets);
+                let t = match self.variant {
+                    Variant::Linear | Variant::Binary => self.write_selects(v, i, x, n, span),
+                    Variant::CondTree => self.write_cond_tree(v, i, x, n, span),
+                };
+                self.out.wrap(lets, t)
+            }
+            other => {
+                let node = other.map_children(|c| self.rw(c));
+                self.out.add(node, span)
+            }
+        }
+    }
+
+    fn elem(&mut self, v: Atom, k: u32, span: Span) -> ExprId {
+        let t = self.out.get(v, span);
+        self.out.proj(t, k, span)
+    }
+
+    /// `op(i, k)` for a constant `k`.
+    fn cmp(&mut self, op: PrimOp, i: Atom, k: u32, span: Span) -> ExprId {
+        let i = self.out.get(i, span);
+        let k = self.out.u32(k, span);
+        self.out.prim(op, vec![i, k], span)
+    }
+
+    /// `select(eq(i, 0), v.0, select(eq(i, 1), v.1, ... v.(n-1)))`: `n - 1` selects.
+    fn index_linear(&mut self, v: Atom, i: Atom, n: u32, span: Span) -> ExprId {
+        let mut acc = self.elem(v, n - 1, span);
+        for k in (0..n - 1).rev() {
+            let c = self.cmp(PrimOp::Eq, i, k, span);
+            let here = self.elem(v, k, span);
+            acc = self.out.prim(PrimOp::Select, vec![c, here, acc], span);
+        }
+        acc
+    }
+
+    /// Positions `lo..hi` by halves: `select(lt(i, mid), low half, high half)`, depth `ceil(log2(hi - lo))`.
+    fn index_binary(&mut self, v: Atom, i: Atom, lo: u32, hi: u32, span: Span) -> ExprId {
+        if hi - lo == 1 {
+            return self.elem(v, lo, span);
+        }
+        let mid = lo + (hi - lo).div_ceil(2);
+        let c = self.cmp(PrimOp::Lt, i, mid, span);
+        let low = self.index_binary(v, i, lo, mid, span);
+        let high = self.index_binary(v, i, mid, hi, span);
+        self.out.prim(PrimOp::Select, vec![c, low, high], span)
+    }
+
+    /// `if eq(i, 0) { v.0 } else { if eq(i, 1) { v.1 } else { ... v.(n-1) } }`: `n - 1` conditionals.
+    fn index_cond_tree(&mut self, v: Atom, i: Atom, n: u32, span: Span) -> ExprId {
+        let mut acc = self.elem(v, n - 1, span);
+        for k in (0..n - 1).rev() {
+            let cond = self.cmp(PrimOp::Eq, i, k, span);
+            let then = self.elem(v, k, span);
+            acc = self.out.add(
+                Expr::Cond {
+                    cond,
+                    then,
+                    els: acc,
+                },
+                span,
+            );
+        }
+        acc
+    }
+
+    /// `(select(eq(i, 0), x, v.0), ..., select(ge(i, n-1), x, v.(n-1)))`: one select per position.
+    fn write_selects(&mut self, v: Atom, i: Atom, x: Atom, n: u32, span: Span) -> ExprId {
+        let parts = (0..n)
+            .map(|k| {
+                if n == 1 {
+                    return self.out.get(x, span);
+                }
+                let op = if k == n - 1 { PrimOp::Ge } else { PrimOp::Eq };
+                let c = self.cmp(op, i, k, span);
+                let new = self.out.get(x, span);
+                let old = self.elem(v, k, span);
+                self.out.prim(PrimOp::Select, vec![c, new, old], span)
+            })
+            .collect();
+        self.out.add(Expr::Tuple(parts), span)
+    }
+
+    /// The tuple `v` with position `k` replaced by `x`.
+    fn with(&mut self, v: Atom, x: Atom, k: u32, n: u32, span: Span) -> ExprId {
+        let parts = (0..n)
+            .map(|j| {
+                if j == k {
+                    self.out.get(x, span)
+                } else {
+                    self.elem(v, j, span)
+                }
+            })
+            .collect();
+        self.out.add(Expr::Tuple(parts), span)
+    }
+
+    /// acc-bvh's nested-tuple write: `if eq(i, 0) { (x, v.1, ...) } else { if eq(i, 1) { (v.0, x, ...) } ...`,
+    /// every branch rebuilding the whole tuple: `n - 1` conditionals, `n` tuples of `n`.
+    fn write_cond_tree(&mut self, v: Atom, i: Atom, x: Atom, n: u32, span: Span) -> ExprId {
+        let mut acc = self.with(v, x, n - 1, n, span);
+        for k in (0..n - 1).rev() {
+            let cond = self.cmp(PrimOp::Eq, i, k, span);
+            let then = self.with(v, x, k, n, span);
+            acc = self.out.add(
+                Expr::Cond {
+                    cond,
+                    then,
+                    els: acc,
+                },
+                span,
+            );
+        }
+        acc
+    }
+}
