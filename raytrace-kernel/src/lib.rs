@@ -3,6 +3,7 @@
 pub mod builtin;
 pub mod bvh;
 pub mod camera;
+pub mod kernel;
 pub mod metrics;
 mod obj;
 mod ply;
