@@ -399,22 +399,31 @@ impl Rewriter<'_> {
         let below = self.prim(PrimOp::Lt, vec![n, lim], span);
         let new_cond = self.prim(PrimOp::And, vec![go, below], span);
 
+        // `b` sees the old state in a scope of its own, closed before `s` is bound to the new state (a
+        // variable is never bound again inside its own scope).
         let old_state = self.proj_of(p, 0, span);
-        let stepped = self.split(body, "fuel_step", span, |me, v, fb| {
+        let next = match body {
+            Rw::Plain(b) | Rw::Pair(b) => b,
+        };
+        let scoped = self.node(
+            Expr::Let {
+                var: s,
+                value: old_state,
+                body: next,
+            },
+            span,
+        );
+        let scoped = match body {
+            Rw::Plain(_) => Rw::Plain(scoped),
+            Rw::Pair(_) => Rw::Pair(scoped),
+        };
+        let new_body = self.split(scoped, "fuel_step", span, |me, v, fb| {
             let n = me.proj_of(p, 1, span);
             let one = me.node(Expr::Const(Literal::U32(1)), span);
             let n1 = me.prim(PrimOp::Add, vec![n, one], span);
             let f = me.proj_of(p, 2, span);
             step(me, v, n1, std::iter::once(f).chain(fb).collect())
         });
-        let new_body = self.node(
-            Expr::Let {
-                var: s,
-                value: old_state,
-                body: stepped,
-            },
-            span,
-        );
 
         let w = self.node(
             Expr::While {
