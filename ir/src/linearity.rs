@@ -29,7 +29,9 @@
 //! Every `vec_write` whose consumed value is used again gets a violation naming that value and the use;
 //! [`Linearity::is_in_place`] is false for it, and a backend that keeps such a program must copy there.
 //! The analysis is conservative: it may reject a program that could run in place (e.g. a consumed value
-//! that is carried along but never read again is still a use), never the converse.
+//! carried on as loop state but never read again, or a copy the lowering would make anyway), never the
+//! converse. Shared scalar nodes are walked again only after a write or a join, so a deeply shared DAG
+//! costs time linear in its nodes.
 
 use crate::expr::{Expr, ExprId, VarId};
 use crate::module::Kernel;
@@ -186,6 +188,10 @@ struct Analyzer<'a> {
     touches: Vec<bool>,
     /// Vec-typed nodes with several parents, which hold their value in a place.
     shared: HashSet<ExprId>,
+    /// Other nodes with several parents, and the time each was last walked: walking one again before any
+    /// write or join would find nothing new, so a deeply shared DAG is walked in linear time.
+    walked: HashMap<ExprId, u64>,
+    multi: Vec<bool>,
     places: Vec<Place>,
     consumed: Vec<Option<Consumer>>,
     /// Undo log of `consumed` and `bound`, for the arms of an `if`.
@@ -224,8 +230,11 @@ impl<'a> Analyzer<'a> {
                     && !is_var_path(k, e)
             })
             .collect();
+        let multi = parents.iter().map(|&n| n > 1).collect();
         Analyzer {
             k,
+            walked: HashMap::new(),
+            multi,
             info,
             touches,
             shared,
@@ -439,6 +448,14 @@ impl<'a> Analyzer<'a> {
         if !self.touches[e.index()] {
             return Vec::new();
         }
+        if self.multi[e.index()] && !self.info.get(e).is_some_and(Type::contains_vec) {
+            if self.walked.get(&e) == Some(&self.time) {
+                return Vec::new();
+            }
+            self.eval_node(e);
+            self.walked.insert(e, self.time);
+            return Vec::new();
+        }
         if self.shared.contains(&e) {
             if let Some(ps) = self.node_places.get(&e).cloned() {
                 if ps.iter().all(|&p| self.bound[p]) {
@@ -502,7 +519,9 @@ impl<'a> Analyzer<'a> {
                 self.undo_to(mark);
                 let fe = self.eval(*els);
                 let stale_else: Vec<Option<Consumer>> = fe.iter().map(|f| self.stale(f)).collect();
-                // Join: consumed if consumed on either path, bound if bound on both.
+                // Join: consumed if consumed on either path, bound if bound on both. The then arm's writes
+                // are visible again, so shared nodes must be walked afresh.
+                self.tick();
                 let mut before = HashMap::new();
                 for &(p, c, b) in &self.log[mark..] {
                     before.entry(p).or_insert((c, b));
@@ -649,6 +668,7 @@ impl<'a> Analyzer<'a> {
         for (&p, c) in ps.iter().zip(after_cond) {
             self.set_consumed(p, c);
         }
+        self.tick();
         ps.into_iter().map(|p| vec![p]).collect()
     }
 }
@@ -874,5 +894,33 @@ mod tests {
         assert_eq!(lin.violations.len(), 1);
         assert_eq!(lin.violations[0].node, b);
         assert!(!lin.is_in_place(w));
+    }
+
+    #[test]
+    fn a_deeply_shared_dag_is_walked_once_per_node() {
+        // `x = add(x, x)` sixty times over a read: 2^60 paths as a tree, 60 nodes as a DAG.
+        let mut k = crate::module::Kernel::new("k", crate::module::Grid::default());
+        k.outputs.push(crate::module::Output {
+            name: "o".into(),
+            elem: crate::types::Scalar::U32,
+        });
+        let zero = k.add(Expr::Const(crate::expr::Literal::U32(0)));
+        let fill = k.add(Expr::VecFill {
+            len: 2,
+            value: zero,
+        });
+        let mut x = k.add(Expr::VecIndex {
+            vec: fill,
+            index: zero,
+        });
+        for _ in 0..60 {
+            x = k.add(Expr::Prim {
+                op: crate::expr::PrimOp::Add,
+                args: vec![x, x],
+            });
+        }
+        k.body = x;
+        let info = verify_kernel(&k, &VerifyOptions::default()).unwrap();
+        assert!(Linearity::analyze(&k, &info).is_linear());
     }
 }
