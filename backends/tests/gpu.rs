@@ -487,7 +487,12 @@ fn random_kernels_match_the_interpreter() {
             ran += 1;
         }
         eprintln!(
-            "{ran} random kernels bit-identical; {inexact} with an inexact f32 operation left out"
+            "{ran} random kernels bit-identical; left out: {inexact} with an inexact f32 operation, \
+             {unsupported} that a backend does not emit"
+        );
+        assert!(
+            unsupported * 4 <= ran,
+            "{unsupported} kernels could not be emitted"
         );
     });
 }
