@@ -34,6 +34,8 @@ enum Command {
     },
     /// Run a kernel (after an optional lowering) and write or summarise its output buffers.
     Run(run::RunArgs),
+    /// List the Vulkan adapters with their driver, device type and key limits.
+    Adapters,
     /// List the registered passes with their options.
     Passes,
     /// Run a pass pipeline over a module and print the result.
@@ -75,12 +77,36 @@ fn dump_ir(file: &str) -> Result<()> {
     Ok(())
 }
 
+fn adapters() -> Result<()> {
+    let list = lalo_backends::gpu::list_adapters();
+    if list.is_empty() {
+        anyhow::bail!("no Vulkan adapter found; {}", lalo_backends::gpu::INSTALL_HINT);
+    }
+    for (i, a) in list.iter().enumerate() {
+        println!("{i}: {} ({})", a.name, a.device_type);
+        println!("    driver: {} {}", a.driver, a.driver_info);
+        println!(
+            "    max storage buffer binding: {} bytes; max workgroups per dimension: {}; max invocations per workgroup: {}",
+            a.max_storage_buffer_binding_size,
+            a.max_compute_workgroups_per_dimension,
+            a.max_compute_invocations_per_workgroup
+        );
+        println!(
+            "    timestamp queries: {}; SPIR-V passthrough: {}",
+            if a.timestamp { "yes" } else { "no" },
+            if a.passthrough { "yes" } else { "no" }
+        );
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Check { files } => check(files),
         Command::DumpIr { file } => dump_ir(file),
         Command::Run(args) => run::run(args),
+        Command::Adapters => adapters(),
         Command::Passes => opt::list_passes(),
         Command::Opt(args) => opt::run(args),
         Command::Compile(args) => compile::run(args),

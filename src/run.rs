@@ -34,10 +34,13 @@ pub struct RunArgs {
     /// The lowering of local vectors applied before running.
     #[command(flatten)]
     approach: ApproachArgs,
-    /// Where to run: `interp` (the reference interpreter).
+    /// Where to run: `interp` (the reference interpreter), `wgsl` or `spv` (the GPU through wgpu/Vulkan).
     #[arg(long, default_value = "interp")]
     backend: String,
-    /// Loop iterations allowed per invocation before the run fails.
+    /// GPU runs: timed repetitions (after one untimed warm-up); the timing goes to standard error.
+    #[arg(long, default_value_t = 1)]
+    repeat: u32,
+    /// Loop iterations allowed per invocation (interp) or per loop execution (GPU) before the run fails.
     #[arg(long, default_value_t = InterpOptions::default().fuel)]
     fuel: u64,
     /// Out-of-range vector access: restrict, read-zero-skip-write or unchecked.
@@ -165,11 +168,65 @@ pub fn summarize(name: &str, data: &BufferData) -> String {
     )
 }
 
+/// Runs `k` on the GPU from WGSL or from our SPIR-V, with loop fuel compiled into the kernel.
+fn run_on_gpu(
+    k: &Kernel,
+    inputs: &Inputs,
+    backend: &str,
+    bounds: BoundsPolicy,
+    fuel: u64,
+    repeat: u32,
+) -> Result<Vec<BufferData>> {
+    use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
+    use lalo_backends::{spirv, wgsl};
+    let fuelled = lalo_passes::fuel::add_loop_fuel(k, u32::try_from(fuel).unwrap_or(u32::MAX));
+    let shader = if backend == "wgsl" {
+        let opts = wgsl::WgslOptions {
+            bounds,
+            ..Default::default()
+        };
+        ShaderInput::Wgsl(wgsl::emit(&fuelled, &opts).map_err(|e| anyhow!("{e}"))?)
+    } else {
+        let opts = spirv::SpirvOptions {
+            bounds,
+            ..Default::default()
+        };
+        ShaderInput::Spirv(spirv::emit(&fuelled, &opts).map_err(|e| anyhow!("{e}"))?)
+    };
+    let gpu = Gpu::new(None).map_err(|e| anyhow!("{e}"))?;
+    let opts = GpuRunOptions {
+        warmup: u32::from(repeat > 1),
+        repeats: repeat.max(1),
+        ..Default::default()
+    };
+    let run = gpu
+        .run(&fuelled, &shader, inputs, &opts)
+        .map_err(|e| anyhow!("{e}"))?;
+    let t = &run.timing;
+    eprintln!(
+        "{} on {} ({}, {}): dispatch {:.3} ms median ({:.3}-{:.3}, {} run{}, {}), upload {:.3} ms, readback {:.3} ms",
+        backend,
+        gpu.adapter().name,
+        gpu.adapter().driver,
+        gpu.adapter().device_type,
+        t.dispatch_ms.median,
+        t.dispatch_ms.min,
+        t.dispatch_ms.max,
+        opts.repeats,
+        if opts.repeats == 1 { "" } else { "s" },
+        t.source.name(),
+        t.upload_ms,
+        t.readback_ms,
+    );
+    // The fuel flag is the last output; the kernel's own outputs come first.
+    Ok(run.outputs.into_iter().take(k.outputs.len()).collect())
+}
+
 /// Runs `lalo run`.
 pub fn run(args: &RunArgs) -> Result<()> {
-    if args.backend != "interp" {
+    if !matches!(args.backend.as_str(), "interp" | "wgsl" | "spv") {
         bail!(
-            "unknown backend `{}`: available: interp (wgsl and spv come with the GPU runtime)",
+            "unknown backend `{}`: interp, wgsl or spv",
             args.backend
         );
     }
@@ -185,12 +242,17 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let grid = grid_of(k, args.grid.as_deref())?;
     let inputs = gather_inputs(k, args, grid)?;
     inputs::check_inputs(k, &inputs).map_err(|e| anyhow!("kernel `{}`: {e}", k.name))?;
-    let opts = InterpOptions {
-        fuel: args.fuel,
-        bounds,
-        ..InterpOptions::default()
+    let outputs = if args.backend == "interp" {
+        let opts = InterpOptions {
+            fuel: args.fuel,
+            bounds,
+            ..InterpOptions::default()
+        };
+        interp::run_kernel(k, &inputs, &opts).map_err(|e| anyhow!("{}: {e}", loaded.file))?
+    } else {
+        run_on_gpu(k, &inputs, &args.backend, bounds, args.fuel, args.repeat)
+            .map_err(|e| anyhow!("{}: {e}", loaded.file))?
     };
-    let outputs = interp::run_kernel(k, &inputs, &opts).map_err(|e| anyhow!("{}: {e}", loaded.file))?;
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create output directory `{}`", dir.display()))?;
