@@ -379,3 +379,37 @@ fn options_reach_the_pass() {
         o
     });
 }
+
+#[test]
+fn every_lowering_then_simplify_keeps_the_stack_example_exact() {
+    use lalo_backends::inputs::random_inputs;
+    use lalo_backends::interp::{run_kernel, InterpOptions};
+    let src = std::fs::read_to_string(format!(
+        "{}/../examples/stack_dfs.lalo",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let source = parse_module(&src).unwrap();
+    let k0 = &source.kernels[0];
+    let inputs = random_inputs(k0, 3, (64, 1));
+    let want = run_kernel(k0, &inputs, &InterpOptions::default()).unwrap();
+    for approach in [
+        "approach=expand-tuples,variant=linear",
+        "approach=expand-tuples,variant=binary",
+        "approach=expand-tuples,variant=cond-tree",
+        "approach=global-stack,layout=thread-major",
+        "approach=global-stack,layout=interleaved",
+        "approach=vector-locals",
+    ] {
+        let p = parse_pipeline(&format!("lower-locals({approach}),simplify")).unwrap();
+        let opts = RunOptions {
+            verify_each: true,
+            ..RunOptions::default()
+        };
+        let (m, timings) = run_pipeline(&p, source.clone(), &opts, &mut |_| {})
+            .unwrap_or_else(|e| panic!("{approach}: {e}"));
+        assert_eq!(timings.len(), 2);
+        let got = run_kernel(&m.kernels[0], &inputs, &InterpOptions::default()).unwrap();
+        assert_eq!(got, want, "{approach}\n{}", print_module(&m));
+    }
+}
