@@ -1,0 +1,296 @@
+//! The `lalo bench` subcommands: `compile`, `render`, `plot`, and the hidden `cell` that runs one compile
+//! cell in a child process.
+
+use crate::compile::{self, CellResult, CellSpec, CompileConfig, KernelSource, Lowering, Worker};
+use crate::render::{self, RenderConfig, Row};
+use anyhow::{bail, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// `lalo bench` subcommands.
+#[derive(clap::Subcommand, Clone, Debug)]
+pub enum BenchCommand {
+    /// Time lowering, simplify and both emissions per approach, variant and stack size.
+    Compile(CompileArgs),
+    /// Time renders and measure their error against the f64 reference, with CPU peers.
+    Render(RenderArgs),
+    /// Draw the figures (SVG and PNG) from the CSV files.
+    Plot(PlotArgs),
+    /// Run one compile cell and print its stage events as JSON lines (used by `compile`).
+    #[command(hide = true)]
+    Cell(CellArgs),
+}
+
+/// Arguments of `lalo bench compile`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct CompileArgs {
+    /// `raytrace` (the BVH traversal kernel) or a .lalo file whose `vec_fill<L>` lengths become N.
+    #[arg(long, default_value = "raytrace")]
+    pub kernel: String,
+    /// Stack sizes N, increasing.
+    #[arg(long, default_value = "1,2,4,8,10,12,16,24,32,48,64")]
+    pub stack: String,
+    /// Lowerings: `all`, an approach (all its variants) or APPROACH/VARIANT, comma-separated.
+    #[arg(long, default_value = "all")]
+    pub approach: String,
+    /// Seconds per run of a cell before it is stopped as over budget.
+    #[arg(long, default_value_t = 10.0)]
+    pub budget_s: f64,
+    /// Timed runs per cell after one warm-up.
+    #[arg(long, default_value_t = 5)]
+    pub runs: u32,
+    /// Write the table as CSV here.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Run cells in threads of this process instead of child processes (an over-budget cell keeps running).
+    #[arg(long)]
+    pub in_process: bool,
+}
+
+/// Arguments of `lalo bench render`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RenderArgs {
+    /// Scenes: `builtin:NAME` or .obj/.ply files (repeatable).
+    #[arg(long = "scene", default_value = "builtin:study")]
+    pub scenes: Vec<String>,
+    /// Image size, WxH.
+    #[arg(long, default_value = "640x480")]
+    pub size: String,
+    /// Stack sizes: `auto` (the BVH's exact bound) and sizes N, comma-separated.
+    #[arg(long, default_value = "auto")]
+    pub stack: String,
+    /// Lowerings: `all`, an approach or APPROACH/VARIANT, comma-separated.
+    #[arg(long, default_value = "all")]
+    pub approach: String,
+    /// Backends: wgsl, spv, interp, comma-separated.
+    #[arg(long, default_value = "wgsl,spv")]
+    pub backend: String,
+    /// Add the CPU peers (bvh, obvhs BVH2 and CWBVH, lalo's f64 reference).
+    #[arg(long)]
+    pub peers: bool,
+    /// BVH builders: median, sah, comma-separated.
+    #[arg(long, default_value = "median")]
+    pub builder: String,
+    /// Leaves hold fewer than this many triangles.
+    #[arg(long, default_value_t = 30)]
+    pub leaf: u32,
+    /// Timed runs per configuration after one warm-up.
+    #[arg(long, default_value_t = 5)]
+    pub repeat: u32,
+    /// Longest wait for one GPU submission, seconds.
+    #[arg(long, default_value_t = 120.0)]
+    pub timeout_s: f64,
+    /// Adapter name substring (default: `LALO_ADAPTER`, else the best adapter).
+    #[arg(long)]
+    pub adapter: Option<String>,
+    /// Write the table as CSV here.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+}
+
+/// Arguments of `lalo bench plot`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct PlotArgs {
+    /// Folder with compile.csv and/or render.csv.
+    #[arg(long, default_value = "paper/data")]
+    pub data: PathBuf,
+    /// Folder for the figures.
+    #[arg(long, default_value = "paper/figures")]
+    pub out: PathBuf,
+    /// The compile budget the CSV was made with, seconds (where over-budget cells are drawn).
+    #[arg(long, default_value_t = 10.0)]
+    pub budget_s: f64,
+}
+
+/// Arguments of the hidden `lalo bench cell`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct CellArgs {
+    /// The kernel, as for `compile`.
+    #[arg(long)]
+    pub kernel: String,
+    /// The approach.
+    #[arg(long)]
+    pub approach: String,
+    /// The variant, `-` for none.
+    #[arg(long, default_value = "-")]
+    pub variant: String,
+    /// The stack size.
+    #[arg(long)]
+    pub stack: u32,
+    /// Timed runs after the warm-up.
+    #[arg(long)]
+    pub runs: u32,
+}
+
+/// Runs a `lalo bench` subcommand; compile cells are started as `current_exe CELL_PREFIX... cell ...`.
+pub fn run(cmd: &BenchCommand, cell_prefix: &[&str]) -> Result<()> {
+    match cmd {
+        BenchCommand::Compile(a) => run_compile(a, cell_prefix),
+        BenchCommand::Render(a) => run_render(a),
+        BenchCommand::Plot(a) => {
+            let written = crate::plot::plot_all(&a.data, &a.out, a.budget_s * 1e3)?;
+            for p in written {
+                println!("wrote {}", p.display());
+            }
+            Ok(())
+        }
+        BenchCommand::Cell(a) => compile::cell_main(&CellSpec {
+            kernel: KernelSource::parse(&a.kernel),
+            lowering: Lowering::find(&a.approach, &a.variant)?,
+            stack: a.stack,
+            runs: a.runs,
+        }),
+    }
+}
+
+fn seconds(what: &str, s: f64) -> Result<Duration> {
+    if !(s > 0.0 && s.is_finite() && s < 1e6) {
+        bail!("{what}: `{s}` is not a positive number of seconds");
+    }
+    Ok(Duration::from_secs_f64(s))
+}
+
+fn bar(len: u64) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} {elapsed_precise} {msg}")
+    {
+        pb.set_style(style);
+    }
+    pb
+}
+
+fn run_compile(a: &CompileArgs, cell_prefix: &[&str]) -> Result<()> {
+    let mut stacks = compile::parse_stacks(&a.stack)?;
+    stacks.sort_unstable();
+    stacks.dedup();
+    let cfg = CompileConfig {
+        kernel: KernelSource::parse(&a.kernel),
+        lowerings: compile::parse_lowerings(&a.approach)?,
+        stacks,
+        budget: seconds("--budget-s", a.budget_s)?,
+        runs: a.runs,
+        worker: if a.in_process {
+            Worker::Thread
+        } else {
+            Worker::current_exe(cell_prefix)?
+        },
+    };
+    // Fail early on a kernel that cannot be built, rather than once per cell.
+    cfg.kernel.build(cfg.stacks[0])?;
+    let pb = bar((cfg.lowerings.len() * cfg.stacks.len()) as u64);
+    let results = compile::sweep(&cfg, &mut |r: &CellResult| {
+        pb.inc(1);
+        pb.set_message(format!(
+            "{} N={}: {}",
+            r.lowering.label(),
+            r.stack,
+            r.status.name()
+        ));
+    });
+    pb.finish_and_clear();
+    let results = results?;
+    print!("{}", compile::format_results(&results));
+    if let Some(path) = &a.csv {
+        compile::table(&cfg.kernel, &results).write(path)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// Parses `WxH` with positive sides.
+pub fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let parsed = s
+        .split_once(['x', 'X'])
+        .and_then(|(w, h)| Some((w.trim().parse::<u32>().ok()?, h.trim().parse::<u32>().ok()?)));
+    match parsed {
+        Some((w, h)) if w > 0 && h > 0 && u64::from(w) * u64::from(h) <= 1 << 26 => Ok((w, h)),
+        _ => bail!(
+            "--size `{s}`: expected WxH with positive sides and at most 2^26 pixels, e.g. 640x480"
+        ),
+    }
+}
+
+struct RenderProgress {
+    pb: ProgressBar,
+}
+
+impl render::Progress for RenderProgress {
+    fn step(&mut self, what: &str) {
+        self.pb.set_message(what.to_string());
+        self.pb.tick();
+    }
+
+    fn row(&mut self, r: &Row) {
+        let what = if r.peer.is_empty() {
+            format!(
+                "{} {} {}{} N={} {}",
+                r.scene,
+                r.bvh_builder,
+                r.approach,
+                if r.variant == "-" {
+                    String::new()
+                } else {
+                    format!("/{}", r.variant)
+                },
+                r.stack_size.unwrap_or(0),
+                r.backend
+            )
+        } else {
+            format!("{} peer {}", r.scene, r.peer)
+        };
+        let line = match (&r.time, r.status.as_str()) {
+            (Some(t), "ok") => format!(
+                "{what}: {:.1} ms ({:.1}..{:.1}), {:.3} Mrays/s, mismatch {:.4}%, overflow {}",
+                t.median,
+                t.min,
+                t.max,
+                r.mrays_per_s.unwrap_or(0.0),
+                r.mismatch_fraction.unwrap_or(0.0) * 100.0,
+                r.overflow_pixels.map_or("-".into(), |o| o.to_string())
+            ),
+            _ => format!("{what}: error: {}", r.error),
+        };
+        self.pb.suspend(|| println!("{line}"));
+    }
+}
+
+fn run_render(a: &RenderArgs) -> Result<()> {
+    let builders: Vec<String> = a
+        .builder
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(String::from)
+        .collect();
+    for b in &builders {
+        render::builder(b, a.leaf)?;
+    }
+    if builders.is_empty() {
+        bail!("--builder: give median, sah or both");
+    }
+    let cfg = RenderConfig {
+        scenes: a.scenes.clone(),
+        size: parse_size(&a.size)?,
+        stacks: render::parse_stack_choices(&a.stack)?,
+        lowerings: compile::parse_lowerings(&a.approach)?,
+        backends: render::parse_backends(&a.backend)?,
+        builders,
+        leaf: a.leaf,
+        peers: a.peers,
+        repeat: a.repeat,
+        timeout: seconds("--timeout-s", a.timeout_s)?,
+        adapter: a.adapter.clone(),
+    };
+    let pb = ProgressBar::new_spinner();
+    pb.enable_steady_tick(Duration::from_millis(200));
+    let mut progress = RenderProgress { pb };
+    let rows = render::sweep(&cfg, &mut progress);
+    progress.pb.finish_and_clear();
+    let rows = rows?;
+    if let Some(path) = &a.csv {
+        render::table(&rows).write(path)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

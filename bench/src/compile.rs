@@ -1,0 +1,902 @@
+//! `lalo bench compile`: what each lowering costs at compile time, per stack size.
+//!
+//! A *cell* is one lowering (approach and variant) at one stack size `N`. It builds the kernel with a
+//! `vec<u32, N>` stack, then times four stages: `lower` (the `lower-locals` pass), `simplify`, `emit-spv`
+//! and `emit-wgsl`, once as a warm-up and then `runs` times; `total` is their sum per run. It records the IR
+//! nodes before lowering, after lowering and after simplify, the SPIR-V words and the WGSL bytes.
+//!
+//! # Budget
+//!
+//! Each cell runs in a child process (`lalo bench cell ...`), which reports every finished stage as a JSON
+//! line on its standard output. The cell has `budget` per run: run `k` (k = 0 the warm-up) must finish
+//! within `(k + 1) * budget` of the cell's start, else the child is killed and the cell is recorded as
+//! over budget, with whatever stages it finished. Larger `N` of the same lowering are then skipped, since
+//! they only get worse. [`Worker::Thread`] runs cells in a thread of this process instead (for tests and
+//! embedding): a thread cannot be cancelled, so a cell over budget is left running detached, and keeps a
+//! core busy until it ends; prefer processes for measurements.
+//!
+//! # Kernels
+//!
+//! `raytrace` is [`lalo_raytrace::kernel::traversal_kernel`] with a stack of `N`. A `.lalo` FILE gets its `N`
+//! by substitution: every `vec_fill<L>` in it becomes `vec_fill<N>` (vector lengths appear nowhere else in
+//! the text format; they are inferred), so all its vectors have length `N`. The file must hold one kernel.
+
+use crate::csv::{self, Table};
+use crate::stats::Summary;
+use anyhow::{anyhow, bail, Context, Result};
+use lalo_backends::{spirv, wgsl};
+use lalo_ir::{Kernel, Module};
+use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, BufReader, Write};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+/// The stack sizes of the study.
+pub const STACK_SIZES: &[u32] = &[1, 2, 4, 8, 10, 12, 16, 24, 32, 48, 64];
+
+/// The columns of the compile CSV, in order.
+pub const COLUMNS: &[&str] = &[
+    "kernel",
+    "approach",
+    "variant",
+    "stack",
+    "stage",
+    "median_ms",
+    "min_ms",
+    "max_ms",
+    "runs",
+    "nodes_before",
+    "nodes_lowered",
+    "nodes_after",
+    "spirv_words",
+    "wgsl_bytes",
+    "over_budget",
+    "status",
+    "error",
+];
+
+/// Where the kernel of a sweep comes from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum KernelSource {
+    /// lalo's BVH traversal kernel.
+    Raytrace,
+    /// A `.lalo` file whose `vec_fill<L>` lengths become `N`.
+    File(PathBuf),
+}
+
+impl KernelSource {
+    /// `raytrace` or a file path.
+    pub fn parse(s: &str) -> KernelSource {
+        if s == "raytrace" {
+            KernelSource::Raytrace
+        } else {
+            KernelSource::File(PathBuf::from(s))
+        }
+    }
+
+    /// The name written in the CSV: `raytrace` or the file's stem.
+    pub fn name(&self) -> String {
+        match self {
+            KernelSource::Raytrace => "raytrace".into(),
+            KernelSource::File(p) => p.file_stem().map_or_else(
+                || p.display().to_string(),
+                |s| s.to_string_lossy().into_owned(),
+            ),
+        }
+    }
+
+    /// The argument that names this kernel on the command line.
+    pub fn arg(&self) -> String {
+        match self {
+            KernelSource::Raytrace => "raytrace".into(),
+            KernelSource::File(p) => p.display().to_string(),
+        }
+    }
+
+    /// The kernel with a stack (all vectors) of length `n`, verified.
+    pub fn build(&self, n: u32) -> Result<Kernel> {
+        match self {
+            KernelSource::Raytrace => lalo_raytrace::kernel::traversal_kernel(
+                &lalo_raytrace::kernel::KernelConfig::new(n),
+            ),
+            KernelSource::File(path) => {
+                let file = path.display().to_string();
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("cannot read `{file}`"))?;
+                let (text, found) = substitute_vec_len(&text, n);
+                if found == 0 {
+                    bail!("{file}: no `vec_fill<L>` to give the length {n}: the kernel has no vector to lower");
+                }
+                let module = lalo_ir::text::parse_module(&text).map_err(|e| {
+                    anyhow!(
+                        "{} (after setting vec_fill lengths to {n})",
+                        e.render(&file, &text)
+                    )
+                })?;
+                let errors = lalo_ir::verify::verify_module(&module, &Default::default()).err();
+                if let Some(errors) = errors {
+                    let rendered: Vec<String> =
+                        errors.iter().map(|e| e.render(&file, &text)).collect();
+                    bail!(
+                        "{}\n(after setting vec_fill lengths to {n})",
+                        rendered.join("\n")
+                    );
+                }
+                let mut kernels = module.kernels;
+                match kernels.len() {
+                    1 => Ok(kernels.remove(0)),
+                    k => bail!(
+                        "{file}: the benchmark needs a file with one kernel, this one has {k}"
+                    ),
+                }
+            }
+        }
+    }
+}
+
+/// Replaces the length of every `vec_fill<L>` outside `//` comments by `n`; returns the text and how many
+/// were replaced.
+pub fn substitute_vec_len(text: &str, n: u32) -> (String, usize) {
+    const KEY: &str = "vec_fill";
+    let mut out = String::with_capacity(text.len());
+    let mut count = 0;
+    for line in text.split_inclusive('\n') {
+        let (code, comment) = match line.find("//") {
+            Some(i) => line.split_at(i),
+            None => (line, ""),
+        };
+        let mut rest = code;
+        while let Some(i) = rest.find(KEY) {
+            let before_ok = rest[..i]
+                .chars()
+                .next_back()
+                .is_none_or(|c| !(c.is_ascii_alphanumeric() || c == '_'));
+            out.push_str(&rest[..i + KEY.len()]);
+            rest = &rest[i + KEY.len()..];
+            if !before_ok {
+                continue;
+            }
+            // `<` INT `>`, with optional blanks around the number.
+            let after = rest.trim_start();
+            let Some(inner) = after.strip_prefix('<') else {
+                continue;
+            };
+            let Some(close) = inner.find('>') else {
+                continue;
+            };
+            if inner[..close]
+                .trim()
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric())
+                && !inner[..close].trim().is_empty()
+            {
+                out.push_str(&format!("<{n}>"));
+                rest = &inner[close + 1..];
+                count += 1;
+            }
+        }
+        out.push_str(rest);
+        out.push_str(comment);
+    }
+    (out, count)
+}
+
+/// One lowering of the study: an approach and, for two of them, a variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Lowering {
+    /// `expand-tuples`, `global-stack` or `vector-locals`.
+    pub approach: &'static str,
+    /// The expand-tuples variant or the global-stack layout; `None` for vector-locals.
+    pub variant: Option<&'static str>,
+}
+
+/// Every lowering of the study, in the order of the tables.
+pub const LOWERINGS: &[Lowering] = &[
+    Lowering {
+        approach: "expand-tuples",
+        variant: Some("linear"),
+    },
+    Lowering {
+        approach: "expand-tuples",
+        variant: Some("binary"),
+    },
+    Lowering {
+        approach: "expand-tuples",
+        variant: Some("cond-tree"),
+    },
+    Lowering {
+        approach: "global-stack",
+        variant: Some("thread-major"),
+    },
+    Lowering {
+        approach: "global-stack",
+        variant: Some("interleaved"),
+    },
+    Lowering {
+        approach: "vector-locals",
+        variant: None,
+    },
+];
+
+impl Lowering {
+    /// `approach/variant`, or the approach alone.
+    pub fn label(&self) -> String {
+        match self.variant {
+            Some(v) => format!("{}/{v}", self.approach),
+            None => self.approach.to_string(),
+        }
+    }
+
+    /// The variant as written in the CSV (`-` for none).
+    pub fn variant_name(&self) -> &'static str {
+        self.variant.unwrap_or("-")
+    }
+
+    /// The pass pipeline's lowering, e.g. `lower-locals(approach=global-stack,layout=interleaved)`.
+    pub fn pass(&self) -> String {
+        match (self.approach, self.variant) {
+            ("expand-tuples", Some(v)) => {
+                format!("lower-locals(approach=expand-tuples,variant={v})")
+            }
+            ("global-stack", Some(v)) => format!("lower-locals(approach=global-stack,layout={v})"),
+            (a, _) => format!("lower-locals(approach={a})"),
+        }
+    }
+
+    /// The lowering named `approach` with `variant` (`-` or empty for none).
+    pub fn find(approach: &str, variant: &str) -> Result<Lowering> {
+        let variant = if variant.is_empty() || variant == "-" {
+            None
+        } else {
+            Some(variant)
+        };
+        LOWERINGS
+            .iter()
+            .copied()
+            .find(|l| l.approach == approach && l.variant == variant)
+            .ok_or_else(|| {
+                anyhow!(
+                    "unknown lowering `{approach}{}`; known: {}",
+                    variant.map_or(String::new(), |v| format!("/{v}")),
+                    LOWERINGS
+                        .iter()
+                        .map(Lowering::label)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
+    }
+}
+
+/// Parses `--approach`: a comma-separated list of `APPROACH` (all its variants) or `APPROACH/VARIANT`,
+/// or `all`.
+pub fn parse_lowerings(list: &str) -> Result<Vec<Lowering>> {
+    let mut out: Vec<Lowering> = Vec::new();
+    for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let chosen: Vec<Lowering> = match item.split_once('/') {
+            _ if item == "all" => LOWERINGS.to_vec(),
+            Some((a, v)) => vec![Lowering::find(a, v)?],
+            None => {
+                let all: Vec<Lowering> = LOWERINGS
+                    .iter()
+                    .copied()
+                    .filter(|l| l.approach == item)
+                    .collect();
+                if all.is_empty() {
+                    bail!(
+                        "--approach: unknown approach `{item}`; known: all, expand-tuples, global-stack, \
+                         vector-locals (or APPROACH/VARIANT, e.g. expand-tuples/binary)"
+                    );
+                }
+                all
+            }
+        };
+        for l in chosen {
+            if !out.contains(&l) {
+                out.push(l);
+            }
+        }
+    }
+    if out.is_empty() {
+        bail!("--approach: give at least one approach");
+    }
+    Ok(out)
+}
+
+/// Parses a comma-separated list of stack sizes (each 1 to 1024), keeping its order.
+pub fn parse_stacks(list: &str) -> Result<Vec<u32>> {
+    let mut out = Vec::new();
+    for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        match item.parse::<u32>() {
+            Ok(n) if (1..=lalo_ir::types::MAX_VEC_LEN).contains(&n) => out.push(n),
+            _ => bail!(
+                "--stack: `{item}` is not a stack size from 1 to {}",
+                lalo_ir::types::MAX_VEC_LEN
+            ),
+        }
+    }
+    if out.is_empty() {
+        bail!("--stack: give at least one size");
+    }
+    Ok(out)
+}
+
+/// A stage of a cell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stage {
+    /// The `lower-locals` pass.
+    Lower,
+    /// The `simplify` pass after it.
+    Simplify,
+    /// SPIR-V emission.
+    EmitSpv,
+    /// WGSL emission (naga module, validation and text).
+    EmitWgsl,
+    /// The sum of the four, per run.
+    Total,
+}
+
+impl Stage {
+    /// The stages that are measured, in order.
+    pub const MEASURED: [Stage; 4] = [
+        Stage::Lower,
+        Stage::Simplify,
+        Stage::EmitSpv,
+        Stage::EmitWgsl,
+    ];
+
+    /// The name in the CSV.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Lower => "lower",
+            Stage::Simplify => "simplify",
+            Stage::EmitSpv => "emit-spv",
+            Stage::EmitWgsl => "emit-wgsl",
+            Stage::Total => "total",
+        }
+    }
+}
+
+/// A finished stage, as a cell reports it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StageEvent {
+    /// 0 for the warm-up, then 1..=runs.
+    pub run: u32,
+    /// Which stage.
+    pub stage: Stage,
+    /// Its wall time in milliseconds.
+    pub ms: f64,
+    /// IR nodes before the stage (passes only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nodes_before: Option<usize>,
+    /// IR nodes after the stage (passes only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nodes_after: Option<usize>,
+    /// SPIR-V words or WGSL bytes (emissions only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub size: Option<usize>,
+}
+
+/// What one cell is.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CellSpec {
+    /// The kernel.
+    pub kernel: KernelSource,
+    /// The lowering.
+    pub lowering: Lowering,
+    /// The stack size `N`.
+    pub stack: u32,
+    /// Timed runs after the warm-up.
+    pub runs: u32,
+}
+
+/// Runs a cell in this thread: builds the kernel, then a warm-up and `runs` timed runs, reporting each
+/// finished stage to `report` as it ends.
+pub fn run_cell(spec: &CellSpec, report: &mut dyn FnMut(StageEvent)) -> Result<()> {
+    let kernel = spec.kernel.build(spec.stack)?;
+    let lower = parse_pipeline(&spec.lowering.pass()).map_err(|e| anyhow!("{e}"))?;
+    let simplify = parse_pipeline("simplify").map_err(|e| anyhow!("{e}"))?;
+    let opts = RunOptions::default();
+    for run in 0..=spec.runs {
+        let module = Module {
+            kernels: vec![kernel.clone()],
+        };
+        let mut pass = |pipeline, module, stage| -> Result<Module> {
+            let (m, t) =
+                run_pipeline(pipeline, module, &opts, &mut |_| {}).map_err(|e| anyhow!("{e}"))?;
+            let t = &t[0];
+            report(StageEvent {
+                run,
+                stage,
+                ms: t.wall.as_secs_f64() * 1e3,
+                nodes_before: Some(t.nodes_before),
+                nodes_after: Some(t.nodes_after),
+                size: None,
+            });
+            Ok(m)
+        };
+        let lowered = pass(&lower, module, Stage::Lower)?;
+        let simplified = pass(&simplify, lowered, Stage::Simplify)?;
+        let k = &simplified.kernels[0];
+
+        let started = Instant::now();
+        let words =
+            spirv::emit(k, &spirv::SpirvOptions::default()).map_err(|e| anyhow!("SPIR-V: {e}"))?;
+        report(StageEvent {
+            run,
+            stage: Stage::EmitSpv,
+            ms: started.elapsed().as_secs_f64() * 1e3,
+            nodes_before: None,
+            nodes_after: None,
+            size: Some(words.len()),
+        });
+        let started = Instant::now();
+        let text =
+            wgsl::emit(k, &wgsl::WgslOptions::default()).map_err(|e| anyhow!("WGSL: {e}"))?;
+        report(StageEvent {
+            run,
+            stage: Stage::EmitWgsl,
+            ms: started.elapsed().as_secs_f64() * 1e3,
+            nodes_before: None,
+            nodes_after: None,
+            size: Some(text.len()),
+        });
+    }
+    Ok(())
+}
+
+/// The body of the hidden `cell` subcommand: runs a cell and prints one JSON [`StageEvent`] per line.
+pub fn cell_main(spec: &CellSpec) -> Result<()> {
+    let stdout = std::io::stdout();
+    let mut failed = None;
+    run_cell(spec, &mut |event| {
+        let mut out = stdout.lock();
+        let line = serde_json::to_string(&event).expect("a stage event serialises");
+        if let Err(e) = writeln!(out, "{line}").and_then(|()| out.flush()) {
+            failed.get_or_insert(e);
+        }
+    })?;
+    match failed {
+        Some(e) => Err(anyhow!("cannot write to the parent: {e}")),
+        None => Ok(()),
+    }
+}
+
+/// How cells are run.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Worker {
+    /// In a child process `exe ARGS... cell ...`, killed when over budget.
+    Process {
+        /// The executable (`lalo` or `lalo-bench`).
+        exe: PathBuf,
+        /// Arguments before `cell` (`["bench"]` for `lalo`).
+        prefix: Vec<String>,
+    },
+    /// In a thread of this process, left running detached when over budget.
+    Thread,
+}
+
+impl Worker {
+    /// This executable, with `prefix` before the `cell` subcommand.
+    pub fn current_exe(prefix: &[&str]) -> Result<Worker> {
+        Ok(Worker::Process {
+            exe: std::env::current_exe()
+                .context("cannot find the running executable to start cells")?,
+            prefix: prefix.iter().map(|s| s.to_string()).collect(),
+        })
+    }
+}
+
+/// A compile sweep.
+#[derive(Clone, Debug)]
+pub struct CompileConfig {
+    /// The kernel.
+    pub kernel: KernelSource,
+    /// The lowerings, in order.
+    pub lowerings: Vec<Lowering>,
+    /// The stack sizes, in increasing order (a cell over budget skips the larger ones).
+    pub stacks: Vec<u32>,
+    /// Time per run of a cell.
+    pub budget: Duration,
+    /// Timed runs per cell after the warm-up.
+    pub runs: u32,
+    /// How cells are run.
+    pub worker: Worker,
+}
+
+/// How a cell ended.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum CellStatus {
+    /// Every run finished within budget.
+    Ok,
+    /// Stopped when over budget.
+    OverBudget,
+    /// Not run: a smaller stack of the same lowering was over budget.
+    Skipped,
+    /// The cell failed (the message says why).
+    Error(String),
+}
+
+impl CellStatus {
+    /// `ok`, `over-budget`, `skipped` or `error`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            CellStatus::Ok => "ok",
+            CellStatus::OverBudget => "over-budget",
+            CellStatus::Skipped => "skipped",
+            CellStatus::Error(_) => "error",
+        }
+    }
+}
+
+/// What a cell measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellResult {
+    /// The lowering.
+    pub lowering: Lowering,
+    /// The stack size.
+    pub stack: u32,
+    /// Every stage it finished, warm-up included.
+    pub events: Vec<StageEvent>,
+    /// How it ended.
+    pub status: CellStatus,
+}
+
+/// One stage of a cell, summarised.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageSummary {
+    /// Which stage.
+    pub stage: Stage,
+    /// Times of the timed runs (of the warm-up when no timed run finished the stage); `None` if never.
+    pub time: Option<Summary>,
+}
+
+impl CellResult {
+    /// The times of `stage` per run, timed runs only, or the warm-up's when no timed run has it.
+    pub fn samples(&self, stage: Stage) -> Vec<f64> {
+        let per_run = |run_ok: &dyn Fn(u32) -> bool| -> Vec<f64> {
+            let runs: std::collections::BTreeSet<u32> = self
+                .events
+                .iter()
+                .map(|e| e.run)
+                .filter(|&r| run_ok(r))
+                .collect();
+            runs.into_iter()
+                .filter_map(|r| {
+                    let of_run = |s: Stage| {
+                        self.events
+                            .iter()
+                            .find(|e| e.run == r && e.stage == s)
+                            .map(|e| e.ms)
+                    };
+                    match stage {
+                        Stage::Total => Stage::MEASURED
+                            .iter()
+                            .map(|&s| of_run(s))
+                            .sum::<Option<f64>>(),
+                        s => of_run(s),
+                    }
+                })
+                .collect()
+        };
+        let timed = per_run(&|r| r > 0);
+        if timed.is_empty() {
+            per_run(&|r| r == 0)
+        } else {
+            timed
+        }
+    }
+
+    /// The summary of `stage`.
+    pub fn summary(&self, stage: Stage) -> Option<Summary> {
+        Summary::of(&self.samples(stage))
+    }
+
+    fn first(&self, stage: Stage) -> Option<&StageEvent> {
+        self.events.iter().find(|e| e.stage == stage)
+    }
+
+    /// IR nodes of the source kernel.
+    pub fn nodes_before(&self) -> Option<usize> {
+        self.first(Stage::Lower).and_then(|e| e.nodes_before)
+    }
+
+    /// IR nodes after lowering.
+    pub fn nodes_lowered(&self) -> Option<usize> {
+        self.first(Stage::Lower).and_then(|e| e.nodes_after)
+    }
+
+    /// IR nodes after simplify.
+    pub fn nodes_after(&self) -> Option<usize> {
+        self.first(Stage::Simplify).and_then(|e| e.nodes_after)
+    }
+
+    /// SPIR-V words.
+    pub fn spirv_words(&self) -> Option<usize> {
+        self.first(Stage::EmitSpv).and_then(|e| e.size)
+    }
+
+    /// WGSL bytes.
+    pub fn wgsl_bytes(&self) -> Option<usize> {
+        self.first(Stage::EmitWgsl).and_then(|e| e.size)
+    }
+}
+
+/// Runs the sweep, calling `progress` after each cell.
+pub fn sweep(
+    cfg: &CompileConfig,
+    progress: &mut dyn FnMut(&CellResult),
+) -> Result<Vec<CellResult>> {
+    if cfg.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let mut results = Vec::new();
+    for &lowering in &cfg.lowerings {
+        let mut over = false;
+        for &stack in &cfg.stacks {
+            let result = if over {
+                CellResult {
+                    lowering,
+                    stack,
+                    events: Vec::new(),
+                    status: CellStatus::Skipped,
+                }
+            } else {
+                let spec = CellSpec {
+                    kernel: cfg.kernel.clone(),
+                    lowering,
+                    stack,
+                    runs: cfg.runs,
+                };
+                let (events, status) = match &cfg.worker {
+                    Worker::Process { exe, prefix } => {
+                        run_in_process(&spec, exe, prefix, cfg.budget)?
+                    }
+                    Worker::Thread => run_in_thread(&spec, cfg.budget),
+                };
+                over = status == CellStatus::OverBudget;
+                CellResult {
+                    lowering,
+                    stack,
+                    events,
+                    status,
+                }
+            };
+            progress(&result);
+            results.push(result);
+        }
+    }
+    Ok(results)
+}
+
+/// Messages from a cell's worker to the sweep.
+enum Msg {
+    Event(StageEvent),
+    Done(Result<(), String>),
+}
+
+/// Collects events until the worker is done or a run misses its deadline; `true` when over budget.
+fn collect(
+    rx: &mpsc::Receiver<Msg>,
+    runs: u32,
+    budget: Duration,
+) -> (Vec<StageEvent>, Option<Result<(), String>>) {
+    let start = Instant::now();
+    let mut events = Vec::new();
+    let mut run = 0u32;
+    loop {
+        let deadline = start + budget.saturating_mul(run + 1);
+        let wait = deadline.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(wait) {
+            Ok(Msg::Event(e)) => {
+                if e.stage == Stage::EmitWgsl {
+                    run = (e.run + 1).min(runs);
+                }
+                events.push(e);
+            }
+            Ok(Msg::Done(r)) => return (events, Some(r)),
+            Err(RecvTimeoutError::Timeout) => return (events, None),
+            Err(RecvTimeoutError::Disconnected) => {
+                return (
+                    events,
+                    Some(Err("the cell's worker stopped without a result".into())),
+                )
+            }
+        }
+    }
+}
+
+fn status_of(done: Option<Result<(), String>>) -> CellStatus {
+    match done {
+        None => CellStatus::OverBudget,
+        Some(Ok(())) => CellStatus::Ok,
+        Some(Err(e)) => CellStatus::Error(e),
+    }
+}
+
+fn run_in_thread(spec: &CellSpec, budget: Duration) -> (Vec<StageEvent>, CellStatus) {
+    let (tx, rx) = mpsc::channel();
+    let spec2 = spec.clone();
+    // Detached on purpose: an over-budget cell cannot be cancelled, see the module documentation.
+    let spawned = std::thread::Builder::new()
+        .name(format!("cell {} N={}", spec.lowering.label(), spec.stack))
+        .stack_size(64 << 20)
+        .spawn(move || {
+            let r = run_cell(&spec2, &mut |e| {
+                let _ = tx.send(Msg::Event(e));
+            });
+            let _ = tx.send(Msg::Done(r.map_err(|e| format!("{e:#}"))));
+        });
+    if let Err(e) = spawned {
+        return (
+            Vec::new(),
+            CellStatus::Error(format!("cannot start a thread: {e}")),
+        );
+    }
+    let (events, done) = collect(&rx, spec.runs, budget);
+    (events, status_of(done))
+}
+
+fn run_in_process(
+    spec: &CellSpec,
+    exe: &std::path::Path,
+    prefix: &[String],
+    budget: Duration,
+) -> Result<(Vec<StageEvent>, CellStatus)> {
+    let mut cmd = Command::new(exe);
+    cmd.args(prefix)
+        .arg("cell")
+        .arg("--kernel")
+        .arg(spec.kernel.arg())
+        .arg("--approach")
+        .arg(spec.lowering.approach)
+        .arg("--variant")
+        .arg(spec.lowering.variant_name())
+        .arg("--stack")
+        .arg(spec.stack.to_string())
+        .arg("--runs")
+        .arg(spec.runs.to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("cannot start the cell process `{}`", exe.display()))?;
+    let stdout = child.stdout.take().expect("stdout is piped");
+    let stderr = child.stderr.take().expect("stderr is piped");
+    let (tx, rx) = mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            match serde_json::from_str::<StageEvent>(&line) {
+                Ok(e) => {
+                    if tx.send(Msg::Event(e)).is_err() {
+                        break;
+                    }
+                }
+                Err(e) => {
+                    let _ = tx.send(Msg::Done(Err(format!(
+                        "bad line from the cell process ({e}): {line}"
+                    ))));
+                    return;
+                }
+            }
+        }
+        let _ = tx.send(Msg::Done(Ok(())));
+    });
+    let err_reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = std::io::Read::read_to_string(&mut BufReader::new(stderr), &mut s);
+        s
+    });
+    let (events, done) = collect(&rx, spec.runs, budget);
+    if done.is_none() {
+        // Over budget: kill the cell; its pipes close, which ends both readers.
+        let _ = child.kill();
+    }
+    let exit = child.wait().context("cannot wait for the cell process")?;
+    let _ = reader.join();
+    let stderr = err_reader.join().unwrap_or_default();
+    let status = match done {
+        None => CellStatus::OverBudget,
+        Some(Err(e)) => CellStatus::Error(e),
+        Some(Ok(())) if exit.success() => CellStatus::Ok,
+        Some(Ok(())) => {
+            let msg = stderr.trim().trim_start_matches("error: ");
+            CellStatus::Error(if msg.is_empty() {
+                format!("the cell process failed ({exit})")
+            } else {
+                msg.to_string()
+            })
+        }
+    };
+    Ok((events, status))
+}
+
+/// The CSV table of a sweep: one row per cell and stage (`total` included), in [`COLUMNS`] order.
+pub fn table(kernel: &KernelSource, results: &[CellResult]) -> Table {
+    let mut t = Table::new(COLUMNS);
+    let name = kernel.name();
+    for r in results {
+        for stage in Stage::MEASURED.iter().copied().chain([Stage::Total]) {
+            let s = r.summary(stage);
+            t.push(vec![
+                name.clone(),
+                r.lowering.approach.to_string(),
+                r.lowering.variant_name().to_string(),
+                r.stack.to_string(),
+                stage.name().to_string(),
+                csv::float(s.map(|s| s.median)),
+                csv::float(s.map(|s| s.min)),
+                csv::float(s.map(|s| s.max)),
+                s.map_or(0, |s| s.runs).to_string(),
+                csv::int(r.nodes_before()),
+                csv::int(r.nodes_lowered()),
+                csv::int(r.nodes_after()),
+                csv::int(r.spirv_words()),
+                csv::int(r.wgsl_bytes()),
+                matches!(r.status, CellStatus::OverBudget | CellStatus::Skipped).to_string(),
+                r.status.name().to_string(),
+                match &r.status {
+                    CellStatus::Error(e) => e.lines().next().unwrap_or("").to_string(),
+                    _ => String::new(),
+                },
+            ]);
+        }
+    }
+    t
+}
+
+fn ms(s: Option<Summary>) -> String {
+    s.map_or("-".into(), |s| format!("{:.3}", s.median))
+}
+
+/// A readable table of a sweep: one line per cell with the median of each stage.
+pub fn format_results(results: &[CellResult]) -> String {
+    let width = results
+        .iter()
+        .map(|r| r.lowering.label().len())
+        .chain([8])
+        .max()
+        .unwrap_or(8);
+    let mut out = format!(
+        "{:<width$} {:>4} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>8} {:>8} {:>8}  status\n",
+        "lowering",
+        "N",
+        "lower ms",
+        "simplify",
+        "emit-spv",
+        "emit-wgsl",
+        "total",
+        "nodes",
+        "after",
+        "words",
+        "wgsl B"
+    );
+    for r in results {
+        let opt = |v: Option<usize>| v.map_or("-".into(), |v| v.to_string());
+        out.push_str(&format!(
+            "{:<width$} {:>4} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>8} {:>8} {:>8}  {}\n",
+            r.lowering.label(),
+            r.stack,
+            ms(r.summary(Stage::Lower)),
+            ms(r.summary(Stage::Simplify)),
+            ms(r.summary(Stage::EmitSpv)),
+            ms(r.summary(Stage::EmitWgsl)),
+            ms(r.summary(Stage::Total)),
+            opt(r.nodes_before()),
+            opt(r.nodes_after()),
+            opt(r.spirv_words()),
+            opt(r.wgsl_bytes()),
+            match &r.status {
+                CellStatus::Error(e) => format!("error: {}", e.lines().next().unwrap_or("")),
+                s => s.name().to_string(),
+            }
+        ));
+    }
+    out
+}

@@ -1,0 +1,18 @@
+//! lalo's benchmarks: the compile-time sweep, the render sweep with CPU peers, their CSV files and figures.
+//!
+//! - [`compile`]: lowering, simplify and both emissions per approach, variant and stack size, each cell run
+//!   in a child process under a time budget.
+//! - [`render`]: run time and error against the f64 reference per approach, variant, backend, stack size
+//!   and BVH builder, on lavapipe or whatever adapter is chosen.
+//! - [`peers`]: primary-ray closest-hit throughput of the `bvh` and `obvhs` crates and of lalo's own f64
+//!   reference renderer, on the same rays.
+//! - [`plot`]: the figures of `paper/`, drawn with plotters from the CSV files.
+//! - [`cli`]: the `lalo bench` subcommands.
+
+pub mod cli;
+pub mod compile;
+pub mod csv;
+pub mod peers;
+pub mod plot;
+pub mod render;
+pub mod stats;

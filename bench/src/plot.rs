@@ -1,0 +1,564 @@
+//! The figures of `paper/`, drawn with plotters from the benchmark CSV files, each as SVG and PNG.
+//!
+//! - `compile_total_vs_n` and `compile_simplify_vs_n`: full compile time (lower + simplify + both emits) and
+//!   simplify alone against the stack size `N`, both axes logarithmic, one line per lowering; a cell over
+//!   budget is drawn as a cross at the budget.
+//! - `render_time`: median run time (min-max bars) per lowering and backend at `--stack auto`, the peers
+//!   beside them, for the first scene and builder of the render CSV.
+//! - `error_vs_time`: one point per configuration (every scene, builder, stack size, backend and peer):
+//!   run time against the fraction of pixels whose triangle differs from the f64 reference.
+//!
+//! Text is drawn with DejaVu Sans, shipped in `bench/fonts/` (no system fonts are needed).
+
+use crate::csv::Table;
+use anyhow::{anyhow, bail, Context, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+const FONT: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
+const SIZE: (u32, u32) = (960, 600);
+
+fn register_font() -> Result<()> {
+    static ONCE: Once = Once::new();
+    let mut result = Ok(());
+    ONCE.call_once(|| {
+        result = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+            .map_err(|_| anyhow!("the shipped font DejaVuSans.ttf does not load"));
+    });
+    result
+}
+
+/// A colour per series, distinguishable and stable across figures.
+fn colour(i: usize) -> RGBColor {
+    const P: [RGBColor; 10] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    P[i % P.len()]
+}
+
+fn num(s: &str) -> Option<f64> {
+    s.parse::<f64>().ok().filter(|v| v.is_finite())
+}
+
+/// A figure's data, drawable on any plotters backend.
+enum Figure<'a> {
+    Lines {
+        title: &'a str,
+        series: &'a [Series],
+        y_label: &'a str,
+    },
+    Bars {
+        title: &'a str,
+        bars: &'a [Bar],
+    },
+    Errors {
+        points: &'a [ErrorPoint],
+    },
+}
+
+impl Figure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        match self {
+            Figure::Lines {
+                title,
+                series,
+                y_label,
+            } => draw_lines(root, title, series, y_label),
+            Figure::Bars { title, bars } => draw_bars(root, title, bars),
+            Figure::Errors { points } => draw_errors(root, points),
+        }
+    }
+}
+
+/// Writes `name.svg` and `name.png` under `out`; returns the two paths.
+fn both(out: &Path, name: &str, fig: Figure) -> Result<Vec<PathBuf>> {
+    register_font()?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
+    let svg = out.join(format!("{name}.svg"));
+    let png = out.join(format!("{name}.png"));
+    {
+        let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
+        fig.draw(&root)?;
+        root.present()
+            .map_err(|e| anyhow!("{}: {e:?}", svg.display()))?;
+    }
+    {
+        let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
+        fig.draw(&root)?;
+        root.present()
+            .map_err(|e| anyhow!("{}: {e:?}", png.display()))?;
+    }
+    Ok(vec![svg, png])
+}
+
+/// A series of points with a label.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    /// Legend text.
+    pub label: String,
+    /// Measured points.
+    pub points: Vec<(f64, f64)>,
+    /// Points over budget (drawn as crosses).
+    pub over: Vec<(f64, f64)>,
+}
+
+/// The compile-time series of a compile CSV for `stage`, one per lowering, and the largest time.
+pub fn compile_series(t: &Table, stage: &str, budget_ms: f64) -> Result<Vec<Series>> {
+    for c in [
+        "approach",
+        "variant",
+        "stack",
+        "stage",
+        "median_ms",
+        "status",
+    ] {
+        t.column(c)?;
+    }
+    let mut by: BTreeMap<(usize, String), Series> = BTreeMap::new();
+    let mut order: Vec<String> = Vec::new();
+    for row in &t.rows {
+        if t.get(row, "stage") != stage {
+            continue;
+        }
+        let label = match t.get(row, "variant") {
+            "-" | "" => t.get(row, "approach").to_string(),
+            v => format!("{}/{v}", t.get(row, "approach")),
+        };
+        if !order.contains(&label) {
+            order.push(label.clone());
+        }
+        let idx = order.iter().position(|l| *l == label).expect("just added");
+        let s = by.entry((idx, label.clone())).or_insert_with(|| Series {
+            label,
+            points: Vec::new(),
+            over: Vec::new(),
+        });
+        let Some(n) = num(t.get(row, "stack")) else {
+            continue;
+        };
+        match (t.get(row, "status"), num(t.get(row, "median_ms"))) {
+            ("ok", Some(ms)) => s.points.push((n, ms.max(1e-4))),
+            ("over-budget", _) | ("skipped", _) => s.over.push((n, budget_ms)),
+            _ => {}
+        }
+    }
+    Ok(by.into_values().collect())
+}
+
+fn log_range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| *v > 0.0 && v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.1, 10.0);
+    }
+    (lo / pad, hi * pad)
+}
+
+fn draw_lines<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    series: &[Series],
+    y_label: &str,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let xs = series
+        .iter()
+        .flat_map(|s| s.points.iter().chain(&s.over))
+        .map(|p| p.0);
+    let (x0, x1) = log_range(xs, 1.2);
+    let ys = series
+        .iter()
+        .flat_map(|s| s.points.iter().chain(&s.over))
+        .map(|p| p.1);
+    let (y0, y1) = log_range(ys, 2.0);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(70)
+        .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("stack size N")
+        .y_desc(y_label)
+        .label_style(("sans-serif", 14))
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v}"))
+        .draw()
+        .map_err(err)?;
+    for (i, s) in series.iter().enumerate() {
+        let c = colour(i);
+        chart
+            .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+            .map_err(err)?
+            .label(s.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        chart
+            .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, c.filled())))
+            .map_err(err)?;
+        chart
+            .draw_series(s.over.iter().map(|&p| Cross::new(p, 6, c.stroke_width(2))))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+/// A labelled run-time measurement for the bar figure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bar {
+    /// Category (lowering or peer).
+    pub category: String,
+    /// Series (backend).
+    pub series: String,
+    /// Median, min, max in milliseconds.
+    pub ms: (f64, f64, f64),
+}
+
+/// The bars of the render figure: rows of the first scene and builder at `stack_size == stack_bound`,
+/// and the peers.
+pub fn render_bars(t: &Table) -> Result<(String, Vec<Bar>)> {
+    for c in [
+        "scene",
+        "bvh_builder",
+        "approach",
+        "variant",
+        "backend",
+        "peer",
+        "stack_size",
+        "stack_bound",
+    ] {
+        t.column(c)?;
+    }
+    let Some(first) = t.rows.iter().find(|r| t.get(r, "status") == "ok") else {
+        bail!("the render table has no row that ran");
+    };
+    let (scene, builder) = (
+        t.get(first, "scene").to_string(),
+        t.get(first, "bvh_builder").to_string(),
+    );
+    let mut bars = Vec::new();
+    for row in &t.rows {
+        if t.get(row, "scene") != scene
+            || t.get(row, "bvh_builder") != builder
+            || t.get(row, "status") != "ok"
+        {
+            continue;
+        }
+        let peer = t.get(row, "peer");
+        let auto = t.get(row, "stack_size") == t.get(row, "stack_bound");
+        if peer.is_empty() && !auto {
+            continue;
+        }
+        let (Some(m), Some(lo), Some(hi)) = (
+            num(t.get(row, "render_ms_median")),
+            num(t.get(row, "render_ms_min")),
+            num(t.get(row, "render_ms_max")),
+        ) else {
+            continue;
+        };
+        let category = if peer.is_empty() {
+            match t.get(row, "variant") {
+                "-" | "" => t.get(row, "approach").to_string(),
+                v => format!("{}/{v}", t.get(row, "approach")),
+            }
+        } else {
+            format!("peer {peer}")
+        };
+        bars.push(Bar {
+            category,
+            series: t.get(row, "backend").to_string(),
+            ms: (m, lo, hi),
+        });
+    }
+    Ok((format!("{scene}, {builder} BVH"), bars))
+}
+
+fn draw_bars<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    bars: &[Bar],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let mut cats: Vec<String> = Vec::new();
+    let mut sers: Vec<String> = Vec::new();
+    for b in bars {
+        if !cats.contains(&b.category) {
+            cats.push(b.category.clone());
+        }
+        if !sers.contains(&b.series) {
+            sers.push(b.series.clone());
+        }
+    }
+    let (y0, y1) = log_range(bars.iter().flat_map(|b| [b.ms.1, b.ms.2]), 1.5);
+    let n = cats.len().max(1) as f64;
+    let (upper, lower) = root.split_vertically(SIZE.1 - 150);
+    let mut chart = ChartBuilder::on(&upper)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(10)
+        .y_label_area_size(70)
+        .build_cartesian_2d(-0.5..(n - 0.5), (y0..y1).log_scale())
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .disable_x_axis()
+        .y_desc("render time per frame, ms (median, min-max)")
+        .label_style(("sans-serif", 14))
+        .y_label_formatter(&|v| format!("{v}"))
+        .draw()
+        .map_err(err)?;
+    let k = sers.len().max(1) as f64;
+    for (si, s) in sers.iter().enumerate() {
+        let c = colour(si);
+        let off = |ci: usize| ci as f64 + (si as f64 - (k - 1.0) / 2.0) * (0.6 / k);
+        let pts: Vec<(usize, &Bar)> = bars
+            .iter()
+            .filter(|b| &b.series == s)
+            .map(|b| {
+                (
+                    cats.iter().position(|c| *c == b.category).expect("listed"),
+                    b,
+                )
+            })
+            .collect();
+        chart
+            .draw_series(pts.iter().map(|(ci, b)| {
+                Rectangle::new(
+                    [(off(*ci) - 0.25 / k, y0), (off(*ci) + 0.25 / k, b.ms.0)],
+                    c.mix(0.75).filled(),
+                )
+            }))
+            .map_err(err)?
+            .label(s.clone())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
+        chart
+            .draw_series(pts.iter().map(|(ci, b)| {
+                PathElement::new(
+                    vec![(off(*ci), b.ms.1), (off(*ci), b.ms.2)],
+                    BLACK.stroke_width(2),
+                )
+            }))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    // Category names, rotated, under their bars (plotters' own labels would need a segmented axis).
+    let left = 70 + 12;
+    let width = f64::from(SIZE.0 - left - 12);
+    for (ci, c) in cats.iter().enumerate() {
+        let x = left as f64 + (ci as f64 + 0.5) / n * width;
+        let style =
+            TextStyle::from(("sans-serif", 14).into_font()).transform(FontTransform::Rotate90);
+        lower
+            .draw(&Text::new(c.clone(), (x as i32 - 7, 6), style))
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// One configuration of the error figure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ErrorPoint {
+    /// Group (approach or `peer`), for the colour.
+    pub group: String,
+    /// Median run time, ms.
+    pub ms: f64,
+    /// Mismatch fraction against the reference.
+    pub mismatch: f64,
+}
+
+/// The points of the error figure: every row that ran and was compared.
+pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
+    for c in [
+        "approach",
+        "peer",
+        "render_ms_median",
+        "reference_mismatch_fraction",
+        "status",
+    ] {
+        t.column(c)?;
+    }
+    Ok(t.rows
+        .iter()
+        .filter(|r| t.get(r, "status") == "ok")
+        .filter_map(|r| {
+            let group = match t.get(r, "peer") {
+                "" => format!("{} ({})", t.get(r, "approach"), t.get(r, "backend")),
+                p => format!("peer {p}"),
+            };
+            Some(ErrorPoint {
+                group,
+                ms: num(t.get(r, "render_ms_median"))?,
+                mismatch: num(t.get(r, "reference_mismatch_fraction"))?,
+            })
+        })
+        .collect())
+}
+
+fn draw_errors<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    points: &[ErrorPoint],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let (x0, x1) = log_range(points.iter().map(|p| p.ms), 1.5);
+    let ymax = points
+        .iter()
+        .map(|p| p.mismatch * 100.0)
+        .fold(0.0, f64::max)
+        .max(0.1)
+        * 1.1;
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            "error against run time, one point per configuration",
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(70)
+        .build_cartesian_2d((x0..x1).log_scale(), -ymax * 0.03..ymax)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("render time per frame, ms (median)")
+        .y_desc("pixels whose triangle differs from the f64 reference, %")
+        .label_style(("sans-serif", 14))
+        .x_label_formatter(&|v| format!("{v}"))
+        .draw()
+        .map_err(err)?;
+    let mut groups: Vec<String> = Vec::new();
+    for p in points {
+        if !groups.contains(&p.group) {
+            groups.push(p.group.clone());
+        }
+    }
+    for (gi, g) in groups.iter().enumerate() {
+        let c = colour(gi);
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .filter(|p| &p.group == g)
+                    .map(|p| Circle::new((p.ms, p.mismatch * 100.0), 4, c.filled())),
+            )
+            .map_err(err)?
+            .label(g.clone())
+            .legend(move |(x, y)| Circle::new((x + 6, y), 4, c.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+/// Draws every figure whose CSV exists in `data` (`compile.csv`, `render.csv`) into `out`; returns the
+/// files written. `budget_ms` places the over-budget crosses.
+pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    let compile = data.join("compile.csv");
+    let render = data.join("render.csv");
+    if !compile.exists() && !render.exists() {
+        bail!(
+            "{}: neither compile.csv nor render.csv is there",
+            data.display()
+        );
+    }
+    if compile.exists() {
+        let t = Table::read(&compile)?;
+        for (stage, name, title, y) in [
+            (
+                "total",
+                "compile_total_vs_n",
+                "full compile time (lower + simplify + SPIR-V + WGSL) vs stack size",
+                "ms (median)",
+            ),
+            (
+                "simplify",
+                "compile_simplify_vs_n",
+                "simplifier time vs stack size",
+                "ms (median)",
+            ),
+        ] {
+            let series = compile_series(&t, stage, budget_ms)?;
+            written.extend(both(
+                out,
+                name,
+                Figure::Lines {
+                    title,
+                    series: &series,
+                    y_label: y,
+                },
+            )?);
+        }
+    }
+    if render.exists() {
+        let t = Table::read(&render)?;
+        let (title, bars) = render_bars(&t)?;
+        let title = format!("run time per approach and backend at --stack auto ({title})");
+        written.extend(both(
+            out,
+            "render_time",
+            Figure::Bars {
+                title: &title,
+                bars: &bars,
+            },
+        )?);
+        let points = error_points(&t)?;
+        written.extend(both(
+            out,
+            "error_vs_time",
+            Figure::Errors { points: &points },
+        )?);
+    }
+    Ok(written)
+}
