@@ -4,6 +4,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod bench;
 mod compile;
 mod lowering;
 mod opt;
@@ -42,6 +43,8 @@ enum Command {
     Opt(opt::OptArgs),
     /// Lower a kernel and emit SPIR-V, SPIR-V assembly, WGSL or the lowered IR.
     Compile(compile::CompileArgs),
+    /// Measure compile time and render time of the approaches side by side (CSV, tables, figures).
+    Bench(bench::BenchArgs),
     /// Render a scene (CPU f64 reference for now) and write a PNG and a JSON report.
     Render(render::RenderArgs),
 }
@@ -111,6 +114,7 @@ fn main() -> ExitCode {
         Command::Opt(args) => opt::run(args),
         Command::Compile(args) => compile::run(args),
         Command::Render(args) => render::run(args),
+        Command::Bench(args) => bench::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
