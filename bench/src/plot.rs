@@ -192,7 +192,7 @@ where
         .iter()
         .flat_map(|s| s.points.iter().chain(&s.over))
         .map(|p| p.1);
-    let (y0, y1) = log_range(ys, 2.0);
+    let (y0, y1) = log_range(ys, 3.0);
     let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 22))
         .margin(12)
@@ -326,7 +326,7 @@ where
     }
     let (y0, y1) = log_range(bars.iter().flat_map(|b| [b.ms.1, b.ms.2]), 1.5);
     let n = cats.len().max(1) as f64;
-    let (upper, lower) = root.split_vertically(SIZE.1 - 150);
+    let (upper, lower) = root.split_vertically(SIZE.1 - 210);
     let mut chart = ChartBuilder::on(&upper)
         .caption(title, ("sans-serif", 22))
         .margin(12)

@@ -1,0 +1,355 @@
+//! Tests of lalo-bench at tiny sizes: CSV, kernel substitution, the compile sweep (columns, stages, budget,
+//! errors), peers against the reference, the render sweep on the interpreter, and the figures.
+
+use lalo_bench::compile::{
+    self, CellStatus, CompileConfig, KernelSource, Lowering, Stage, Worker, COLUMNS, LOWERINGS,
+};
+use lalo_bench::csv::Table;
+use lalo_bench::render::{self, Backend, RenderConfig, StackChoice};
+use lalo_bench::stats::Summary;
+use lalo_ir::Expr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+fn example(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../examples")
+        .join(name)
+}
+
+fn lalo_bench_exe() -> Worker {
+    Worker::Process {
+        exe: PathBuf::from(env!("CARGO_BIN_EXE_lalo-bench")),
+        prefix: Vec::new(),
+    }
+}
+
+#[test]
+fn csv_round_trips_quoted_fields() {
+    let mut t = Table::new(&["a", "b,c", "d"]);
+    t.push(vec![
+        "plain".into(),
+        "with, comma".into(),
+        "say \"hi\"".into(),
+    ]);
+    t.push(vec!["".into(), "two\nlines".into(), "x".into()]);
+    let text = t.to_csv();
+    assert_eq!(text.lines().next(), Some("a,\"b,c\",d"));
+    assert_eq!(Table::parse(&text).unwrap(), t);
+}
+
+#[test]
+fn csv_errors_say_where() {
+    let e = Table::parse("a,b\n1,\"open\n").unwrap_err().to_string();
+    assert!(e.contains("not closed"), "{e}");
+    let e = Table::parse("a,b\n1,2,3\n").unwrap_err().to_string();
+    assert!(e.contains("record 2") && e.contains("3 fields"), "{e}");
+    let e = Table::parse("a,b\n1,x\"y\n").unwrap_err().to_string();
+    assert!(e.contains("line 2"), "{e}");
+}
+
+#[test]
+fn summary_median_min_max() {
+    let s = Summary::of(&[5.0, 1.0, 3.0]).unwrap();
+    assert_eq!((s.median, s.min, s.max, s.runs), (3.0, 1.0, 5.0, 3));
+    let s = Summary::of(&[4.0, 1.0, 2.0, 8.0]).unwrap();
+    assert_eq!(s.median, 3.0);
+    assert!(Summary::of(&[]).is_none());
+}
+
+#[test]
+fn vec_fill_lengths_are_substituted_outside_comments() {
+    let text = "// vec_fill<16> in a comment\nlet a = vec_fill<16>(0u); let b = vec_fill < 3 >(1u); my_vec_fill<2>\n";
+    let (out, n) = compile::substitute_vec_len(text, 7);
+    assert_eq!(n, 2);
+    assert_eq!(
+        out,
+        "// vec_fill<16> in a comment\nlet a = vec_fill<7>(0u); let b = vec_fill<7>(1u); my_vec_fill<2>\n"
+    );
+}
+
+#[test]
+fn file_kernels_get_their_stack_size() {
+    let src = KernelSource::File(example("stack_dfs.lalo"));
+    assert_eq!(src.name(), "stack_dfs");
+    let k = src.build(5).unwrap();
+    let lens: Vec<u32> = k
+        .exprs
+        .iter()
+        .filter_map(|(_, e)| match e {
+            Expr::VecFill { len, .. } => Some(*len),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(lens, vec![5]);
+    let e = KernelSource::File(example("collatz.lalo"))
+        .build(4)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no `vec_fill<L>`"), "{e}");
+}
+
+#[test]
+fn lowerings_parse_by_approach_and_variant() {
+    assert_eq!(compile::parse_lowerings("all").unwrap(), LOWERINGS.to_vec());
+    let et = compile::parse_lowerings("expand-tuples").unwrap();
+    assert_eq!(et.len(), 3);
+    assert!(et.iter().all(|l| l.approach == "expand-tuples"));
+    let one = compile::parse_lowerings("global-stack/interleaved, vector-locals").unwrap();
+    assert_eq!(
+        one.iter().map(Lowering::label).collect::<Vec<_>>(),
+        ["global-stack/interleaved", "vector-locals"]
+    );
+    assert_eq!(
+        one[0].pass(),
+        "lower-locals(approach=global-stack,layout=interleaved)"
+    );
+    let e = compile::parse_lowerings("stack-tuples")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("unknown approach `stack-tuples`") && e.contains("vector-locals"),
+        "{e}"
+    );
+    let e = compile::parse_lowerings("vector-locals/linear")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("known:"), "{e}");
+    assert!(compile::parse_stacks("1,0").is_err());
+    assert_eq!(compile::parse_stacks("4, 2").unwrap(), vec![4, 2]);
+}
+
+fn tiny_config(worker: Worker, budget: Duration, stacks: Vec<u32>) -> CompileConfig {
+    CompileConfig {
+        kernel: KernelSource::File(example("stack_dfs.lalo")),
+        lowerings: compile::parse_lowerings("vector-locals,expand-tuples/binary").unwrap(),
+        stacks,
+        budget,
+        runs: 2,
+        worker,
+    }
+}
+
+#[test]
+fn compile_sweep_rows_hold_every_stage_and_total() {
+    let cfg = tiny_config(Worker::Thread, Duration::from_secs(120), vec![1, 3]);
+    let mut seen = 0;
+    let results = compile::sweep(&cfg, &mut |_| seen += 1).unwrap();
+    assert_eq!(seen, 4);
+    let t = compile::table(&cfg.kernel, &results);
+    assert_eq!(
+        t.header,
+        COLUMNS.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    );
+    assert_eq!(t.rows.len(), 4 * 5);
+    for r in &results {
+        assert_eq!(r.status, CellStatus::Ok);
+        // Warm-up plus two runs of four stages.
+        assert_eq!(r.events.len(), 3 * 4);
+        for stage in Stage::MEASURED {
+            assert_eq!(r.samples(stage).len(), 2, "{stage:?}");
+        }
+        // The total of each run is the sum of its four stages.
+        let mut sums: Vec<f64> = (1..=2)
+            .map(|run| r.events.iter().filter(|e| e.run == run).map(|e| e.ms).sum())
+            .collect();
+        sums.sort_by(f64::total_cmp);
+        let mut totals = r.samples(Stage::Total);
+        totals.sort_by(f64::total_cmp);
+        assert_eq!(totals, sums);
+        assert!(r.nodes_before().unwrap() > 10);
+        assert!(
+            r.spirv_words().unwrap() > 5,
+            "a SPIR-V header alone is 5 words"
+        );
+        assert!(r.wgsl_bytes().unwrap() > 0);
+    }
+    // expand-tuples leaves no vector: more nodes after lowering at N = 3 than at N = 1.
+    let et: Vec<_> = results
+        .iter()
+        .filter(|r| r.lowering.approach == "expand-tuples")
+        .collect();
+    assert!(et[1].nodes_lowered() > et[0].nodes_lowered());
+    let csv = Table::parse(&t.to_csv()).unwrap();
+    let row = &csv.rows[4];
+    assert_eq!(csv.get(row, "stage"), "total");
+    assert_eq!(csv.get(row, "runs"), "2");
+    assert_eq!(csv.get(row, "over_budget"), "false");
+}
+
+#[test]
+fn a_cell_over_budget_is_killed_and_larger_stacks_are_skipped() {
+    // No child process starts, builds a kernel and reports within a microsecond.
+    let cfg = tiny_config(lalo_bench_exe(), Duration::from_micros(1), vec![1, 2, 4]);
+    let results = compile::sweep(&cfg, &mut |_| {}).unwrap();
+    let statuses: Vec<&str> = results.iter().map(|r| r.status.name()).collect();
+    assert_eq!(
+        statuses,
+        [
+            "over-budget",
+            "skipped",
+            "skipped",
+            "over-budget",
+            "skipped",
+            "skipped"
+        ]
+    );
+    let t = compile::table(&cfg.kernel, &results);
+    for row in &t.rows {
+        assert_eq!(t.get(row, "over_budget"), "true");
+    }
+    let skipped = t
+        .rows
+        .iter()
+        .find(|r| t.get(r, "status") == "skipped")
+        .unwrap();
+    assert_eq!(t.get(skipped, "median_ms"), "");
+    assert_eq!(t.get(skipped, "runs"), "0");
+}
+
+#[test]
+fn cells_in_child_processes_measure_and_report_errors() {
+    let cfg = tiny_config(lalo_bench_exe(), Duration::from_secs(120), vec![2]);
+    let results = compile::sweep(&cfg, &mut |_| {}).unwrap();
+    assert!(
+        results.iter().all(|r| r.status == CellStatus::Ok),
+        "{results:?}"
+    );
+    assert_eq!(results[0].samples(Stage::Lower).len(), 2);
+
+    let mut bad = cfg.clone();
+    bad.kernel = KernelSource::File(PathBuf::from("no/such/kernel.lalo"));
+    let results = compile::sweep(&bad, &mut |_| {}).unwrap();
+    match &results[0].status {
+        CellStatus::Error(e) => assert!(e.contains("cannot read"), "{e}"),
+        s => panic!("expected an error, got {s:?}"),
+    }
+}
+
+#[test]
+fn peers_trace_the_reference_rays_and_agree_with_it() {
+    let (scene, _) = lalo_raytrace::Scene::load("builtin:cornell").unwrap();
+    let bvh = lalo_raytrace::bvh::build(&scene, &render::builder("median", 4).unwrap()).unwrap();
+    let camera = lalo_raytrace::Camera::framing(&scene.bounds);
+    let (w, h) = (24, 18);
+    let rays = lalo_bench::peers::camera_rays(&camera, w, h);
+    assert_eq!(rays.len(), 24 * 18);
+    assert_eq!(rays[w as usize + 3], camera.ray(3, 1, w, h));
+    let reference =
+        lalo_raytrace::reference::render(&scene, lalo_raytrace::Accel::Bvh(&bvh), &camera, w, h)
+            .unwrap();
+    for peer in lalo_bench::peers::PEERS {
+        let p = lalo_bench::peers::run_peer(peer, &scene, &bvh, &camera, (w, h), &rays, 1).unwrap();
+        assert_eq!(p.ids.len(), rays.len());
+        let (fraction, _) =
+            lalo_bench::peers::agreement(&reference.ids, &reference.depth, &p.ids, &p.depth);
+        if *peer == "lalo-ref" {
+            assert_eq!(p.ids, reference.ids);
+        } else {
+            // f32 Möller-Trumbore against the f64 watertight reference: at most a few edge pixels.
+            assert!(fraction <= 0.02, "{peer}: {fraction}");
+        }
+        assert!(p.mrays_per_s > 0.0 && p.time.runs == 1);
+    }
+    assert!(
+        lalo_bench::peers::run_peer("embree", &scene, &bvh, &camera, (w, h), &rays, 1).is_err()
+    );
+}
+
+struct Quiet;
+
+impl render::Progress for Quiet {
+    fn step(&mut self, _: &str) {}
+    fn row(&mut self, _: &render::Row) {}
+}
+
+#[test]
+fn render_sweep_on_the_interpreter_compares_with_the_reference() {
+    let cfg = RenderConfig {
+        scenes: vec!["builtin:cornell".into()],
+        size: (12, 9),
+        stacks: vec![StackChoice::Auto, StackChoice::Fixed(1)],
+        lowerings: compile::parse_lowerings("vector-locals").unwrap(),
+        backends: vec![Backend::Interp],
+        builders: vec!["median".into()],
+        leaf: 2,
+        peers: false,
+        repeat: 1,
+        timeout: Duration::from_secs(60),
+        adapter: None,
+    };
+    let rows = render::sweep(&cfg, &mut Quiet).unwrap();
+    assert_eq!(rows.len(), 2);
+    let (auto, one) = (&rows[0], &rows[1]);
+    assert!(
+        auto.stack_bound > 1,
+        "leaves of one triangle need a deeper stack"
+    );
+    assert_eq!(auto.stack_size, Some(auto.stack_bound));
+    assert_eq!(auto.status, "ok", "{}", auto.error);
+    assert_eq!(auto.overflow_pixels, Some(0));
+    assert!(auto.mismatch_fraction.unwrap() <= 0.02);
+    assert_eq!(one.stack_size, Some(1));
+    assert!(
+        one.overflow_pixels.unwrap() > 0,
+        "a one-entry stack overflows below the bound"
+    );
+    let t = render::table(&rows);
+    assert_eq!(t.header.len(), render::COLUMNS.len());
+    for key in [
+        "compile_ms_lower",
+        "reference_psnr_db",
+        "peer",
+        "hit_checksum",
+        "mrays_per_s",
+    ] {
+        t.column(key).unwrap();
+    }
+    assert_eq!(t.get(&t.rows[0], "backend"), "interp");
+    assert!(render::parse_stack_choices("auto,0").is_err());
+    assert!(render::parse_backends("metal").is_err());
+}
+
+#[test]
+fn figures_are_written_as_svg_and_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny_config(Worker::Thread, Duration::from_secs(120), vec![1, 2]);
+    let results = compile::sweep(&cfg, &mut |_| {}).unwrap();
+    compile::table(&cfg.kernel, &results)
+        .write(&dir.path().join("data/compile.csv"))
+        .unwrap();
+    let mut render_t = Table::new(render::COLUMNS);
+    let mut row = render::Row {
+        scene: "s".into(),
+        bvh_builder: "median".into(),
+        approach: "vector-locals".into(),
+        variant: "-".into(),
+        backend: "wgsl".into(),
+        stack_size: Some(3),
+        stack_bound: 3,
+        time: Summary::of(&[2.0, 3.0]),
+        mismatch_fraction: Some(0.0),
+        status: "ok".into(),
+        ..Default::default()
+    };
+    render_t.push(row.fields());
+    row.peer = "bvh".into();
+    row.backend = "cpu".into();
+    render_t.push(row.fields());
+    render_t.write(&dir.path().join("data/render.csv")).unwrap();
+    let out = dir.path().join("fig");
+    let written = lalo_bench::plot::plot_all(&dir.path().join("data"), &out, 10e3).unwrap();
+    assert_eq!(written.len(), 8);
+    for p in &written {
+        let bytes = std::fs::read(p).unwrap();
+        match p.extension().and_then(|e| e.to_str()) {
+            Some("svg") => assert!(
+                String::from_utf8_lossy(&bytes).contains("<svg"),
+                "{}",
+                p.display()
+            ),
+            _ => assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", p.display()),
+        }
+    }
+    assert!(lalo_bench::plot::plot_all(&dir.path().join("nothing"), &out, 1.0).is_err());
+}
