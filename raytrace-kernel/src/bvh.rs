@@ -201,18 +201,15 @@ pub fn build(scene: &Scene, builder: &Builder) -> Result<Bvh> {
         scene.name
     );
 
+    let bounds: Vec<Aabb> = (0..scene.triangles.len() as u32)
+        .map(|i| {
+            let [a, b, c] = scene.triangle(i);
+            Aabb::EMPTY.with_point(a).with_point(b).with_point(c)
+        })
+        .collect();
     let prims = Prims {
-        bounds: (0..scene.triangles.len() as u32)
-            .map(|i| {
-                let [a, b, c] = scene.triangle(i);
-                Aabb::EMPTY.with_point(a).with_point(b).with_point(c)
-            })
-            .collect(),
-        centroids: Vec::new(),
-    };
-    let prims = Prims {
-        centroids: prims.bounds.iter().map(Aabb::center).collect(),
-        ..prims
+        centroids: bounds.iter().map(Aabb::center).collect(),
+        bounds,
     };
     let mut order: Vec<u32> = (0..scene.triangles.len() as u32).collect();
     let mut nodes = vec![Node {

@@ -168,18 +168,34 @@ impl Camera {
         Camera::new(eye, target, up.unwrap_or(DVec3::Y), projection)
     }
 
-    /// A 45-degree pinhole camera looking at the centre of `bounds` from above, front and right, far enough
-    /// that the bounding sphere fits the view's height.
+    /// A 45-degree pinhole camera looking at the centre of `bounds` from above, front and right, as close
+    /// as it can be with all eight corners of `bounds` inside a square view of that angle (so inside any
+    /// image at least as wide as it is high), plus 5%.
     pub fn framing(bounds: &Aabb) -> Camera {
         let lo = DVec3::from(bounds.min.map(f64::from));
         let hi = DVec3::from(bounds.max.map(f64::from));
         let center = 0.5 * (lo + hi);
-        let radius = (0.5 * (hi - lo).length()).max(f64::MIN_POSITIVE);
         let fov_deg: f64 = 45.0;
-        let dist = radius / (0.5 * fov_deg.to_radians()).sin();
-        let eye = center + DVec3::new(0.55, 0.45, 1.0).normalize() * dist;
+        let back = DVec3::new(0.55, 0.45, 1.0).normalize();
+        let frame = Camera {
+            eye: center + back,
+            target: center,
+            up: DVec3::Y,
+            projection: Projection::Pinhole { fov_deg },
+        }
+        .basis();
+        let tan = (0.5 * fov_deg.to_radians()).tan();
+        // A corner at offset o from the centre is in view when |o.right| and |o.up| <= tan * depth, with
+        // depth = dist + o.forward.
+        let mut dist = f64::MIN_POSITIVE;
+        for i in 0..8 {
+            let pick = |k: usize, axis: usize| if i >> k & 1 == 0 { lo[axis] } else { hi[axis] };
+            let o = DVec3::new(pick(0, 0), pick(1, 1), pick(2, 2)) - center;
+            let side = o.dot(frame.right).abs().max(o.dot(frame.up).abs());
+            dist = dist.max(side / tan - o.dot(frame.forward));
+        }
         Camera {
-            eye,
+            eye: center + back * (1.05 * dist),
             target: center,
             up: DVec3::Y,
             projection: Projection::Pinhole { fov_deg },

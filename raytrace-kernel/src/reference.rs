@@ -280,6 +280,11 @@ pub fn pixel_colour(hit: bool, shade: f64) -> [u8; 4] {
     }
 }
 
+/// The number of threads [`render`] uses (rayon's global pool).
+pub fn worker_threads() -> usize {
+    rayon::current_num_threads()
+}
+
 /// Renders `scene` seen by `camera` at `width` x `height`, rows in parallel.
 pub fn render(
     scene: &Scene,

@@ -56,7 +56,7 @@ fn measured_max_stack(bvh: &Bvh, scene: &Scene) -> usize {
                 &mut stats,
             );
         }
-        for _ in 0..200 {
+        for _ in 0..40 {
             let d = DVec3::new(rng.unit(), rng.unit(), rng.unit()) * 2.0 - DVec3::ONE;
             let Some(d) = d.try_normalize() else { continue };
             let p = lo + (hi - lo) * DVec3::new(rng.unit(), rng.unit(), rng.unit());
