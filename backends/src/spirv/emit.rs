@@ -1,8 +1,10 @@
 //! The emitter: one walk over the kernel's expression DAG in evaluation order, building SPIR-V with rspirv.
 
-use super::inplace::Facts;
+use super::facts::Facts;
 use super::{SpirvError, SpirvOptions};
 use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS};
+use lalo_ir::linearity::Linearity;
+use lalo_ir::verify::{verify_kernel, Stage, VerifyOptions};
 use lalo_ir::{Axis, BoundsPolicy, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, VarId};
 use rspirv::binary::Assemble;
 use rspirv::dr::{self, Builder, InsertPoint, Operand};
@@ -11,6 +13,7 @@ use rspirv::spirv::{
     FunctionControl, LoopControl, MemoryModel, Op, SelectionControl, StorageClass, Word,
 };
 use std::collections::HashMap;
+use std::collections::HashSet;
 
 type Result<T> = std::result::Result<T, SpirvError>;
 
@@ -29,11 +32,20 @@ const GLSL_SQRT: u32 = 31;
 const GLSL_UMIN: u32 = 38;
 const GLSL_FMA: u32 = 50;
 
-/// A memory epoch: which stores to the scratch buffer have happened. `STALE` stands for a token that some
 /// later store has overtaken; reading or writing through it is rejected.
-type Epoch = u32;
-const STALE: Epoch = u32::MAX;
-const INITIAL: Epoch = 0;
+/// A memory token: an index into [`Emitter::tokens`].
+type TokenId = usize;
+
+/// What the emitter knows of a token: effects are emitted in evaluation order, which is token order as long
+/// as no token is used after a store (or a move into a loop's or an `if`'s state) consumed it.
+#[derive(Clone, Copy, Debug)]
+struct TokenState {
+    /// A store or a move consumed it.
+    consumed: bool,
+    /// The loop nesting depth where it was made: a loop must not consume a token made outside it, since it
+    /// would consume it again on the next iteration.
+    depth: u32,
+}
 
 /// How a `vec` value is held.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -55,8 +67,13 @@ enum Val {
         elem: Scalar,
         len: u32,
         repr: VecRepr,
+        /// Whether the node that made this value made or updated its array variable itself, so that nothing
+        /// but this value can still need what the variable held before: an `if` or a `while` may then keep
+        /// its result in that variable instead of a copy. Cleared when the value is reached again through a
+        /// variable or the cache.
+        owned: bool,
     },
-    Token(Epoch),
+    Token(TokenId),
 }
 
 /// Storage for a value across control flow (the state of a loop, the result of an `if`).
@@ -64,7 +81,13 @@ enum Val {
 enum Slot {
     Scalar(Scalar, Word),
     Tuple(Vec<Slot>),
-    Vec { elem: Scalar, len: u32, var: Word },
+    /// `owned`: whether the value read back owns `var` (see [`Val::Vec`]).
+    Vec {
+        elem: Scalar,
+        len: u32,
+        var: Word,
+        owned: bool,
+    },
     Token,
 }
 
@@ -80,6 +103,8 @@ struct Emitter<'k> {
     k: &'k Kernel,
     bounds: BoundsPolicy,
     facts: Facts,
+    /// Which `vec_write`s may update their vector in place.
+    lin: Linearity,
     b: Builder,
     glsl: Word,
     consts: HashMap<(Word, u32), Word>,
@@ -99,9 +124,11 @@ struct Emitter<'k> {
     /// Values of already-emitted nodes that dominate the current block; `scopes` holds the undo logs.
     cache: HashMap<ExprId, Val>,
     scopes: Vec<Vec<ExprId>>,
-    /// The current memory epoch and the next fresh one.
-    mem: Epoch,
-    next_epoch: Epoch,
+    /// Every token made so far, and an undo log of consumptions for the arms of an `if`.
+    tokens: Vec<TokenState>,
+    consumed_log: Vec<TokenId>,
+    /// Loop nesting depth of the code being emitted.
+    depth: u32,
 }
 
 /// Compiles `k`; see [`super::emit`].
@@ -117,13 +144,13 @@ pub(super) fn emit(k: &Kernel, o: &SpirvOptions) -> Result<Vec<u32>> {
             MAX_UNIFORM_BYTES,
         ));
     }
-    if k.body.index() >= k.exprs.len() {
-        return Err(SpirvError::Invalid {
-            construct: "kernel",
-            span: k.span,
-            message: "the body is not a node of the kernel".into(),
-        });
-    }
+    let info = verify_kernel(
+        k,
+        &VerifyOptions {
+            stage: Stage::Lowered,
+        },
+    )
+    .map_err(|errors| SpirvError::Verify { errors })?;
 
     let mut b = Builder::new();
     b.set_version(1, 3);
@@ -135,6 +162,7 @@ pub(super) fn emit(k: &Kernel, o: &SpirvOptions) -> Result<Vec<u32>> {
         k,
         bounds: o.bounds,
         facts: Facts::of(k),
+        lin: Linearity::analyze(k, &info),
         b,
         glsl,
         consts: HashMap::new(),
@@ -152,8 +180,9 @@ pub(super) fn emit(k: &Kernel, o: &SpirvOptions) -> Result<Vec<u32>> {
         ever_bound: vec![false; k.vars.len()],
         cache: HashMap::new(),
         scopes: vec![Vec::new()],
-        mem: INITIAL,
-        next_epoch: INITIAL + 1,
+        tokens: Vec::new(),
+        consumed_log: Vec::new(),
+        depth: 0,
     };
     e.interface(&layout);
     let invocation_id = e.builtin_global_id();
@@ -665,9 +694,15 @@ impl Emitter<'_> {
             });
         }
         if let Some(v) = self.cache.get(&e) {
-            return Ok(v.clone());
+            return Ok(disown(v.clone()));
         }
         let v = stacker::maybe_grow(64 * 1024, 4 * 1024 * 1024, || self.expr_uncached(e))?;
+        // A shared node's value comes back from the cache, holding the same variables.
+        let v = if self.facts.is_shared(e) {
+            disown(v)
+        } else {
+            v
+        };
         self.cache.insert(e, v.clone());
         if let Some(scope) = self.scopes.last_mut() {
             scope.push(e);
@@ -695,7 +730,7 @@ impl Emitter<'_> {
         match &k.exprs[e] {
             Expr::Const(lit) => Ok(Val::Scalar(lit.scalar(), self.constant(*lit))),
             Expr::Var(v) => match self.env.get(v.index()) {
-                Some(Some(val)) => Ok(val.clone()),
+                Some(Some(val)) => Ok(disown(val.clone())),
                 _ => Err(self.invalid(
                     e,
                     format!("variable `{}` is not bound here", self.var_name(*v)),
@@ -810,11 +845,13 @@ impl Emitter<'_> {
                     elem,
                     len: *len,
                     repr,
+                    owned: true,
                 })
             }
             Expr::VecIndex { vec, index } => {
                 let (elem, len, repr) = self.vec_operand(*vec)?;
                 let i = self.scalar_of(*index, Scalar::U32, "the index")?;
+                self.check_constant_index(e, *index, len)?;
                 let w = self.vec_index(*index, elem, len, repr, i)?;
                 Ok(Val::Scalar(elem, w))
             }
@@ -822,25 +859,28 @@ impl Emitter<'_> {
                 let (elem, len, repr) = self.vec_operand(*vec)?;
                 let i = self.scalar_of(*index, Scalar::U32, "the index")?;
                 let x = self.scalar_of(*value, elem, "the value written")?;
-                let in_place = self.facts.is_fresh(k, *vec);
+                self.check_constant_index(e, *index, len)?;
+                let in_place = self.lin.is_in_place(e);
                 let repr = self.vec_write(*index, elem, len, repr, i, x, in_place)?;
-                Ok(Val::Vec { elem, len, repr })
+                // In place, the write consumed what the variable held; otherwise it wrote a fresh copy.
+                Ok(Val::Vec {
+                    elem,
+                    len,
+                    repr,
+                    owned: true,
+                })
             }
-            Expr::TokenStart => {
-                // A fresh token stands for no stores; that is the memory we have only before the first one.
-                Ok(Val::Token(if self.mem == INITIAL {
-                    INITIAL
-                } else {
-                    STALE
-                }))
-            }
+            // Every chain of tokens orders its own region of the scratch buffer (as global-stack lowering
+            // makes them), so a new chain may start anywhere.
+            Expr::TokenStart => Ok(Val::Token(self.new_token())),
             Expr::ScratchLoad {
                 elem,
                 token,
                 offset,
             } => {
                 let scratch = self.scratch_var(e)?;
-                self.token_is_current(e, *token)?;
+                let t = self.token_operand(e, *token)?;
+                self.take_token(e, t, false)?;
                 let off = self.scalar_of(*offset, Scalar::U32, "the offset")?;
                 let off = self.scratch_offset(scratch, off)?;
                 let p = self.element(scratch, Scalar::U32, off)?;
@@ -862,9 +902,11 @@ impl Emitter<'_> {
                 value,
             } => {
                 let scratch = self.scratch_var(e)?;
-                self.token_is_current(e, *token)?;
+                let t = self.token_operand(e, *token)?;
                 let off = self.scalar_of(*offset, Scalar::U32, "the offset")?;
                 let (s, x) = self.scalar(*value)?;
+                // The operands may still read through the token; the store consumes it after them.
+                self.take_token(e, t, true)?;
                 let word = match s {
                     Scalar::U32 => x,
                     Scalar::Bool => {
@@ -876,8 +918,7 @@ impl Emitter<'_> {
                 let off = self.scratch_offset(scratch, off)?;
                 let p = self.element(scratch, Scalar::U32, off)?;
                 self.store(p, word)?;
-                self.mem = self.fresh_epoch();
-                Ok(Val::Token(self.mem))
+                Ok(Val::Token(self.new_token()))
             }
         }
     }
@@ -886,10 +927,12 @@ impl Emitter<'_> {
         self.k.vars.get(v).map_or("?", |x| x.name.as_str())
     }
 
-    fn fresh_epoch(&mut self) -> Epoch {
-        let e = self.next_epoch;
-        self.next_epoch += 1;
-        e
+    fn new_token(&mut self) -> TokenId {
+        self.tokens.push(TokenState {
+            consumed: false,
+            depth: self.depth,
+        });
+        self.tokens.len() - 1
     }
 
     fn scratch_var(&self, e: ExprId) -> Result<Word> {
@@ -907,16 +950,44 @@ impl Emitter<'_> {
         Ok(self.clamp_to_buffer(scratch, off)?.0)
     }
 
-    /// Checks that `token` stands for every store emitted so far, so that emission order is token order.
-    fn token_is_current(&mut self, e: ExprId, token: ExprId) -> Result<()> {
+    /// Evaluates the token operand of the scratch access `e`.
+    fn token_operand(&mut self, e: ExprId, token: ExprId) -> Result<TokenId> {
         match self.expr(token)? {
-            Val::Token(t) if t == self.mem => Ok(()),
-            Val::Token(_) => Err(self.unsupported(
-                e,
-                "its token is not the latest one: a store it does not depend on was emitted before it \
-                 (only linear token chains, as global-stack lowering makes, are supported)",
-            )),
+            Val::Token(t) => Ok(t),
             other => Err(self.invalid(e, format!("expected a token, found {}", describe(&other)))),
+        }
+    }
+
+    /// Checks that token `t` may be used at `e`, and consumes it if `consume`.
+    fn take_token(&mut self, e: ExprId, t: TokenId, consume: bool) -> Result<()> {
+        let state = self.tokens[t];
+        if state.consumed {
+            return Err(self.unsupported(
+                e,
+                "its token was consumed by a store emitted before it, so it cannot be ordered before that \
+                 store (tokens must be used linearly, as global-stack lowering makes them)",
+            ));
+        }
+        if consume && state.depth < self.depth {
+            return Err(self.unsupported(
+                e,
+                "it consumes a token made outside the enclosing loop, once per iteration (only the loop's \
+                 state may carry a token from one iteration to the next)",
+            ));
+        }
+        if consume {
+            self.tokens[t].consumed = true;
+            self.consumed_log.push(t);
+        }
+        Ok(())
+    }
+
+    /// Consumes every token in `v`, which moves into the state of a loop or the result of an `if` at `e`.
+    fn move_tokens(&mut self, e: ExprId, v: &Val) -> Result<()> {
+        match v {
+            Val::Token(t) => self.take_token(e, *t, true),
+            Val::Tuple(parts) => parts.iter().try_for_each(|p| self.move_tokens(e, p)),
+            _ => Ok(()),
         }
     }
 
@@ -924,8 +995,26 @@ impl Emitter<'_> {
 
     fn vec_operand(&mut self, e: ExprId) -> Result<(Scalar, u32, VecRepr)> {
         match self.expr(e)? {
-            Val::Vec { elem, len, repr } => Ok((elem, len, repr)),
+            Val::Vec {
+                elem, len, repr, ..
+            } => Ok((elem, len, repr)),
             other => Err(self.invalid(e, format!("expected a vec, found {}", describe(&other)))),
+        }
+    }
+
+    /// Under `unchecked`, a constant index out of range is a broken promise that naga and drivers reject:
+    /// an error at the access `e`.
+    fn check_constant_index(&self, e: ExprId, index: ExprId, len: u32) -> Result<()> {
+        match self.k.exprs[index] {
+            Expr::Const(Literal::U32(c)) if c >= len && self.bounds == BoundsPolicy::Unchecked => {
+                Err(SpirvError::ConstIndexOutOfRange {
+                    construct: self.k.exprs[e].kind_name(),
+                    index: c,
+                    len,
+                    span: self.k.span(e),
+                })
+            }
+            _ => Ok(()),
         }
     }
 
@@ -1057,23 +1146,84 @@ impl Emitter<'_> {
 
     // ----- control flow -----
 
-    /// Function variables able to hold values shaped like `v`.
-    fn alloc_slots(&mut self, v: &Val) -> Slot {
+    /// Function variables able to hold values shaped like `v`. An array that `v` owns is its own slot (each
+    /// variable at most once, tracked in `claimed`), so storing `v` copies nothing.
+    fn alloc_slots(&mut self, v: &Val, claimed: &mut HashSet<Word>) -> Slot {
         match v {
             Val::Scalar(s, _) => {
                 let t = self.ty(*s);
                 Slot::Scalar(*s, self.fn_var(t))
             }
-            Val::Tuple(parts) => Slot::Tuple(parts.iter().map(|p| self.alloc_slots(p)).collect()),
-            Val::Vec { elem, len, .. } => {
-                let t = self.vec_storage_ty(*elem, *len);
+            Val::Tuple(parts) => {
+                Slot::Tuple(parts.iter().map(|p| self.alloc_slots(p, claimed)).collect())
+            }
+            Val::Vec {
+                elem,
+                len,
+                repr,
+                owned,
+            } => {
+                let var = match *repr {
+                    VecRepr::Array(var) if *owned && claimed.insert(var) => var,
+                    _ => {
+                        let t = self.vec_storage_ty(*elem, *len);
+                        self.fn_var(t)
+                    }
+                };
                 Slot::Vec {
                     elem: *elem,
                     len: *len,
-                    var: self.fn_var(t),
+                    var,
+                    owned: true,
                 }
             }
             Val::Token(_) => Slot::Token,
+        }
+    }
+
+    /// Slots for the result of an `if` whose arms yield `t` and `f` (of one type). An array both arms keep in
+    /// one variable stays there; otherwise an array that one arm owns becomes the slot, and only the other
+    /// arm stores into it: what that variable held before the `if` is not needed once the owning arm has run,
+    /// and in the other arm it is overwritten only at the arm's end.
+    fn join_slots(&mut self, t: &Val, f: &Val, claimed: &mut HashSet<Word>) -> Slot {
+        match (t, f) {
+            (Val::Tuple(ts), Val::Tuple(fs)) if ts.len() == fs.len() => Slot::Tuple(
+                ts.iter()
+                    .zip(fs)
+                    .map(|(t, f)| self.join_slots(t, f, claimed))
+                    .collect(),
+            ),
+            (
+                Val::Vec {
+                    elem,
+                    len,
+                    repr: VecRepr::Array(a),
+                    owned: ta,
+                },
+                Val::Vec {
+                    repr: VecRepr::Array(b),
+                    owned: fb,
+                    ..
+                },
+            ) => {
+                let (var, owned) = if a == b && claimed.insert(*a) {
+                    (*a, *ta || *fb)
+                } else if *ta && claimed.insert(*a) {
+                    (*a, true)
+                } else if *fb && claimed.insert(*b) {
+                    (*b, true)
+                } else {
+                    let ty = self.array_ty(*elem, *len);
+                    (self.fn_var(ty), true)
+                };
+                Slot::Vec {
+                    elem: *elem,
+                    len: *len,
+                    var,
+                    owned,
+                }
+            }
+            _ => self.alloc_slots(t, &mut HashSet::new()),
         }
     }
 
@@ -1103,6 +1253,24 @@ impl Emitter<'_> {
         }
     }
 
+    /// Whether `a` and `b` have the same type.
+    fn same_type(a: &Val, b: &Val) -> bool {
+        match (a, b) {
+            (Val::Scalar(s, _), Val::Scalar(t, _)) => s == t,
+            (Val::Tuple(xs), Val::Tuple(ys)) => {
+                xs.len() == ys.len() && xs.iter().zip(ys).all(|(x, y)| Self::same_type(x, y))
+            }
+            (
+                Val::Vec { elem, len, .. },
+                Val::Vec {
+                    elem: e, len: l, ..
+                },
+            ) => elem == e && len == l,
+            (Val::Token(_), Val::Token(_)) => true,
+            _ => false,
+        }
+    }
+
     /// Stores `v` into `slot`, as a parallel assignment: every array is read before any slot is written, so a
     /// value may come from another slot of the same group (a loop that swaps two vectors).
     fn store_slots(&mut self, slot: &Slot, v: &Val) -> Result<()> {
@@ -1122,7 +1290,7 @@ impl Emitter<'_> {
                     self.collect_stores(s, v, out)?;
                 }
             }
-            (Slot::Vec { elem, len, var }, Val::Vec { repr, .. }) => match *repr {
+            (Slot::Vec { elem, len, var, .. }, Val::Vec { repr, .. }) => match *repr {
                 VecRepr::One(w) | VecRepr::Small(w) => out.push((*var, w)),
                 VecRepr::Array(src) if src == *var => {}
                 VecRepr::Array(src) => {
@@ -1136,8 +1304,8 @@ impl Emitter<'_> {
         Ok(())
     }
 
-    /// The value held in `slot`; tokens come back as `token`.
-    fn load_slots(&mut self, slot: &Slot, token: Epoch) -> Result<Val> {
+    /// The value held in `slot`; tokens come back as new tokens.
+    fn load_slots(&mut self, slot: &Slot) -> Result<Val> {
         Ok(match slot {
             Slot::Scalar(s, var) => {
                 let t = self.ty(*s);
@@ -1145,10 +1313,15 @@ impl Emitter<'_> {
             }
             Slot::Tuple(ss) => Val::Tuple(
                 ss.iter()
-                    .map(|s| self.load_slots(s, token))
+                    .map(|s| self.load_slots(s))
                     .collect::<Result<_>>()?,
             ),
-            Slot::Vec { elem, len, var } => {
+            Slot::Vec {
+                elem,
+                len,
+                var,
+                owned,
+            } => {
                 let repr = match len {
                     1..=4 => {
                         let t = self.vec_storage_ty(*elem, *len);
@@ -1165,19 +1338,11 @@ impl Emitter<'_> {
                     elem: *elem,
                     len: *len,
                     repr,
+                    owned: *owned,
                 }
             }
-            Slot::Token => Val::Token(token),
+            Slot::Token => Val::Token(self.new_token()),
         })
-    }
-
-    /// The epochs of the tokens inside `v`.
-    fn tokens(v: &Val, out: &mut Vec<Epoch>) {
-        match v {
-            Val::Token(t) => out.push(*t),
-            Val::Tuple(parts) => parts.iter().for_each(|p| Self::tokens(p, out)),
-            _ => {}
-        }
     }
 
     fn cond(&mut self, e: ExprId, cond: ExprId, then: ExprId, els: ExprId) -> Result<Val> {
@@ -1189,24 +1354,38 @@ impl Emitter<'_> {
         self.b
             .branch_conditional(c, then_l, else_l, [])
             .map_err(internal)?;
-        let before = self.mem;
+        // The arms are separate paths: what the then arm consumes, the else arm may still use.
+        let mark = self.consumed_log.len();
 
         self.begin(then_l)?;
         self.push_scope();
         let tv = self.expr(then);
         self.pop_scope();
         let tv = tv?;
-        let slot = self.alloc_slots(&tv);
-        self.store_slots(&slot, &tv)?;
-        self.branch(merge)?;
-        let then_mem = std::mem::replace(&mut self.mem, before);
+        self.move_tokens(then, &tv)?;
+        let then_consumed = self.consumed_log.split_off(mark);
+        for &t in &then_consumed {
+            self.tokens[t].consumed = false;
+        }
+        // The then arm's stores wait until the else arm has shown which variables the result can live in.
+        let then_end = self
+            .b
+            .selected_block()
+            .ok_or_else(|| SpirvError::Internal("the then arm ends outside a block".into()))?;
+        self.b.select_block(None).map_err(internal)?;
 
         self.begin(else_l)?;
         self.push_scope();
         let ev = self.expr(els);
         self.pop_scope();
         let ev = ev?;
-        if !Self::fits(&slot, &ev) {
+        self.move_tokens(els, &ev)?;
+        // After the `if`, a token is consumed if either arm consumed it.
+        for t in then_consumed {
+            self.tokens[t].consumed = true;
+            self.consumed_log.push(t);
+        }
+        if !Self::same_type(&tv, &ev) {
             return Err(self.invalid(
                 e,
                 format!(
@@ -1216,24 +1395,16 @@ impl Emitter<'_> {
                 ),
             ));
         }
+        let slot = self.join_slots(&tv, &ev, &mut HashSet::new());
         self.store_slots(&slot, &ev)?;
         self.branch(merge)?;
-        let else_mem = self.mem;
+
+        self.b.select_block(Some(then_end)).map_err(internal)?;
+        self.store_slots(&slot, &tv)?;
+        self.branch(merge)?;
 
         self.begin(merge)?;
-        // The memory after the `if` is a new state unless neither arm stored anything; a token out of the
-        // `if` stands for it only if each arm yielded its own latest token.
-        let (mut tt, mut et) = (Vec::new(), Vec::new());
-        Self::tokens(&tv, &mut tt);
-        Self::tokens(&ev, &mut et);
-        let after = if then_mem == before && else_mem == before {
-            before
-        } else {
-            self.fresh_epoch()
-        };
-        let consistent = tt.iter().all(|&t| t == then_mem) && et.iter().all(|&t| t == else_mem);
-        self.mem = after;
-        self.load_slots(&slot, if consistent { after } else { STALE })
+        self.load_slots(&slot)
     }
 
     fn while_(
@@ -1245,24 +1416,10 @@ impl Emitter<'_> {
         body: ExprId,
     ) -> Result<Val> {
         let iv = self.expr(init)?;
-        let slot = self.alloc_slots(&iv);
+        // An array the init owns holds the state itself: the loop starts without a copy.
+        let slot = self.alloc_slots(&iv, &mut HashSet::new());
         self.store_slots(&slot, &iv)?;
-        let mut init_tokens = Vec::new();
-        Self::tokens(&iv, &mut init_tokens);
-
-        let entry_mem = self.mem;
-        let stores = self.facts.has_store(cond) || self.facts.has_store(body);
-        // The memory at the loop header is the entry's, or a new state when an iteration may store.
-        let header_mem = if stores {
-            self.fresh_epoch()
-        } else {
-            entry_mem
-        };
-        let state_token = if init_tokens.iter().all(|&t| t == entry_mem) {
-            header_mem
-        } else {
-            STALE
-        };
+        self.move_tokens(init, &iv)?;
 
         let (header, cond_l, body_l, cont, merge) = (
             self.label(),
@@ -1278,39 +1435,33 @@ impl Emitter<'_> {
             .map_err(internal)?;
         self.branch(cond_l)?;
         self.begin(cond_l)?;
-        self.mem = header_mem;
-        let sv = self.load_slots(&slot, state_token)?;
+        self.depth += 1;
+        let sv = self.load_slots(&slot)?;
         self.bind(e, state, sv)?;
         // The condition's blocks dominate the body, so values of the condition stay cached in the body.
         self.push_scope();
         let result = self.loop_cond_body(e, &slot, (cond, body), (body_l, merge));
         self.pop_scope();
         self.unbind(state);
-        let cond_mem = result?;
+        self.depth -= 1;
+        result?;
         self.branch(cont)?;
         self.begin(cont)?;
         self.branch(header)?;
 
         self.begin(merge)?;
-        self.mem = cond_mem;
-        let out_token = if cond_mem == header_mem {
-            state_token
-        } else {
-            STALE
-        };
-        self.load_slots(&slot, out_token)
+        self.load_slots(&slot)
     }
 
-    /// Emits the condition and the body of a loop; returns the memory epoch at the end of the condition.
+    /// Emits the condition and the body of a loop.
     fn loop_cond_body(
         &mut self,
         e: ExprId,
         slot: &Slot,
         (cond, body): (ExprId, ExprId),
         (body_l, merge): (Word, Word),
-    ) -> Result<Epoch> {
+    ) -> Result<()> {
         let c = self.scalar_of(cond, Scalar::Bool, "the loop condition")?;
-        let cond_mem = self.mem;
         self.b
             .branch_conditional(c, body_l, merge, [])
             .map_err(internal)?;
@@ -1323,17 +1474,8 @@ impl Emitter<'_> {
                 format!("the body yields {} but the state is {ty}", describe(&bv)),
             ));
         }
-        // A token in the next state stands for the memory at the loop header: it must be the latest one.
-        let mut tokens = Vec::new();
-        Self::tokens(&bv, &mut tokens);
-        if tokens.iter().any(|&t| t != self.mem) {
-            return Err(self.unsupported(
-                e,
-                "the loop's next state does not carry the latest memory token",
-            ));
-        }
-        self.store_slots(slot, &bv)?;
-        Ok(cond_mem)
+        self.move_tokens(body, &bv)?;
+        self.store_slots(slot, &bv)
     }
 
     // ----- scalar operations -----
@@ -1592,6 +1734,22 @@ impl Emitter<'_> {
             }
             _ => unreachable!("every pair of distinct scalars is handled above"),
         })
+    }
+}
+
+/// `v` reached again (through a variable or the cache): it no longer owns its arrays.
+fn disown(v: Val) -> Val {
+    match v {
+        Val::Vec {
+            elem, len, repr, ..
+        } => Val::Vec {
+            elem,
+            len,
+            repr,
+            owned: false,
+        },
+        Val::Tuple(parts) => Val::Tuple(parts.into_iter().map(disown).collect()),
+        other => other,
     }
 }
 

@@ -9,19 +9,28 @@
 //!   SPIR-V struct), and the memory token has no run-time representation at all;
 //! - `vec<T, 1>` is a scalar, `vec<T, 2..=4>` an `OpTypeVector` indexed with `OpVectorExtractDynamic` /
 //!   `OpVectorInsertDynamic`, `vec<T, 5..>` an `OpTypeArray` in a Function-storage variable accessed through
-//!   `OpAccessChain` (updated in place where the old value is provably dead, copied otherwise);
+//!   `OpAccessChain`, updated in place where [`lalo_ir::linearity`] proves the old value dead and copied
+//!   otherwise;
 //! - `if` is a selection construct whose arms store the result into Function variables; `while` is a loop
-//!   construct over Function variables holding the state;
+//!   construct over Function variables holding the state. An array that an arm (or a loop's init) made or
+//!   updated itself becomes the result's variable, so a stack pushed in one arm and passed on in the other,
+//!   and carried by a loop, is never copied;
 //! - `scratch_load`/`scratch_store` are accesses to the scratch storage buffer, emitted in evaluation order;
-//!   the backend checks that every access goes through the latest token, so that order is the token order.
+//!   the backend checks that no token is used after a store (or a move into a loop's or an `if`'s state)
+//!   consumed it, so that this order is the token order; each chain of tokens orders its own region, as
+//!   global-stack lowering makes them.
+//!
+//! The kernel is verified first (at [`Stage::Lowered`](lalo_ir::verify::Stage::Lowered)); an ill-formed
+//! kernel gives the verifier's errors, with their spans.
 //!
 //! Numerics follow docs/ir.md exactly: integer division and remainder are guarded, shift amounts masked,
 //! `min`/`max` are compare + select, float to int casts saturate with NaN -> 0, `neg`/`abs` of floats are sign-bit
 //! operations, and float arithmetic is decorated `NoContraction` so that no driver fuses it.
 
 mod emit;
-mod inplace;
+mod facts;
 
+use lalo_ir::verify::VerifyError;
 use lalo_ir::{BoundsPolicy, Kernel, Span};
 
 /// Options of the SPIR-V backend.
@@ -59,7 +68,13 @@ impl Default for SpirvOptions {
 /// Why a kernel could not be compiled to SPIR-V.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SpirvError {
-    /// The kernel is ill-formed (the verifier rejects it too): a type mismatch, an unbound variable, ...
+    /// The verifier rejects the kernel (at stage `Lowered`): a type mismatch, an unbound variable, ...
+    #[error("{}", verify_message(errors))]
+    Verify {
+        /// The verifier's errors, in source order; never empty.
+        errors: Vec<VerifyError>,
+    },
+    /// The kernel breaks an invariant of the emitter that the verifier does not check.
     #[error("{span}: {construct}: {message}")]
     Invalid {
         /// The construct at fault (an operation's name, `while`, ...).
@@ -79,6 +94,18 @@ pub enum SpirvError {
         /// Why it is not supported.
         message: String,
     },
+    /// A constant vector index out of range under the `unchecked` policy, which promises none.
+    #[error("{span}: {construct} at constant index {index} is out of range for vec<_, {len}> under the unchecked bounds policy")]
+    ConstIndexOutOfRange {
+        /// `vec_index` or `vec_write`.
+        construct: &'static str,
+        /// The index.
+        index: u32,
+        /// The vector's length.
+        len: u32,
+        /// Where.
+        span: Span,
+    },
     /// A target limit would be exceeded.
     #[error("kernel `{kernel}`: {limit} would be {value}, above the limit of {max}")]
     Limit {
@@ -96,7 +123,19 @@ pub enum SpirvError {
     Internal(String),
 }
 
-/// Compiles `k` (a verified, lowered kernel) to the words of a SPIR-V 1.3 module.
+/// The first verifier error, and how many more there are.
+fn verify_message(errors: &[VerifyError]) -> String {
+    match errors {
+        [] => "the kernel does not verify".into(),
+        [one] => one.to_string(),
+        [first, rest @ ..] => {
+            let s = if rest.len() == 1 { "" } else { "s" };
+            format!("{first} (and {} more error{s})", rest.len())
+        }
+    }
+}
+
+/// Compiles `k` (a lowered kernel, verified here first) to the words of a SPIR-V 1.3 module.
 pub fn emit(k: &Kernel, o: &SpirvOptions) -> Result<Vec<u32>, SpirvError> {
     emit::emit(k, o)
 }

@@ -12,12 +12,13 @@
 
 use super::WgslError;
 use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS};
+use lalo_ir::linearity::Linearity;
 use lalo_ir::{Axis, BoundsPolicy, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, Span, VarId};
 use naga::{
     AddressSpace, ArraySize, BinaryOperator as B, Block, Expression as E, Handle, LocalVariable,
     MathFunction, Statement, StorageAccess, Type, TypeInner, UnaryOperator, VectorSize,
 };
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU32;
 
 type H = Handle<E>;
@@ -30,15 +31,15 @@ enum Value {
     Scalar(H, Scalar),
     /// A `vecN<T>` value expression, `2 <= N <= 4`.
     Small { expr: H, elem: Scalar, len: u32 },
-    /// A vector held in a function-local `array<T, N>` variable, read-only unless `fresh`.
+    /// A vector held in a function-local `array<T, N>` variable.
     Array {
         var: Handle<LocalVariable>,
         elem: Scalar,
         len: u32,
-        /// The variable was created for this value alone, so a single consumer may update it in place.
-        fresh: bool,
-        /// The memo scope that created it: in-place updates stay within one scope.
-        scope: u32,
+        /// Whether the node that made this value made or updated `var` itself, so that nothing but this value
+        /// can still need what `var` held before: an `if` or a `while` may then keep its result in `var`
+        /// instead of a copy. Cleared when the value is reached again through a variable or the memo.
+        owned: bool,
     },
     /// A tuple.
     Tuple(Vec<Value>),
@@ -47,12 +48,25 @@ enum Value {
     Token(u32),
 }
 
+/// What the emitter knows of a token: effects are emitted in evaluation order, which is token order as long
+/// as no token is used after a store (or a move into a loop's or an `if`'s state) consumed it. Each chain of
+/// tokens orders its own region of the scratch buffer, as global-stack lowering makes them.
+#[derive(Clone, Copy, Debug)]
+struct TokenState {
+    /// A store or a move consumed it.
+    consumed: bool,
+    /// The loop nesting depth where it was made: a loop must not consume a token made outside it, since it
+    /// would consume it again on the next iteration.
+    depth: u32,
+}
+
 /// Function-local variables that hold a value of some shape across blocks.
 #[derive(Clone, Debug)]
 enum Slots {
     Scalar(Handle<LocalVariable>, Scalar),
     Small(Handle<LocalVariable>, Scalar, u32),
-    Array(Handle<LocalVariable>, Scalar, u32),
+    /// The last field: whether the value read back owns the variable (see [`Value::Array`]).
+    Array(Handle<LocalVariable>, Scalar, u32, bool),
     Tuple(Vec<Slots>),
     Token,
 }
@@ -60,11 +74,12 @@ enum Slots {
 /// Builds the module of `k`.
 pub(super) fn build(
     k: &Kernel,
+    lin: &Linearity,
     layout: &BindingLayout,
     bounds: BoundsPolicy,
     workgroup: (u32, u32, u32),
 ) -> Result<naga::Module, WgslError> {
-    let mut cx = Cx::new(k, bounds);
+    let mut cx = Cx::new(k, lin, bounds);
     cx.declare_globals(layout);
     cx.entry()?;
     let Cx {
@@ -90,6 +105,8 @@ pub(super) fn build(
 
 struct Cx<'k> {
     k: &'k Kernel,
+    /// Which `vec_write`s may update their vector in place.
+    lin: &'k Linearity,
     bounds: BoundsPolicy,
     m: naga::Module,
     f: naga::Function,
@@ -100,18 +117,18 @@ struct Cx<'k> {
     memo: Vec<Option<Value>>,
     /// Nodes memoised, in order, with the scope marks below, for forgetting them.
     memo_log: Vec<ExprId>,
-    scopes: Vec<(usize, u32)>,
-    scope: u32,
-    next_scope: u32,
+    /// Where each open memo scope starts in `memo_log`.
+    scopes: Vec<usize>,
     env: Vec<Option<Value>>,
     bound_before: Vec<bool>,
     /// Operand slots that refer to each node, among nodes reachable from the body.
     uses: Vec<u32>,
-    /// Distinct reachable `Var` nodes of each variable, and the value node of let-bound ones.
-    var_nodes: Vec<u32>,
-    let_value: Vec<Option<ExprId>>,
     launder: HashMap<Literal, Handle<LocalVariable>>,
-    tokens_consumed: Vec<bool>,
+    /// Every token made so far (see [`TokenState`]), and an undo log of consumptions for the arms of an `if`.
+    tokens: Vec<TokenState>,
+    consumed_log: Vec<u32>,
+    /// Loop nesting depth of the code being emitted.
+    depth: u32,
     small_tmp: HashMap<(Scalar, u32), Handle<LocalVariable>>,
     params: Option<Handle<naga::GlobalVariable>>,
     inputs: Vec<Handle<naga::GlobalVariable>>,
@@ -122,11 +139,9 @@ struct Cx<'k> {
 }
 
 impl<'k> Cx<'k> {
-    fn new(k: &'k Kernel, bounds: BoundsPolicy) -> Self {
+    fn new(k: &'k Kernel, lin: &'k Linearity, bounds: BoundsPolicy) -> Self {
         let n = k.exprs.len();
         let mut uses = vec![0u32; n];
-        let mut var_nodes = vec![0u32; k.vars.len()];
-        let mut let_value = vec![None; k.vars.len()];
         let mut seen = vec![false; n];
         let mut stack = Vec::new();
         if k.body.index() < n {
@@ -135,13 +150,6 @@ impl<'k> Cx<'k> {
         while let Some(e) = stack.pop() {
             if std::mem::replace(&mut seen[e.index()], true) {
                 continue;
-            }
-            match k.expr(e) {
-                Expr::Var(v) if v.index() < var_nodes.len() => var_nodes[v.index()] += 1,
-                Expr::Let { var, value, .. } if var.index() < let_value.len() => {
-                    let_value[var.index()] = Some(*value)
-                }
-                _ => {}
             }
             k.expr(e).for_each_child(|c| {
                 if c.index() < n {
@@ -152,6 +160,7 @@ impl<'k> Cx<'k> {
         }
         Cx {
             k,
+            lin,
             bounds,
             m: naga::Module::default(),
             f: naga::Function {
@@ -163,15 +172,13 @@ impl<'k> Cx<'k> {
             memo: vec![None; n],
             memo_log: Vec::new(),
             scopes: Vec::new(),
-            scope: 0,
-            next_scope: 1,
             env: vec![None; k.vars.len()],
             bound_before: vec![false; k.vars.len()],
             uses,
-            var_nodes,
-            let_value,
             launder: HashMap::new(),
-            tokens_consumed: Vec::new(),
+            tokens: Vec::new(),
+            consumed_log: Vec::new(),
+            depth: 0,
             small_tmp: HashMap::new(),
             params: None,
             inputs: Vec::new(),
@@ -256,17 +263,14 @@ impl<'k> Cx<'k> {
 
     /// Starts a memo scope: nodes memoised from here on are forgotten at [`Cx::pop_scope`].
     fn push_scope(&mut self) {
-        self.scopes.push((self.memo_log.len(), self.scope));
-        self.scope = self.next_scope;
-        self.next_scope += 1;
+        self.scopes.push(self.memo_log.len());
     }
 
     fn pop_scope(&mut self) {
-        let (mark, outer) = self.scopes.pop().unwrap_or((0, 0));
+        let mark = self.scopes.pop().unwrap_or(0);
         for e in self.memo_log.drain(mark..) {
             self.memo[e.index()] = None;
         }
-        self.scope = outer;
     }
 
     fn local(&mut self, name: &str, ty: Handle<Type>, init: Option<H>) -> Handle<LocalVariable> {
@@ -544,9 +548,15 @@ impl<'k> Cx<'k> {
 
     fn eval(&mut self, e: ExprId) -> Result<Value, WgslError> {
         if let Some(v) = self.memo.get(e.index()).and_then(Clone::clone) {
-            return Ok(v);
+            return Ok(disown(v));
         }
         let v = stacker::maybe_grow(64 * 1024, 4 * 1024 * 1024, || self.eval_node(e))?;
+        // A shared node's value comes back from the memo, holding the same variables.
+        let v = if self.uses.get(e.index()).is_some_and(|&n| n > 1) {
+            disown(v)
+        } else {
+            v
+        };
         self.memo[e.index()] = Some(v.clone());
         self.memo_log.push(e);
         Ok(v)
@@ -580,7 +590,7 @@ impl<'k> Cx<'k> {
         Ok(match k.expr(e) {
             Expr::Const(l) => Value::Scalar(self.literal(*l), l.scalar()),
             Expr::Var(v) => match self.env.get(v.index()).cloned().flatten() {
-                Some(val) => val,
+                Some(val) => disown(val),
                 None => return Err(ill(span, "variable", "use of an unbound variable")),
             },
             Expr::Let { var, value, body } => {
@@ -671,7 +681,8 @@ impl<'k> Cx<'k> {
                 token,
                 offset,
             } => {
-                self.token(*token, span, "scratch_load", false)?;
+                let t = self.token_operand(*token)?;
+                self.take_token(t, span, "scratch_load", false)?;
                 let p = self.scratch_ptr(span, "scratch_load", *offset)?;
                 let word = self.expr(E::Load { pointer: p });
                 let h = match elem {
@@ -689,9 +700,11 @@ impl<'k> Cx<'k> {
                 offset,
                 value,
             } => {
-                self.token(*token, span, "scratch_store", true)?;
+                let t = self.token_operand(*token)?;
                 let p = self.scratch_ptr(span, "scratch_store", *offset)?;
                 let (x, s) = self.scalar(*value)?;
+                // The operands may still read through the token; the store consumes it after them.
+                self.take_token(t, span, "scratch_store", true)?;
                 let word = match s {
                     Scalar::U32 => x,
                     Scalar::Bool => {
@@ -755,37 +768,63 @@ impl<'k> Cx<'k> {
     }
 
     fn fresh_token(&mut self) -> Value {
-        self.tokens_consumed.push(false);
-        Value::Token(self.tokens_consumed.len() as u32 - 1)
+        self.tokens.push(TokenState {
+            consumed: false,
+            depth: self.depth,
+        });
+        Value::Token(self.tokens.len() as u32 - 1)
     }
 
-    /// Evaluates the token operand of a scratch access at `span`; a store consumes it.
-    fn token(
+    /// Evaluates the token operand `e` of a scratch access.
+    fn token_operand(&mut self, e: ExprId) -> Result<u32, WgslError> {
+        match self.eval(e)? {
+            Value::Token(t) => Ok(t),
+            _ => Err(ill(
+                self.k.span(e),
+                self.k.expr(e).kind_name(),
+                "expected a token",
+            )),
+        }
+    }
+
+    /// Checks that token `t` may be used by `what` at `span`, and consumes it if `consume`.
+    fn take_token(
         &mut self,
-        e: ExprId,
+        t: u32,
         span: Span,
         what: &'static str,
         consume: bool,
     ) -> Result<(), WgslError> {
-        let Value::Token(t) = self.eval(e)? else {
-            return Err(ill(
-                self.k.span(e),
-                self.k.expr(e).kind_name(),
-                "expected a token",
-            ));
+        let state = self.tokens[t as usize];
+        let why = if state.consumed {
+            "its token was consumed by a store emitted before it, so it cannot be ordered before that store \
+             (tokens must be used linearly, as global-stack lowering makes them)"
+        } else if consume && state.depth < self.depth {
+            "it consumes a token made outside the enclosing loop, once per iteration (only the loop's state \
+             may carry a token from one iteration to the next)"
+        } else {
+            if consume {
+                self.tokens[t as usize].consumed = true;
+                self.consumed_log.push(t);
+            }
+            return Ok(());
         };
-        let consumed = &mut self.tokens_consumed[t as usize];
-        if *consumed {
-            return Err(WgslError::Unsupported {
-                what,
-                why: "its token was already consumed by a scratch_store emitted earlier, so the access \
-                      cannot be ordered before that store (tokens must be used linearly)"
-                    .into(),
-                span,
-            });
+        Err(WgslError::Unsupported {
+            what,
+            why: why.into(),
+            span,
+        })
+    }
+
+    /// Consumes every token in `v`, which moves into the state of a loop or the result of an `if` at `e`.
+    fn move_tokens(&mut self, e: ExprId, v: &Value) -> Result<(), WgslError> {
+        match v {
+            Value::Token(t) => {
+                self.take_token(*t, self.k.span(e), self.k.expr(e).kind_name(), true)
+            }
+            Value::Tuple(vs) => vs.iter().try_for_each(|v| self.move_tokens(e, v)),
+            _ => Ok(()),
         }
-        *consumed |= consume;
-        Ok(())
     }
 
     fn scratch_ptr(
@@ -810,15 +849,32 @@ impl<'k> Cx<'k> {
 
     fn cond(&mut self, cond: ExprId, then: ExprId, els: ExprId) -> Result<Value, WgslError> {
         let c = self.scalar_of(cond, Scalar::Bool)?;
+        // The arms are separate paths: what the then arm consumes, the else arm may still use.
+        let mark = self.consumed_log.len();
         self.open();
         let t = self.eval(then)?;
-        let slots = self.slots_for(&t, "branch");
-        self.store_slots(&slots, &t, then)?;
+        self.move_tokens(then, &t)?;
+        let then_consumed = self.consumed_log.split_off(mark);
+        for &tok in &then_consumed {
+            self.tokens[tok as usize].consumed = false;
+        }
+        // The then arm's stores wait until the else arm has shown which variables the result can live in.
         let accept = self.close();
         self.open();
         let f = self.eval(els)?;
+        self.move_tokens(els, &f)?;
+        // After the `if`, a token is consumed if either arm consumed it.
+        for tok in then_consumed {
+            self.tokens[tok as usize].consumed = true;
+            self.consumed_log.push(tok);
+        }
+        let slots = self.join_slots(&t, &f, "branch", &mut HashSet::new());
         self.store_slots(&slots, &f, els)?;
         let reject = self.close();
+        self.blocks.push(accept);
+        self.store_slots(&slots, &t, then)?;
+        self.flush();
+        let accept = self.blocks.pop().unwrap_or_default();
         self.stmt(Statement::If {
             condition: c,
             accept,
@@ -841,11 +897,14 @@ impl<'k> Cx<'k> {
             .get(state)
             .map_or("state", |v| v.name.as_str())
             .to_string();
-        let slots = self.slots_for(&v0, &name);
+        // An array the init owns holds the state itself: the loop starts without a copy.
+        let slots = self.slots_for(&v0, &name, &mut HashSet::new());
         self.store_slots(&slots, &v0, init)?;
+        self.move_tokens(init, &v0)?;
         self.open();
+        self.depth += 1;
         let s = self.read_slots(&slots);
-        self.with_binding(state, s, |cx| {
+        let r = self.with_binding(state, s, |cx| {
             let c = cx.scalar_of(cond, Scalar::Bool)?;
             let stop = cx.un(UnaryOperator::LogicalNot, c);
             let mut brk = Block::new();
@@ -856,8 +915,11 @@ impl<'k> Cx<'k> {
                 reject: Block::new(),
             });
             let next = cx.eval(body)?;
+            cx.move_tokens(body, &next)?;
             cx.store_slots(&slots, &next, body)
-        })?;
+        });
+        self.depth -= 1;
+        r?;
         let body = self.close();
         self.stmt(Statement::Loop {
             body,
@@ -867,7 +929,14 @@ impl<'k> Cx<'k> {
         Ok(self.read_slots(&slots))
     }
 
-    fn slots_for(&mut self, v: &Value, name: &str) -> Slots {
+    /// Function-local variables able to hold values shaped like `v`. An array that `v` owns is its own slot
+    /// (each variable at most once, tracked in `claimed`), so storing `v` copies nothing.
+    fn slots_for(
+        &mut self,
+        v: &Value,
+        name: &str,
+        claimed: &mut HashSet<Handle<LocalVariable>>,
+    ) -> Slots {
         match v {
             Value::Scalar(_, s) => {
                 let ty = self.scalar_ty(*s);
@@ -877,12 +946,71 @@ impl<'k> Cx<'k> {
                 let ty = self.small_ty(*elem, *len);
                 Slots::Small(self.local(name, ty, None), *elem, *len)
             }
-            Value::Array { elem, len, .. } => {
-                let ty = self.array_ty(*elem, Some(*len));
-                Slots::Array(self.local(name, ty, None), *elem, *len)
+            Value::Array {
+                var,
+                elem,
+                len,
+                owned,
+            } => {
+                let var = if *owned && claimed.insert(*var) {
+                    *var
+                } else {
+                    let ty = self.array_ty(*elem, Some(*len));
+                    self.local(name, ty, None)
+                };
+                Slots::Array(var, *elem, *len, true)
             }
-            Value::Tuple(vs) => Slots::Tuple(vs.iter().map(|v| self.slots_for(v, name)).collect()),
+            Value::Tuple(vs) => Slots::Tuple(
+                vs.iter()
+                    .map(|v| self.slots_for(v, name, claimed))
+                    .collect(),
+            ),
             Value::Token(_) => Slots::Token,
+        }
+    }
+
+    /// Slots for the result of an `if` whose arms yield `t` and `f`. An array both arms keep in one variable
+    /// stays there; otherwise an array that one arm owns becomes the slot, and only the other arm stores into
+    /// it: what that variable held before the `if` is not needed once the owning arm has run, and in the
+    /// other arm it is overwritten only at the arm's end.
+    fn join_slots(
+        &mut self,
+        t: &Value,
+        f: &Value,
+        name: &str,
+        claimed: &mut HashSet<Handle<LocalVariable>>,
+    ) -> Slots {
+        match (t, f) {
+            (Value::Tuple(ts), Value::Tuple(fs)) if ts.len() == fs.len() => Slots::Tuple(
+                ts.iter()
+                    .zip(fs)
+                    .map(|(t, f)| self.join_slots(t, f, name, claimed))
+                    .collect(),
+            ),
+            (
+                Value::Array {
+                    var: a,
+                    elem,
+                    len,
+                    owned: ta,
+                },
+                Value::Array {
+                    var: b, owned: fb, ..
+                },
+            ) => {
+                let (var, owned) = if a == b && claimed.insert(*a) {
+                    (*a, *ta || *fb)
+                } else if *ta && claimed.insert(*a) {
+                    (*a, true)
+                } else if *fb && claimed.insert(*b) {
+                    (*b, true)
+                } else {
+                    let ty = self.array_ty(*elem, Some(*len));
+                    (self.local(name, ty, None), true)
+                };
+                Slots::Array(var, *elem, *len, owned)
+            }
+            _ => self.slots_for(t, name, &mut HashSet::new()),
         }
     }
 
@@ -913,7 +1041,7 @@ impl<'k> Cx<'k> {
                 out.push((*var, *expr))
             }
             (
-                Slots::Array(var, s, n),
+                Slots::Array(var, s, n, _),
                 Value::Array {
                     var: src,
                     elem,
@@ -951,12 +1079,11 @@ impl<'k> Cx<'k> {
                 elem: *elem,
                 len: *len,
             },
-            Slots::Array(var, elem, len) => Value::Array {
+            Slots::Array(var, elem, len, owned) => Value::Array {
                 var: *var,
                 elem: *elem,
                 len: *len,
-                fresh: false,
-                scope: self.scope,
+                owned: *owned,
             },
             Slots::Tuple(ss) => Value::Tuple(ss.iter().map(|s| self.read_slots(s)).collect()),
             Slots::Token => self.fresh_token(),
@@ -975,6 +1102,8 @@ impl<'k> Cx<'k> {
             ));
         }
         if is_small(len) {
+            // A splat of a constant is a constant expression, which WGSL would fold with its uses.
+            let x = if self.is_const(x) { self.launder(x) } else { x };
             let expr = self.expr(E::Splat {
                 size: vector_size(len),
                 value: x,
@@ -1034,8 +1163,7 @@ impl<'k> Cx<'k> {
             var,
             elem,
             len,
-            fresh: true,
-            scope: self.scope,
+            owned: true,
         })
     }
 
@@ -1126,23 +1254,8 @@ impl<'k> Cx<'k> {
         let bounded = self.bounded_index(e, "vec_write", index, len)?;
         let x = self.scalar_of(value, elem)?;
         let Some((i, guard)) = bounded else {
-            // Statically skipped: the same vector, no longer fresh since two nodes now hold it.
-            return Ok(match v {
-                Value::Array {
-                    var,
-                    elem,
-                    len,
-                    scope,
-                    ..
-                } => Value::Array {
-                    var,
-                    elem,
-                    len,
-                    fresh: false,
-                    scope,
-                },
-                other => other,
-            });
+            // Statically skipped: the same vector, which the operand may still need.
+            return Ok(disown(v));
         };
         let (var, result_small) = match v {
             Value::Small { expr, .. } => {
@@ -1159,9 +1272,7 @@ impl<'k> Cx<'k> {
                 self.store(p, expr);
                 (var, true)
             }
-            Value::Array {
-                var, fresh, scope, ..
-            } if fresh && scope == self.scope && self.single_use(vec) => (var, false),
+            Value::Array { var, .. } if self.lin.is_in_place(e) => (var, false),
             Value::Array { var: src, .. } => {
                 let ty = self.array_ty(elem, Some(len));
                 let var = self.local("vec", ty, None);
@@ -1200,32 +1311,14 @@ impl<'k> Cx<'k> {
                 len,
             }
         } else {
+            // In place, the write consumed what the variable held; otherwise it wrote a fresh copy.
             Value::Array {
                 var,
                 elem,
                 len,
-                fresh: true,
-                scope: self.scope,
+                owned: true,
             }
         })
-    }
-
-    /// Whether node `e` (looking through `let` and let-bound variables) has exactly one consumer, so that
-    /// its consumer may overwrite it.
-    fn single_use(&self, mut e: ExprId) -> bool {
-        loop {
-            if self.uses.get(e.index()) != Some(&1) {
-                return false;
-            }
-            match self.k.expr(e) {
-                Expr::Var(v) => match self.let_value.get(v.index()).copied().flatten() {
-                    Some(value) if self.var_nodes[v.index()] == 1 => e = value,
-                    _ => return false,
-                },
-                Expr::Let { body, .. } => e = *body,
-                _ => return true,
-            }
-        }
     }
 
     // ---- operations ------------------------------------------------------------------------------------
@@ -1459,6 +1552,20 @@ impl<'k> Cx<'k> {
             }
             _ => self.as_(h, to, true),
         }
+    }
+}
+
+/// `v` reached again (through a variable or the memo): it no longer owns its arrays.
+fn disown(v: Value) -> Value {
+    match v {
+        Value::Array { var, elem, len, .. } => Value::Array {
+            var,
+            elem,
+            len,
+            owned: false,
+        },
+        Value::Tuple(vs) => Value::Tuple(vs.into_iter().map(disown).collect()),
+        other => other,
     }
 }
 

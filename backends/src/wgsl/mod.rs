@@ -6,16 +6,23 @@
 //! - `vec<T, N>` with `2 <= N <= 4` is a `vecN<T>` value, read with a dynamic `Access` and written through a
 //!   pointer into a function-local temporary;
 //! - other lengths (`N == 1` or `N > 4`) live in a function-local `var: array<T, N>` and are read and written
-//!   through `Access` pointers; a write updates its operand's variable in place when that operand is a fresh
-//!   vector used exactly once (otherwise it copies first);
+//!   through `Access` pointers; a write updates its operand's variable in place where
+//!   [`lalo_ir::linearity`] proves the old value dead (otherwise it copies first);
 //! - `if` with a value assigns function-local result variables in each arm; `while` is a `loop` over
-//!   function-local state variables that breaks when the condition is false;
+//!   function-local state variables that breaks when the condition is false. An array that an arm (or a
+//!   loop's init) made or updated itself becomes the result's variable, so a stack pushed in one arm and
+//!   passed on in the other, and carried by a loop, is never copied;
 //! - the scratch buffer of global-stack code is `var<storage, read_write> scratch: array<u32>`;
 //! - bindings follow [`crate::layout`].
+//!
+//! The kernel is verified first (at [`Stage::Lowered`]); an ill-formed kernel gives the verifier's errors,
+//! with their spans.
 
 mod emit;
 
 use crate::layout::BindingLayout;
+use lalo_ir::linearity::Linearity;
+use lalo_ir::verify::{verify_kernel, Stage, VerifyError, VerifyOptions};
 use lalo_ir::{BoundsPolicy, Kernel, Span};
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 
@@ -57,8 +64,14 @@ impl WgslOptions {
 /// Why a kernel could not be emitted as WGSL.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum WgslError {
-    /// The kernel is not well typed (it should have been verified first).
-    #[error("{span}: ill-typed {what}: {why} (the kernel does not verify)")]
+    /// The verifier rejects the kernel (at stage `Lowered`): a type mismatch, an unbound variable, ...
+    #[error("{}", verify_message(errors))]
+    Verify {
+        /// The verifier's errors, in source order; never empty.
+        errors: Vec<VerifyError>,
+    },
+    /// The kernel breaks an invariant of the emitter that the verifier does not check.
+    #[error("{span}: ill-typed {what}: {why}")]
     IllTyped {
         /// The construct, e.g. "projection".
         what: &'static str,
@@ -149,8 +162,16 @@ fn emit_validated(
 ) -> Result<(naga::Module, naga::valid::ModuleInfo), WgslError> {
     let workgroup = o.workgroup_for(k);
     check_workgroup(k, workgroup)?;
+    let info = verify_kernel(
+        k,
+        &VerifyOptions {
+            stage: Stage::Lowered,
+        },
+    )
+    .map_err(|errors| WgslError::Verify { errors })?;
+    let lin = Linearity::analyze(k, &info);
     let layout = BindingLayout::of(k);
-    let module = emit::build(k, &layout, o.bounds, workgroup)?;
+    let module = emit::build(k, &lin, &layout, o.bounds, workgroup)?;
     let bytes = function_space_bytes(&module);
     if bytes > MAX_FUNCTION_SPACE_BYTES {
         return Err(WgslError::FunctionSpaceLimit {
@@ -166,6 +187,18 @@ fn emit_validated(
             message: error_chain(&e),
         })?;
     Ok((module, info))
+}
+
+/// The first verifier error, and how many more there are.
+fn verify_message(errors: &[VerifyError]) -> String {
+    match errors {
+        [] => "the kernel does not verify".into(),
+        [one] => one.to_string(),
+        [first, rest @ ..] => {
+            let s = if rest.len() == 1 { "" } else { "s" };
+            format!("{first} (and {} more error{s})", rest.len())
+        }
+    }
 }
 
 fn check_workgroup(k: &Kernel, (x, y, z): (u32, u32, u32)) -> Result<(), WgslError> {
