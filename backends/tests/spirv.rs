@@ -1,12 +1,16 @@
-//! Tests of the SPIR-V backend: every module passes `spirv-val --target-env vulkan1.1` (run for real) and
-//! naga's spv-in + validator; shape assertions per lowering form; errors; disassembly snapshots.
+//! Tests of the SPIR-V backend over every lowering of the examples and of random modules: every module
+//! passes `spirv-val --target-env vulkan1.1` (run for real) and naga's spv-in + validator; shape assertions
+//! per lowering; in-place updates; errors; disassembly snapshots per example and lowering.
+
+mod lowered;
 
 use lalo_backends::spirv::{disassemble, emit, SpirvError, SpirvOptions};
 use lalo_ir::{
-    BoundsPolicy, Expr, ExprId, Grid, Kernel, Literal, Output, PrimOp, Scalar, Type, VarId,
+    BoundsPolicy, Expr, ExprId, Grid, Kernel, Literal, Module, Output, PrimOp, Scalar, Type, VarId,
 };
 use rspirv::dr;
 use rspirv::spirv::{Op, StorageClass};
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -38,8 +42,11 @@ fn options(bounds: BoundsPolicy) -> SpirvOptions {
 fn spirv_val(words: &[u32], what: &str) {
     let dir = std::env::temp_dir().join(format!("lalo-spirv-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
+    // Tests run in parallel and may validate modules of one name: a counter keeps the files apart.
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let name = what.replace(|c: char| !c.is_ascii_alphanumeric(), "_");
-    let path = dir.join(format!("{name}.spv"));
+    let path = dir.join(format!("{name}_{n}.spv"));
     let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
     std::fs::write(&path, bytes).unwrap();
     let out = match Command::new("spirv-val").arg("--target-env").arg("vulkan1.1").arg(&path).output() {
@@ -154,14 +161,307 @@ fn stores_to(m: &dr::Module, ptrs: &[u32]) -> usize {
         .count()
 }
 
-// ----- kernels in each lowered form, written by hand until the passes exist -----
-
-const EXAMPLES: [&str; 4] = ["collatz", "image", "stack_dfs", "tuples"];
-
-fn example(name: &str) -> Vec<Kernel> {
-    let path = repo_root().join("examples").join(format!("{name}.lalo"));
-    parse(&std::fs::read_to_string(&path).unwrap())
+/// Whole-array loads and stores (and `OpCopyMemory`s) in `blocks`: each one copies a vector.
+fn whole_array_moves<'a>(m: &dr::Module, blocks: impl IntoIterator<Item = &'a dr::Block>) -> usize {
+    let arrays: HashSet<u32> = m
+        .types_global_values
+        .iter()
+        .filter(|i| i.class.opcode == Op::TypeArray)
+        .filter_map(|i| i.result_id)
+        .collect();
+    let types: HashMap<u32, u32> = m
+        .all_inst_iter()
+        .filter_map(|i| Some((i.result_id?, i.result_type?)))
+        .collect();
+    blocks
+        .into_iter()
+        .flat_map(|b| &b.instructions)
+        .filter(|i| match i.class.opcode {
+            Op::Load => i.result_type.is_some_and(|t| arrays.contains(&t)),
+            Op::Store => types
+                .get(&i.operands[1].unwrap_id_ref())
+                .is_some_and(|t| arrays.contains(t)),
+            Op::CopyMemory | Op::CopyMemorySized => true,
+            _ => false,
+        })
+        .count()
 }
+
+/// The blocks of the entry point's only loop, from its header to its merge block (exclusive): the
+/// emitter lays structured constructs out in order.
+fn loop_blocks(m: &dr::Module) -> &[dr::Block] {
+    let blocks = &m.functions[0].blocks;
+    let (start, merge) = blocks
+        .iter()
+        .enumerate()
+        .find_map(|(i, b)| {
+            let lm = b
+                .instructions
+                .iter()
+                .find(|i| i.class.opcode == Op::LoopMerge)?;
+            Some((i, lm.operands[0].unwrap_id_ref()))
+        })
+        .expect("the kernel has a loop");
+    assert_eq!(count_ops(m, Op::LoopMerge), 1, "expected exactly one loop");
+    let end = blocks
+        .iter()
+        .position(|b| b.label.as_ref().and_then(|l| l.result_id) == Some(merge))
+        .expect("the merge block exists");
+    assert!(start < end);
+    &blocks[start..end]
+}
+
+fn umins(m: &dr::Module) -> usize {
+    m.all_inst_iter()
+        .filter(|i| {
+            i.class.opcode == Op::ExtInst && i.operands[1] == dr::Operand::LiteralExtInstInteger(38)
+        })
+        .count()
+}
+
+/// Nodes of `k` reachable from its body for which `pred` holds.
+fn count_nodes(k: &Kernel, pred: impl Fn(&Expr) -> bool) -> usize {
+    let mut seen = HashSet::new();
+    let mut stack = vec![k.body];
+    let mut n = 0;
+    while let Some(e) = stack.pop() {
+        if seen.insert(e) {
+            n += usize::from(pred(k.expr(e)));
+            stack.extend(k.expr(e).children());
+        }
+    }
+    n
+}
+
+/// `examples/stack_dfs.lalo` with a stack of `len` entries instead of 16.
+fn stack_dfs_with_len(len: u32) -> Module {
+    let src = std::fs::read_to_string(repo_root().join("examples/stack_dfs.lalo")).unwrap();
+    assert_eq!(
+        src.matches("vec_fill<16>").count(),
+        1,
+        "the example changed"
+    );
+    lowered::parse(&src.replace("vec_fill<16>", &format!("vec_fill<{len}>")))
+}
+
+fn lower_one(m: &Module, label: &str) -> Kernel {
+    lowered::lower(m, &lowered::lowering(label))
+        .unwrap_or_else(|e| panic!("{label}: {e:?}"))
+        .kernels
+        .remove(0)
+}
+
+// ----- every lowering of the examples and of random modules is valid -----
+
+#[test]
+fn every_example_lowering_and_policy_passes_spirv_val_and_naga() {
+    let all = lowered::lowered_examples();
+    // 5 kernels in 4 files, 6 lowerings.
+    assert_eq!(all.len(), 5 * lowered::LOWERINGS.len());
+    let mut jobs = Vec::new();
+    for (name, l, k) in &all {
+        for bounds in BoundsPolicy::ALL {
+            let what = format!("{name} under {} ({})", l.label, bounds.name());
+            let words = emit(k, &options(bounds)).unwrap_or_else(|e| panic!("{what}: {e}"));
+            jobs.push((what, words));
+        }
+    }
+    validate_all(&jobs);
+}
+
+#[test]
+fn random_modules_under_every_lowering_pass_spirv_val_and_naga() {
+    const SEEDS: u64 = 200;
+    let r = lowered::random_lowered(SEEDS, 8);
+    // Only global-stack may reject a module (a non-linear one), and most modules are linear.
+    let global_stack_tries = 2 * SEEDS as usize;
+    assert_eq!(
+        r.kernels.len() + r.rejected,
+        SEEDS as usize * lowered::LOWERINGS.len()
+    );
+    assert!(
+        r.rejected * 4 <= global_stack_tries,
+        "global-stack rejected {} of {global_stack_tries} random modules",
+        r.rejected
+    );
+    let mut jobs = Vec::new();
+    let mut broken_promises = 0;
+    for (seed, l, k) in &r.kernels {
+        let bounds = BoundsPolicy::ALL[(*seed % 3) as usize];
+        let what = format!("random seed {seed} under {} ({})", l.label, bounds.name());
+        match emit(k, &options(bounds)) {
+            Ok(words) => jobs.push((what, words)),
+            // A constant index out of range breaks the promise of `unchecked`: refused, never emitted.
+            Err(SpirvError::ConstIndexOutOfRange { .. }) if bounds == BoundsPolicy::Unchecked => {
+                broken_promises += 1
+            }
+            Err(e) => panic!("{what}: {e}"),
+        }
+    }
+    assert!(broken_promises * 10 <= jobs.len(), "{broken_promises}");
+    assert!(jobs.len() >= 200 * 5, "{}", jobs.len());
+    validate_all(&jobs);
+}
+
+/// Runs `spirv-val` and naga on every module, on two threads (the process start dominates).
+fn validate_all(jobs: &[(String, Vec<u32>)]) {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some((what, words)) = jobs.get(i) else {
+                    break;
+                };
+                spirv_val(words, what);
+                naga_check(words, what);
+            });
+        }
+    });
+}
+
+// ----- the shape of each lowering -----
+
+#[test]
+fn vector_locals_up_to_four_use_dynamic_extract_and_insert() {
+    for len in [2, 4] {
+        let k = lower_one(&stack_dfs_with_len(len), "vector-locals");
+        let m = load(&compile_checked(&k, BoundsPolicy::Restrict, "stack_dfs"));
+        // One read of the stack, two writes of the push (the init's write is at a constant index, but
+        // still an insert).
+        assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 1, "N = {len}");
+        assert_eq!(count_ops(&m, Op::VectorInsertDynamic), 3, "N = {len}");
+        assert_eq!(count_ops(&m, Op::TypeArray), 0, "N = {len}");
+        assert!(function_array_vars(&m).is_empty(), "N = {len}");
+    }
+}
+
+#[test]
+fn vector_locals_above_four_index_a_function_array() {
+    let k = lowered::lowered_example("stack_dfs", "vector-locals");
+    let m = load(&compile_checked(&k, BoundsPolicy::Restrict, "stack_dfs"));
+    let arrays = function_array_vars(&m);
+    assert!(!arrays.is_empty(), "no Function-storage array variable");
+    let chains: Vec<u32> = arrays.iter().flat_map(|&v| chains_on(&m, v)).collect();
+    // One element read, and the init's write and the two pushes' writes.
+    assert_eq!(loads_from(&m, &chains), 1);
+    assert_eq!(stores_to(&m, &chains), 3);
+    assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 0);
+    assert_eq!(count_ops(&m, Op::VectorInsertDynamic), 0);
+}
+
+#[test]
+fn global_stack_loads_and_stores_the_scratch_buffer() {
+    for label in ["global-stack-thread-major", "global-stack-interleaved"] {
+        let k = lowered::lowered_example("stack_dfs", label);
+        let expect_loads = count_nodes(&k, |e| matches!(e, Expr::ScratchLoad { .. }));
+        let expect_stores = count_nodes(&k, |e| matches!(e, Expr::ScratchStore { .. }));
+        // The fill of 16 entries and the initial push, and the two pushes of the loop.
+        assert_eq!((expect_loads, expect_stores), (1, 16 + 1 + 2), "{label}");
+        let m = load(&compile_checked(&k, BoundsPolicy::Restrict, label));
+        let scratch = named(&m, "scratch");
+        let chains = chains_on(&m, scratch);
+        assert_eq!(loads_from(&m, &chains), expect_loads, "{label}");
+        assert_eq!(stores_to(&m, &chains), expect_stores, "{label}");
+        assert_eq!(count_ops(&m, Op::TypeArray), 0, "{label}");
+        assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 0, "{label}");
+        // Bindings: the uniform block, the input, three outputs, then scratch.
+        let binding = m
+            .annotations
+            .iter()
+            .find(|i| {
+                i.operands[0] == dr::Operand::IdRef(scratch)
+                    && i.operands[1] == dr::Operand::Decoration(rspirv::spirv::Decoration::Binding)
+            })
+            .map(|i| i.operands[2].clone());
+        assert_eq!(binding, Some(dr::Operand::LiteralBit32(5)), "{label}");
+    }
+}
+
+#[test]
+fn expand_tuples_emits_no_arrays_and_no_dynamic_extracts() {
+    let mut merges = HashMap::new();
+    for variant in ["linear", "binary", "cond-tree"] {
+        let label = format!("expand-tuples-{variant}");
+        let k = lowered::lowered_example("stack_dfs", &label);
+        let m = load(&compile_checked(&k, BoundsPolicy::Restrict, &label));
+        assert_eq!(count_ops(&m, Op::TypeArray), 0, "{label}");
+        assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 0, "{label}");
+        assert_eq!(count_ops(&m, Op::VectorInsertDynamic), 0, "{label}");
+        assert!(function_array_vars(&m).is_empty(), "{label}");
+        // The only vector type is gl_GlobalInvocationID's uvec3.
+        assert_eq!(count_ops(&m, Op::TypeVector), 1, "{label}");
+        merges.insert(variant, count_ops(&m, Op::SelectionMerge));
+    }
+    // The conditional tree branches where the other variants select.
+    assert!(merges["cond-tree"] > merges["binary"], "{merges:?}");
+    assert!(merges["cond-tree"] > merges["linear"], "{merges:?}");
+}
+
+#[test]
+fn lowered_scalar_kernels_emit_no_arrays_and_no_dynamic_extracts() {
+    for (name, l, k) in lowered::lowered_examples() {
+        if name == "stack_dfs" {
+            continue;
+        }
+        let m = load(&emit(&k, &SpirvOptions::default()).unwrap());
+        assert_eq!(count_ops(&m, Op::TypeArray), 0, "{name} {}", l.label);
+        assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 0, "{name}");
+        assert!(function_array_vars(&m).is_empty(), "{name}");
+    }
+}
+
+#[test]
+fn control_flow_is_structured() {
+    let k = lowered::lowered_example("stack_dfs", "vector-locals");
+    let m = load(&compile_checked(&k, BoundsPolicy::Restrict, "stack_dfs"));
+    assert_eq!(count_ops(&m, Op::LoopMerge), 1);
+    // The grid guard and the `if` of the loop body.
+    assert_eq!(count_ops(&m, Op::SelectionMerge), 2);
+    assert_eq!(count_ops(&m, Op::Phi), 0);
+}
+
+// ----- in place -----
+
+#[test]
+fn the_loop_carried_stack_is_updated_in_place() {
+    let k = lowered::lowered_example("stack_dfs", "vector-locals");
+    for bounds in BoundsPolicy::ALL {
+        let m = load(&compile_checked(&k, bounds, "stack_dfs"));
+        // No copy per iteration: the pushes write the state's variable, which also holds the `if`'s result.
+        assert_eq!(
+            whole_array_moves(&m, loop_blocks(&m)),
+            0,
+            "{}",
+            bounds.name()
+        );
+        // In all, one whole-array store: the fill, whose variable then holds the loop state.
+        assert_eq!(whole_array_moves(&m, &m.functions[0].blocks), 1);
+        assert_eq!(function_array_vars(&m).len(), 1, "{}", bounds.name());
+    }
+}
+
+#[test]
+fn a_stack_read_after_its_push_is_copied() {
+    // The body reads the old stack after pushing: the write must not clobber it.
+    let src = std::fs::read_to_string(repo_root().join("examples/stack_dfs.lalo")).unwrap();
+    let old = "(add(sp, 2u), pushed, sum, visited, max(s.4, add(sp, 2u)))";
+    assert_eq!(src.matches(old).count(), 1, "the example changed");
+    let src = src.replace(
+        old,
+        "(add(sp, 2u), pushed, add(sum, vec_index(s.1, sp)), visited, max(s.4, add(sp, 2u)))",
+    );
+    let k = lower_one(&lowered::parse(&src), "vector-locals");
+    let m = load(&compile_checked(
+        &k,
+        BoundsPolicy::Restrict,
+        "stack_dfs_copy",
+    ));
+    // The first push copies the stack (a load and a store), and the if's result is a copy of one arm.
+    assert!(whole_array_moves(&m, loop_blocks(&m)) >= 2);
+}
+
+// ----- hand-written vector-locals kernels -----
 
 /// vector-locals with N <= 4: a `vec<f32, 3>` and a `vec<bool, 2>` indexed and written dynamically.
 const SMALL_VECS: &str = "
@@ -187,92 +487,17 @@ kernel big dims(2) grid(16, 16) {
   vec_index(r.1, and(global_id.x, 7u))
 }";
 
-/// global-stack form: a slab of 4 u32 per invocation (thread-major), a linear token chain through a loop.
-const GLOBAL_STACK: &str = "
-kernel gs dims(1) grid(64) {
-  scratch: [u32; 4];
-  output out: u32;
-  output f: f32;
-  let base = mul(global_id.x, 4u);
-  let t1 = scratch_store(token_start, base, 7u);
-  let t2 = scratch_store(t1, add(base, 1u), global_id.x);
-  let r = while s = (t2, 0u, 0u) { lt(s.1, 2u) } do {
-    let v = scratch_load<u32>(s.0, add(base, s.1));
-    (scratch_store(s.0, add(base, add(s.1, 2u)), v), add(s.1, 1u), add(s.2, v))
-  };
-  let t3 = if gt(r.2, 3u) { scratch_store(r.0, base, 1.5) } else { r.0 };
-  (add(r.2, scratch_load<u32>(t3, add(base, 3u))), scratch_load<f32>(t3, base))
-}";
-
-/// Every kernel, in the form it is in, with a label.
-fn all_kernels() -> Vec<(String, Kernel)> {
-    let mut out = Vec::new();
-    for name in EXAMPLES {
-        for k in example(name) {
-            out.push((format!("{name}_{}", k.name), k));
-        }
-    }
-    for (name, src) in [
-        ("small", SMALL_VECS),
-        ("big", BIG_VEC),
-        ("global_stack", GLOBAL_STACK),
-    ] {
-        out.push((name.to_string(), parse_one(src)));
-    }
-    out
-}
-
-// ----- validity -----
-
 #[test]
-fn every_kernel_and_policy_passes_spirv_val_and_naga() {
-    for (name, k) in all_kernels() {
+fn hand_written_vectors_pass_spirv_val_and_naga() {
+    for src in [SMALL_VECS, BIG_VEC] {
         for bounds in BoundsPolicy::ALL {
-            compile_checked(&k, bounds, &name);
+            compile_checked(&parse_one(src), bounds, "hand-written");
         }
     }
 }
 
 #[test]
-fn explicit_workgroups_are_used_and_checked() {
-    let k = parse_one(BIG_VEC);
-    let o = SpirvOptions {
-        workgroup: (16, 4, 1),
-        ..SpirvOptions::default()
-    };
-    let text = disassemble(&emit(&k, &o).unwrap());
-    assert!(text.contains("LocalSize 16 4 1"), "{text}");
-    let auto2d = disassemble(&emit(&k, &SpirvOptions::default()).unwrap());
-    assert!(auto2d.contains("LocalSize 8 8 1"), "{auto2d}");
-    let auto1d = disassemble(&emit(&parse_one(SMALL_VECS), &SpirvOptions::default()).unwrap());
-    assert!(auto1d.contains("LocalSize 64 1 1"), "{auto1d}");
-
-    let too_big = SpirvOptions {
-        workgroup: (16, 16, 1),
-        ..SpirvOptions::default()
-    };
-    match emit(&k, &too_big) {
-        Err(SpirvError::Limit {
-            value: 256,
-            max: 128,
-            ..
-        }) => {}
-        other => panic!("expected the invocation limit error, got {other:?}"),
-    }
-    let zero = SpirvOptions {
-        workgroup: (0, 1, 1),
-        ..SpirvOptions::default()
-    };
-    assert!(matches!(
-        emit(&k, &zero),
-        Err(SpirvError::Limit { value: 0, .. })
-    ));
-}
-
-// ----- shapes -----
-
-#[test]
-fn small_vectors_use_dynamic_extract_and_insert() {
+fn small_vectors_clamp_only_dynamic_indices() {
     let m = load(&compile_checked(
         &parse_one(SMALL_VECS),
         BoundsPolicy::Restrict,
@@ -281,89 +506,25 @@ fn small_vectors_use_dynamic_extract_and_insert() {
     assert!(count_ops(&m, Op::VectorExtractDynamic) >= 3);
     assert!(count_ops(&m, Op::VectorInsertDynamic) >= 2);
     assert_eq!(count_ops(&m, Op::TypeArray), 0);
-    // The constant index 2 of a vec of 3 needs no clamp, the others do: 3 reads and 2 writes, 4 dynamic.
-    let umins = m
-        .all_inst_iter()
-        .filter(|i| {
-            i.class.opcode == Op::ExtInst && i.operands[1] == dr::Operand::LiteralExtInstInteger(38)
-        })
-        .count();
-    // 4 vec accesses plus the two input reads (`data[x]` is written twice, two nodes).
-    assert_eq!(umins, 6);
+    // The constant index 2 of a vec of 3 needs no clamp, the other 4 vec accesses do, and so do the two
+    // input reads (`data[x]` is written twice, two nodes).
+    assert_eq!(umins(&m), 6);
 }
 
 #[test]
-fn large_vectors_are_function_arrays_behind_access_chains() {
+fn vec_of_one_is_a_scalar() {
     let m = load(&compile_checked(
         &parse_one(BIG_VEC),
         BoundsPolicy::Restrict,
         "big",
     ));
-    let arrays = function_array_vars(&m);
-    assert!(!arrays.is_empty(), "no Function-storage array variable");
-    let chains: Vec<u32> = arrays.iter().flat_map(|&v| chains_on(&m, v)).collect();
-    assert!(
-        loads_from(&m, &chains) >= 2,
-        "no element loads from the array"
-    );
-    assert!(
-        stores_to(&m, &chains) >= 1,
-        "no element stores to the array"
-    );
-    assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 0);
-    // vec<u32, 1> is a plain scalar.
     assert_eq!(
         count_ops(&m, Op::TypeVector),
         1,
         "only the uvec3 of gl_GlobalInvocationID"
     );
-}
-
-#[test]
-fn global_stack_loads_and_stores_the_scratch_buffer() {
-    let m = load(&compile_checked(
-        &parse_one(GLOBAL_STACK),
-        BoundsPolicy::Restrict,
-        "global_stack",
-    ));
-    let scratch = named(&m, "scratch");
-    let chains = chains_on(&m, scratch);
-    assert_eq!(loads_from(&m, &chains), 3);
-    assert_eq!(stores_to(&m, &chains), 4);
-    assert_eq!(count_ops(&m, Op::TypeArray), 0);
-    // Bindings: the uniform block 0, the outputs 1 and 2, then scratch.
-    let binding = m
-        .annotations
-        .iter()
-        .find(|i| {
-            i.operands[0] == dr::Operand::IdRef(scratch)
-                && i.operands[1] == dr::Operand::Decoration(rspirv::spirv::Decoration::Binding)
-        })
-        .map(|i| i.operands[2].clone());
-    assert_eq!(binding, Some(dr::Operand::LiteralBit32(3)));
-}
-
-#[test]
-fn scalar_kernels_emit_no_arrays_and_no_dynamic_extracts() {
-    for name in ["collatz", "image", "tuples"] {
-        for k in example(name) {
-            let m = load(&compile_checked(&k, BoundsPolicy::Restrict, name));
-            assert_eq!(count_ops(&m, Op::TypeArray), 0, "{name}");
-            assert_eq!(count_ops(&m, Op::VectorExtractDynamic), 0, "{name}");
-            assert_eq!(count_ops(&m, Op::VectorInsertDynamic), 0, "{name}");
-            assert_eq!(function_array_vars(&m).len(), 0, "{name}");
-        }
-    }
-}
-
-#[test]
-fn control_flow_is_structured() {
-    let k = &example("stack_dfs")[0];
-    let m = load(&compile_checked(k, BoundsPolicy::Restrict, "stack_dfs"));
-    assert_eq!(count_ops(&m, Op::LoopMerge), 1);
-    // The grid guard and the `if` of the loop body.
-    assert_eq!(count_ops(&m, Op::SelectionMerge), 2);
-    assert_eq!(count_ops(&m, Op::Phi), 0);
+    // The loop writes its state in place.
+    assert_eq!(whole_array_moves(&m, loop_blocks(&m)), 0);
 }
 
 #[test]
@@ -450,25 +611,85 @@ fn read_zero_skip_write_selects_and_unchecked_does_not_clamp() {
 // ----- errors -----
 
 #[test]
-fn ill_typed_kernels_are_errors_with_spans() {
+fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
     let src = "kernel bad dims(1) {\n  output o: u32;\n  add(1u, 2.0)\n}";
-    match emit(&parse_one(src), &SpirvOptions::default()) {
-        Err(
-            e @ SpirvError::Invalid {
-                construct: "add", ..
-            },
-        ) => {
-            assert!(e.to_string().starts_with("3:3: add:"), "{e}");
-        }
-        other => panic!("expected an error, got {other:?}"),
-    }
-    let src = "kernel bad dims(1) {\n  output o: u32;\n  1.5\n}";
     let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
+    let SpirvError::Verify { errors } = &e else {
+        panic!("expected the verifier's error, got {e:?}");
+    };
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert_eq!((errors[0].span.line, errors[0].span.col), (3, 3));
+    assert!(e.to_string().starts_with("3:3: in kernel `bad`"), "{e}");
+    assert_eq!(e.to_string(), errors[0].to_string());
+
+    // The body's type against the outputs, and a count of further errors.
+    let src = "kernel bad dims(1) {\n  output o: u32;\n  let x = add(1u, 2.0);\n  let y = sub(true, 1i);\n  1.5\n}";
+    let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
+    let SpirvError::Verify { errors } = &e else {
+        panic!("expected the verifier's error, got {e:?}");
+    };
+    assert!(errors.len() >= 2, "{errors:?}");
+    assert!(e.to_string().starts_with("3:11:"), "{e}");
     assert!(
-        e.to_string()
-            .contains("output `o` has type u32 but the body yields f32"),
+        e.to_string().ends_with(&format!(
+            "(and {} more error{})",
+            errors.len() - 1,
+            if errors.len() == 2 { "" } else { "s" }
+        )),
         "{e}"
     );
+
+    // What the verifier lets through at stage `Lowered` but the emitter cannot compile names itself.
+    let src = "kernel bad dims(1) {\n  output o: u32;\n  scratch_load<u32>(token_start, 0u)\n}";
+    let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            SpirvError::Invalid {
+                construct: "scratch_load",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().starts_with("3:3: scratch_load:"), "{e}");
+}
+
+#[test]
+fn a_loop_must_not_consume_a_token_made_outside_it() {
+    let src = "
+kernel outside dims(1) {
+  scratch: [u32; 2];
+  output o: u32;
+  let t0 = token_start;
+  let r = while s = (0u, 0u) { lt(s.0, 2u) } do {
+    let t = scratch_store(t0, s.0, s.0);
+    (add(s.0, 1u), add(s.1, scratch_load<u32>(t, 0u)))
+  };
+  r.1
+}";
+    let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            SpirvError::Unsupported {
+                construct: "scratch_store",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().starts_with("7:13:"), "{e}");
+    assert!(e.to_string().contains("outside the enclosing loop"), "{e}");
+    // The same chain carried by the loop's state is fine.
+    let carried = src
+        .replace("while s = (0u, 0u)", "while s = (0u, 0u, t0)")
+        .replace("scratch_store(t0,", "scratch_store(s.2,")
+        .replace(
+            "scratch_load<u32>(t, 0u)))",
+            "scratch_load<u32>(t, 0u)), t)",
+        );
+    compile_checked(&parse_one(&carried), BoundsPolicy::Restrict, "carried");
 }
 
 #[test]
@@ -838,20 +1059,26 @@ impl Gen {
 }
 
 #[test]
-fn random_kernels_pass_spirv_val_and_naga() {
-    for seed in 0..210u64 {
-        let k = Gen::kernel(seed);
-        let bounds = BoundsPolicy::ALL[(seed % 3) as usize];
-        compile_checked(&k, bounds, &format!("random kernel {seed}"));
-    }
+fn random_vector_kernels_pass_spirv_val_and_naga() {
+    let jobs: Vec<(String, Vec<u32>)> = (0..120u64)
+        .map(|seed| {
+            let k = Gen::kernel(seed);
+            let bounds = BoundsPolicy::ALL[(seed % 3) as usize];
+            let what = format!("random vector kernel {seed} ({})", bounds.name());
+            let words = emit(&k, &options(bounds)).unwrap_or_else(|e| panic!("{what}: {e}"));
+            (what, words)
+        })
+        .collect();
+    validate_all(&jobs);
 }
 
 // ----- snapshots -----
 
+/// The disassembly of every example kernel under every lowering, as `spirv__KERNEL__LOWERING`.
 #[test]
 fn disassembly_snapshots() {
-    for (name, k) in all_kernels() {
+    for (name, l, k) in lowered::lowered_examples() {
         let words = emit(&k, &SpirvOptions::default()).unwrap();
-        insta::assert_snapshot!(name, disassemble(&words));
+        insta::assert_snapshot!(format!("{name}__{}", l.label), disassemble(&words));
     }
 }

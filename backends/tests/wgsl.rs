@@ -1,11 +1,15 @@
-//! The WGSL backend: every output re-parses through naga's WGSL front end and validates; shape assertions;
-//! snapshots of the text.
+//! The WGSL backend over every lowering of the examples and of random modules: every output re-parses
+//! through naga's WGSL front end and validates; shape assertions per lowering; in-place updates; errors;
+//! snapshots of the text per example and lowering.
+
+mod lowered;
 
 use lalo_backends::wgsl::{emit, emit_module, WgslError, WgslOptions, MAX_FUNCTION_SPACE_BYTES};
 use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::text::parse_module;
-use lalo_ir::{BoundsPolicy, Kernel};
+use lalo_ir::{BoundsPolicy, Expr, Kernel, Module};
 use naga::valid::{Capabilities, ValidationFlags, Validator};
+use std::collections::HashSet;
 use std::path::Path;
 
 fn opts(bounds: BoundsPolicy) -> WgslOptions {
@@ -34,24 +38,112 @@ fn one(src: &str) -> Kernel {
     kernels(src).remove(0)
 }
 
-fn examples() -> Vec<(String, Kernel)> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .expect("examples/ exists")
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
-        .collect();
-    files.sort();
-    assert!(files.len() >= 4, "expected the examples, found {files:?}");
-    let mut out = Vec::new();
-    for f in files {
-        let stem = f.file_stem().unwrap().to_string_lossy().to_string();
-        let src = std::fs::read_to_string(&f).unwrap();
-        for k in kernels(&src) {
-            out.push((format!("{stem}_{}", k.name), k));
+/// Every `Store` statement in `block` and the blocks inside it, as `(pointer, value, inside a loop)`.
+fn stores(
+    block: &naga::Block,
+    in_loop: bool,
+    out: &mut Vec<(
+        naga::Handle<naga::Expression>,
+        naga::Handle<naga::Expression>,
+        bool,
+    )>,
+) {
+    for st in block.iter() {
+        match st {
+            naga::Statement::Store { pointer, value } => out.push((*pointer, *value, in_loop)),
+            naga::Statement::Block(b) => stores(b, in_loop, out),
+            naga::Statement::If { accept, reject, .. } => {
+                stores(accept, in_loop, out);
+                stores(reject, in_loop, out);
+            }
+            naga::Statement::Loop {
+                body, continuing, ..
+            } => {
+                stores(body, true, out);
+                stores(continuing, true, out);
+            }
+            naga::Statement::Switch { cases, .. } => {
+                cases.iter().for_each(|c| stores(&c.body, in_loop, out))
+            }
+            _ => {}
         }
     }
-    out
+}
+
+/// Assignments of a whole array from another variable (`a = b;`), each a copy of a vector: `(in all, inside
+/// a loop)`.
+fn array_copies(m: &naga::Module) -> (usize, usize) {
+    let f = &m.entry_points[0].function;
+    let mut all = Vec::new();
+    stores(&f.body, false, &mut all);
+    let copies: Vec<bool> = all
+        .into_iter()
+        .filter(|&(_, value, _)| match f.expressions[value] {
+            naga::Expression::Load { pointer } => match f.expressions[pointer] {
+                naga::Expression::LocalVariable(v) => matches!(
+                    m.types[f.local_variables[v].ty].inner,
+                    naga::TypeInner::Array { .. }
+                ),
+                _ => false,
+            },
+            _ => false,
+        })
+        .map(|(_, _, in_loop)| in_loop)
+        .collect();
+    (copies.len(), copies.iter().filter(|&&l| l).count())
+}
+
+/// The stores into, and loads from, the global variable called `name`.
+fn global_accesses(m: &naga::Module, name: &str) -> (usize, usize) {
+    let f = &m.entry_points[0].function;
+    let on_global = |p: naga::Handle<naga::Expression>| match f.expressions[p] {
+        naga::Expression::Access { base, .. } => matches!(
+            f.expressions[base],
+            naga::Expression::GlobalVariable(g) if m.global_variables[g].name.as_deref() == Some(name)
+        ),
+        _ => false,
+    };
+    let mut all = Vec::new();
+    stores(&f.body, false, &mut all);
+    let n_stores = all.iter().filter(|s| on_global(s.0)).count();
+    let n_loads = f
+        .expressions
+        .iter()
+        .filter(|(_, e)| matches!(e, naga::Expression::Load { pointer } if on_global(*pointer)))
+        .count();
+    (n_stores, n_loads)
+}
+
+/// Nodes of `k` reachable from its body for which `pred` holds.
+fn count_nodes(k: &Kernel, pred: impl Fn(&Expr) -> bool) -> usize {
+    let mut seen = HashSet::new();
+    let mut stack = vec![k.body];
+    let mut n = 0;
+    while let Some(e) = stack.pop() {
+        if seen.insert(e) {
+            n += usize::from(pred(k.expr(e)));
+            stack.extend(k.expr(e).children());
+        }
+    }
+    n
+}
+
+fn examples_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
+}
+
+/// `examples/stack_dfs.lalo` with `old` replaced by `new` (which must occur once).
+fn stack_dfs_with(old: &str, new: &str) -> Module {
+    let src = std::fs::read_to_string(examples_dir().join("stack_dfs.lalo")).unwrap();
+    assert_eq!(src.matches(old).count(), 1, "the example changed");
+    lowered::parse(&src.replace(old, new))
+}
+
+fn lower_one(m: &Module, label: &str) -> Kernel {
+    lowered::lower(m, &lowered::lowering(label))
+        .unwrap_or_else(|e| panic!("{label}: {e:?}"))
+        .kernels
+        .remove(0)
 }
 
 /// A hand-lowered global-stack kernel: a 4-entry thread-major slab, pushed and popped in a loop.
@@ -96,13 +188,45 @@ kernel vecs dims(2) grid(8, 8) {
 }";
 
 #[test]
-fn examples_validate_under_every_bounds_policy() {
-    for (name, k) in examples() {
+fn every_example_lowering_and_policy_validates() {
+    let all = lowered::lowered_examples();
+    // 5 kernels in 4 files, 6 lowerings.
+    assert_eq!(all.len(), 5 * lowered::LOWERINGS.len());
+    for (name, l, k) in all {
         for b in BoundsPolicy::ALL {
             let text = check(&k, &opts(b));
-            assert!(text.contains("@compute"), "{name}");
+            assert!(text.contains("@compute"), "{name} {}", l.label);
         }
     }
+}
+
+#[test]
+fn random_modules_under_every_lowering_validate() {
+    const SEEDS: u64 = 200;
+    let r = lowered::random_lowered(SEEDS, 8);
+    assert_eq!(
+        r.kernels.len() + r.rejected,
+        SEEDS as usize * lowered::LOWERINGS.len()
+    );
+    // Only global-stack may reject a module (a non-linear one), and most modules are linear.
+    assert!(r.rejected * 4 <= 2 * SEEDS as usize, "{}", r.rejected);
+    let (mut n, mut broken_promises) = (0, 0);
+    for (seed, l, k) in &r.kernels {
+        let b = BoundsPolicy::ALL[(*seed % 3) as usize];
+        match emit(k, &opts(b)) {
+            Ok(_) => {
+                check(k, &opts(b));
+                n += 1;
+            }
+            // A constant index out of range breaks the promise of `unchecked`: refused, never emitted.
+            Err(WgslError::ConstIndexOutOfRange { .. }) if b == BoundsPolicy::Unchecked => {
+                broken_promises += 1
+            }
+            Err(e) => panic!("seed {seed} under {} ({}): {e}", l.label, b.name()),
+        }
+    }
+    assert!(broken_promises * 10 <= n, "{broken_promises}");
+    assert!(n >= 200 * 5, "only {n} random kernels were emitted");
 }
 
 #[test]
@@ -134,8 +258,7 @@ fn random_kernels_validate() {
                     n += 1;
                 }
                 // Random lowered code may fork a token; that is refused with an error, never miscompiled.
-                Err(WgslError::Unsupported { what, .. })
-                    if lowered && what.starts_with("scratch_") => {}
+                Err(WgslError::Unsupported { why, .. }) if lowered && why.contains("token") => {}
                 // A constant out-of-range index under `unchecked` is a promise broken statically.
                 Err(WgslError::ConstIndexOutOfRange { .. }) if b == BoundsPolicy::Unchecked => {}
                 Err(e) => panic!("seed {seed}, {cfg:?}: {e}"),
@@ -171,59 +294,188 @@ fn small_vectors_are_wgsl_vectors_indexed_dynamically() {
 }
 
 #[test]
-fn large_vectors_are_function_arrays() {
-    let src = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/stack_dfs.lalo"),
-    )
-    .unwrap();
-    let k = one(&src);
-    let text = check(&k, &WgslOptions::default());
-    assert!(
-        text.contains("var vec: array<u32, 16>") || text.contains(": array<u32, 16>"),
-        "{text}"
-    );
-    assert!(!text.contains("vec4<"), "{text}");
-    let m = emit_module(&k, &WgslOptions::default()).unwrap();
-    let f = &m.entry_points[0].function;
-    let array_var = f.local_variables.iter().any(|(_, v)| {
-        matches!(m.types[v.ty].inner, naga::TypeInner::Array { size: naga::ArraySize::Constant(n), .. } if n.get() == 16)
-    });
-    assert!(array_var);
+fn vector_locals_up_to_four_are_wgsl_vectors() {
+    for len in [2, 4] {
+        let k = lower_one(
+            &stack_dfs_with("vec_fill<16>", &format!("vec_fill<{len}>")),
+            "vector-locals",
+        );
+        let text = check(&k, &WgslOptions::default());
+        assert!(text.contains(&format!("vec{len}<u32>")), "{text}");
+        assert!(!text.contains("array<u32, "), "{text}");
+        let m = emit_module(&k, &WgslOptions::default()).unwrap();
+        let f = &m.entry_points[0].function;
+        // The stack is read with a dynamic index on a vector value (not through a pointer).
+        let dynamic_reads = f
+            .expressions
+            .iter()
+            .filter(|(_, e)| match **e {
+                naga::Expression::Access { base, index } => {
+                    !matches!(f.expressions[index], naga::Expression::Literal(_))
+                        && matches!(f.expressions[base], naga::Expression::Load { .. })
+                }
+                _ => false,
+            })
+            .count();
+        assert_eq!(dynamic_reads, 1, "N = {len}\n{text}");
+        assert_eq!(array_copies(&m), (0, 0), "N = {len}");
+    }
 }
 
 #[test]
-fn global_stack_accesses_scratch() {
-    let k = one(GLOBAL_STACK);
+fn vector_locals_above_four_are_function_arrays() {
+    let k = lowered::lowered_example("stack_dfs", "vector-locals");
     let text = check(&k, &WgslOptions::default());
-    assert!(
-        text.contains("var<storage, read_write> scratch: array<u32>"),
-        "{text}"
-    );
-    assert!(text.contains("scratch["), "{text}");
-    assert!(!text.contains("array<u32, "), "{text}");
+    assert!(text.contains(": array<u32, 16>"), "{text}");
+    assert!(!text.contains("vec4<") && !text.contains("vec2<"), "{text}");
+    let m = emit_module(&k, &WgslOptions::default()).unwrap();
+    let f = &m.entry_points[0].function;
+    let arrays = f
+        .local_variables
+        .iter()
+        .filter(|(_, v)| {
+            matches!(m.types[v.ty].inner, naga::TypeInner::Array { size: naga::ArraySize::Constant(n), .. } if n.get() == 16)
+        })
+        .count();
+    // One variable holds the stack, from its fill through the loop.
+    assert_eq!(arrays, 1, "{text}");
+}
+
+#[test]
+fn global_stack_loads_and_stores_the_scratch_buffer() {
+    for label in ["global-stack-thread-major", "global-stack-interleaved"] {
+        let k = lowered::lowered_example("stack_dfs", label);
+        let text = check(&k, &WgslOptions::default());
+        assert!(
+            text.contains("@group(0) @binding(5) \nvar<storage, read_write> scratch: array<u32>;"),
+            "{text}"
+        );
+        assert!(!text.contains("array<u32, "), "{text}");
+        let expect_loads = count_nodes(&k, |e| matches!(e, Expr::ScratchLoad { .. }));
+        let expect_stores = count_nodes(&k, |e| matches!(e, Expr::ScratchStore { .. }));
+        // The fill of 16 entries and the initial push, and the two pushes of the loop.
+        assert_eq!((expect_loads, expect_stores), (1, 16 + 1 + 2), "{label}");
+        let m = emit_module(&k, &WgslOptions::default()).unwrap();
+        assert_eq!(
+            global_accesses(&m, "scratch"),
+            (expect_stores, expect_loads),
+            "{label}\n{text}"
+        );
+    }
 }
 
 #[test]
 fn expand_tuples_has_no_arrays_and_no_vector_indexing() {
-    for src in [EXPAND_TUPLES] {
-        let k = one(src);
+    for variant in ["linear", "binary", "cond-tree"] {
+        let label = format!("expand-tuples-{variant}");
+        let k = lowered::lowered_example("stack_dfs", &label);
         let text = check(&k, &WgslOptions::default());
-        assert!(
-            !text.contains("array<u32, ") && !text.contains("vec4<") && !text.contains("vec2<"),
-            "{text}"
-        );
+        assert!(!text.contains("array<u32, "), "{label}\n{text}");
         let m = emit_module(&k, &WgslOptions::default()).unwrap();
         let f = &m.entry_points[0].function;
+        for (_, v) in f.local_variables.iter() {
+            assert!(
+                matches!(m.types[v.ty].inner, naga::TypeInner::Scalar(_)),
+                "{label}: a local of type {:?}",
+                m.types[v.ty].inner
+            );
+        }
         for (_, e) in f.expressions.iter() {
             if let naga::Expression::Access { base, .. } = *e {
-                // Only buffers are indexed.
+                // Only buffers are indexed dynamically.
                 assert!(
                     matches!(f.expressions[base], naga::Expression::GlobalVariable(_)),
-                    "{text}"
+                    "{label}\n{text}"
                 );
             }
         }
     }
+    // The conditional tree branches where the other variants select.
+    let ifs = |variant: &str| {
+        let k = lowered::lowered_example("stack_dfs", &format!("expand-tuples-{variant}"));
+        check(&k, &WgslOptions::default()).matches("if ").count()
+    };
+    assert!(ifs("cond-tree") > ifs("binary"));
+    assert!(ifs("cond-tree") > ifs("linear"));
+}
+
+#[test]
+fn the_loop_carried_stack_is_updated_in_place() {
+    let k = lowered::lowered_example("stack_dfs", "vector-locals");
+    for b in BoundsPolicy::ALL {
+        check(&k, &opts(b));
+        let m = emit_module(&k, &opts(b)).unwrap();
+        // No array is assigned from another anywhere: the pushes write the loop state's variable, which
+        // also holds the `if`'s result and was filled in place.
+        assert_eq!(array_copies(&m), (0, 0), "{}", b.name());
+    }
+}
+
+#[test]
+fn a_stack_read_after_its_push_is_copied() {
+    // The body reads the old stack after pushing: the write must not clobber it.
+    let m = stack_dfs_with(
+        "(add(sp, 2u), pushed, sum, visited, max(s.4, add(sp, 2u)))",
+        "(add(sp, 2u), pushed, add(sum, vec_index(s.1, sp)), visited, max(s.4, add(sp, 2u)))",
+    );
+    let k = lower_one(&m, "vector-locals");
+    check(&k, &WgslOptions::default());
+    let m = emit_module(&k, &WgslOptions::default()).unwrap();
+    let (all, in_loop) = array_copies(&m);
+    // The first push copies the stack, and the `if`'s result is a copy of one arm.
+    assert!(in_loop >= 2 && all == in_loop, "{all} {in_loop}");
+}
+
+#[test]
+fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
+    let k = one("kernel bad dims(1) {\n  output o: u32;\n  add(1u, 2.0)\n}");
+    let e = emit(&k, &WgslOptions::default()).unwrap_err();
+    let WgslError::Verify { errors } = &e else {
+        panic!("expected the verifier's error, got {e:?}");
+    };
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert_eq!((errors[0].span.line, errors[0].span.col), (3, 3));
+    assert!(e.to_string().starts_with("3:3: in kernel `bad`"), "{e}");
+    let k =
+        one("kernel bad dims(1) {\n  output o: u32;\n  let x = add(1u, 2.0);\n  sub(true, 1i)\n}");
+    let e = emit(&k, &WgslOptions::default()).unwrap_err();
+    assert!(e.to_string().starts_with("3:11:"), "{e}");
+    assert!(e.to_string().contains("more error"), "{e}");
+}
+
+#[test]
+fn a_loop_must_not_consume_a_token_made_outside_it() {
+    let src = "
+kernel outside dims(1) {
+  scratch: [u32; 2];
+  output o: u32;
+  let t0 = token_start;
+  let r = while s = (0u, 0u) { lt(s.0, 2u) } do {
+    let t = scratch_store(t0, s.0, s.0);
+    (add(s.0, 1u), add(s.1, scratch_load<u32>(t, 0u)))
+  };
+  r.1
+}";
+    let e = emit(&one(src), &WgslOptions::default()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            WgslError::Unsupported {
+                what: "scratch_store",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().starts_with("7:13:"), "{e}");
+    let carried = src
+        .replace("while s = (0u, 0u)", "while s = (0u, 0u, t0)")
+        .replace("scratch_store(t0,", "scratch_store(s.2,")
+        .replace(
+            "scratch_load<u32>(t, 0u)))",
+            "scratch_load<u32>(t, 0u)), t)",
+        );
+    check(&one(&carried), &WgslOptions::default());
 }
 
 #[test]
@@ -312,18 +564,11 @@ fn bad_workgroup_is_an_error() {
     assert!(check(&k, &WgslOptions::default()).contains("@workgroup_size(64, 1, 1)"));
 }
 
+/// The WGSL of every example kernel under every lowering, as `wgsl__KERNEL__LOWERING`.
 #[test]
 fn snapshots() {
-    let mut all: Vec<(String, Kernel)> = examples();
-    for (tag, src) in [
-        ("hand_global_stack", GLOBAL_STACK),
-        ("hand_expand_tuples", EXPAND_TUPLES),
-        ("hand_vectors", VECTORS),
-    ] {
-        all.push((tag.to_string(), one(src)));
-    }
-    for (name, k) in all {
+    for (name, l, k) in lowered::lowered_examples() {
         let text = check(&k, &WgslOptions::default());
-        insta::assert_snapshot!(name, text);
+        insta::assert_snapshot!(format!("{name}__{}", l.label), text);
     }
 }

@@ -1,0 +1,166 @@
+//! The examples and random modules lowered by every approach, shared by the SPIR-V and WGSL tests.
+
+use lalo_ir::random::{random_module, RandomConfig};
+use lalo_ir::{Kernel, Module};
+use lalo_passes::{parse_pipeline, run_pipeline, PipelineError, RunOptions};
+use std::path::Path;
+
+/// One way to lower `vec`s: a label for snapshot names and the pipeline that does it.
+#[derive(Clone, Copy, Debug)]
+pub struct Lowering {
+    /// `expand-tuples-binary`, `global-stack-interleaved`, `vector-locals`, ...
+    pub label: &'static str,
+    /// The pass pipeline, in the CLI's syntax.
+    pub pipeline: &'static str,
+}
+
+impl Lowering {
+    /// Whether this is a global-stack lowering (which may reject a non-linear program).
+    pub fn is_global_stack(&self) -> bool {
+        self.label.starts_with("global-stack")
+    }
+}
+
+/// Every approach with every variant and layout, each followed by the simplifier.
+pub const LOWERINGS: [Lowering; 6] = [
+    Lowering {
+        label: "expand-tuples-linear",
+        pipeline: "lower-locals(approach=expand-tuples,variant=linear),simplify",
+    },
+    Lowering {
+        label: "expand-tuples-binary",
+        pipeline: "lower-locals(approach=expand-tuples,variant=binary),simplify",
+    },
+    Lowering {
+        label: "expand-tuples-cond-tree",
+        pipeline: "lower-locals(approach=expand-tuples,variant=cond-tree),simplify",
+    },
+    Lowering {
+        label: "global-stack-thread-major",
+        pipeline: "lower-locals(approach=global-stack,layout=thread-major),simplify",
+    },
+    Lowering {
+        label: "global-stack-interleaved",
+        pipeline: "lower-locals(approach=global-stack,layout=interleaved),simplify",
+    },
+    Lowering {
+        label: "vector-locals",
+        pipeline: "lower-locals(approach=vector-locals),simplify",
+    },
+];
+
+/// The lowering called `label`.
+pub fn lowering(label: &str) -> Lowering {
+    *LOWERINGS
+        .iter()
+        .find(|l| l.label == label)
+        .unwrap_or_else(|| panic!("no lowering {label}"))
+}
+
+/// Runs the pipeline of `l` on `m`.
+pub fn lower(m: &Module, l: &Lowering) -> Result<Module, PipelineError> {
+    let pipeline = parse_pipeline(l.pipeline).unwrap_or_else(|e| panic!("{}: {e:?}", l.pipeline));
+    run_pipeline(&pipeline, m.clone(), &RunOptions::default(), &mut |_| {}).map(|(m, _)| m)
+}
+
+/// Parses `src`, failing the test with the rendered error.
+pub fn parse(src: &str) -> Module {
+    lalo_ir::text::parse_module(src)
+        .unwrap_or_else(|e| panic!("test source does not parse: {}", e.render("<test>", src)))
+}
+
+/// The modules of `examples/*.lalo`, by file stem, in name order.
+pub fn example_modules() -> Vec<(String, Module)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .expect("examples/ exists")
+        .map(|e| e.expect("a readable directory entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 4, "expected the examples, found {files:?}");
+    files
+        .iter()
+        .map(|f| {
+            let stem = f.file_stem().unwrap().to_string_lossy().to_string();
+            (stem, parse(&std::fs::read_to_string(f).unwrap()))
+        })
+        .collect()
+}
+
+/// The example kernel called `name` (kernel names are unique across the examples).
+pub fn example(name: &str) -> Kernel {
+    example_modules()
+        .into_iter()
+        .flat_map(|(_, m)| m.kernels)
+        .find(|k| k.name == name)
+        .unwrap_or_else(|| panic!("no example kernel {name}"))
+}
+
+/// The example kernel `name` lowered by `label`.
+pub fn lowered_example(name: &str, label: &str) -> Kernel {
+    let m = Module {
+        kernels: vec![example(name)],
+    };
+    let l = lowering(label);
+    lower(&m, &l)
+        .unwrap_or_else(|e| panic!("{name} under {label}: {e:?}"))
+        .kernels
+        .remove(0)
+}
+
+/// Every example kernel under every lowering, as `(kernel name, lowering, lowered kernel)`. Every
+/// lowering must accept every example.
+pub fn lowered_examples() -> Vec<(String, Lowering, Kernel)> {
+    let mut out = Vec::new();
+    for (stem, m) in example_modules() {
+        for l in LOWERINGS {
+            let lowered = lower(&m, &l)
+                .unwrap_or_else(|e| panic!("examples/{stem}.lalo under {}: {e:?}", l.label));
+            assert_eq!(lowered.kernels.len(), m.kernels.len());
+            for k in lowered.kernels {
+                out.push((k.name.clone(), l, k));
+            }
+        }
+    }
+    out
+}
+
+/// What lowering `count` random modules by each approach gave.
+pub struct RandomLowered {
+    /// `(seed, lowering, lowered kernel)` for every module a lowering accepted.
+    pub kernels: Vec<(u64, Lowering, Kernel)>,
+    /// Modules that global-stack rejected (non-linear), per global-stack lowering.
+    pub rejected: usize,
+}
+
+/// Lowers `count` random source modules (vectors up to `max_vec_len`) by every lowering. Only
+/// global-stack may reject a module, and only with a pass error; any other failure fails the test.
+pub fn random_lowered(count: u64, max_vec_len: u32) -> RandomLowered {
+    let cfg = RandomConfig {
+        max_vec_len,
+        kernels: 1,
+        ..RandomConfig::default()
+    };
+    let mut kernels = Vec::new();
+    let mut rejected = 0;
+    for seed in 0..count {
+        let m = random_module(seed, &cfg);
+        for l in LOWERINGS {
+            match lower(&m, &l) {
+                Ok(lowered) => kernels.extend(lowered.kernels.into_iter().map(|k| (seed, l, k))),
+                Err(PipelineError::Pass(e)) if l.is_global_stack() => {
+                    assert!(
+                        e.message.contains("vec value"),
+                        "seed {seed}, {}: {}",
+                        l.label,
+                        e.message
+                    );
+                    rejected += 1;
+                }
+                Err(e) => panic!("seed {seed}, {}: {e:?}", l.label),
+            }
+        }
+    }
+    RandomLowered { kernels, rejected }
+}
