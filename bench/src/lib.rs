@@ -7,6 +7,7 @@
 //! - [`peers`]: primary-ray closest-hit throughput of the `bvh` and `obvhs` crates and of lalo's own f64
 //!   reference renderer, on the same rays.
 //! - [`plot`]: the figures of `paper/`, drawn with plotters from the CSV files.
+//! - [`tables`]: the Markdown tables of `paper/README.md`, from the same CSV files.
 //! - [`cli`]: the `lalo bench` subcommands.
 
 pub mod cli;
@@ -16,3 +17,4 @@ pub mod peers;
 pub mod plot;
 pub mod render;
 pub mod stats;
+pub mod tables;

@@ -318,6 +318,16 @@ fn figures_are_written_as_svg_and_png() {
     compile::table(&cfg.kernel, &results)
         .write(&dir.path().join("data/compile.csv"))
         .unwrap();
+    let compile_t = compile::table(&cfg.kernel, &results);
+    let md = lalo_bench::tables::compile_markdown(&compile_t, &[1, 2]).unwrap();
+    assert_eq!(
+        md.lines()
+            .filter(|l| l.starts_with("| vector-locals | "))
+            .count(),
+        2,
+        "{md}"
+    );
+    assert!(md.contains("| expand-tuples/binary | 2 | "), "{md}");
     let mut render_t = Table::new(render::COLUMNS);
     let mut row = render::Row {
         scene: "s".into(),
@@ -339,10 +349,17 @@ fn figures_are_written_as_svg_and_png() {
     render_t.write(&dir.path().join("data/render.csv")).unwrap();
     let out = dir.path().join("fig");
     let written = lalo_bench::plot::plot_all(&dir.path().join("data"), &out, 10e3).unwrap();
-    assert_eq!(written.len(), 8);
+    assert_eq!(written.len(), 9);
+    let md = std::fs::read_to_string(out.join("tables.md")).unwrap();
+    assert!(
+        md.contains("### `compile.csv`") && md.contains("### `render.csv`"),
+        "{md}"
+    );
+    assert!(md.contains("peer **bvh**"), "{md}");
     for p in &written {
         let bytes = std::fs::read(p).unwrap();
         match p.extension().and_then(|e| e.to_str()) {
+            Some("md") => {}
             Some("svg") => assert!(
                 String::from_utf8_lossy(&bytes).contains("<svg"),
                 "{}",
