@@ -52,12 +52,9 @@ pub fn run(args: &OptArgs) -> Result<()> {
         print_after_all: args.print_after_all,
         time_passes: args.time_passes,
     };
-    let (module, timings) = lowering::run_pipeline_text(&args.passes, loaded.module, &opts, &mut |s| {
+    let (module, _timings) = lowering::run_pipeline_text(&args.passes, loaded.module, &opts, &mut |s| {
         eprint!("{s}")
     })?;
-    if args.time_passes {
-        eprint!("{}", manager::format_timings(&timings));
-    }
     let text = lalo_ir::text::print_module(&module);
     match &args.output {
         Some(path) => std::fs::write(path, text)
