@@ -1,22 +1,39 @@
-//! `lalo render`: load a scene, build a BVH, render it and write a PNG and a JSON report.
+//! `lalo render`: load a scene, build a BVH, render it on a backend and write a PNG and a JSON report.
+//!
+//! The work is [`lalo_raytrace::pipeline`], shared with `lalo bench`; this module turns flags into a
+//! [`RenderConfig`], shows progress on a terminal and writes the outputs.
 
-use anyhow::{bail, Context, Result};
-use lalo_raytrace::bvh::{self, Builder, SahParams};
-use lalo_raytrace::reference::{self, Accel};
-use lalo_raytrace::{hit_checksum, Camera, Scene};
+use crate::lowering::ApproachArgs;
+use anyhow::{anyhow, bail, Context, Result};
+use lalo_ir::BoundsPolicy;
+use lalo_raytrace::bvh::{Builder, SahParams};
+use lalo_raytrace::pipeline::{self, Backend, RenderConfig, Robustness, StackSize};
+use lalo_raytrace::reference::MISS;
+use lalo_raytrace::Camera;
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU32, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// The scene rendered when none is given.
+pub const DEFAULT_SCENE: &str = "builtin:study";
+
+/// The view of [`DEFAULT_SCENE`] when no camera is given: over the front right corner of the field, down
+/// onto the spheres, the panel at the back in view. ([`Camera::framing`] fits the whole bounding box, which
+/// leaves most of a 4:3 image empty for this flat scene.)
+pub const DEFAULT_SCENE_CAMERA: &str = "eye=60,48,75;target=-3,0,-6;fov=40";
 
 /// Arguments of `lalo render`.
 #[derive(clap::Args)]
 pub struct RenderArgs {
     /// The scene: `builtin:NAME` or an .obj/.ply file (optionally .gz).
-    #[arg(long, default_value = "builtin:study")]
+    #[arg(long, default_value = DEFAULT_SCENE)]
     scene: String,
-    /// Where to render: only `cpu-ref` (the f64 CPU reference) exists so far.
-    #[arg(long, default_value = "cpu-ref", value_parser = ["cpu-ref", "wgsl", "spv", "interp"])]
+    /// The lowering of the traversal stack (default for the kernel backends: vector-locals).
+    #[command(flatten)]
+    approach: ApproachArgs,
+    /// Where to render: the kernel as WGSL or as lalo's SPIR-V on the best Vulkan adapter, the kernel in
+    /// lalo's interpreter, or the f64 CPU reference renderer.
+    #[arg(long, default_value = "wgsl", value_parser = ["wgsl", "spv", "interp", "cpu-ref"])]
     backend: String,
     /// The BVH builder.
     #[arg(long, default_value = "median", value_parser = ["median", "sah"])]
@@ -24,11 +41,14 @@ pub struct RenderArgs {
     /// Leaves hold fewer than N triangles (the median builder always splits larger nodes, SAH may stop earlier).
     #[arg(long, default_value_t = 30)]
     leaf: u32,
+    /// Traversal stack entries: `auto` (the exact bound of the BVH, never overflows) or N.
+    #[arg(long, default_value = "auto")]
+    stack: String,
     /// Image size as WxH.
     #[arg(long, default_value = "640x480")]
     size: String,
     /// Camera: `eye=x,y,z;target=x,y,z;up=x,y,z;fov=DEG` or `ortho;eye=...;target=...;up=...;height=H`
-    /// (default: a view that frames the scene).
+    /// (default: a view that frames the scene; for builtin:study, an overview of the field).
     #[arg(long)]
     camera: Option<String>,
     /// The PNG to write.
@@ -37,12 +57,34 @@ pub struct RenderArgs {
     /// Where to write the JSON report.
     #[arg(long)]
     report: Option<PathBuf>,
-    /// Render this many times and report the median and range of the times.
+    /// Timed runs; GPU backends make one untimed warm-up run first.
     #[arg(long, default_value_t = 1)]
     repeat: u32,
-    /// Test every triangle for every ray instead of traversing a BVH (small scenes only).
+    /// Compare with the f64 reference renderer (mismatching ids, holes, depth RMSE, PSNR).
+    #[arg(long)]
+    reference: bool,
+    /// Bounds policy of stack accesses: unchecked (default: the kernel guards every access), restrict or
+    /// read-zero-skip-write.
+    #[arg(long)]
+    bounds: Option<String>,
+    /// A substring of the Vulkan adapter's name (else LALO_ADAPTER, else the best adapter).
+    #[arg(long)]
+    adapter: Option<String>,
+    /// Longest wait for one GPU submission, in seconds.
+    #[arg(long, default_value_t = 120)]
+    timeout: u64,
+    /// cpu-ref only: test every triangle for every ray instead of traversing a BVH (small scenes only).
     #[arg(long)]
     brute_force: bool,
+    /// Use the Möller-Trumbore ray/triangle test instead of the watertight one.
+    #[arg(long)]
+    no_watertight: bool,
+    /// Do not pad box far distances (Ize 2013).
+    #[arg(long)]
+    no_ize_padding: bool,
+    /// Invert direction components as they are (no safe inverse).
+    #[arg(long)]
+    no_safe_inverse: bool,
 }
 
 /// Parses `WxH` with both sides positive.
@@ -58,28 +100,14 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
     }
 }
 
-/// Prints a step on stderr when it is a terminal.
-struct Progress {
-    on: bool,
-}
-
-impl Progress {
-    fn step(&self, what: &str) {
-        if self.on {
-            eprintln!("{what}");
-        }
-    }
-}
-
-/// Runs `lalo render`.
-pub fn run(args: &RenderArgs) -> Result<()> {
-    if args.backend != "cpu-ref" {
-        bail!(
-            "--backend {}: not available yet (the GPU kernel and the interpreter backend come with the \
-             traversal kernel); use --backend cpu-ref",
+/// The configuration the flags describe.
+fn config(args: &RenderArgs) -> Result<RenderConfig> {
+    let backend = Backend::from_name(&args.backend).ok_or_else(|| {
+        anyhow!(
+            "unknown backend `{}`: wgsl, spv, interp or cpu-ref",
             args.backend
-        );
-    }
+        )
+    })?;
     let (width, height) = parse_size(&args.size)?;
     if args.leaf < 2 {
         bail!(
@@ -99,107 +127,116 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             ..SahParams::default()
         }),
     };
-    let progress = Progress {
-        on: std::io::stderr().is_terminal(),
-    };
-
-    progress.step(&format!("loading {}", args.scene));
-    let (scene, load) = Scene::load(&args.scene)?;
-    progress.step(&format!("loaded: {load}"));
-    let camera = match &args.camera {
-        Some(spec) => Camera::parse(spec)?,
-        None => Camera::framing(&scene.bounds),
-    };
-
-    let bvh = if args.brute_force {
+    if args.brute_force && backend != Backend::CpuRef {
+        bail!("--brute-force is for --backend cpu-ref; the kernel always traverses a BVH");
+    }
+    let pipeline = if backend == Backend::CpuRef {
+        if args.approach.approach.is_some() || args.approach.variant.is_some() {
+            bail!("--approach and --variant lower the kernel; --backend cpu-ref renders without it, in f64");
+        }
         None
+    } else if args.approach.approach.is_none() && args.approach.variant.is_none() {
+        ApproachArgs {
+            approach: Some("vector-locals".into()),
+            ..args.approach.clone()
+        }
+        .pipeline()?
     } else {
-        progress.step(&format!("building a {} BVH", builder.name()));
-        let bvh = bvh::build(&scene, &builder)?;
-        bvh::validate(&bvh, &scene).context("the built BVH is invalid (a bug in the builder)")?;
-        let s = &bvh.stats;
-        progress.step(&format!(
-            "built: {} nodes, {} leaves, depth {}, {}..{} triangles per leaf (mean {:.1}), SAH cost {:.1}, {:.1} ms",
-            s.nodes, s.leaves, s.depth, s.leaf_min, s.leaf_max, s.leaf_mean, s.sah_cost, s.build_ms
-        ));
-        Some(bvh)
+        args.approach.pipeline()?
     };
-    let accel = bvh.as_ref().map_or(Accel::BruteForce, Accel::Bvh);
+    let bounds = match &args.bounds {
+        None => None,
+        Some(name) => Some(BoundsPolicy::from_name(name).ok_or_else(|| {
+            anyhow!("--bounds `{name}`: expected unchecked, restrict or read-zero-skip-write")
+        })?),
+    };
+    Ok(RenderConfig {
+        scene: args.scene.clone(),
+        builder: (!args.brute_force).then_some(builder),
+        stack: StackSize::parse(&args.stack)?,
+        pipeline,
+        backend,
+        width,
+        height,
+        camera: match (&args.camera, args.scene.as_str()) {
+            (Some(spec), _) => Some(Camera::parse(spec)?),
+            (None, DEFAULT_SCENE) => Some(Camera::parse(DEFAULT_SCENE_CAMERA)?),
+            (None, _) => None,
+        },
+        repeat: args.repeat,
+        reference: args.reference,
+        bounds,
+        robustness: Robustness {
+            robust_inverse: !args.no_safe_inverse,
+            ize_padding: !args.no_ize_padding,
+            watertight: !args.no_watertight,
+        },
+        adapter: args.adapter.clone(),
+        timeout: Duration::from_secs(args.timeout.max(1)),
+    })
+}
 
-    let rows_done = AtomicU32::new(0);
-    let total_rows = height * args.repeat;
-    let tick = || {
-        let done = rows_done.fetch_add(1, Ordering::Relaxed) + 1;
-        if progress.on && (done & 15 == 0 || done == total_rows) {
-            eprint!(
-                "\rrendering: {:3}%",
-                u64::from(done) * 100 / u64::from(total_rows)
-            );
+/// Runs `lalo render`.
+pub fn run(args: &RenderArgs) -> Result<()> {
+    let cfg = config(args)?;
+    let terminal = std::io::stderr().is_terminal();
+    let started = Instant::now();
+    let mut progress = |step: &str| {
+        if terminal {
+            eprintln!("[{:6.1} s] {step}", started.elapsed().as_secs_f64());
         }
     };
-    let mut times = Vec::with_capacity(args.repeat as usize);
-    let mut frame = None;
-    for _ in 0..args.repeat {
-        let started = Instant::now();
-        let f = reference::render_with_progress(&scene, accel, &camera, width, height, &tick)?;
-        times.push(started.elapsed().as_secs_f64() * 1e3);
-        frame = Some(f);
-    }
-    if progress.on {
-        eprintln!();
-    }
-    let frame = frame.expect("repeat >= 1");
-    times.sort_by(f64::total_cmp);
-    let median = if times.len() % 2 == 1 {
-        times[times.len() / 2]
-    } else {
-        0.5 * (times[times.len() / 2 - 1] + times[times.len() / 2])
-    };
-    let pixels = f64::from(width) * f64::from(height);
-    let mrays = pixels / (median * 1e3);
-    let checksum = hit_checksum(&frame.ids);
-
-    frame.write_png(&args.out)?;
+    let out = pipeline::render_with(&cfg, None, &mut progress)?;
+    out.write_png(&args.out)?;
+    let r = &out.report;
     if let Some(path) = &args.report {
-        let report = serde_json::json!({
-            "scene": scene.name,
-            "triangles": scene.triangles.len(),
-            "bvh_builder": bvh.as_ref().map(|b| b.builder.name()),
-            "bvh_nodes": bvh.as_ref().map(|b| b.stats.nodes),
-            "bvh_depth": bvh.as_ref().map(|b| b.stats.depth),
-            "approach": null,
-            "variant": null,
-            "backend": "cpu-ref",
-            "adapter": format!("cpu (f64 reference, {} rayon threads)", reference::worker_threads()),
-            "stack_size": bvh.as_ref().map(|b| b.stack_bound()),
-            "width": width,
-            "height": height,
-            "compile_ms": null,
-            "build_ms": bvh.as_ref().map(|b| b.stats.build_ms),
-            "render_ms_median": median,
-            "render_ms_min": times[0],
-            "render_ms_max": times[times.len() - 1],
-            "mrays_per_s": mrays,
-            "overflow_pixels": 0,
-            "hit_checksum": checksum,
-            "reference": null,
-        });
-        let text = serde_json::to_string_pretty(&report)? + "\n";
-        std::fs::write(path, text)
+        std::fs::write(path, r.to_json())
             .with_context(|| format!("{}: cannot write the report", path.display()))?;
     }
-    let hits = frame.ids.iter().filter(|&&i| i != reference::MISS).count();
+    let hits = out.ids.iter().filter(|&&i| i != MISS).count();
+    let lowering = match (&r.approach, &r.variant) {
+        (Some(a), Some(v)) => format!("{a} ({v}), "),
+        (Some(a), None) => format!("{a}, "),
+        _ => String::new(),
+    };
     println!(
-        "{}: {width}x{height}, {} triangles, {}; render {median:.1} ms median of {} ({mrays:.2} Mrays/s), \
-         {hits} pixels hit, checksum {checksum:#010x}; wrote {}",
-        scene.name,
-        scene.triangles.len(),
-        match &bvh {
-            Some(b) => format!("{} BVH of {} nodes, depth {}", b.builder.name(), b.stats.nodes, b.stats.depth),
-            None => "brute force".to_string(),
+        "{}: {}x{}, {} triangles, {}; {}{} on {}: {:.2} ms median of {} ({:.2} Mrays/s), {hits} pixels hit, \
+         {} overflowed, checksum {:#010x}; wrote {}",
+        r.scene,
+        r.width,
+        r.height,
+        r.triangles,
+        match (r.bvh_builder, r.bvh_nodes, r.bvh_depth) {
+            (Some(b), Some(n), Some(d)) => format!("{b} BVH of {n} nodes, depth {d}"),
+            _ => "brute force".to_string(),
         },
+        lowering,
+        r.backend,
+        r.adapter,
+        r.render_ms_median,
         args.repeat,
+        r.mrays_per_s,
+        r.overflow_pixels,
+        r.hit_checksum,
         args.out.display()
     );
+    if let Some(c) = &r.reference {
+        println!(
+            "against the f64 reference: {} pixels ({:.4}%) differ in triangle id, {} holes, depth RMSE {}, PSNR {}",
+            c.mismatch_pixels,
+            100.0 * c.mismatch_fraction,
+            c.holes,
+            c.depth_rmse.map_or("-".into(), |d| format!("{d:.3e}")),
+            c.psnr_db.map_or("inf".into(), |p| format!("{p:.1} dB")),
+        );
+    }
+    if r.overflow_pixels > 0 {
+        eprintln!(
+            "warning: {} pixels overflowed the stack of {} entries and are marked magenta; --stack auto never \
+             overflows",
+            r.overflow_pixels,
+            r.stack_size.unwrap_or(0)
+        );
+    }
     Ok(())
 }

@@ -6,6 +6,7 @@ pub mod camera;
 pub mod kernel;
 pub mod metrics;
 mod obj;
+pub mod pipeline;
 mod ply;
 pub mod reference;
 pub mod scene;

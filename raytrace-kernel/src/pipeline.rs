@@ -1,0 +1,744 @@
+//! The render pipeline `lalo render` and the benchmarks share: scene, BVH, kernel, lowering, emission, run,
+//! decoding, comparison with the f64 reference, and the report of issue 7.
+//!
+//! Steps and what is timed:
+//! 1. Load the scene (or take a loaded one), build the BVH (`build_ms`, the builder's own timing).
+//! 2. `--stack auto` is [`Bvh::stack_bound`], the exact bound; a given `N` is used as is.
+//! 3. Build the kernel for that stack ([`traversal_kernel`]) and run the pass pipeline (`lower-locals(...)`,
+//!    `simplify`); `compile_ms.lower` and `compile_ms.simplify` are the pass manager's [`PassTiming`]s.
+//! 4. Emit WGSL or SPIR-V (`compile_ms.emit`), then one untimed warm-up and `repeat` timed dispatches; the
+//!    render times are the runtime's (GPU timestamps where the adapter has them). The interpreter and the
+//!    f64 reference are timed by wall clock over `repeat` runs.
+//! 5. Decode, mark overflowing pixels ([`OVERFLOW_RGBA`]), and with `reference` compare with the f64 renderer.
+//!
+//! Bounds checks: every stack access of the kernel is guarded (a push only under `sp < N`, a pop only below
+//! `sp <= N`), so each index is in range by construction and the default policy for the stack is
+//! [`BoundsPolicy::Unchecked`]; [`RenderConfig::bounds`] overrides it. In the interpreter `unchecked` turns
+//! an out-of-range access into an error, so an interpreter run also checks the claim. (The lowerings
+//! `expand-tuples` and `global-stack` clamp indices themselves, as the `restrict` policy; only
+//! `vector-locals` leaves the check to the backend.)
+
+use anyhow::{anyhow, bail, ensure, Context, Result};
+use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
+use lalo_backends::inputs::BufferData;
+use lalo_backends::interp::{self, InterpOptions};
+use lalo_backends::{spirv, wgsl};
+use lalo_ir::{BoundsPolicy, Kernel, Module, Scalar};
+use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
+use lalo_passes::LOWER_LOCALS;
+use serde::Serialize;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use crate::bvh::{self, Builder, Bvh};
+use crate::camera::Camera;
+use crate::kernel::{self, traversal_kernel, KernelConfig, OVERFLOW_RGBA};
+use crate::metrics::{compare, hit_checksum, Pixels};
+use crate::reference::{self, Accel};
+use crate::scene::Scene;
+
+/// Where a render runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// The kernel as WGSL, compiled by wgpu for the adapter.
+    Wgsl,
+    /// The kernel as lalo's SPIR-V, handed to the driver unmodified.
+    Spv,
+    /// The kernel in lalo's reference interpreter on the CPU.
+    Interp,
+    /// The f64 CPU reference renderer (no kernel).
+    CpuRef,
+}
+
+impl Backend {
+    /// Every backend, in the order of the command line's help.
+    pub const ALL: [Backend; 4] = [
+        Backend::Wgsl,
+        Backend::Spv,
+        Backend::Interp,
+        Backend::CpuRef,
+    ];
+
+    /// The name on the command line and in the report.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Wgsl => "wgsl",
+            Backend::Spv => "spv",
+            Backend::Interp => "interp",
+            Backend::CpuRef => "cpu-ref",
+        }
+    }
+
+    /// The backend called `name`.
+    pub fn from_name(name: &str) -> Option<Backend> {
+        Backend::ALL.into_iter().find(|b| b.name() == name)
+    }
+
+    /// Whether it runs on a GPU.
+    pub fn is_gpu(self) -> bool {
+        matches!(self, Backend::Wgsl | Backend::Spv)
+    }
+}
+
+/// The traversal stack's length.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StackSize {
+    /// The exact bound of the BVH ([`Bvh::stack_bound`]): never overflows.
+    Auto,
+    /// This many entries; below the bound some pixels may overflow (and are marked).
+    Fixed(u32),
+}
+
+impl StackSize {
+    /// Parses `auto` or a number.
+    pub fn parse(s: &str) -> Result<StackSize> {
+        match s.trim() {
+            "auto" => Ok(StackSize::Auto),
+            n => n.parse().map(StackSize::Fixed).map_err(|_| {
+                anyhow!("--stack `{s}`: expected `auto` or a number of entries, e.g. 16")
+            }),
+        }
+    }
+}
+
+/// The kernel's robustness measures (see [`crate::kernel`]); all on by default.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Robustness {
+    /// Replace tiny direction components before inverting.
+    pub robust_inverse: bool,
+    /// Pad box far distances (Ize 2013).
+    pub ize_padding: bool,
+    /// The watertight ray/triangle test (else Möller-Trumbore).
+    pub watertight: bool,
+}
+
+impl Default for Robustness {
+    fn default() -> Self {
+        Robustness {
+            robust_inverse: true,
+            ize_padding: true,
+            watertight: true,
+        }
+    }
+}
+
+/// Everything one render needs.
+#[derive(Clone, Debug)]
+pub struct RenderConfig {
+    /// `builtin:NAME` or a scene file (used by [`render`]; [`render_scene`] takes a loaded scene).
+    pub scene: String,
+    /// The BVH builder; `None` tests every triangle for every ray (cpu-ref only, small scenes).
+    pub builder: Option<Builder>,
+    /// The traversal stack's length.
+    pub stack: StackSize,
+    /// The pass pipeline text applied to the kernel, e.g. `lower-locals(approach=vector-locals),simplify`;
+    /// `None` runs the kernel as built. Ignored by cpu-ref.
+    pub pipeline: Option<String>,
+    /// Where to render.
+    pub backend: Backend,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// The camera; `None` frames the scene ([`Camera::framing`]).
+    pub camera: Option<Camera>,
+    /// Timed runs (at least 1); GPU runs have one untimed warm-up before them.
+    pub repeat: u32,
+    /// Compare with the f64 reference renderer.
+    pub reference: bool,
+    /// The bounds policy of stack accesses; `None` is `unchecked`, sound for the guarded kernel.
+    pub bounds: Option<BoundsPolicy>,
+    /// The kernel's robustness measures.
+    pub robustness: Robustness,
+    /// A substring of the adapter's name (else `LALO_ADAPTER`, else the best adapter).
+    pub adapter: Option<String>,
+    /// Longest wait for one GPU submission.
+    pub timeout: Duration,
+}
+
+impl RenderConfig {
+    /// A robust render of `scene` at `width` x `height` on `backend`, with the median builder (leaves of
+    /// fewer than 30 triangles), `--stack auto`, no lowering, the framing camera and one run.
+    pub fn new(
+        scene: impl Into<String>,
+        backend: Backend,
+        width: u32,
+        height: u32,
+    ) -> RenderConfig {
+        RenderConfig {
+            scene: scene.into(),
+            builder: Some(Builder::Median { leaf_size: 30 }),
+            stack: StackSize::Auto,
+            pipeline: None,
+            backend,
+            width,
+            height,
+            camera: None,
+            repeat: 1,
+            reference: false,
+            bounds: None,
+            robustness: Robustness::default(),
+            adapter: None,
+            timeout: Duration::from_secs(120),
+        }
+    }
+}
+
+/// Compile times in milliseconds; a step that did not run is `None`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct CompileMs {
+    /// The `lower-locals` passes.
+    pub lower: Option<f64>,
+    /// The `simplify` passes.
+    pub simplify: Option<f64>,
+    /// Emitting WGSL or SPIR-V.
+    pub emit: Option<f64>,
+}
+
+/// The comparison with the f64 reference, as reported.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ReferenceReport {
+    /// Pixels whose triangle id differs from the reference's.
+    pub mismatch_pixels: usize,
+    /// Their fraction of all pixels.
+    pub mismatch_fraction: f64,
+    /// Pixels the reference hits and this render misses.
+    pub holes: usize,
+    /// RMS depth difference over pixels both hit (`null` if none).
+    pub depth_rmse: Option<f64>,
+    /// PSNR of the shaded image in dB (`null` when the images are identical: the PSNR is infinite).
+    pub psnr_db: Option<f64>,
+}
+
+/// The report of one render, with the keys (and key order) of issue 7.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Report {
+    /// The scene's name.
+    pub scene: String,
+    /// Its triangles.
+    pub triangles: usize,
+    /// `median` or `sah`; `null` for brute force.
+    pub bvh_builder: Option<&'static str>,
+    /// Nodes of the BVH.
+    pub bvh_nodes: Option<usize>,
+    /// Nodes on its longest root-to-leaf path.
+    pub bvh_depth: Option<u32>,
+    /// The lowering's approach; `null` when the kernel ran as built or on cpu-ref.
+    pub approach: Option<String>,
+    /// The expand-tuples variant or global-stack layout (defaults filled in); `null` for vector-locals.
+    pub variant: Option<String>,
+    /// `wgsl`, `spv`, `interp` or `cpu-ref`.
+    pub backend: &'static str,
+    /// The adapter (name, driver, device type) or the CPU and its threads.
+    pub adapter: String,
+    /// Stack entries of the kernel (for cpu-ref: the BVH's bound).
+    pub stack_size: Option<u32>,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Compile times; `null` for cpu-ref.
+    pub compile_ms: Option<CompileMs>,
+    /// BVH build time.
+    pub build_ms: Option<f64>,
+    /// Median render time over the timed runs.
+    pub render_ms_median: f64,
+    /// Fastest timed run.
+    pub render_ms_min: f64,
+    /// Slowest timed run.
+    pub render_ms_max: f64,
+    /// Million primary rays per second at the median.
+    pub mrays_per_s: f64,
+    /// Pixels whose traversal overflowed the stack.
+    pub overflow_pixels: usize,
+    /// FNV-1a of the per-pixel triangle ids ([`hit_checksum`]).
+    pub hit_checksum: u32,
+    /// The comparison with the f64 reference; `null` unless asked for.
+    pub reference: Option<ReferenceReport>,
+}
+
+impl Report {
+    /// The report as pretty-printed JSON with a final newline.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a report always serialises") + "\n"
+    }
+}
+
+/// A finished render: the report and the per-pixel results.
+#[derive(Clone, Debug)]
+pub struct RenderOutcome {
+    /// The report.
+    pub report: Report,
+    /// Triangle id per pixel (row-major, top row first), [`reference::MISS`] for a miss.
+    pub ids: Vec<u32>,
+    /// Hit distance per pixel, +inf for a miss.
+    pub depth: Vec<f64>,
+    /// RGBA8 per pixel; overflowing pixels are [`OVERFLOW_RGBA`].
+    pub rgba: Vec<u8>,
+    /// Whether each pixel's traversal overflowed the stack.
+    pub overflow: Vec<bool>,
+}
+
+impl RenderOutcome {
+    /// Writes the image as a PNG.
+    pub fn write_png(&self, path: &Path) -> Result<()> {
+        reference::write_png(path, self.report.width, self.report.height, &self.rgba)
+    }
+
+    /// The per-pixel results as [`Pixels`].
+    pub fn pixels(&self) -> Pixels<'_> {
+        Pixels {
+            ids: &self.ids,
+            depth: &self.depth,
+            rgba: &self.rgba,
+        }
+    }
+}
+
+/// Loads `cfg.scene` and renders it (see [`render_scene`]).
+pub fn render(cfg: &RenderConfig) -> Result<RenderOutcome> {
+    render_with(cfg, None, &mut |_| {})
+}
+
+/// As [`render`], on an opened GPU if given, reporting each step to `progress`.
+pub fn render_with(
+    cfg: &RenderConfig,
+    gpu: Option<&Gpu>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<RenderOutcome> {
+    progress(&format!("loading {}", cfg.scene));
+    let (scene, load) = Scene::load(&cfg.scene)?;
+    progress(&format!("loaded: {load}"));
+    render_scene(cfg, &scene, gpu, progress)
+}
+
+/// The kernel after the pass pipeline, with what the report says about it.
+struct Compiled {
+    kernel: Kernel,
+    approach: Option<String>,
+    variant: Option<String>,
+    lower_ms: Option<f64>,
+    simplify_ms: Option<f64>,
+}
+
+/// What a backend produced: outputs in the reference's form plus timing.
+struct Ran {
+    ids: Vec<u32>,
+    depth: Vec<f64>,
+    rgba: Vec<u8>,
+    overflow: Vec<bool>,
+    /// Median, min and max render time in milliseconds.
+    times_ms: (f64, f64, f64),
+    emit_ms: Option<f64>,
+    adapter: String,
+}
+
+/// Renders the loaded `scene` as `cfg` says (`cfg.scene` is not read), on `gpu` if given and needed
+/// (else the adapter of `cfg.adapter` is opened), reporting each step to `progress`.
+pub fn render_scene(
+    cfg: &RenderConfig,
+    scene: &Scene,
+    gpu: Option<&Gpu>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<RenderOutcome> {
+    let (width, height) = (cfg.width, cfg.height);
+    ensure!(
+        width > 0 && height > 0,
+        "the image size must be positive, got {width}x{height}"
+    );
+    ensure!(cfg.repeat >= 1, "repeat must be at least 1");
+    if cfg.builder.is_none() && cfg.backend != Backend::CpuRef {
+        bail!(
+            "brute force (no BVH) exists only in the f64 reference (cpu-ref); the {} backend runs the \
+             BVH traversal kernel",
+            cfg.backend.name()
+        );
+    }
+    let camera = cfg.camera.unwrap_or_else(|| Camera::framing(&scene.bounds));
+
+    let bvh = match &cfg.builder {
+        None => None,
+        Some(builder) => {
+            progress(&format!(
+                "building a {} BVH over {} triangles",
+                builder.name(),
+                scene.triangles.len()
+            ));
+            let bvh = bvh::build(scene, builder)?;
+            bvh::validate(&bvh, scene)
+                .context("the built BVH is invalid (a bug in the builder)")?;
+            let s = &bvh.stats;
+            progress(&format!(
+                "built: {} nodes, {} leaves, depth {}, {}..{} triangles per leaf (mean {:.1}), stack bound {}, \
+                 {:.1} ms",
+                s.nodes,
+                s.leaves,
+                s.depth,
+                s.leaf_min,
+                s.leaf_max,
+                s.leaf_mean,
+                bvh.stack_bound(),
+                s.build_ms
+            ));
+            Some(bvh)
+        }
+    };
+
+    let (ran, compiled, stack) = match cfg.backend {
+        Backend::CpuRef => {
+            let accel = bvh.as_ref().map_or(Accel::BruteForce, Accel::Bvh);
+            (
+                run_reference(cfg, scene, accel, &camera, progress)?,
+                None,
+                bvh.as_ref().map(Bvh::stack_bound),
+            )
+        }
+        backend => {
+            let bvh = bvh
+                .as_ref()
+                .expect("checked above: kernel backends have a BVH");
+            let stack = match cfg.stack {
+                StackSize::Auto => bvh.stack_bound(),
+                StackSize::Fixed(n) => n,
+            };
+            let compiled = compile(cfg, stack, progress)?;
+            check_scratch(&compiled.kernel, stack, width, height)?;
+            let inputs = kernel::scene_inputs(bvh, &camera, width, height)?;
+            let bounds = cfg.bounds.unwrap_or(BoundsPolicy::Unchecked);
+            let outputs = if backend == Backend::Interp {
+                run_interp(cfg, &compiled.kernel, &inputs, bounds, progress)?
+            } else {
+                run_gpu(cfg, &compiled.kernel, &inputs, bounds, gpu, progress)?
+            };
+            (outputs, Some(compiled), Some(stack))
+        }
+    };
+
+    let mut ran = ran;
+    // The kernel marks overflow itself; marking here as well keeps the image honest whatever a backend did.
+    for (px, &o) in ran.rgba.chunks_exact_mut(4).zip(&ran.overflow) {
+        if o {
+            px.copy_from_slice(&OVERFLOW_RGBA.to_le_bytes());
+        }
+    }
+    let overflow_pixels = ran.overflow.iter().filter(|&&o| o).count();
+
+    let reference = if cfg.reference {
+        progress("rendering the f64 reference for comparison");
+        let accel = bvh.as_ref().map_or(Accel::BruteForce, Accel::Bvh);
+        let want = reference::render(scene, accel, &camera, width, height)?;
+        let c = compare(
+            want.pixels(),
+            Pixels {
+                ids: &ran.ids,
+                depth: &ran.depth,
+                rgba: &ran.rgba,
+            },
+        )?;
+        Some(ReferenceReport {
+            mismatch_pixels: c.mismatch_pixels,
+            mismatch_fraction: c.mismatch_fraction,
+            holes: c.holes,
+            depth_rmse: c.depth_rmse,
+            psnr_db: Some(c.psnr_db).filter(|p| p.is_finite()),
+        })
+    } else {
+        None
+    };
+
+    let times = ran.times_ms;
+    let pixels = f64::from(width) * f64::from(height);
+    let (approach, variant, compile_ms) = match compiled {
+        None => (None, None, None),
+        Some(c) => (
+            c.approach,
+            c.variant,
+            Some(CompileMs {
+                lower: c.lower_ms,
+                simplify: c.simplify_ms,
+                emit: ran.emit_ms,
+            }),
+        ),
+    };
+    let report = Report {
+        scene: scene.name.clone(),
+        triangles: scene.triangles.len(),
+        bvh_builder: bvh.as_ref().map(|b| b.builder.name()),
+        bvh_nodes: bvh.as_ref().map(|b| b.stats.nodes),
+        bvh_depth: bvh.as_ref().map(|b| b.stats.depth),
+        approach,
+        variant,
+        backend: cfg.backend.name(),
+        adapter: ran.adapter,
+        stack_size: stack,
+        width,
+        height,
+        compile_ms,
+        build_ms: bvh.as_ref().map(|b| b.stats.build_ms),
+        render_ms_median: times.0,
+        render_ms_min: times.1,
+        render_ms_max: times.2,
+        mrays_per_s: pixels / (times.0 * 1e3),
+        overflow_pixels,
+        hit_checksum: hit_checksum(&ran.ids),
+        reference,
+    };
+    Ok(RenderOutcome {
+        report,
+        ids: ran.ids,
+        depth: ran.depth,
+        rgba: ran.rgba,
+        overflow: ran.overflow,
+    })
+}
+
+/// Median, min and max of at least one sample.
+fn stats(samples: &[f64]) -> (f64, f64, f64) {
+    let mut s = samples.to_vec();
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    let median = if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    };
+    (median, s[0], s[n - 1])
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Builds the kernel with a stack of `stack` entries and runs the pass pipeline over it.
+fn compile(cfg: &RenderConfig, stack: u32, progress: &mut dyn FnMut(&str)) -> Result<Compiled> {
+    let r = cfg.robustness;
+    let kcfg = KernelConfig {
+        stack,
+        robust_inverse: r.robust_inverse,
+        ize_padding: r.ize_padding,
+        watertight: r.watertight,
+    };
+    progress(&format!("building the traversal kernel (stack {stack})"));
+    let k = traversal_kernel(&kcfg)?;
+    let Some(text) = &cfg.pipeline else {
+        return Ok(Compiled {
+            kernel: k,
+            approach: None,
+            variant: None,
+            lower_ms: None,
+            simplify_ms: None,
+        });
+    };
+    progress(&format!("compiling: {text}"));
+    let pipeline = parse_pipeline(text).map_err(|e| anyhow!("pipeline `{text}`: {e}"))?;
+    let (mut approach, mut variant) = (None, None);
+    for p in &pipeline.passes {
+        if p.pass.info().name == LOWER_LOCALS.name {
+            approach = p.options.get("approach").map(str::to_string);
+            let key = match approach.as_deref() {
+                Some("expand-tuples") => Some("variant"),
+                Some("global-stack") => Some("layout"),
+                _ => None,
+            };
+            variant = key.and_then(|key| {
+                p.options.get(key).map(str::to_string).or_else(|| {
+                    let option = LOWER_LOCALS.options.iter().find(|o| o.name == key)?;
+                    option.default.map(str::to_string)
+                })
+            });
+        }
+    }
+    let module = Module { kernels: vec![k] };
+    let (module, timings) = run_pipeline(&pipeline, module, &RunOptions::default(), &mut |_| {})
+        .map_err(|e| anyhow!("pipeline `{text}`: {e}"))?;
+    let kernel = module
+        .kernels
+        .into_iter()
+        .next()
+        .context("the pass pipeline returned no kernel")?;
+    let (mut lower, mut simplify) = (None::<f64>, None::<f64>);
+    for (p, t) in pipeline.passes.iter().zip(&timings) {
+        let ms = t.wall.as_secs_f64() * 1e3;
+        let slot = match p.pass.info().name {
+            "lower-locals" => &mut lower,
+            "simplify" => &mut simplify,
+            _ => continue,
+        };
+        *slot = Some(slot.unwrap_or(0.0) + ms);
+    }
+    Ok(Compiled {
+        kernel,
+        approach,
+        variant,
+        lower_ms: lower,
+        simplify_ms: simplify,
+    })
+}
+
+/// Checks that a global-stack scratch buffer is exactly pixels x N words (N = max(stack, 1), the length of
+/// the stack vector).
+fn check_scratch(k: &Kernel, stack: u32, width: u32, height: u32) -> Result<()> {
+    let Some(s) = k.scratch else {
+        return Ok(());
+    };
+    let n = stack.max(1);
+    let pixels = u64::from(width) * u64::from(height);
+    ensure!(
+        s.elem == Scalar::U32 && s.per_invocation == n && s.bytes(pixels) == pixels * u64::from(n) * 4,
+        "the lowered kernel reserves {} {} elements of scratch per pixel; the stack has {n} entries \
+         (a bug in the lowering)",
+        s.per_invocation,
+        s.elem
+    );
+    Ok(())
+}
+
+fn from_frame(
+    f: kernel::KernelFrame,
+    times_ms: (f64, f64, f64),
+    emit_ms: Option<f64>,
+    adapter: String,
+) -> Ran {
+    Ran {
+        depth: f.depth(),
+        ids: f.ids,
+        rgba: f.rgba,
+        overflow: f.overflow,
+        times_ms,
+        emit_ms,
+        adapter,
+    }
+}
+
+fn run_reference(
+    cfg: &RenderConfig,
+    scene: &Scene,
+    accel: Accel,
+    camera: &Camera,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Ran> {
+    let mut times = Vec::with_capacity(cfg.repeat as usize);
+    let mut frame = None;
+    for run in 1..=cfg.repeat {
+        progress(&format!(
+            "rendering on the f64 reference, run {run} of {}",
+            cfg.repeat
+        ));
+        let t = Instant::now();
+        frame = Some(reference::render(
+            scene, accel, camera, cfg.width, cfg.height,
+        )?);
+        times.push(ms_since(t));
+    }
+    let f = frame.expect("repeat >= 1");
+    Ok(Ran {
+        overflow: vec![false; f.ids.len()],
+        ids: f.ids,
+        depth: f.depth,
+        rgba: f.rgba,
+        times_ms: stats(&times),
+        emit_ms: None,
+        adapter: format!(
+            "cpu (f64 reference, {} rayon threads)",
+            reference::worker_threads()
+        ),
+    })
+}
+
+fn run_interp(
+    cfg: &RenderConfig,
+    k: &Kernel,
+    inputs: &lalo_backends::inputs::Inputs,
+    bounds: BoundsPolicy,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Ran> {
+    let opts = InterpOptions {
+        bounds,
+        ..InterpOptions::default()
+    };
+    let mut times = Vec::with_capacity(cfg.repeat as usize);
+    let mut outputs = Vec::new();
+    for run in 1..=cfg.repeat {
+        progress(&format!(
+            "rendering in the interpreter, run {run} of {}",
+            cfg.repeat
+        ));
+        let t = Instant::now();
+        outputs = interp::run_kernel(k, inputs, &opts).map_err(|e| anyhow!("interpreter: {e}"))?;
+        times.push(ms_since(t));
+    }
+    let adapter = format!(
+        "cpu (lalo interpreter, {} rayon threads)",
+        rayon::current_num_threads()
+    );
+    Ok(from_frame(
+        kernel::decode(&outputs)?,
+        stats(&times),
+        None,
+        adapter,
+    ))
+}
+
+fn run_gpu(
+    cfg: &RenderConfig,
+    k: &Kernel,
+    inputs: &lalo_backends::inputs::Inputs,
+    bounds: BoundsPolicy,
+    gpu: Option<&Gpu>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Ran> {
+    progress(&format!("emitting {}", cfg.backend.name()));
+    let t = Instant::now();
+    let shader = match cfg.backend {
+        Backend::Wgsl => {
+            let opts = wgsl::WgslOptions {
+                bounds,
+                ..Default::default()
+            };
+            ShaderInput::Wgsl(wgsl::emit(k, &opts).map_err(|e| anyhow!("WGSL: {e}"))?)
+        }
+        _ => {
+            let opts = spirv::SpirvOptions {
+                bounds,
+                ..Default::default()
+            };
+            ShaderInput::Spirv(spirv::emit(k, &opts).map_err(|e| anyhow!("SPIR-V: {e}"))?)
+        }
+    };
+    let emit_ms = ms_since(t);
+    let opened;
+    let gpu = match gpu {
+        Some(g) => g,
+        None => {
+            progress("opening the Vulkan adapter");
+            opened = Gpu::new(cfg.adapter.as_deref()).map_err(|e| anyhow!("{e}"))?;
+            &opened
+        }
+    };
+    let a = gpu.adapter();
+    let adapter = format!("{} ({}, {})", a.name, a.driver_info, a.device_type);
+    progress(&format!(
+        "rendering on {} with {}: 1 warm-up and {} timed run{}",
+        a.name,
+        cfg.backend.name(),
+        cfg.repeat,
+        if cfg.repeat == 1 { "" } else { "s" }
+    ));
+    let opts = GpuRunOptions {
+        warmup: 1,
+        repeats: cfg.repeat,
+        timeout: cfg.timeout,
+        ..GpuRunOptions::default()
+    };
+    let run = gpu
+        .run(k, &shader, inputs, &opts)
+        .map_err(|e| anyhow!("{e}"))?;
+    let d = run.timing.dispatch_ms;
+    let outputs: Vec<BufferData> = run.outputs;
+    Ok(from_frame(
+        kernel::decode(&outputs)?,
+        (d.median, d.min, d.max),
+        Some(emit_ms),
+        adapter,
+    ))
+}
