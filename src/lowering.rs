@@ -32,9 +32,9 @@ impl ApproachArgs {
             ("expand-tuples", Some(v)) => format!(",variant={v}"),
             ("global-stack", Some(v)) => format!(",layout={v}"),
             ("vector-locals", Some(v)) => bail!("vector-locals has no variants (got `{v}`)"),
-            (a, Some(_)) => bail!(
-                "unknown approach `{a}`: expand-tuples, global-stack or vector-locals"
-            ),
+            (a, Some(_)) => {
+                bail!("unknown approach `{a}`: expand-tuples, global-stack or vector-locals")
+            }
         };
         let mut text = format!("lower-locals(approach={approach}{option})");
         if !self.no_simplify {

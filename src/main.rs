@@ -53,7 +53,12 @@ fn check(files: &[String]) -> Result<()> {
     let mut failed = 0;
     for f in files {
         match source::load(f) {
-            Ok(l) => println!("{}: ok ({} kernel{})", l.file, l.module.kernels.len(), plural(l.module.kernels.len())),
+            Ok(l) => println!(
+                "{}: ok ({} kernel{})",
+                l.file,
+                l.module.kernels.len(),
+                plural(l.module.kernels.len())
+            ),
             Err(e) => {
                 eprintln!("{e:#}");
                 failed += 1;
@@ -61,7 +66,11 @@ fn check(files: &[String]) -> Result<()> {
         }
     }
     if failed > 0 {
-        anyhow::bail!("{failed} of {} file{} failed the check", files.len(), plural(files.len()));
+        anyhow::bail!(
+            "{failed} of {} file{} failed the check",
+            files.len(),
+            plural(files.len())
+        );
     }
     Ok(())
 }
@@ -83,7 +92,10 @@ fn dump_ir(file: &str) -> Result<()> {
 fn adapters() -> Result<()> {
     let list = lalo_backends::gpu::list_adapters();
     if list.is_empty() {
-        anyhow::bail!("no Vulkan adapter found; {}", lalo_backends::gpu::INSTALL_HINT);
+        anyhow::bail!(
+            "no Vulkan adapter found; {}",
+            lalo_backends::gpu::INSTALL_HINT
+        );
     }
     for (i, a) in list.iter().enumerate() {
         println!("{i}: {} ({})", a.name, a.device_type);

@@ -37,7 +37,10 @@ pub fn list_passes() -> Result<()> {
             } else {
                 format!(" [{}]", o.values.join("|"))
             };
-            let default = o.default.map(|d| format!(" (default {d})")).unwrap_or_default();
+            let default = o
+                .default
+                .map(|d| format!(" (default {d})"))
+                .unwrap_or_default();
             println!("    {}{values}{default}: {}", o.name, o.description);
         }
     }
@@ -52,9 +55,8 @@ pub fn run(args: &OptArgs) -> Result<()> {
         print_after_all: args.print_after_all,
         time_passes: args.time_passes,
     };
-    let (module, _timings) = lowering::run_pipeline_text(&args.passes, loaded.module, &opts, &mut |s| {
-        eprint!("{s}")
-    })?;
+    let (module, _timings) =
+        lowering::run_pipeline_text(&args.passes, loaded.module, &opts, &mut |s| eprint!("{s}"))?;
     let text = lalo_ir::text::print_module(&module);
     match &args.output {
         Some(path) => std::fs::write(path, text)

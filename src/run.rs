@@ -50,7 +50,8 @@ pub struct RunArgs {
 
 /// Parses `W` or `WxH`.
 pub fn parse_grid(s: &str) -> Result<(u32, u32)> {
-    let bad = || anyhow!("bad --grid `{s}`: expected W or WxH with positive integers, e.g. 640x480");
+    let bad =
+        || anyhow!("bad --grid `{s}`: expected W or WxH with positive integers, e.g. 640x480");
     let (w, h) = match s.split_once('x') {
         Some((w, h)) => (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?),
         None => (s.parse().map_err(|_| bad())?, 1),
@@ -113,7 +114,9 @@ fn gather_inputs(k: &Kernel, args: &RunArgs, grid: (u32, u32)) -> Result<Inputs>
             .map_err(|e| anyhow!("input `{name}` from `{path}`: {e}"))?;
         given_buffers[i as usize] = Some(data);
     }
-    let random = args.random_inputs.map(|seed| inputs::random_inputs(k, seed, grid));
+    let random = args
+        .random_inputs
+        .map(|seed| inputs::random_inputs(k, seed, grid));
     let mut params = Vec::new();
     for (i, p) in k.params.iter().enumerate() {
         match (given_params[i].take(), &random) {
@@ -225,10 +228,7 @@ fn run_on_gpu(
 /// Runs `lalo run`.
 pub fn run(args: &RunArgs) -> Result<()> {
     if !matches!(args.backend.as_str(), "interp" | "wgsl" | "spv") {
-        bail!(
-            "unknown backend `{}`: interp, wgsl or spv",
-            args.backend
-        );
+        bail!("unknown backend `{}`: interp, wgsl or spv", args.backend);
     }
     let bounds = BoundsPolicy::from_name(&args.bounds).ok_or_else(|| {
         anyhow!(

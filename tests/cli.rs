@@ -26,13 +26,21 @@ fn help_lists_every_subcommand() {
 
 #[test]
 fn check_accepts_every_example() {
-    let files: Vec<String> = ["stack_dfs.lalo", "collatz.lalo", "tuples.lalo", "image.lalo"]
-        .iter()
-        .map(|f| example(f))
-        .collect();
+    let files: Vec<String> = [
+        "stack_dfs.lalo",
+        "collatz.lalo",
+        "tuples.lalo",
+        "image.lalo",
+    ]
+    .iter()
+    .map(|f| example(f))
+    .collect();
     let out = lalo().arg("check").args(&files).output().unwrap();
     assert!(out.status.success(), "{}", stderr_of(&out));
-    assert_eq!(String::from_utf8_lossy(&out.stdout).matches(": ok").count(), 4);
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).matches(": ok").count(),
+        4
+    );
 }
 
 #[test]
@@ -54,7 +62,10 @@ fn check_reports_a_type_error_with_file_line_and_column_and_exits_1() {
 
 #[test]
 fn check_of_a_missing_file_says_so() {
-    let out = lalo().args(["check", "no/such/file.lalo"]).output().unwrap();
+    let out = lalo()
+        .args(["check", "no/such/file.lalo"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = stderr_of(&out);
     assert!(err.contains("cannot read `no/such/file.lalo`"), "{err}");
@@ -62,7 +73,12 @@ fn check_of_a_missing_file_says_so() {
 
 #[test]
 fn dump_ir_of_the_dump_is_the_same_text() {
-    for f in ["stack_dfs.lalo", "collatz.lalo", "tuples.lalo", "image.lalo"] {
+    for f in [
+        "stack_dfs.lalo",
+        "collatz.lalo",
+        "tuples.lalo",
+        "image.lalo",
+    ] {
         let first = lalo().arg("dump-ir").arg(example(f)).output().unwrap();
         assert!(first.status.success(), "{}", stderr_of(&first));
         let second = lalo()
@@ -112,19 +128,35 @@ fn run_with_random_inputs_is_deterministic_and_needs_inputs_otherwise() {
     };
     assert_eq!(run("7"), run("7"));
     assert_ne!(run("7"), run("8"));
-    let out = lalo().args(["run", &example("image.lalo")]).output().unwrap();
+    let out = lalo()
+        .args(["run", &example("image.lalo")])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
-    assert!(stderr_of(&out).contains("parameter `scale: f32` needs a value"), "{}", stderr_of(&out));
+    assert!(
+        stderr_of(&out).contains("parameter `scale: f32` needs a value"),
+        "{}",
+        stderr_of(&out)
+    );
 }
 
 #[test]
 fn run_with_explicit_params_and_inputs() {
     let dir = tempfile::tempdir().unwrap();
-    let image: Vec<u8> = (0..64 * 32).flat_map(|i| (i as f32).to_le_bytes()).collect();
+    let image: Vec<u8> = (0..64 * 32)
+        .flat_map(|i| (i as f32).to_le_bytes())
+        .collect();
     let input = dir.path().join("image.bin");
     std::fs::write(&input, image).unwrap();
     let out = lalo()
-        .args(["run", &example("image.lalo"), "--param", "scale=2.0", "--param", "bias=-0.0"])
+        .args([
+            "run",
+            &example("image.lalo"),
+            "--param",
+            "scale=2.0",
+            "--param",
+            "bias=-0.0",
+        ])
         .arg("--input")
         .arg(format!("image={}", input.display()))
         .output()
@@ -139,13 +171,23 @@ fn run_with_explicit_params_and_inputs() {
 #[test]
 fn run_reports_exhausted_fuel_naming_the_loop_and_invocation() {
     let out = lalo()
-        .args(["run", &example("collatz.lalo"), "--grid", "4", "--fuel", "5"])
+        .args([
+            "run",
+            &example("collatz.lalo"),
+            "--grid",
+            "4",
+            "--fuel",
+            "5",
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = stderr_of(&out);
     assert!(err.contains("fuel") && err.contains("`while s`"), "{err}");
-    assert!(err.contains("(2, 0)"), "x = 2 (n = 3) is the first to need more than 5 steps: {err}");
+    assert!(
+        err.contains("(2, 0)"),
+        "x = 2 (n = 3) is the first to need more than 5 steps: {err}"
+    );
 }
 
 #[test]
@@ -163,13 +205,20 @@ fn run_rejects_unknown_kernel_grid_and_backend() {
             .output()
             .unwrap();
         assert_eq!(out.status.code(), Some(1), "{args:?}");
-        assert!(stderr_of(&out).contains(expected), "{args:?}: {}", stderr_of(&out));
+        assert!(
+            stderr_of(&out).contains(expected),
+            "{args:?}: {}",
+            stderr_of(&out)
+        );
     }
 }
 
 #[test]
 fn a_module_with_several_kernels_needs_kernel() {
-    let out = lalo().args(["run", &example("tuples.lalo")]).output().unwrap();
+    let out = lalo()
+        .args(["run", &example("tuples.lalo")])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr_of(&out).contains("--kernel"), "{}", stderr_of(&out));
     let out = lalo()

@@ -11,15 +11,35 @@ fn load(name: &str) -> Module {
     let src = std::fs::read_to_string(&path).unwrap();
     let m = text::parse_module(&src).unwrap_or_else(|e| panic!("{}", e.render(&path, &src)));
     if let Err(errs) = verify_module(&m, &VerifyOptions::default()) {
-        panic!("{}", errs.iter().map(|e| e.render(&path, &src)).collect::<Vec<_>>().join("\n"));
+        panic!(
+            "{}",
+            errs.iter()
+                .map(|e| e.render(&path, &src))
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
     }
     m
 }
 
-fn run(m: &Module, kernel: &str, params: Vec<Literal>, buffers: Vec<BufferData>) -> Vec<BufferData> {
+fn run(
+    m: &Module,
+    kernel: &str,
+    params: Vec<Literal>,
+    buffers: Vec<BufferData>,
+) -> Vec<BufferData> {
     let k = m.kernel(kernel).unwrap();
     let grid = k.grid.default.unwrap();
-    run_kernel(k, &Inputs { grid, params, buffers }, &InterpOptions::default()).unwrap()
+    run_kernel(
+        k,
+        &Inputs {
+            grid,
+            params,
+            buffers,
+        },
+        &InterpOptions::default(),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -32,7 +52,11 @@ fn every_example_prints_idempotently_and_round_trips() {
             let m = load(path.file_name().unwrap().to_str().unwrap());
             let printed = text::print_module(&m);
             let reparsed = text::parse_module(&printed).unwrap();
-            assert!(lalo_ir::eq::modules_equal(&m, &reparsed), "{}", path.display());
+            assert!(
+                lalo_ir::eq::modules_equal(&m, &reparsed),
+                "{}",
+                path.display()
+            );
             assert_eq!(text::print_module(&reparsed), printed, "{}", path.display());
             n += 1;
         }
@@ -48,7 +72,11 @@ fn collatz_counts_steps() {
     for (x, &steps) in out[0].words.iter().enumerate() {
         let (mut n, mut s) = (x as u32 + 1, 0u32);
         while n != 1 && s < 1000 {
-            n = if n % 2 == 0 { n / 2 } else { n.wrapping_mul(3).wrapping_add(1) };
+            n = if n % 2 == 0 {
+                n / 2
+            } else {
+                n.wrapping_mul(3).wrapping_add(1)
+            };
             s += 1;
         }
         assert_eq!(steps, s, "x = {x}");
@@ -59,8 +87,15 @@ fn collatz_counts_steps() {
 #[test]
 fn stack_dfs_matches_a_rust_traversal() {
     let m = load("stack_dfs.lalo");
-    let weights: Vec<u32> = (0..1024u32).map(|n| n.wrapping_mul(2654435761) >> 20).collect();
-    let out = run(&m, "stack_dfs", vec![], vec![BufferData::from_u32(&weights)]);
+    let weights: Vec<u32> = (0..1024u32)
+        .map(|n| n.wrapping_mul(2654435761) >> 20)
+        .collect();
+    let out = run(
+        &m,
+        "stack_dfs",
+        vec![],
+        vec![BufferData::from_u32(&weights)],
+    );
     assert_eq!(out.len(), 3);
     for x in 0..256u32 {
         let (mut stack, mut sum, mut visited, mut deepest) = (vec![1u32], 0u32, 0u32, 1u32);
@@ -95,7 +130,11 @@ fn classify_and_swaps() {
             (false, true) => 3,
             (false, false) => 63 - x,
         };
-        let score = if two && !three { -(x as i32) } else { x as i32 * 3 };
+        let score = if two && !three {
+            -(x as i32)
+        } else {
+            x as i32 * 3
+        };
         let ratio = x as f32 / (code as f32 + 0.5);
         let i = x as usize;
         assert_eq!(out[0].words[i], code, "code, x = {x}");
@@ -116,7 +155,9 @@ fn classify_and_swaps() {
 fn filter_scales_biases_and_box_filters_an_image() {
     let m = load("image.lalo");
     let (w, h) = (64usize, 32usize);
-    let image: Vec<f32> = (0..w * h).map(|i| ((i * 37) % 101) as f32 / 50.0 - 0.5).collect();
+    let image: Vec<f32> = (0..w * h)
+        .map(|i| ((i * 37) % 101) as f32 / 50.0 - 0.5)
+        .collect();
     let (scale, bias) = (0.75f32, -0.125f32);
     let out = run(
         &m,
