@@ -1,4 +1,8 @@
-//! `lalo render --backend cpu-ref`: outputs, report keys and errors (small sizes only).
+//! `lalo render` on every backend: report keys and values, agreement of every lowering and backend, the
+//! closed sphere, stack overflow, errors (small sizes only).
+//!
+//! GPU tests run on whatever Vulkan adapter `lalo` picks (lavapipe in CI) and fail when there is none,
+//! unless `LALO_SKIP_GPU_TESTS=1`.
 
 use assert_cmd::Command;
 
@@ -6,28 +10,124 @@ fn lalo() -> Command {
     Command::cargo_bin("lalo").unwrap()
 }
 
-fn report(dir: &tempfile::TempDir, args: &[&str]) -> serde_json::Value {
+/// Whether GPU tests should run (they are skipped only when asked to be).
+fn gpu_tests() -> bool {
+    let skip = std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1");
+    if skip {
+        eprintln!("LALO_SKIP_GPU_TESTS=1: skipping a GPU test");
+    }
+    !skip
+}
+
+/// A view of builtin:small (a 40 x 40 field) from above its front right corner; most pixels hit.
+const SMALL_VIEW: &str = "eye=24,19,30;target=-1.2,0,-2.4;fov=40";
+
+/// The keys of the report of issue 7, in order.
+const KEYS: [&str; 21] = [
+    "scene",
+    "triangles",
+    "bvh_builder",
+    "bvh_nodes",
+    "bvh_depth",
+    "approach",
+    "variant",
+    "backend",
+    "adapter",
+    "stack_size",
+    "width",
+    "height",
+    "compile_ms",
+    "build_ms",
+    "render_ms_median",
+    "render_ms_min",
+    "render_ms_max",
+    "mrays_per_s",
+    "overflow_pixels",
+    "hit_checksum",
+    "reference",
+];
+
+/// The 6 lowerings as `--approach A [--variant V]`.
+const LOWERINGS: [&[&str]; 6] = [
+    &["--approach", "expand-tuples", "--variant", "linear"],
+    &["--approach", "expand-tuples", "--variant", "binary"],
+    &["--approach", "expand-tuples", "--variant", "cond-tree"],
+    &["--approach", "global-stack", "--variant", "thread-major"],
+    &["--approach", "global-stack", "--variant", "interleaved"],
+    &["--approach", "vector-locals"],
+];
+
+/// A finished render: the report's raw text, the parsed report and standard output.
+struct Rendered {
+    text: String,
+    json: serde_json::Value,
+    stdout: String,
+}
+
+fn render(dir: &tempfile::TempDir, args: &[&str]) -> Rendered {
     let out = dir.path().join("r.png");
     let rep = dir.path().join("r.json");
-    lalo()
+    let a = lalo()
         .arg("render")
         .args(args)
         .arg("--out")
         .arg(&out)
         .arg("--report")
         .arg(&rep)
-        .assert()
-        .success();
+        .assert();
+    let o = a.get_output();
+    assert!(
+        o.status.success(),
+        "lalo render {args:?} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(std::fs::metadata(&out).unwrap().len() > 0);
-    serde_json::from_str(&std::fs::read_to_string(&rep).unwrap()).unwrap()
+    let text = std::fs::read_to_string(&rep).unwrap();
+    Rendered {
+        json: serde_json::from_str(&text).unwrap(),
+        text,
+        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+    }
+}
+
+fn report(dir: &tempfile::TempDir, args: &[&str]) -> serde_json::Value {
+    render(dir, args).json
+}
+
+/// The top-level keys of a pretty-printed report, in the order they are written.
+fn top_level_keys(text: &str) -> Vec<String> {
+    text.lines()
+        .filter_map(|l| l.strip_prefix("  \""))
+        .filter_map(|l| l.split_once("\":"))
+        .map(|(k, _)| k.to_string())
+        .collect()
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
+}
+
+/// Median, min and max are ordered and the ray rate follows from the median.
+fn assert_times(r: &serde_json::Value) {
+    let (lo, med, hi) = (
+        f(&r["render_ms_min"]),
+        f(&r["render_ms_median"]),
+        f(&r["render_ms_max"]),
+    );
+    assert!(0.0 < lo && lo <= med && med <= hi, "{lo} {med} {hi}");
+    let pixels = f(&r["width"]) * f(&r["height"]);
+    let mrays = f(&r["mrays_per_s"]);
+    assert!((mrays - pixels / (med * 1e3)).abs() <= 1e-9 * mrays);
 }
 
 #[test]
-fn report_has_the_fixed_keys_and_sane_values() {
+fn cpu_ref_report_has_the_fixed_keys_in_order_and_sane_values() {
     let dir = tempfile::tempdir().unwrap();
-    let r = report(
+    let r = render(
         &dir,
         &[
+            "--backend",
+            "cpu-ref",
             "--scene",
             "builtin:cornell",
             "--size",
@@ -38,34 +138,9 @@ fn report_has_the_fixed_keys_and_sane_values() {
             "3",
         ],
     );
-    let keys = [
-        "scene",
-        "triangles",
-        "bvh_builder",
-        "bvh_nodes",
-        "bvh_depth",
-        "approach",
-        "variant",
-        "backend",
-        "adapter",
-        "stack_size",
-        "width",
-        "height",
-        "compile_ms",
-        "build_ms",
-        "render_ms_median",
-        "render_ms_min",
-        "render_ms_max",
-        "mrays_per_s",
-        "overflow_pixels",
-        "hit_checksum",
-        "reference",
-    ];
-    let obj = r.as_object().unwrap();
-    for k in keys {
-        assert!(obj.contains_key(k), "missing key {k}");
-    }
-    assert_eq!(obj.len(), keys.len());
+    assert_eq!(top_level_keys(&r.text), KEYS);
+    let r = r.json;
+    assert_eq!(r.as_object().unwrap().len(), KEYS.len());
     assert_eq!(r["scene"], "builtin:cornell");
     assert_eq!(r["triangles"], 34);
     assert_eq!(r["backend"], "cpu-ref");
@@ -74,26 +149,228 @@ fn report_has_the_fixed_keys_and_sane_values() {
         (r["width"].as_u64(), r["height"].as_u64()),
         (Some(24), Some(16))
     );
+    // Cornell's median BVH with leaves of < 4 is a full tree: one pending sibling per level below the root.
     assert_eq!(
         r["stack_size"].as_u64().unwrap() + 1,
         r["bvh_depth"].as_u64().unwrap()
     );
     assert_eq!(r["overflow_pixels"], 0);
-    assert!(r["reference"].is_null() && r["approach"].is_null());
-    let (lo, med, hi) = (
-        r["render_ms_min"].as_f64().unwrap(),
-        r["render_ms_median"].as_f64().unwrap(),
-        r["render_ms_max"].as_f64().unwrap(),
+    for k in ["reference", "approach", "variant", "compile_ms"] {
+        assert!(r[k].is_null(), "{k}: {}", r[k]);
+    }
+    assert_times(&r);
+}
+
+#[test]
+fn gpu_report_has_compile_times_and_the_reference_comparison() {
+    if !gpu_tests() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (40u32, 30u32);
+    let r = render(
+        &dir,
+        &[
+            "--scene",
+            "builtin:small",
+            "--camera",
+            SMALL_VIEW,
+            "--size",
+            "40x30",
+            "--repeat",
+            "3",
+            "--reference",
+        ],
     );
-    assert!(lo <= med && med <= hi);
-    let mrays = r["mrays_per_s"].as_f64().unwrap();
-    assert!((mrays - 24.0 * 16.0 / (med * 1e3)).abs() <= 1e-9 * mrays);
+    assert_eq!(top_level_keys(&r.text), KEYS);
+    let r = r.json;
+    // The defaults: vector-locals on wgsl, the exact stack bound.
+    assert_eq!(r["backend"], "wgsl");
+    assert_eq!(r["approach"], "vector-locals");
+    assert!(r["variant"].is_null());
+    assert_eq!(r["triangles"], 3786);
+    let adapter = r["adapter"].as_str().unwrap();
+    assert!(
+        !adapter.is_empty() && !adapter.starts_with("cpu ("),
+        "{adapter}"
+    );
+    let c = r["compile_ms"].as_object().unwrap();
+    assert_eq!(
+        c.keys().map(String::as_str).collect::<Vec<_>>(),
+        ["emit", "lower", "simplify"]
+    );
+    assert!(c.values().all(|v| f(v) >= 0.0), "{c:?}");
+    assert!(f(&r["build_ms"]) >= 0.0);
+    assert_eq!(r["overflow_pixels"], 0);
+    assert_times(&r);
+    let reference = r["reference"].as_object().unwrap();
+    let mut keys: Vec<&str> = reference.keys().map(String::as_str).collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        [
+            "depth_rmse",
+            "holes",
+            "mismatch_fraction",
+            "mismatch_pixels",
+            "psnr_db"
+        ]
+    );
+    let mismatch = reference["mismatch_pixels"].as_u64().unwrap();
+    assert_eq!(
+        f(&reference["mismatch_fraction"]),
+        mismatch as f64 / f64::from(w * h)
+    );
+    assert!(mismatch * 1000 <= u64::from(w * h), "{mismatch} ids differ");
+    assert_eq!(reference["holes"], 0);
+    // f32 against f64 distances along rays of length ~40: far below a thousandth.
+    assert!(f(&reference["depth_rmse"]) < 1e-3);
+}
+
+#[test]
+fn every_lowering_and_backend_gives_the_same_checksum() {
+    let gpu = gpu_tests();
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (64u64, 48u64);
+    let base = [
+        "--scene",
+        "builtin:small",
+        "--camera",
+        SMALL_VIEW,
+        "--size",
+        "64x48",
+        "--stack",
+        "auto",
+        "--reference",
+    ];
+    let unlowered = report(&dir, &[&base[..], &["--backend", "interp"]].concat());
+    let want = unlowered["hit_checksum"].clone();
+    let bound = unlowered["stack_size"].as_u64().unwrap();
+    assert!(bound >= 4, "the test needs a deep BVH, bound {bound}");
+    let backends: &[&str] = if gpu {
+        &["wgsl", "spv", "interp"]
+    } else {
+        &["interp"]
+    };
+    for lowering in LOWERINGS {
+        for backend in backends {
+            let args = [&base[..], lowering, &["--backend", backend]].concat();
+            let r = report(&dir, &args);
+            assert_eq!(r["hit_checksum"], want, "{args:?}");
+            assert_eq!(r["stack_size"].as_u64(), Some(bound), "{args:?}");
+            assert_eq!(r["overflow_pixels"], 0, "{args:?}");
+            assert_eq!(r["approach"], lowering[1], "{args:?}");
+            let variant = lowering
+                .get(3)
+                .map_or(serde_json::Value::Null, |v| (*v).into());
+            assert_eq!(r["variant"], variant, "{args:?}");
+            let c = &r["reference"];
+            let mismatch = c["mismatch_pixels"].as_u64().unwrap();
+            assert!(mismatch * 1000 <= w * h, "{args:?}: {mismatch} ids differ");
+            assert_eq!(c["holes"], 0, "{args:?}");
+        }
+    }
+    // A variant left out is reported as the pass's default.
+    let r = report(
+        &dir,
+        &[
+            &base[..],
+            &["--backend", "interp", "--approach", "global-stack"],
+        ]
+        .concat(),
+    );
+    assert_eq!(
+        (&r["variant"], &r["hit_checksum"]),
+        (&"thread-major".into(), &want)
+    );
+}
+
+#[test]
+fn closed_sphere_filling_the_view_has_no_holes() {
+    if !gpu_tests() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // The camera of the kernel tests: every pixel sees the unit sphere (corners 24 degrees off axis, the
+    // silhouette at 27).
+    let base = [
+        "--scene",
+        "builtin:sphere",
+        "--camera",
+        "eye=0.3,0.2,2.2;target=0,0,0;fov=30",
+        "--size",
+        "64x48",
+        "--reference",
+    ];
+    for backend in ["wgsl", "spv"] {
+        let r = render(&dir, &[&base[..], &["--backend", backend]].concat());
+        let c = &r.json["reference"];
+        assert_eq!(c["holes"], 0, "{backend}");
+        assert!(
+            r.stdout.contains(&format!("{} pixels hit", 64 * 48)),
+            "{backend}: {}",
+            r.stdout
+        );
+        assert!(
+            c["mismatch_pixels"].as_u64().unwrap() <= 3,
+            "{backend}: {c}"
+        );
+    }
+    // Without the watertight test, Möller-Trumbore may leave cracks: reported, not asserted.
+    let r = report(
+        &dir,
+        &[&base[..], &["--backend", "wgsl", "--no-watertight"]].concat(),
+    );
+    eprintln!(
+        "sphere without the watertight test: {} holes, {} ids differ",
+        r["reference"]["holes"], r["reference"]["mismatch_pixels"]
+    );
+}
+
+#[test]
+fn a_stack_below_the_bound_reports_overflow() {
+    let gpu = gpu_tests();
+    let dir = tempfile::tempdir().unwrap();
+    let base = [
+        "--scene",
+        "builtin:small",
+        "--camera",
+        SMALL_VIEW,
+        "--size",
+        "48x36",
+    ];
+    let backends: &[&str] = if gpu {
+        &["wgsl", "interp"]
+    } else {
+        &["interp"]
+    };
+    for backend in backends {
+        let auto = report(&dir, &[&base[..], &["--backend", backend]].concat());
+        assert_eq!(auto["overflow_pixels"], 0, "{backend}");
+        for stack in ["2", "0"] {
+            let small = report(
+                &dir,
+                &[&base[..], &["--backend", backend, "--stack", stack]].concat(),
+            );
+            assert_eq!(small["stack_size"].as_u64(), stack.parse().ok());
+            let n = small["overflow_pixels"].as_u64().unwrap();
+            assert!(n > 0, "{backend} --stack {stack}: no overflow");
+            assert!(n <= 48 * 36);
+        }
+    }
 }
 
 #[test]
 fn builders_and_brute_force_give_the_same_checksum() {
     let dir = tempfile::tempdir().unwrap();
-    let base = ["--scene", "builtin:cornell", "--size", "20x15"];
+    let base = [
+        "--backend",
+        "cpu-ref",
+        "--scene",
+        "builtin:cornell",
+        "--size",
+        "20x15",
+    ];
     let median = report(&dir, &base);
     let sah = report(&dir, &[&base[..], &["--builder", "sah"]].concat());
     let brute = report(&dir, &[&base[..], &["--brute-force"]].concat());
@@ -110,6 +387,8 @@ fn the_png_has_the_requested_size() {
     lalo()
         .args([
             "render",
+            "--backend",
+            "interp",
             "--scene",
             "builtin:cornell",
             "--size",
@@ -134,17 +413,34 @@ fn errors_are_clear_and_exit_1() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x.png");
     for (args, needle) in [
-        (vec!["--backend", "wgsl"], "not available yet"),
-        (vec!["--backend", "interp"], "not available yet"),
         (vec!["--scene", "builtin:nope"], "builtin:cornell"),
         (vec!["--size", "10"], "expected WxH"),
         (vec!["--camera", "eye=0,0,1"], "target"),
         (vec!["--leaf", "1"], "--leaf 1"),
         (vec!["--scene", "no/such/file.obj"], "no/such/file.obj"),
         (vec!["--repeat", "0"], "--repeat"),
+        (vec!["--stack", "deep"], "--stack `deep`"),
+        (vec!["--stack", "2000"], "2000"),
+        (vec!["--bounds", "loose"], "--bounds `loose`"),
+        (vec!["--approach", "unroll"], "unroll"),
+        (
+            vec!["--approach", "vector-locals", "--variant", "x"],
+            "no variants",
+        ),
+        (vec!["--variant", "binary"], "--variant needs --approach"),
+        (vec!["--brute-force"], "cpu-ref"),
+        (
+            vec!["--backend", "cpu-ref", "--approach", "vector-locals"],
+            "cpu-ref",
+        ),
     ] {
         let a = lalo()
             .arg("render")
+            .args(if args.contains(&"--backend") {
+                &[][..]
+            } else {
+                &["--backend", "interp"][..]
+            })
             .args(if args.contains(&"--scene") {
                 &[][..]
             } else {
