@@ -15,6 +15,8 @@ use lalo_ir::{Kernel, Module};
 use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
 use std::sync::Mutex;
 
+mod in_memory;
+
 /// lavapipe uses every core: one GPU test at a time keeps the machine usable.
 static GPU_LOCK: Mutex<()> = Mutex::new(());
 
@@ -516,6 +518,92 @@ fn an_endless_loop_with_fuel_terminates_and_is_reported() {
                 Err(other) => panic!("{}: expected LoopFuelExhausted, got {other}", shader.kind()),
                 Ok(_) => panic!("{}: exhausted fuel was not reported", shader.kind()),
             }
+        }
+    });
+}
+
+// ---- kernels as passes leave them in memory ------------------------------------------------------
+
+/// The CLI's GPU path: every example, as written and under every lowering, with loop fuel added to the
+/// in-memory kernel, whose variables are bound at several binders and whose nodes are shared between them.
+#[test]
+fn examples_with_loop_fuel_in_memory_match_the_interpreter() {
+    with_gpu(|g| {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples");
+        let mut files: Vec<_> = std::fs::read_dir(dir)
+            .expect("examples folder")
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
+            .collect();
+        files.sort();
+        let mut loops = 0;
+        for path in files {
+            let src = std::fs::read_to_string(&path).expect("example");
+            let m = parse_module(&src).unwrap_or_else(|e| panic!("{}", e.render("example", &src)));
+            let mut forms = vec![("source", m.clone())];
+            for pipeline in PIPELINES {
+                let lowered = lower(&m, pipeline)
+                    .unwrap_or_else(|e| panic!("{}: {pipeline}: {e}", path.display()));
+                forms.push((pipeline, lowered));
+            }
+            for (form, lowered) in forms {
+                for k in &lowered.kernels {
+                    let fuelled =
+                        lalo_passes::fuel::add_loop_fuel(k, lalo_passes::fuel::DEFAULT_LIMIT);
+                    loops += in_memory::rebound_vars(&fuelled);
+                    let grid = k.grid.default.unwrap_or((64, 1));
+                    let inputs = random_inputs(&fuelled, 3, grid);
+                    let what = format!("{} `{}` {form} + add-loop-fuel", path.display(), k.name);
+                    differential(g, &what, &fuelled, &inputs);
+                }
+            }
+        }
+        // The fuelled loops rebind their state at two binders each.
+        assert!(loops > 0);
+    });
+}
+
+/// One variable bound at sibling binders, with the nodes that read it shared between them, and one bound
+/// again inside its own scope: both backends (SPIR-V may refuse the second) against the interpreter and a
+/// model in plain Rust.
+#[test]
+fn variables_bound_at_several_binders_match_the_interpreter() {
+    with_gpu(|g| {
+        let k = in_memory::rebound();
+        assert!(in_memory::rebound_vars(&k) == 2 && in_memory::shared_nodes(&k) >= 3);
+        let inputs = random_inputs(&k, 11, (64, 1));
+        let w = &inputs.buffers[0].words;
+        let want = run_kernel(&k, &inputs, &InterpOptions::default()).expect("interpreter");
+        for x in 0..64u32 {
+            let (a, b) = in_memory::rebound_model(x, w);
+            let i = x as usize;
+            assert_eq!(
+                (want[0].words[i], want[1].words[i]),
+                (a, b),
+                "interpreter at {x}"
+            );
+        }
+        differential(g, "rebound", &k, &inputs);
+
+        let k = in_memory::shadowed();
+        let inputs = random_inputs(&k, 0, (64, 1));
+        let want = run_kernel(&k, &inputs, &InterpOptions::default()).expect("interpreter");
+        let model: Vec<u32> = (0..64).map(in_memory::shadowed_model).collect();
+        assert_eq!(want[0].words, model, "interpreter");
+        let text = wgsl::emit(&k, &wgsl::WgslOptions::default()).expect("WGSL backend");
+        let got = run(g, &k, &ShaderInput::Wgsl(text.clone()), &inputs)
+            .unwrap_or_else(|e| panic!("wgsl run: {e}\n{text}"));
+        assert_same("shadowed (wgsl)", &k, &got.outputs, &want, 0);
+        // The SPIR-V backend refuses a variable bound inside its own scope; if it emits, it must be right.
+        match spirv::emit(&k, &spirv::SpirvOptions::default()) {
+            Ok(words) => {
+                let got = run(g, &k, &ShaderInput::Spirv(words), &inputs).expect("spv run");
+                assert_same("shadowed (spv)", &k, &got.outputs, &want, 0);
+            }
+            Err(e) => assert!(
+                e.to_string().contains("bound again inside its own scope"),
+                "{e}"
+            ),
         }
     });
 }

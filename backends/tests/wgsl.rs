@@ -2,6 +2,7 @@
 //! through naga's WGSL front end and validates; shape assertions per lowering; in-place updates; errors;
 //! snapshots of the text per example and lowering.
 
+mod in_memory;
 mod lowered;
 
 use lalo_backends::wgsl::{emit, emit_module, WgslError, WgslOptions, MAX_FUNCTION_SPACE_BYTES};
@@ -570,5 +571,163 @@ fn snapshots() {
     for (name, l, k) in lowered::lowered_examples() {
         let text = check(&k, &WgslOptions::default());
         insta::assert_snapshot!(format!("{name}__{}", l.label), text);
+    }
+}
+
+// ---- kernels built in memory: variables bound at several binders, nodes shared between them ----------
+
+/// The WGSL of `k` with the names of variables and expressions left out and naga's expression names
+/// (`_e12`, arena indices) renumbered in order of appearance: kernels that differ only in their names, or
+/// in how many constants they make and never use, give the same text.
+fn nameless_wgsl(k: &Kernel) -> Result<String, WgslError> {
+    let mut m = emit_module(k, &WgslOptions::default())?;
+    let f = &mut m.entry_points[0].function;
+    f.named_expressions.clear();
+    for (_, v) in f.local_variables.iter_mut() {
+        v.name = None;
+    }
+    let info = Validator::new(ValidationFlags::all(), Capabilities::default())
+        .validate(&m)
+        .unwrap_or_else(|e| panic!("kernel `{}`: {e}", k.name));
+    let text = naga::back::wgsl::write_string(&m, &info, naga::back::wgsl::WriterFlags::empty())
+        .expect("naga writes a validated module");
+    let mut numbers = std::collections::HashMap::new();
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find("_e") {
+        let (before, tail) = rest.split_at(at);
+        out.push_str(before);
+        let digits = tail[2..].bytes().take_while(u8::is_ascii_digit).count();
+        let name = &tail[..2 + digits];
+        let whole_word = !before.ends_with(|c: char| c.is_ascii_alphanumeric() || c == '_');
+        if digits > 0 && whole_word {
+            let next = numbers.len();
+            out.push_str(&format!("_e{}", numbers.entry(name).or_insert(next)));
+        } else {
+            out.push_str(name);
+        }
+        rest = &tail[2 + digits..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// Checks that `k`, as a pass left it in memory, emits the WGSL of its printed text parsed back, which
+/// binds a variable of its own at each binder and shares no node. Both get the same canonical sharing
+/// first ([`in_memory::canonical_sharing`]), under which the in-memory side still binds one variable at
+/// several binders and shares nodes between them. Returns whether `k` emitted at all (a refusal must be
+/// the same for both).
+fn emits_like_its_text(what: &str, k: &Kernel) -> bool {
+    let text = lalo_ir::text::print_kernel(k);
+    let parsed = lowered::parse(&text).kernels.remove(0);
+    let in_memory = nameless_wgsl(&in_memory::canonical_sharing(k));
+    let from_text = nameless_wgsl(&in_memory::canonical_sharing(&parsed));
+    match (in_memory, from_text) {
+        (Ok(a), Ok(b)) => {
+            assert!(
+                a == b,
+                "{what}: in memory\n{a}\nfrom its text\n{b}\nthe text:\n{text}"
+            );
+            true
+        }
+        (Err(a), Err(b)) => {
+            assert_eq!(
+                std::mem::discriminant(&a),
+                std::mem::discriminant(&b),
+                "{what}: {a} / {b}"
+            );
+            false
+        }
+        (a, b) => panic!(
+            "{what}: in memory {:?}, from its text {:?}",
+            a.err(),
+            b.err()
+        ),
+    }
+}
+
+#[test]
+fn examples_with_loop_fuel_emit_like_their_text() {
+    let mut n = 0;
+    for (stem, m) in lowered::example_modules() {
+        let mut forms = vec![("source".to_string(), m.clone())];
+        for l in lowered::LOWERINGS {
+            let lowered = lowered::lower(&m, &l).unwrap_or_else(|e| panic!("{stem}: {e:?}"));
+            forms.push((l.label.to_string(), lowered));
+        }
+        for (label, m) in forms {
+            for k in &m.kernels {
+                // The CLI's GPU runs: lower, then fuel; and the lowering alone.
+                let fuelled = lalo_passes::fuel::add_loop_fuel(k, 1 << 24);
+                let what = format!("{stem} `{}` {label}", k.name);
+                assert!(emits_like_its_text(
+                    &format!("{what} + add-loop-fuel"),
+                    &fuelled
+                ));
+                assert!(emits_like_its_text(&what, k));
+                n += 1;
+            }
+        }
+    }
+    assert_eq!(n, 5 * (1 + lowered::LOWERINGS.len()));
+}
+
+#[test]
+fn random_kernels_after_passes_emit_like_their_text() {
+    let cfg = RandomConfig::default();
+    let (mut emitted, mut tried) = (0, 0);
+    for seed in 0..80u64 {
+        let k = lalo_passes::fuel::add_loop_fuel(&random_kernel(seed, &cfg), 8);
+        emitted += usize::from(emits_like_its_text(
+            &format!("random seed {seed} + fuel"),
+            &k,
+        ));
+        tried += 1;
+    }
+    let r = lowered::random_lowered(40, 8);
+    for (seed, l, k) in &r.kernels {
+        let what = format!("random seed {seed} {}", l.label);
+        emitted += usize::from(emits_like_its_text(&what, k));
+        let fuelled = lalo_passes::fuel::add_loop_fuel(k, 8);
+        emitted += usize::from(emits_like_its_text(&format!("{what} + fuel"), &fuelled));
+        tried += 2;
+    }
+    // Under `restrict` every kernel the passes make is emitted.
+    assert_eq!(emitted, tried);
+}
+
+#[test]
+fn a_variable_bound_at_sibling_binders_and_again_inside_its_scope_emits_like_its_text() {
+    // What the kernels mean, in the interpreter, as built in memory and as their text reads.
+    use lalo_backends::interp::{run_kernel, InterpOptions};
+    let rebound = in_memory::rebound();
+    let shadowed = in_memory::shadowed();
+    for k in [
+        &rebound,
+        &lowered::parse(&lalo_ir::text::print_kernel(&rebound)).kernels[0],
+    ] {
+        let inputs = lalo_backends::inputs::random_inputs(k, 5, (64, 1));
+        let out = run_kernel(k, &inputs, &InterpOptions::default()).expect("runs");
+        for x in 0..64u32 {
+            let i = x as usize;
+            let want = in_memory::rebound_model(x, &inputs.buffers[0].words);
+            assert_eq!((out[0].words[i], out[1].words[i]), want, "rebound at {x}");
+        }
+    }
+    for k in [
+        &shadowed,
+        &lowered::parse(&lalo_ir::text::print_kernel(&shadowed)).kernels[0],
+    ] {
+        let inputs = lalo_backends::inputs::random_inputs(k, 5, (64, 1));
+        let out = run_kernel(k, &inputs, &InterpOptions::default()).expect("runs");
+        let want: Vec<u32> = (0..64).map(in_memory::shadowed_model).collect();
+        assert_eq!(out[0].words, want, "shadowed");
+    }
+    for (k, shares) in [(in_memory::rebound(), 3), (in_memory::shadowed(), 1)] {
+        // The test kernels have what they are meant to have.
+        assert!(in_memory::rebound_vars(&k) >= 1, "{}", k.name);
+        assert!(in_memory::shared_nodes(&k) >= shares, "{}", k.name);
+        check(&k, &WgslOptions::default());
+        assert!(emits_like_its_text(&k.name, &k));
     }
 }

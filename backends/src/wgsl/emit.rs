@@ -1,8 +1,13 @@
 //! Lowered IR -> `naga::Module`: one compute entry point built expression by expression.
 //!
-//! The walk is demand driven from the kernel's body and memoised per node (the IR is a DAG). Memo entries
-//! are scoped: what is emitted inside an `if` arm or a loop body is forgotten when the block closes, since
-//! naga expressions are only visible in the block that emits them.
+//! The walk is demand driven from the kernel's body and memoised per node (the IR is a DAG). A memo entry
+//! is valid in two respects:
+//! - where: entries are scoped, and what is emitted inside an `if` arm or a loop body is forgotten when the
+//!   block closes, since naga expressions are only visible in the block that emits them;
+//! - under which bindings: a shared node may sit under several binders of one variable (as `add-loop-fuel`
+//!   makes them: the condition of a loop is evaluated once under the init's `let s` and again under the
+//!   body's), so each entry records the innermost binding frame it read, and is reused only while that
+//!   frame, and so every frame below it, is still the same.
 //!
 //! WGSL evaluates expressions over constants at shader-creation time and rejects overflow, division by zero
 //! and non-finite results there. So no IR operation is ever emitted over constants only: one operand is
@@ -60,6 +65,16 @@ struct TokenState {
     depth: u32,
 }
 
+/// A memoised value, valid while the first `reads` binding frames are the ones it was computed under: the
+/// frame at depth `reads` (1-based) still has identity `frame`. Frames only change by being popped, so
+/// that one check covers every frame below it too.
+#[derive(Clone, Debug)]
+struct Memo {
+    value: Value,
+    reads: usize,
+    frame: u64,
+}
+
 /// Function-local variables that hold a value of some shape across blocks.
 #[derive(Clone, Debug)]
 enum Slots {
@@ -114,13 +129,18 @@ struct Cx<'k> {
     blocks: Vec<Block>,
     /// First expression not yet covered by an `Emit`.
     emit_start: Option<usize>,
-    memo: Vec<Option<Value>>,
-    /// Nodes memoised, in order, with the scope marks below, for forgetting them.
-    memo_log: Vec<ExprId>,
+    memo: Vec<Option<Memo>>,
+    /// Nodes memoised, in order, each with the entry it replaced, for restoring it when its scope closes.
+    memo_log: Vec<(ExprId, Option<Memo>)>,
     /// Where each open memo scope starts in `memo_log`.
     scopes: Vec<usize>,
-    env: Vec<Option<Value>>,
-    bound_before: Vec<bool>,
+    /// The value of each bound variable and the depth of its frame in `frames`.
+    env: Vec<Option<(Value, usize)>>,
+    /// The identities of the live binding frames, outermost first (see [`Memo`]).
+    frames: Vec<u64>,
+    next_frame: u64,
+    /// How many frames (counted from the outermost) the node being evaluated has read so far.
+    reads: usize,
     /// Operand slots that refer to each node, among nodes reachable from the body.
     uses: Vec<u32>,
     launder: HashMap<Literal, Handle<LocalVariable>>,
@@ -173,7 +193,9 @@ impl<'k> Cx<'k> {
             memo_log: Vec::new(),
             scopes: Vec::new(),
             env: vec![None; k.vars.len()],
-            bound_before: vec![false; k.vars.len()],
+            frames: Vec::new(),
+            next_frame: 0,
+            reads: 0,
             uses,
             launder: HashMap::new(),
             tokens: Vec::new(),
@@ -268,8 +290,9 @@ impl<'k> Cx<'k> {
 
     fn pop_scope(&mut self) {
         let mark = self.scopes.pop().unwrap_or(0);
-        for e in self.memo_log.drain(mark..) {
-            self.memo[e.index()] = None;
+        // In reverse, so that a node memoised twice in the scope gets back the entry from before it.
+        for (e, before) in self.memo_log.drain(mark..).rev() {
+            self.memo[e.index()] = before;
         }
     }
 
@@ -547,18 +570,34 @@ impl<'k> Cx<'k> {
     // ---- the walk --------------------------------------------------------------------------------------
 
     fn eval(&mut self, e: ExprId) -> Result<Value, WgslError> {
-        if let Some(v) = self.memo.get(e.index()).and_then(Clone::clone) {
-            return Ok(disown(v));
+        if let Some(m) = self.memo.get(e.index()).and_then(Option::as_ref) {
+            if m.reads == 0 || self.frames.get(m.reads - 1) == Some(&m.frame) {
+                self.reads = self.reads.max(m.reads);
+                return Ok(disown(m.value.clone()));
+            }
         }
+        let start = self.frames.len();
+        let outer = std::mem::replace(&mut self.reads, 0);
         let v = stacker::maybe_grow(64 * 1024, 4 * 1024 * 1024, || self.eval_node(e))?;
+        // Frames above `start` were bound inside `e` and are gone now. What `e` read below them is only
+        // known as a maximum, so a read of an inner frame counts as a read of every outer one.
+        let reads = self.reads.min(start);
+        self.reads = outer.max(reads);
         // A shared node's value comes back from the memo, holding the same variables.
         let v = if self.uses.get(e.index()).is_some_and(|&n| n > 1) {
             disown(v)
         } else {
             v
         };
-        self.memo[e.index()] = Some(v.clone());
-        self.memo_log.push(e);
+        let entry = Memo {
+            value: v.clone(),
+            reads,
+            frame: reads.checked_sub(1).map_or(0, |d| self.frames[d]),
+        };
+        if let Some(slot) = self.memo.get_mut(e.index()) {
+            let before = slot.replace(entry);
+            self.memo_log.push((e, before));
+        }
         Ok(v)
     }
 
@@ -590,7 +629,10 @@ impl<'k> Cx<'k> {
         Ok(match k.expr(e) {
             Expr::Const(l) => Value::Scalar(self.literal(*l), l.scalar()),
             Expr::Var(v) => match self.env.get(v.index()).cloned().flatten() {
-                Some(val) => disown(val),
+                Some((val, depth)) => {
+                    self.reads = self.reads.max(depth);
+                    disown(val)
+                }
                 None => return Err(ill(span, "variable", "use of an unbound variable")),
             },
             Expr::Let { var, value, body } => {
@@ -727,8 +769,12 @@ impl<'k> Cx<'k> {
         }
     }
 
-    /// Binds `var` to `val` while `f` runs. Rebinding a variable (a shared binder walked twice) opens a
-    /// memo scope, so that nodes memoised under the old binding are not reused.
+    /// Binds `var` to `val` in a new frame while `f` runs.
+    ///
+    /// A new frame has a new identity, which is what keeps entries memoised under an earlier binding of
+    /// `var` (a sibling binder, or the same binder walked again) from being reused. Shadowing a live
+    /// binding of `var` needs more: entries that read the shadowed frame, or any frame above it, were
+    /// memoised with `var` meaning the old value, so those frames get new identities for the duration.
     fn with_binding<T>(
         &mut self,
         var: VarId,
@@ -743,18 +789,30 @@ impl<'k> Cx<'k> {
                 "a variable outside the kernel's table",
             ));
         }
-        let rebinding = std::mem::replace(&mut self.bound_before[i], true);
-        if rebinding {
-            self.push_scope();
+        let shadowed = self.env[i].as_ref().map(|&(_, depth)| depth);
+        let mut renamed = Vec::new();
+        if let Some(depth) = shadowed {
+            for d in depth - 1..self.frames.len() {
+                let fresh = self.fresh_frame();
+                renamed.push((d, std::mem::replace(&mut self.frames[d], fresh)));
+            }
         }
-        let old = self.env[i].replace(val);
+        let frame = self.fresh_frame();
+        self.frames.push(frame);
+        let old = self.env[i].replace((val, self.frames.len()));
         let r = f(self);
         self.env[i] = old;
-        if rebinding {
-            // Values of the inner scope stay valid in this block; they are only no longer memoised.
-            self.pop_scope();
+        self.frames.pop();
+        // Entries memoised before the shadowing binding are valid again; those made under it are not.
+        for (d, id) in renamed {
+            self.frames[d] = id;
         }
         r
+    }
+
+    fn fresh_frame(&mut self) -> u64 {
+        self.next_frame += 1;
+        self.next_frame
     }
 
     /// Gives the let-bound scalar `v` the IR's name in the output, where naga allows a name.
