@@ -42,7 +42,9 @@
 //! # Robustness (each can be turned off in [`KernelConfig`])
 //!
 //! - Safe inverse: a direction component below [`MIN_DIR`] in magnitude becomes `±MIN_DIR` (sign kept) before
-//!   `1 / d`, so the slab test never sees `inf` or computes `0 * inf`. Off: `1 / d` as is.
+//!   `1 / d`, so the slab test never sees `inf` or computes `0 * inf`; a box's far distance of exactly 0 (a
+//!   ray lying in one of its planes) counts as +inf, so such a ray still reaches the triangles on that face.
+//!   Off: `1 / d` as is.
 //! - Ize 2013: the far distance of every box is multiplied by [`IZE_PAD`], `1 + 2 gamma(3)` for f32 rounded
 //!   up. Off: no padding.
 //! - Watertight ray/triangle test (Woop, Benthin, Wald 2013): per ray the axis of largest `|d|` becomes z,
@@ -357,6 +359,15 @@ impl Gen {
             let near = b.max(near, zero);
             let far = b.min(far_k[0], far_k[1]);
             let mut far = b.min(far, far_k[2]);
+            if self.cfg.robust_inverse {
+                // A ray parallel to an axis and lying in one of the box's planes gets `0 * (1 / MIN_DIR)`
+                // = 0 there: it would leave the box at t = 0 and miss what lies on that face. A far
+                // distance of exactly 0 becomes +inf, which only ever keeps a box that could be culled.
+                let zero = b.lit(0.0f32);
+                let at_origin = b.eq(far, zero);
+                let inf = b.lit(f32::INFINITY);
+                far = b.select(at_origin, inf, far);
+            }
             if self.cfg.ize_padding {
                 let pad = b.lit(IZE_PAD);
                 far = b.mul(far, pad);

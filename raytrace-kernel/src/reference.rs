@@ -3,7 +3,8 @@
 //! Semantics the GPU kernel shares (in f32):
 //! - Slab test with a finite safe inverse direction: a direction component below [`MIN_DIR`] in magnitude
 //!   is replaced by `±MIN_DIR` (sign kept, so -0.0 becomes `-MIN_DIR`) before inverting, so no `0 * inf`
-//!   and no NaN can occur. The far distance of a box is padded by `1 + 2 gamma(3)` (Ize 2013).
+//!   and no NaN can occur; a far distance of exactly 0 (a ray lying in one of the box's planes) counts as
+//!   +inf. The far distance of a box is padded by `1 + 2 gamma(3)` (Ize 2013).
 //! - Watertight ray/triangle test (Woop, Benthin, Wald 2013), no backface culling, `t` in `[0, closest]`.
 //! - Closest hit is the least `(t, triangle id)`: equal distances go to the smaller id, so the result does
 //!   not depend on the order triangles are visited in.
@@ -112,7 +113,12 @@ impl Prepared {
         let lo = (DVec3::from(b.min.map(f64::from)) - self.origin) * self.inv;
         let hi = (DVec3::from(b.max.map(f64::from)) - self.origin) * self.inv;
         let near = lo.min(hi).max_element().max(0.0);
-        let far = lo.max(hi).min_element() * (1.0 + 2.0 * gamma(3));
+        let far = lo.max(hi).min_element();
+        // With the safe inverse a ray lying in one of the box's planes gets `0 * (1 / MIN_DIR)` = 0 there
+        // and would leave at t = 0, missing the triangles on that face: a far distance of exactly 0 counts
+        // as +inf (which can only keep a box that might have been culled).
+        let far = if far == 0.0 { f64::INFINITY } else { far };
+        let far = far * (1.0 + 2.0 * gamma(3));
         (near <= far && near <= tmax).then_some(near)
     }
 
