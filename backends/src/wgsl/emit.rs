@@ -66,8 +66,9 @@ struct TokenState {
 }
 
 /// A memoised value, valid while the first `reads` binding frames are the ones it was computed under: the
-/// frame at depth `reads` (1-based) still has identity `frame`. Frames only change by being popped, so
-/// that one check covers every frame below it too.
+/// frame at depth `reads` (1-based) still has identity `frame`. A frame changes only together with every
+/// frame above it (popped, or renamed while a variable is shadowed, see [`Cx::with_binding`]), so that one
+/// check covers every frame below it too.
 #[derive(Clone, Debug)]
 struct Memo {
     value: Value,
