@@ -10,17 +10,28 @@ use std::path::PathBuf;
 /// Arguments of `lalo compile`.
 #[derive(clap::Args)]
 pub struct CompileArgs {
-    /// The `.lalo` file (`-` for standard input).
-    file: String,
-    /// Which kernel to compile (needed when the module has several).
+    /// The `.lalo` file (`-` for standard input); none with `--kernel raytrace`.
+    file: Option<String>,
+    /// Which kernel to compile (needed when the module has several); `raytrace` without a file builds the BVH
+    /// traversal kernel specialised to `--scene`.
     #[arg(long)]
     kernel: Option<String>,
+    /// `--kernel raytrace`: the scene whose BVH sizes the stack (`builtin:NAME` or an .obj/.ply file).
+    #[arg(long, default_value = "builtin:study")]
+    scene: String,
+    /// `--kernel raytrace`: the BVH builder, median or sah.
+    #[arg(long, default_value = "median")]
+    builder: String,
+    /// `--kernel raytrace`: stack entries, `auto` (the BVH's exact bound) or N.
+    #[arg(long, default_value = "auto")]
+    stack: String,
     /// The lowering of local vectors.
     #[command(flatten)]
     approach: ApproachArgs,
-    /// Out-of-range vector access: restrict, read-zero-skip-write or unchecked.
-    #[arg(long, default_value = "restrict")]
-    bounds: String,
+    /// Out-of-range vector access: restrict, read-zero-skip-write or unchecked (default: restrict; unchecked for
+    /// `--kernel raytrace`, whose stack accesses are all guarded).
+    #[arg(long)]
+    bounds: Option<String>,
     /// Output format: spv (binary), spvasm (disassembly), wgsl or ir (default: from the -o extension, else wgsl).
     #[arg(long)]
     emit: Option<String>,
@@ -57,18 +68,54 @@ fn emit_format(args: &CompileArgs) -> Result<Emit> {
     })
 }
 
+/// The BVH traversal kernel specialised to a scene: its stack sized by the scene's BVH.
+fn raytrace_module(args: &CompileArgs) -> Result<lalo_ir::Module> {
+    use lalo_raytrace::bvh::{self, Builder, SahParams};
+    use lalo_raytrace::kernel::{traversal_kernel, KernelConfig};
+    let (scene, _) = lalo_raytrace::Scene::load(&args.scene)?;
+    let builder = match args.builder.as_str() {
+        "median" => Builder::Median { leaf_size: 30 },
+        "sah" => Builder::Sah(SahParams::default()),
+        other => bail!("unknown BVH builder `{other}`: median or sah"),
+    };
+    let bvh = bvh::build(&scene, &builder)?;
+    let config = match args.stack.as_str() {
+        "auto" => KernelConfig::for_bvh(&bvh),
+        n => KernelConfig::new(
+            n.parse()
+                .map_err(|_| anyhow!("bad --stack `{n}`: auto or a number of entries"))?,
+        ),
+    };
+    Ok(lalo_ir::Module {
+        kernels: vec![traversal_kernel(&config)?],
+    })
+}
+
 /// Runs `lalo compile`.
 pub fn run(args: &CompileArgs) -> Result<()> {
     let format = emit_format(args)?;
-    let bounds = BoundsPolicy::from_name(&args.bounds).ok_or_else(|| {
+    let raytrace = args.file.is_none();
+    if raytrace && args.kernel.as_deref() != Some("raytrace") {
+        bail!("give a .lalo file, or --kernel raytrace to compile the BVH traversal kernel");
+    }
+    let bounds_name =
+        args.bounds
+            .as_deref()
+            .unwrap_or(if raytrace { "unchecked" } else { "restrict" });
+    let bounds = BoundsPolicy::from_name(bounds_name).ok_or_else(|| {
         anyhow!(
-            "unknown bounds policy `{}`: restrict, read-zero-skip-write or unchecked",
-            args.bounds
+            "unknown bounds policy `{bounds_name}`: restrict, read-zero-skip-write or unchecked"
         )
     })?;
-    let loaded = source::load(&args.file)?;
-    let (module, _) = args.approach.apply(loaded.module.clone())?;
-    let k = source::pick_kernel(&loaded.file, &module, args.kernel.as_deref())?;
+    let (file, source_module) = match &args.file {
+        Some(path) => {
+            let loaded = source::load(path)?;
+            (loaded.file, loaded.module)
+        }
+        None => (args.scene.clone(), raytrace_module(args)?),
+    };
+    let (module, _) = args.approach.apply(source_module)?;
+    let k = source::pick_kernel(&file, &module, args.kernel.as_deref())?;
     let bytes: Vec<u8> = match format {
         Emit::Ir => {
             let single = lalo_ir::Module {
@@ -82,7 +129,7 @@ pub fn run(args: &CompileArgs) -> Result<()> {
                 ..wgsl::WgslOptions::default()
             };
             wgsl::emit(k, &opts)
-                .map_err(|e| anyhow!("{}: {e}", loaded.file))?
+                .map_err(|e| anyhow!("{file}: {e}"))?
                 .into_bytes()
         }
         Emit::Spv | Emit::SpvAsm => {
@@ -90,7 +137,7 @@ pub fn run(args: &CompileArgs) -> Result<()> {
                 bounds,
                 ..spirv::SpirvOptions::default()
             };
-            let words = spirv::emit(k, &opts).map_err(|e| anyhow!("{}: {e}", loaded.file))?;
+            let words = spirv::emit(k, &opts).map_err(|e| anyhow!("{file}: {e}"))?;
             if format == Emit::SpvAsm {
                 spirv::disassemble(&words).into_bytes()
             } else {

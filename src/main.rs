@@ -45,7 +45,7 @@ enum Command {
     Compile(compile::CompileArgs),
     /// Measure compile time and render time of the approaches side by side (CSV, tables, figures).
     Bench(bench::BenchArgs),
-    /// Render a scene (CPU f64 reference for now) and write a PNG and a JSON report.
+    /// Render a scene with the traversal kernel (or the f64 reference) and write a PNG and a JSON report.
     Render(render::RenderArgs),
 }
 
