@@ -116,6 +116,11 @@ fn adapters() -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    // Mesa's Vulkan loader complains on every device creation when this is unset (as on a headless CI
+    // machine); a temporary directory satisfies it. Set before any thread starts.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Check { files } => check(files),
