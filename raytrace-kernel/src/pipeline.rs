@@ -2,14 +2,16 @@
 //! decoding, comparison with the f64 reference, and the report of issue 7.
 //!
 //! Steps and what is timed:
-//! 1. Load the scene (or take a loaded one), build the BVH (`build_ms`, the builder's own timing).
+//! 1. Load the scene (or take a loaded one), build the BVH (`build_ms`, the builder's own timing) or take a
+//!    built one ([`Shared`]).
 //! 2. `--stack auto` is [`Bvh::stack_bound`], the exact bound; a given `N` is used as is.
 //! 3. Build the kernel for that stack ([`traversal_kernel`]) and run the pass pipeline (`lower-locals(...)`,
 //!    `simplify`); `compile_ms.lower` and `compile_ms.simplify` are the pass manager's [`PassTiming`]s.
 //! 4. Emit WGSL or SPIR-V (`compile_ms.emit`), then one untimed warm-up and `repeat` timed dispatches; the
 //!    render times are the runtime's (GPU timestamps where the adapter has them). The interpreter and the
 //!    f64 reference are timed by wall clock over `repeat` runs.
-//! 5. Decode, mark overflowing pixels ([`OVERFLOW_RGBA`]), and with `reference` compare with the f64 renderer.
+//! 5. Decode, mark overflowing pixels ([`OVERFLOW_RGBA`]), and with `reference` compare with the f64 renderer
+//!    (or its frame rendered once, [`Shared`]).
 //!
 //! Bounds checks: every stack access of the kernel is guarded (a push only under `sp < N`, a pop only below
 //! `sp <= N`), so each index is in range by construction and the default policy for the stack is
@@ -34,7 +36,7 @@ use crate::bvh::{self, Builder, Bvh};
 use crate::camera::Camera;
 use crate::kernel::{self, traversal_kernel, KernelConfig, OVERFLOW_RGBA};
 use crate::metrics::{compare, hit_checksum, Pixels};
-use crate::reference::{self, Accel};
+use crate::reference::{self, Accel, Frame};
 use crate::scene::Scene;
 
 /// Where a render runs.
@@ -333,11 +335,32 @@ struct Ran {
     adapter: String,
 }
 
+/// What a caller that renders one scene many times (the benchmarks) makes once, for [`render_shared`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Shared<'a> {
+    /// The scene's BVH, used instead of building one from `cfg.builder` (its builder is reported).
+    pub bvh: Option<&'a Bvh>,
+    /// The f64 reference frame of this scene, BVH, camera and image size, compared with when
+    /// `cfg.reference` instead of rendering it again.
+    pub reference: Option<&'a Frame>,
+}
+
 /// Renders the loaded `scene` as `cfg` says (`cfg.scene` is not read), on `gpu` if given and needed
 /// (else the adapter of `cfg.adapter` is opened), reporting each step to `progress`.
 pub fn render_scene(
     cfg: &RenderConfig,
     scene: &Scene,
+    gpu: Option<&Gpu>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<RenderOutcome> {
+    render_shared(cfg, scene, Shared::default(), gpu, progress)
+}
+
+/// As [`render_scene`], with the BVH and reference frame of `shared` where given.
+pub fn render_shared(
+    cfg: &RenderConfig,
+    scene: &Scene,
+    shared: Shared,
     gpu: Option<&Gpu>,
     progress: &mut dyn FnMut(&str),
 ) -> Result<RenderOutcome> {
@@ -347,18 +370,28 @@ pub fn render_scene(
         "the image size must be positive, got {width}x{height}"
     );
     ensure!(cfg.repeat >= 1, "repeat must be at least 1");
-    if cfg.builder.is_none() && cfg.backend != Backend::CpuRef {
+    if cfg.builder.is_none() && shared.bvh.is_none() && cfg.backend != Backend::CpuRef {
         bail!(
             "brute force (no BVH) exists only in the f64 reference (cpu-ref); the {} backend runs the \
              BVH traversal kernel",
             cfg.backend.name()
         );
     }
+    if let Some(f) = shared.reference {
+        ensure!(
+            (f.width, f.height) == (width, height),
+            "the shared reference frame is {}x{}, the render {width}x{height}",
+            f.width,
+            f.height
+        );
+    }
     let camera = cfg.camera.unwrap_or_else(|| Camera::framing(&scene.bounds));
 
-    let bvh = match &cfg.builder {
-        None => None,
-        Some(builder) => {
+    let built;
+    let bvh = match (shared.bvh, &cfg.builder) {
+        (Some(bvh), _) => Some(bvh),
+        (None, None) => None,
+        (None, Some(builder)) => {
             progress(&format!(
                 "building a {} BVH over {} triangles",
                 builder.name(),
@@ -380,23 +413,22 @@ pub fn render_scene(
                 bvh.stack_bound(),
                 s.build_ms
             ));
-            Some(bvh)
+            built = bvh;
+            Some(&built)
         }
     };
 
     let (ran, compiled, stack) = match cfg.backend {
         Backend::CpuRef => {
-            let accel = bvh.as_ref().map_or(Accel::BruteForce, Accel::Bvh);
+            let accel = bvh.map_or(Accel::BruteForce, Accel::Bvh);
             (
                 run_reference(cfg, scene, accel, &camera, progress)?,
                 None,
-                bvh.as_ref().map(Bvh::stack_bound),
+                bvh.map(Bvh::stack_bound),
             )
         }
         backend => {
-            let bvh = bvh
-                .as_ref()
-                .expect("checked above: kernel backends have a BVH");
+            let bvh = bvh.expect("checked above: kernel backends have a BVH");
             let stack = match cfg.stack {
                 StackSize::Auto => bvh.stack_bound(),
                 StackSize::Fixed(n) => n,
@@ -424,9 +456,16 @@ pub fn render_scene(
     let overflow_pixels = ran.overflow.iter().filter(|&&o| o).count();
 
     let reference = if cfg.reference {
-        progress("rendering the f64 reference for comparison");
-        let accel = bvh.as_ref().map_or(Accel::BruteForce, Accel::Bvh);
-        let want = reference::render(scene, accel, &camera, width, height)?;
+        let rendered;
+        let want = match shared.reference {
+            Some(frame) => frame,
+            None => {
+                progress("rendering the f64 reference for comparison");
+                let accel = bvh.map_or(Accel::BruteForce, Accel::Bvh);
+                rendered = reference::render(scene, accel, &camera, width, height)?;
+                &rendered
+            }
+        };
         let c = compare(
             want.pixels(),
             Pixels {
@@ -463,9 +502,9 @@ pub fn render_scene(
     let report = Report {
         scene: scene.name.clone(),
         triangles: scene.triangles.len(),
-        bvh_builder: bvh.as_ref().map(|b| b.builder.name()),
-        bvh_nodes: bvh.as_ref().map(|b| b.stats.nodes),
-        bvh_depth: bvh.as_ref().map(|b| b.stats.depth),
+        bvh_builder: bvh.map(|b| b.builder.name()),
+        bvh_nodes: bvh.map(|b| b.stats.nodes),
+        bvh_depth: bvh.map(|b| b.stats.depth),
         approach,
         variant,
         backend: cfg.backend.name(),
@@ -474,7 +513,7 @@ pub fn render_scene(
         width,
         height,
         compile_ms,
-        build_ms: bvh.as_ref().map(|b| b.stats.build_ms),
+        build_ms: bvh.map(|b| b.stats.build_ms),
         render_ms_median: times.0,
         render_ms_min: times.1,
         render_ms_max: times.2,
