@@ -2,7 +2,7 @@
 //! cell in a child process.
 
 use crate::compile::{self, CellResult, CellSpec, CompileConfig, KernelSource, Lowering, Worker};
-use crate::render::{self, RenderConfig, Row};
+use crate::render::{self, RenderSweep, Row};
 use anyhow::{bail, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -228,7 +228,7 @@ impl render::Progress for RenderProgress {
                 r.scene,
                 r.bvh_builder,
                 r.approach,
-                if r.variant == "-" {
+                if r.variant.is_empty() {
                     String::new()
                 } else {
                     format!("/{}", r.variant)
@@ -246,7 +246,7 @@ impl render::Progress for RenderProgress {
                 t.min,
                 t.max,
                 r.mrays_per_s.unwrap_or(0.0),
-                r.mismatch_fraction.unwrap_or(0.0) * 100.0,
+                r.reference_mismatch_fraction.unwrap_or(0.0) * 100.0,
                 r.overflow_pixels.map_or("-".into(), |o| o.to_string())
             ),
             _ => format!("{what}: error: {}", r.error),
@@ -263,13 +263,10 @@ fn run_render(a: &RenderArgs) -> Result<()> {
         .filter(|s| !s.is_empty())
         .map(String::from)
         .collect();
-    for b in &builders {
-        render::builder(b, a.leaf)?;
-    }
     if builders.is_empty() {
         bail!("--builder: give median, sah or both");
     }
-    let cfg = RenderConfig {
+    let cfg = RenderSweep {
         scenes: a.scenes.clone(),
         size: parse_size(&a.size)?,
         stacks: render::parse_stack_choices(&a.stack)?,

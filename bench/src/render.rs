@@ -2,35 +2,34 @@
 //!
 //! A configuration is a scene, a BVH builder, a lowering (approach and variant), a stack size (`auto`, the
 //! exact bound of the BVH, or a given `N`) and a backend (`wgsl` or `spv` on the chosen Vulkan adapter,
-//! `interp` for lalo's reference interpreter). For each, the traversal kernel
-//! ([`lalo_raytrace::kernel::traversal_kernel`]) is lowered, simplified and emitted (each timed once),
-//! run once as a warm-up and `repeat` times timed (GPU timestamps where the adapter has them), and its
-//! image is compared with lalo's f64 reference renderer on the same camera: mismatch fraction of triangle
-//! ids, holes, depth RMSE, PSNR, overflow pixels. With `--peers` the rows of [`crate::peers`] follow,
-//! same scene, same camera rays.
+//! `interp` for lalo's reference interpreter). Each is one render of the shared pipeline of `lalo render`
+//! ([`lalo_raytrace::pipeline::render_shared`]): the traversal kernel lowered, simplified and emitted (each
+//! timed once), run once as a warm-up on the GPU and `repeat` times timed (GPU timestamps where the adapter
+//! has them), its image compared with lalo's f64 reference renderer on the same camera. The adapter is
+//! opened once, and each scene loaded, each BVH built and its reference frame rendered once, for all the
+//! configurations that share them. With `--peers` the rows of [`crate::peers`] follow, same scene, same
+//! camera rays.
 //!
-//! The rows are built here from the kernel, the passes, the backends and the GPU runtime directly: the
-//! shared pipeline of `lalo render` had not landed when this was written. Their keys are those of the
-//! `lalo render` report (issue 7) flattened (`compile_ms.lower` is `compile_ms_lower`, `reference.psnr_db`
-//! is `reference_psnr_db`), plus `peer`, `stack_bound`, `threads`, `status` and `error`.
+//! A row is the pipeline's [`Report`] flattened (`compile_ms.lower` is `compile_ms_lower`,
+//! `reference.psnr_db` is `reference_psnr_db`, `null` an empty field, an infinite PSNR `inf`), plus `peer`,
+//! `stack_bound`, `runs`, `threads`, `status` and `error`.
 
 use crate::compile::Lowering;
 use crate::csv::{self, Table};
 use crate::peers;
 use crate::stats::Summary;
 use anyhow::{anyhow, bail, Context, Result};
-use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
-use lalo_backends::interp::{self, InterpOptions};
-use lalo_backends::{spirv, wgsl};
-use lalo_ir::Module;
-use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
+use lalo_backends::gpu::Gpu;
 use lalo_raytrace::bvh::{self, Builder, SahParams};
-use lalo_raytrace::kernel::{self, KernelConfig};
+use lalo_raytrace::pipeline::{self, Report, Robustness, Shared};
 use lalo_raytrace::reference::{self, Accel, Frame};
-use lalo_raytrace::{compare, hit_checksum, Camera, Pixels, Scene};
-use std::time::{Duration, Instant};
+use lalo_raytrace::{hit_checksum, Bvh, Camera, Scene};
+use std::time::Duration;
 
-/// The columns of the render CSV, in order.
+pub use lalo_raytrace::pipeline::{Backend, StackSize};
+
+/// The columns of the render CSV, in order: the flattened [`Report`] with `peer`, `stack_bound`, `runs`
+/// and `threads` among them, then `status` and `error`.
 pub const COLUMNS: &[&str] = &[
     "scene",
     "triangles",
@@ -67,28 +66,19 @@ pub const COLUMNS: &[&str] = &[
     "error",
 ];
 
-/// A stack size choice.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum StackChoice {
-    /// The exact bound of the scene's BVH.
-    Auto,
-    /// This many entries.
-    Fixed(u32),
-}
+/// The columns of [`COLUMNS`] that are not keys of the flattened [`Report`].
+pub const EXTRA_COLUMNS: &[&str] = &["peer", "stack_bound", "runs", "threads", "status", "error"];
 
-/// Parses `auto,N,...`.
-pub fn parse_stack_choices(list: &str) -> Result<Vec<StackChoice>> {
+/// Parses `auto,N,...` (sizes from 1 to the IR's longest vector).
+pub fn parse_stack_choices(list: &str) -> Result<Vec<StackSize>> {
     let mut out = Vec::new();
     for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        out.push(match item {
-            "auto" => StackChoice::Auto,
-            n => match n.parse::<u32>() {
-                Ok(n) if (1..=lalo_ir::MAX_VEC_LEN).contains(&n) => StackChoice::Fixed(n),
-                _ => bail!(
-                    "--stack: `{n}` is neither `auto` nor a size from 1 to {}",
-                    lalo_ir::MAX_VEC_LEN
-                ),
-            },
+        out.push(match StackSize::parse(item) {
+            Ok(StackSize::Fixed(n)) if !(1..=lalo_ir::MAX_VEC_LEN).contains(&n) => bail!(
+                "--stack: `{n}` is neither `auto` nor a size from 1 to {}",
+                lalo_ir::MAX_VEC_LEN
+            ),
+            parsed => parsed?,
         });
     }
     if out.is_empty() {
@@ -97,37 +87,16 @@ pub fn parse_stack_choices(list: &str) -> Result<Vec<StackChoice>> {
     Ok(out)
 }
 
-/// Where a configuration runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Backend {
-    /// WGSL through wgpu.
-    Wgsl,
-    /// lalo's SPIR-V, passed through unmodified.
-    Spv,
-    /// lalo's reference interpreter on the CPU.
-    Interp,
-}
-
-impl Backend {
-    /// `wgsl`, `spv` or `interp`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Backend::Wgsl => "wgsl",
-            Backend::Spv => "spv",
-            Backend::Interp => "interp",
-        }
-    }
-}
-
-/// Parses `wgsl,spv,interp`.
+/// Parses `wgsl,spv,interp` (the kernel backends; the f64 reference is the peer `lalo-ref`).
 pub fn parse_backends(list: &str) -> Result<Vec<Backend>> {
     let mut out = Vec::new();
     for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let b = match item {
-            "wgsl" => Backend::Wgsl,
-            "spv" => Backend::Spv,
-            "interp" => Backend::Interp,
-            other => bail!("--backend: unknown backend `{other}`; known: wgsl, spv, interp"),
+        let b = match Backend::from_name(item) {
+            Some(Backend::CpuRef) => bail!(
+                "--backend: `cpu-ref` runs no kernel; the f64 reference is the peer `lalo-ref` (--peers)"
+            ),
+            Some(b) => b,
+            None => bail!("--backend: unknown backend `{item}`; known: wgsl, spv, interp"),
         };
         if !out.contains(&b) {
             out.push(b);
@@ -141,16 +110,16 @@ pub fn parse_backends(list: &str) -> Result<Vec<Backend>> {
 
 /// A render sweep.
 #[derive(Clone, Debug)]
-pub struct RenderConfig {
+pub struct RenderSweep {
     /// Scenes: `builtin:NAME` or files.
     pub scenes: Vec<String>,
     /// Image size.
     pub size: (u32, u32),
     /// Stack sizes.
-    pub stacks: Vec<StackChoice>,
+    pub stacks: Vec<StackSize>,
     /// Lowerings.
     pub lowerings: Vec<Lowering>,
-    /// Backends.
+    /// Kernel backends (not [`Backend::CpuRef`]).
     pub backends: Vec<Backend>,
     /// BVH builders: `median`, `sah`.
     pub builders: Vec<String>,
@@ -158,7 +127,7 @@ pub struct RenderConfig {
     pub leaf: u32,
     /// Whether to add the peers' rows.
     pub peers: bool,
-    /// Timed runs per configuration (after one warm-up).
+    /// Timed runs per configuration (after one warm-up on the GPU).
     pub repeat: u32,
     /// Longest wait for one GPU submission.
     pub timeout: Duration,
@@ -193,13 +162,13 @@ pub struct Row {
     pub bvh_depth: u32,
     /// The lowering's approach (empty for a peer).
     pub approach: String,
-    /// The lowering's variant (`-` for none, empty for a peer).
+    /// The lowering's variant (empty for vector-locals and a peer).
     pub variant: String,
     /// `wgsl`, `spv`, `interp` or `cpu`.
     pub backend: String,
     /// The peer's name (empty for a kernel row).
     pub peer: String,
-    /// The adapter: name, driver and device type.
+    /// The adapter: name, driver and device type, or the CPU and its threads.
     pub adapter: String,
     /// Stack entries of the kernel (empty for a peer).
     pub stack_size: Option<u32>,
@@ -213,7 +182,7 @@ pub struct Row {
     pub compile_ms_lower: Option<f64>,
     /// `simplify` wall time.
     pub compile_ms_simplify: Option<f64>,
-    /// Emission wall time.
+    /// Emission wall time (GPU backends).
     pub compile_ms_emit: Option<f64>,
     /// BVH build time (the peer's own for a peer).
     pub build_ms: Option<f64>,
@@ -221,22 +190,22 @@ pub struct Row {
     pub time: Option<Summary>,
     /// Million rays per second at the median.
     pub mrays_per_s: Option<f64>,
-    /// CPU threads (peers, interp, reference).
+    /// CPU threads (peers, interp).
     pub threads: Option<usize>,
     /// Pixels whose traversal overflowed the stack.
     pub overflow_pixels: Option<usize>,
     /// FNV-1a of the per-pixel ids.
     pub hit_checksum: Option<u32>,
     /// Pixels whose id differs from the reference.
-    pub mismatch_pixels: Option<usize>,
+    pub reference_mismatch_pixels: Option<usize>,
     /// Their fraction.
-    pub mismatch_fraction: Option<f64>,
+    pub reference_mismatch_fraction: Option<f64>,
     /// Reference hits that are misses here.
-    pub holes: Option<usize>,
+    pub reference_holes: Option<usize>,
     /// Depth RMSE where both hit.
-    pub depth_rmse: Option<f64>,
-    /// PSNR of the colours, dB.
-    pub psnr_db: Option<f64>,
+    pub reference_depth_rmse: Option<f64>,
+    /// PSNR of the colours in dB, infinite for identical images (`None` for a peer: it shades nothing).
+    pub reference_psnr_db: Option<f64>,
     /// `ok` or `error`.
     pub status: String,
     /// The error, if any.
@@ -244,6 +213,50 @@ pub struct Row {
 }
 
 impl Row {
+    /// The row of a finished render: its report, the BVH's bound, the number of timed runs, CPU threads.
+    pub fn from_report(r: &Report, stack_bound: u32, runs: u32, threads: Option<usize>) -> Row {
+        let compile = r.compile_ms.unwrap_or_default();
+        let reference = r.reference.as_ref();
+        Row {
+            scene: r.scene.clone(),
+            triangles: r.triangles,
+            bvh_builder: r.bvh_builder.unwrap_or_default().to_string(),
+            bvh_nodes: r.bvh_nodes.unwrap_or_default(),
+            bvh_depth: r.bvh_depth.unwrap_or_default(),
+            approach: r.approach.clone().unwrap_or_default(),
+            variant: r.variant.clone().unwrap_or_default(),
+            backend: r.backend.to_string(),
+            peer: String::new(),
+            adapter: r.adapter.clone(),
+            stack_size: r.stack_size,
+            stack_bound,
+            width: r.width,
+            height: r.height,
+            compile_ms_lower: compile.lower,
+            compile_ms_simplify: compile.simplify,
+            compile_ms_emit: compile.emit,
+            build_ms: r.build_ms,
+            time: Some(Summary {
+                median: r.render_ms_median,
+                min: r.render_ms_min,
+                max: r.render_ms_max,
+                runs: runs as usize,
+            }),
+            mrays_per_s: Some(r.mrays_per_s),
+            threads,
+            overflow_pixels: Some(r.overflow_pixels),
+            hit_checksum: Some(r.hit_checksum),
+            reference_mismatch_pixels: reference.map(|c| c.mismatch_pixels),
+            reference_mismatch_fraction: reference.map(|c| c.mismatch_fraction),
+            reference_holes: reference.map(|c| c.holes),
+            reference_depth_rmse: reference.and_then(|c| c.depth_rmse),
+            // The report's `null` PSNR is an infinite one (identical images).
+            reference_psnr_db: reference.map(|c| c.psnr_db.unwrap_or(f64::INFINITY)),
+            status: "ok".into(),
+            error: String::new(),
+        }
+    }
+
     /// The fields in [`COLUMNS`] order.
     pub fn fields(&self) -> Vec<String> {
         vec![
@@ -272,17 +285,12 @@ impl Row {
             csv::float(self.mrays_per_s),
             csv::int(self.threads),
             csv::int(self.overflow_pixels),
-            self.hit_checksum
-                .map_or(String::new(), |c| format!("{c:#010x}")),
-            csv::int(self.mismatch_pixels),
-            csv::float(self.mismatch_fraction),
-            csv::int(self.holes),
-            csv::float(self.depth_rmse),
-            csv::float(
-                self.psnr_db
-                    .filter(|p| p.is_finite())
-                    .or(self.psnr_db.map(|_| f64::INFINITY)),
-            ),
+            csv::int(self.hit_checksum),
+            csv::int(self.reference_mismatch_pixels),
+            csv::float(self.reference_mismatch_fraction),
+            csv::int(self.reference_holes),
+            csv::float(self.reference_depth_rmse),
+            csv::float(self.reference_psnr_db),
             self.status.clone(),
             self.error.clone(),
         ]
@@ -298,15 +306,25 @@ pub fn table(rows: &[Row]) -> Table {
     t
 }
 
-/// One scene with one BVH, its reference frame and camera.
+/// What a sweep reports as it goes.
+pub trait Progress {
+    /// A step starts (loading, building, a configuration, a step of the pipeline).
+    fn step(&mut self, what: &str);
+    /// A row is done.
+    fn row(&mut self, row: &Row);
+}
+
+/// One scene with one BVH, the camera and the reference frame every configuration of them shares.
 struct Prepared<'a> {
+    spec: &'a str,
     scene: &'a Scene,
-    bvh: lalo_raytrace::Bvh,
+    bvh: Bvh,
     camera: Camera,
     reference: Frame,
 }
 
 impl Prepared<'_> {
+    /// A row with what the scene and BVH say, before any render.
     fn base(&self, size: (u32, u32)) -> Row {
         Row {
             scene: self.scene.name.clone(),
@@ -324,16 +342,8 @@ impl Prepared<'_> {
     }
 }
 
-/// What a sweep reports as it goes.
-pub trait Progress {
-    /// A step starts (loading, building, a configuration).
-    fn step(&mut self, what: &str);
-    /// A row is done.
-    fn row(&mut self, row: &Row);
-}
-
 /// Runs the sweep, reporting steps and rows to `progress`.
-pub fn sweep(cfg: &RenderConfig, progress: &mut dyn Progress) -> Result<Vec<Row>> {
+pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>> {
     if cfg.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
@@ -343,19 +353,21 @@ pub fn sweep(cfg: &RenderConfig, progress: &mut dyn Progress) -> Result<Vec<Row>
             cfg.leaf
         );
     }
-    let (w, h) = cfg.size;
-    let needs_gpu = cfg.backends.iter().any(|b| *b != Backend::Interp);
-    let gpu = if needs_gpu {
+    if cfg.backends.contains(&Backend::CpuRef) {
+        bail!("the f64 reference runs no kernel; it is the peer `lalo-ref`");
+    }
+    let builders = cfg
+        .builders
+        .iter()
+        .map(|name| builder(name, cfg.leaf))
+        .collect::<Result<Vec<_>>>()?;
+    let gpu = if cfg.backends.iter().any(|b| b.is_gpu()) {
         progress.step("opening the Vulkan adapter");
         Some(Gpu::new(cfg.adapter.as_deref()).map_err(|e| anyhow!("{e}"))?)
     } else {
         None
     };
-    let adapter = gpu.as_ref().map(|g| {
-        let a = g.adapter();
-        format!("{} ({}, {})", a.name, a.driver_info, a.device_type)
-    });
-    let cpu = format!("cpu ({} rayon threads)", rayon::current_num_threads());
+    let (w, h) = cfg.size;
     let mut rows = Vec::new();
     for spec in &cfg.scenes {
         progress.step(&format!("loading {spec}"));
@@ -366,13 +378,15 @@ pub fn sweep(cfg: &RenderConfig, progress: &mut dyn Progress) -> Result<Vec<Row>
         } else {
             Vec::new()
         };
-        for builder_name in &cfg.builders {
-            let b = builder(builder_name, cfg.leaf)?;
-            progress.step(&format!("{}: building a {builder_name} BVH", scene.name));
-            let bvh = bvh::build(&scene, &b)?;
+        for b in &builders {
+            progress.step(&format!("{}: building a {} BVH", scene.name, b.name()));
+            let bvh = bvh::build(&scene, b)?;
+            bvh::validate(&bvh, &scene)
+                .context("the built BVH is invalid (a bug in the builder)")?;
             progress.step(&format!("{}: rendering the f64 reference", scene.name));
             let reference = reference::render(&scene, Accel::Bvh(&bvh), &camera, w, h)?;
             let prep = Prepared {
+                spec,
                 scene: &scene,
                 bvh,
                 camera,
@@ -382,20 +396,23 @@ pub fn sweep(cfg: &RenderConfig, progress: &mut dyn Progress) -> Result<Vec<Row>
                 .stacks
                 .iter()
                 .map(|s| match s {
-                    StackChoice::Auto => prep.bvh.stack_bound().max(1),
-                    StackChoice::Fixed(n) => *n,
+                    StackSize::Auto => prep.bvh.stack_bound(),
+                    StackSize::Fixed(n) => *n,
                 })
                 .collect();
             stacks.dedup();
             for lowering in &cfg.lowerings {
                 for &stack in &stacks {
-                    let configs =
-                        configuration(&prep, cfg, lowering, stack, gpu.as_ref(), progress);
-                    for mut row in configs {
-                        row.adapter = match row.backend.as_str() {
-                            "interp" => cpu.clone(),
-                            _ => adapter.clone().unwrap_or_default(),
-                        };
+                    for &backend in &cfg.backends {
+                        let row = configuration(
+                            &prep,
+                            cfg,
+                            lowering,
+                            stack,
+                            backend,
+                            gpu.as_ref(),
+                            progress,
+                        );
                         progress.row(&row);
                         rows.push(row);
                     }
@@ -404,51 +421,7 @@ pub fn sweep(cfg: &RenderConfig, progress: &mut dyn Progress) -> Result<Vec<Row>
             if cfg.peers {
                 for peer in peers::PEERS {
                     progress.step(&format!("{}: peer {peer}", prep.scene.name));
-                    let mut row = prep.base(cfg.size);
-                    row.backend = "cpu".into();
-                    row.peer = peer.to_string();
-                    row.adapter = cpu.clone();
-                    match peers::run_peer(
-                        peer,
-                        prep.scene,
-                        &prep.bvh,
-                        &prep.camera,
-                        cfg.size,
-                        &rays,
-                        cfg.repeat,
-                    ) {
-                        Ok(p) => {
-                            let (fraction, rmse) = peers::agreement(
-                                &prep.reference.ids,
-                                &prep.reference.depth,
-                                &p.ids,
-                                &p.depth,
-                            );
-                            row.build_ms = Some(p.build_ms);
-                            row.time = Some(p.time);
-                            row.mrays_per_s = Some(p.mrays_per_s);
-                            row.threads = Some(p.threads);
-                            row.hit_checksum = Some(hit_checksum(&p.ids));
-                            row.mismatch_pixels =
-                                Some((fraction * p.ids.len() as f64).round() as usize);
-                            row.mismatch_fraction = Some(fraction);
-                            row.holes = Some(
-                                prep.reference
-                                    .ids
-                                    .iter()
-                                    .zip(&p.ids)
-                                    .filter(|(r, c)| {
-                                        **r != reference::MISS && **c == reference::MISS
-                                    })
-                                    .count(),
-                            );
-                            row.depth_rmse = rmse;
-                        }
-                        Err(e) => {
-                            row.status = "error".into();
-                            row.error = format!("{e:#}");
-                        }
-                    }
+                    let row = peer_row(&prep, cfg, peer, &rays);
                     progress.row(&row);
                     rows.push(row);
                 }
@@ -458,173 +431,104 @@ pub fn sweep(cfg: &RenderConfig, progress: &mut dyn Progress) -> Result<Vec<Row>
     Ok(rows)
 }
 
-fn ms_since(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
-}
-
-/// Outputs, run time, emission time and CPU threads of one run.
-type RunOutput = (
-    Vec<lalo_backends::inputs::BufferData>,
-    Summary,
-    f64,
-    Option<usize>,
-);
-
-/// Every backend's row for one lowering at one stack size.
+/// The row of one lowering at one stack size on one backend: a render of the shared pipeline.
 fn configuration(
     prep: &Prepared,
-    cfg: &RenderConfig,
+    cfg: &RenderSweep,
     lowering: &Lowering,
     stack: u32,
+    backend: Backend,
     gpu: Option<&Gpu>,
     progress: &mut dyn Progress,
-) -> Vec<Row> {
-    let mut base = prep.base(cfg.size);
-    base.approach = lowering.approach.to_string();
-    base.variant = lowering.variant_name().to_string();
-    base.stack_size = Some(stack);
-    let fail = |mut row: Row, backend: &str, e: anyhow::Error| {
-        row.backend = backend.to_string();
-        row.status = "error".into();
-        row.error = format!("{e:#}").lines().next().unwrap_or("").to_string();
-        row
-    };
-    progress.step(&format!(
-        "{} {} N={stack}: lowering",
+) -> Row {
+    let what = format!(
+        "{} {} N={stack} on {}",
         prep.scene.name,
-        lowering.label()
-    ));
-    let lowered = (|| -> Result<(lalo_ir::Kernel, f64, f64)> {
-        let k = kernel::traversal_kernel(&KernelConfig::new(stack))?;
-        let module = Module { kernels: vec![k] };
-        let pipeline =
-            parse_pipeline(&format!("{},simplify", lowering.pass())).map_err(|e| anyhow!("{e}"))?;
-        let (m, t) = run_pipeline(&pipeline, module, &RunOptions::default(), &mut |_| {})
-            .map_err(|e| anyhow!("{e}"))?;
-        let k = m
-            .kernels
-            .into_iter()
-            .next()
-            .context("the pipeline returned no kernel")?;
-        Ok((
-            k,
-            t[0].wall.as_secs_f64() * 1e3,
-            t[1].wall.as_secs_f64() * 1e3,
-        ))
-    })();
-    let (k, lower_ms, simplify_ms) = match lowered {
-        Ok(x) => x,
-        Err(e) => {
-            return cfg
-                .backends
-                .iter()
-                .map(|b| fail(base.clone(), b.name(), anyhow!("{e:#}")))
-                .collect();
-        }
+        lowering.label(),
+        backend.name()
+    );
+    progress.step(&what);
+    let render = pipeline::RenderConfig {
+        scene: prep.spec.to_string(),
+        builder: Some(prep.bvh.builder),
+        stack: StackSize::Fixed(stack),
+        pipeline: Some(format!("{},simplify", lowering.pass())),
+        backend,
+        width: cfg.size.0,
+        height: cfg.size.1,
+        camera: Some(prep.camera),
+        repeat: cfg.repeat,
+        reference: true,
+        bounds: None,
+        robustness: Robustness::default(),
+        adapter: cfg.adapter.clone(),
+        timeout: cfg.timeout,
     };
-    base.compile_ms_lower = Some(lower_ms);
-    base.compile_ms_simplify = Some(simplify_ms);
-    let inputs = match kernel::scene_inputs(&prep.bvh, &prep.camera, cfg.size.0, cfg.size.1) {
-        Ok(i) => i,
-        Err(e) => {
-            return cfg
-                .backends
-                .iter()
-                .map(|b| fail(base.clone(), b.name(), anyhow!("{e:#}")))
-                .collect()
-        }
+    let shared = Shared {
+        bvh: Some(&prep.bvh),
+        reference: Some(&prep.reference),
     };
-    let mut rows = Vec::new();
-    for &backend in &cfg.backends {
-        progress.step(&format!(
-            "{} {} N={stack} on {}",
-            prep.scene.name,
-            lowering.label(),
-            backend.name()
-        ));
-        let mut row = base.clone();
-        row.backend = backend.name().to_string();
-        let run = (|| -> Result<RunOutput> {
-            match backend {
-                Backend::Interp => {
-                    let opts = InterpOptions::default();
-                    let mut samples = Vec::new();
-                    let mut outputs =
-                        interp::run_kernel(&k, &inputs, &opts).map_err(|e| anyhow!("{e}"))?;
-                    for _ in 0..cfg.repeat {
-                        let t = Instant::now();
-                        outputs =
-                            interp::run_kernel(&k, &inputs, &opts).map_err(|e| anyhow!("{e}"))?;
-                        samples.push(ms_since(t));
-                    }
-                    let s = Summary::of(&samples).expect("repeat >= 1");
-                    Ok((outputs, s, 0.0, Some(rayon::current_num_threads())))
-                }
-                Backend::Wgsl | Backend::Spv => {
-                    let gpu = gpu.context("no GPU was opened")?;
-                    let t = Instant::now();
-                    let shader = if backend == Backend::Wgsl {
-                        ShaderInput::Wgsl(
-                            wgsl::emit(&k, &wgsl::WgslOptions::default())
-                                .map_err(|e| anyhow!("WGSL: {e}"))?,
-                        )
-                    } else {
-                        ShaderInput::Spirv(
-                            spirv::emit(&k, &spirv::SpirvOptions::default())
-                                .map_err(|e| anyhow!("SPIR-V: {e}"))?,
-                        )
-                    };
-                    let emit_ms = ms_since(t);
-                    let opts = GpuRunOptions {
-                        warmup: 1,
-                        repeats: cfg.repeat,
-                        timeout: cfg.timeout,
-                        ..GpuRunOptions::default()
-                    };
-                    let r = gpu
-                        .run(&k, &shader, &inputs, &opts)
-                        .map_err(|e| anyhow!("{e}"))?;
-                    let d = r.timing.dispatch_ms;
-                    let s = Summary {
-                        median: d.median,
-                        min: d.min,
-                        max: d.max,
-                        runs: cfg.repeat as usize,
-                    };
-                    Ok((r.outputs, s, emit_ms, None))
-                }
-            }
-        })();
-        match run.and_then(|(outputs, time, emit_ms, threads)| {
-            let frame = kernel::decode(&outputs)?;
-            let depth = frame.depth();
-            let c = compare(
-                prep.reference.pixels(),
-                Pixels {
-                    ids: &frame.ids,
-                    depth: &depth,
-                    rgba: &frame.rgba,
-                },
-            )?;
-            Ok((frame, time, emit_ms, threads, c))
-        }) {
-            Ok((frame, time, emit_ms, threads, c)) => {
-                let rays = f64::from(cfg.size.0) * f64::from(cfg.size.1);
-                row.compile_ms_emit = (backend != Backend::Interp).then_some(emit_ms);
-                row.mrays_per_s = Some(rays / (time.median * 1e3));
-                row.time = Some(time);
-                row.threads = threads;
-                row.overflow_pixels = Some(frame.overflow_pixels);
-                row.hit_checksum = Some(hit_checksum(&frame.ids));
-                row.mismatch_pixels = Some(c.mismatch_pixels);
-                row.mismatch_fraction = Some(c.mismatch_fraction);
-                row.holes = Some(c.holes);
-                row.depth_rmse = c.depth_rmse;
-                row.psnr_db = Some(c.psnr_db);
-            }
-            Err(e) => row = fail(row, backend.name(), e),
+    let outcome = pipeline::render_shared(&render, prep.scene, shared, gpu, &mut |step| {
+        progress.step(&format!("{what}: {step}"))
+    });
+    match outcome {
+        Ok(o) => {
+            let threads = (backend == Backend::Interp).then(rayon::current_num_threads);
+            Row::from_report(&o.report, prep.bvh.stack_bound(), cfg.repeat, threads)
         }
-        rows.push(row);
+        Err(e) => Row {
+            approach: lowering.approach.to_string(),
+            variant: lowering.variant.unwrap_or_default().to_string(),
+            backend: backend.name().to_string(),
+            stack_size: Some(stack),
+            status: "error".into(),
+            error: format!("{e:#}").lines().next().unwrap_or("").to_string(),
+            ..prep.base(cfg.size)
+        },
     }
-    rows
+}
+
+/// The row of one peer on the prepared scene's camera rays.
+fn peer_row(prep: &Prepared, cfg: &RenderSweep, peer: &str, rays: &[lalo_raytrace::Ray]) -> Row {
+    let mut row = Row {
+        backend: "cpu".into(),
+        peer: peer.to_string(),
+        adapter: format!("cpu ({} rayon threads)", rayon::current_num_threads()),
+        ..prep.base(cfg.size)
+    };
+    let reference = &prep.reference;
+    match peers::run_peer(
+        peer,
+        prep.scene,
+        &prep.bvh,
+        &prep.camera,
+        cfg.size,
+        rays,
+        cfg.repeat,
+    ) {
+        Ok(p) => {
+            let (fraction, rmse) =
+                peers::agreement(&reference.ids, &reference.depth, &p.ids, &p.depth);
+            let holes = reference
+                .ids
+                .iter()
+                .zip(&p.ids)
+                .filter(|(r, c)| **r != reference::MISS && **c == reference::MISS)
+                .count();
+            row.build_ms = Some(p.build_ms);
+            row.time = Some(p.time);
+            row.mrays_per_s = Some(p.mrays_per_s);
+            row.threads = Some(p.threads);
+            row.hit_checksum = Some(hit_checksum(&p.ids));
+            row.reference_mismatch_pixels = Some((fraction * p.ids.len() as f64).round() as usize);
+            row.reference_mismatch_fraction = Some(fraction);
+            row.reference_holes = Some(holes);
+            row.reference_depth_rmse = rmse;
+        }
+        Err(e) => {
+            row.status = "error".into();
+            row.error = format!("{e:#}");
+        }
+    }
+    row
 }

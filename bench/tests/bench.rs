@@ -5,9 +5,10 @@ use lalo_bench::compile::{
     self, CellStatus, CompileConfig, KernelSource, Lowering, Stage, Worker, COLUMNS, LOWERINGS,
 };
 use lalo_bench::csv::Table;
-use lalo_bench::render::{self, Backend, RenderConfig, StackChoice};
+use lalo_bench::render::{self, Backend, RenderSweep, StackSize};
 use lalo_bench::stats::Summary;
 use lalo_ir::Expr;
+use lalo_raytrace::pipeline::{self, Shared};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -263,12 +264,11 @@ impl render::Progress for Quiet {
     fn row(&mut self, _: &render::Row) {}
 }
 
-#[test]
-fn render_sweep_on_the_interpreter_compares_with_the_reference() {
-    let cfg = RenderConfig {
+fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
+    RenderSweep {
         scenes: vec!["builtin:cornell".into()],
         size: (12, 9),
-        stacks: vec![StackChoice::Auto, StackChoice::Fixed(1)],
+        stacks,
         lowerings: compile::parse_lowerings("vector-locals").unwrap(),
         backends: vec![Backend::Interp],
         builders: vec!["median".into()],
@@ -277,7 +277,22 @@ fn render_sweep_on_the_interpreter_compares_with_the_reference() {
         repeat: 1,
         timeout: Duration::from_secs(60),
         adapter: None,
-    };
+    }
+}
+
+/// The `lalo render` configuration of one row of [`tiny_sweep`].
+fn tiny_render(stack: StackSize) -> pipeline::RenderConfig {
+    let mut cfg = pipeline::RenderConfig::new("builtin:cornell", Backend::Interp, 12, 9);
+    cfg.builder = Some(render::builder("median", 2).unwrap());
+    cfg.stack = stack;
+    cfg.pipeline = Some("lower-locals(approach=vector-locals),simplify".into());
+    cfg.reference = true;
+    cfg
+}
+
+#[test]
+fn render_sweep_on_the_interpreter_compares_with_the_reference() {
+    let cfg = tiny_sweep(vec![StackSize::Auto, StackSize::Fixed(1)]);
     let rows = render::sweep(&cfg, &mut Quiet).unwrap();
     assert_eq!(rows.len(), 2);
     let (auto, one) = (&rows[0], &rows[1]);
@@ -288,7 +303,13 @@ fn render_sweep_on_the_interpreter_compares_with_the_reference() {
     assert_eq!(auto.stack_size, Some(auto.stack_bound));
     assert_eq!(auto.status, "ok", "{}", auto.error);
     assert_eq!(auto.overflow_pixels, Some(0));
-    assert!(auto.mismatch_fraction.unwrap() <= 0.02);
+    assert!(auto.reference_mismatch_fraction.unwrap() <= 0.02);
+    assert_eq!(
+        (auto.approach.as_str(), auto.variant.as_str()),
+        ("vector-locals", "")
+    );
+    assert_eq!(auto.threads, Some(rayon::current_num_threads()));
+    assert!(auto.compile_ms_lower.is_some() && auto.compile_ms_emit.is_none());
     assert_eq!(one.stack_size, Some(1));
     assert!(
         one.overflow_pixels.unwrap() > 0,
@@ -296,18 +317,151 @@ fn render_sweep_on_the_interpreter_compares_with_the_reference() {
     );
     let t = render::table(&rows);
     assert_eq!(t.header.len(), render::COLUMNS.len());
-    for key in [
-        "compile_ms_lower",
-        "reference_psnr_db",
-        "peer",
-        "hit_checksum",
-        "mrays_per_s",
-    ] {
-        t.column(key).unwrap();
-    }
     assert_eq!(t.get(&t.rows[0], "backend"), "interp");
     assert!(render::parse_stack_choices("auto,0").is_err());
+    assert!(
+        render::parse_stack_choices("auto, 8").unwrap() == [StackSize::Auto, StackSize::Fixed(8)]
+    );
     assert!(render::parse_backends("metal").is_err());
+    let e = render::parse_backends("wgsl,cpu-ref")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("lalo-ref"), "{e}");
+}
+
+#[test]
+fn sweep_rows_are_the_renders_of_lalo_render() {
+    // The sweep shares the BVH and reference frame among its rows; a render of its own must agree.
+    let rows = render::sweep(
+        &tiny_sweep(vec![StackSize::Auto, StackSize::Fixed(2)]),
+        &mut Quiet,
+    )
+    .unwrap();
+    for (row, stack) in rows.iter().zip([StackSize::Auto, StackSize::Fixed(2)]) {
+        let own = pipeline::render(&tiny_render(stack)).unwrap().report;
+        let c = own.reference.unwrap();
+        assert_eq!(row.stack_size, own.stack_size);
+        assert_eq!(row.hit_checksum, Some(own.hit_checksum));
+        assert_eq!(row.overflow_pixels, Some(own.overflow_pixels));
+        assert_eq!(row.reference_mismatch_pixels, Some(c.mismatch_pixels));
+        assert_eq!(row.reference_holes, Some(c.holes));
+        assert_eq!(row.bvh_nodes, own.bvh_nodes.unwrap());
+    }
+    assert_ne!(
+        rows[0].hit_checksum, rows[1].hit_checksum,
+        "N = 2 overflows, auto does not"
+    );
+}
+
+/// `value` as the CSV writes it: `null` empty, strings as they are, numbers as Rust prints them.
+fn csv_of(value: &serde_json::Value) -> String {
+    match value {
+        serde_json::Value::Null => String::new(),
+        serde_json::Value::String(s) => s.clone(),
+        serde_json::Value::Number(n) => match n.as_u64() {
+            Some(u) => u.to_string(),
+            None => n.as_f64().unwrap().to_string(),
+        },
+        other => panic!("not a leaf: {other}"),
+    }
+}
+
+/// The leaf keys of a pretty-printed report in the order written, each with the key of the object it is
+/// nested in (serde_json's `Value` sorts keys, so the order comes from the text).
+fn flat_keys(text: &str) -> Vec<(String, Option<String>)> {
+    let mut keys = Vec::new();
+    let mut object = None;
+    for line in text.lines() {
+        let indent = line.len() - line.trim_start().len();
+        let Some((key, rest)) = line
+            .trim_start()
+            .strip_prefix('"')
+            .and_then(|l| l.split_once("\":"))
+        else {
+            continue;
+        };
+        match (indent, rest.trim()) {
+            (2, "{") => object = Some(key.to_string()),
+            (2, _) => keys.push((key.to_string(), None)),
+            (4, _) => keys.push((key.to_string(), object.clone())),
+            _ => panic!("unexpected nesting: {line}"),
+        }
+    }
+    keys
+}
+
+#[test]
+fn a_row_is_the_flattened_report_plus_the_extra_columns() {
+    let report = pipeline::render(&tiny_render(StackSize::Auto))
+        .unwrap()
+        .report;
+    let text = report.to_json();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let leaves: Vec<(String, serde_json::Value)> = flat_keys(&text)
+        .into_iter()
+        .map(|(key, object)| match object {
+            None => (key.clone(), json[&key].clone()),
+            Some(o) => (format!("{o}_{key}"), json[&o][&key].clone()),
+        })
+        .collect();
+    // The report's `compile_ms` and `reference` are objects here: every key is a leaf.
+    assert!(leaves.iter().any(|(k, _)| k == "compile_ms_simplify"));
+    assert!(leaves.iter().any(|(k, _)| k == "reference_holes"));
+    let report_columns: Vec<&str> = render::COLUMNS
+        .iter()
+        .copied()
+        .filter(|c| !render::EXTRA_COLUMNS.contains(c))
+        .collect();
+    assert_eq!(
+        report_columns,
+        leaves.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>()
+    );
+    let row = render::Row::from_report(&report, 7, 3, Some(2));
+    let mut t = Table::new(render::COLUMNS);
+    t.push(row.fields());
+    let csv = Table::parse(&t.to_csv()).unwrap();
+    let fields = &csv.rows[0];
+    for (key, value) in &leaves {
+        let want = match (key.as_str(), value) {
+            // An identical image has an infinite PSNR: `null` in the report, `inf` in the CSV.
+            ("reference_psnr_db", serde_json::Value::Null) => "inf".to_string(),
+            _ => csv_of(value),
+        };
+        assert_eq!(csv.get(fields, key), want, "{key}");
+    }
+    for (key, want) in [
+        ("stack_bound", "7"),
+        ("runs", "3"),
+        ("threads", "2"),
+        ("peer", ""),
+        ("status", "ok"),
+    ] {
+        assert_eq!(csv.get(fields, key), want, "{key}");
+    }
+}
+
+#[test]
+fn a_shared_reference_frame_must_have_the_render_size() {
+    let (scene, _) = lalo_raytrace::Scene::load("builtin:cornell").unwrap();
+    let bvh = lalo_raytrace::bvh::build(&scene, &render::builder("median", 2).unwrap()).unwrap();
+    let camera = lalo_raytrace::Camera::framing(&scene.bounds);
+    let frame =
+        lalo_raytrace::reference::render(&scene, lalo_raytrace::Accel::Bvh(&bvh), &camera, 6, 9)
+            .unwrap();
+    let shared = Shared {
+        bvh: Some(&bvh),
+        reference: Some(&frame),
+    };
+    let e = pipeline::render_shared(
+        &tiny_render(StackSize::Auto),
+        &scene,
+        shared,
+        None,
+        &mut |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("6x9") && e.contains("12x9"), "{e}");
 }
 
 #[test]
@@ -333,12 +487,11 @@ fn figures_are_written_as_svg_and_png() {
         scene: "s".into(),
         bvh_builder: "median".into(),
         approach: "vector-locals".into(),
-        variant: "-".into(),
         backend: "wgsl".into(),
         stack_size: Some(3),
         stack_bound: 3,
         time: Summary::of(&[2.0, 3.0]),
-        mismatch_fraction: Some(0.0),
+        reference_mismatch_fraction: Some(0.0),
         status: "ok".into(),
         ..Default::default()
     };
