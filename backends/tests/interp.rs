@@ -1285,6 +1285,7 @@ fn scratch_kernel(per_invocation: u32) -> Kernel {
     k.scratch = Some(Scratch {
         elem: Scalar::U32,
         per_invocation,
+        layout: lalo_ir::ScratchLayout::ThreadMajor,
     });
     k
 }
@@ -1771,6 +1772,7 @@ fn a_shared_scratch_store_stores_once() {
     k.scratch = Some(Scratch {
         elem: Scalar::U32,
         per_invocation: 2,
+        layout: lalo_ir::ScratchLayout::ThreadMajor,
     });
     let out = run(&k, &inputs((1, 1), vec![], vec![]));
     assert_eq!((out[0].words[0], out[1].words[0]), (2, 2));

@@ -50,6 +50,18 @@ pub struct Scratch {
     pub elem: Scalar,
     /// Elements reserved for each invocation; the buffer holds `invocations * per_invocation`.
     pub per_invocation: u32,
+    /// How the invocations' slabs are arranged in the buffer.
+    pub layout: ScratchLayout,
+}
+
+/// How global-stack lowering arranges the invocations' slabs in the scratch buffer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum ScratchLayout {
+    /// Element `j` of invocation `tid` is at `tid * per_invocation + j`: each slab is contiguous.
+    #[default]
+    ThreadMajor,
+    /// Element `j` of invocation `tid` is at `j * invocations + tid`: neighbours' elements are adjacent.
+    Interleaved,
 }
 
 impl Scratch {

@@ -7,7 +7,7 @@
 //! so loops run at most 8 iterations. The same seed and configuration always give the same kernel.
 
 use crate::expr::{Axis, Expr, ExprId, Literal, PrimOp, VarId};
-use crate::module::{Grid, Input, Kernel, Module, Output, Param, Scratch};
+use crate::module::{Grid, Input, Kernel, Module, Output, Param, Scratch, ScratchLayout};
 use crate::types::{Scalar, Type};
 
 /// What the generator may build.
@@ -213,6 +213,7 @@ impl Gen<'_> {
             self.k.scratch = Some(Scratch {
                 elem: self.rng.pick(&BUFFER_ELEMS),
                 per_invocation: 1 + self.rng.below(16) as u32,
+                layout: ScratchLayout::ThreadMajor,
             });
         }
     }

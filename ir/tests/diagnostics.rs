@@ -1112,6 +1112,7 @@ fn random_arenas_never_panic() {
             k.scratch = Some(Scratch {
                 elem: Scalar::U32,
                 per_invocation: 4,
+                layout: lalo_ir::ScratchLayout::ThreadMajor,
             });
         }
         for name in ["a", "b", "c"] {

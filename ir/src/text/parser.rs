@@ -3,7 +3,7 @@
 use super::lexer::{tokenize, Suffix, Token, TokenKind};
 use super::{is_reserved, ParseError, MAX_NESTING};
 use crate::expr::{Axis, Expr, ExprId, Literal, PrimOp, VarId};
-use crate::module::{Grid, Input, Kernel, Module, Output, Param, Scratch};
+use crate::module::{Grid, Input, Kernel, Module, Output, Param, Scratch, ScratchLayout};
 use crate::span::Span;
 use crate::types::Scalar;
 use std::collections::HashMap;
@@ -312,10 +312,25 @@ impl<'s> Parser<'s> {
                     self.expect_punct(';', "after the scratch element type")?;
                     let (per_invocation, _) = self.uint("the scratch elements per invocation")?;
                     self.expect_punct(']', "after the scratch size")?;
+                    let layout = match self.tok().kind {
+                        TokenKind::Word("thread_major") => ScratchLayout::ThreadMajor,
+                        TokenKind::Word("interleaved") => ScratchLayout::Interleaved,
+                        TokenKind::Word(w) => {
+                            return Err(ParseError::new(
+                                format!("unknown scratch layout `{w}`; the layouts are `thread_major` (the default) and `interleaved`"),
+                                self.tok().span,
+                            ))
+                        }
+                        _ => ScratchLayout::ThreadMajor,
+                    };
+                    if matches!(self.tok().kind, TokenKind::Word(_)) {
+                        self.bump();
+                    }
                     self.expect_punct(';', "after the scratch declaration")?;
                     self.kernel.scratch = Some(Scratch {
                         elem,
                         per_invocation,
+                        layout,
                     });
                 }
                 _ => return Ok(()),

@@ -7,7 +7,7 @@
 
 use super::{is_identifier, is_reserved};
 use crate::expr::{Expr, ExprId, VarId};
-use crate::module::{Kernel, Module};
+use crate::module::{Kernel, Module, ScratchLayout};
 use std::collections::{HashMap, HashSet};
 use std::fmt::Write;
 
@@ -50,7 +50,16 @@ pub fn print_kernel(k: &Kernel) -> String {
         let _ = writeln!(p.out, "  output {}: {};", output.name, output.elem);
     }
     if let Some(s) = k.scratch {
-        let _ = writeln!(p.out, "  scratch: [{}; {}];", s.elem, s.per_invocation);
+        // Thread-major is the default and stays unwritten, so text from before layouts reads the same.
+        let layout = match s.layout {
+            ScratchLayout::ThreadMajor => "",
+            ScratchLayout::Interleaved => " interleaved",
+        };
+        let _ = writeln!(
+            p.out,
+            "  scratch: [{}; {}]{layout};",
+            s.elem, s.per_invocation
+        );
     }
     if !k.inputs.is_empty() || !k.params.is_empty() || !k.outputs.is_empty() || k.scratch.is_some()
     {

@@ -285,3 +285,59 @@ fn keywords_are_not_identifiers() {
         assert!(!is_identifier(w), "{w}");
     }
 }
+
+/// The scratch declaration of the one kernel of `src`.
+fn scratch_of(src: &str) -> crate::Scratch {
+    let m = parse_module(src).unwrap_or_else(|e| panic!("{}", e.render("test", src)));
+    m.kernels[0].scratch.expect("a scratch declaration")
+}
+
+#[test]
+fn scratch_layouts_parse_print_and_default_to_thread_major() {
+    use crate::ScratchLayout::{Interleaved, ThreadMajor};
+    let src = |layout: &str| {
+        format!(
+            "kernel t dims(1) {{\n  output o: u32;\n  scratch: [u32; 16]{layout};\n\n  scratch_load<u32>(token_start, 0u)\n}}\n"
+        )
+    };
+    // Text written before layouts existed reads as thread-major.
+    assert_eq!(scratch_of(&src("")).layout, ThreadMajor);
+    assert_eq!(scratch_of(&src(" thread_major")).layout, ThreadMajor);
+    let s = scratch_of(&src(" interleaved"));
+    assert_eq!((s.layout, s.per_invocation), (Interleaved, 16));
+    // The default stays unwritten; interleaved is written and reads back the same.
+    for (written, printed) in [
+        ("", ""),
+        (" thread_major", ""),
+        (" interleaved", " interleaved"),
+    ] {
+        let m = parse_module(&src(written)).expect("parses");
+        let text = print_module(&m);
+        assert!(
+            text.contains(&format!("scratch: [u32; 16]{printed};")),
+            "{text}"
+        );
+        let back = parse_module(&text).expect("printed text parses");
+        assert_eq!(back.kernels[0].scratch, m.kernels[0].scratch, "{text}");
+    }
+}
+
+#[test]
+fn an_unknown_scratch_layout_is_named_with_its_position() {
+    assert_eq!(
+        module_error("kernel t dims(1) {\n  output o: u32;\n  scratch: [u32; 4] tiled;\n  1u\n}"),
+        err(
+            "unknown scratch layout `tiled`; the layouts are `thread_major` (the default) and `interleaved`",
+            3,
+            21
+        )
+    );
+    assert_eq!(
+        module_error("kernel t dims(1) {\n  output o: u32;\n  scratch: [u32; 4] 1u;\n  1u\n}"),
+        err(
+            "expected `;` after the scratch declaration, found `1u`",
+            3,
+            21
+        )
+    );
+}

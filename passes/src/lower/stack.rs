@@ -22,7 +22,9 @@ use super::build::{Lets, Out};
 use super::Layout;
 use lalo_ir::linearity::vec_leaves;
 use lalo_ir::verify::KernelInfo;
-use lalo_ir::{Axis, Expr, ExprId, Kernel, PrimOp, Scalar, Scratch, Span, Type, VarId};
+use lalo_ir::{
+    Axis, Expr, ExprId, Kernel, PrimOp, Scalar, Scratch, ScratchLayout, Span, Type, VarId,
+};
 use std::collections::HashMap;
 
 /// A slab region: `len` elements from `base` within each invocation's slab.
@@ -110,6 +112,10 @@ pub(crate) fn stack_kernel(k: &Kernel, info: &KernelInfo, layout: Layout) -> Ker
     out.k.scratch = Some(Scratch {
         elem: Scalar::U32,
         per_invocation,
+        layout: match layout {
+            Layout::ThreadMajor => ScratchLayout::ThreadMajor,
+            Layout::Interleaved => ScratchLayout::Interleaved,
+        },
     });
     out.k
 }
