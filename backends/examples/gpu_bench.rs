@@ -1,5 +1,7 @@
 //! Benchmark: the three `lower-locals` approaches on examples/stack_dfs.lalo with stacks of N = 4, 16, 64
 //! over a 1024x1024 grid (as 1D, one invocation per point), WGSL and SPIR-V, on the chosen adapter.
+//! global-stack runs in both layouts: where its scratch buffer exceeds the adapter's storage-binding limit,
+//! thread-major is split into several dispatches and interleaved is refused.
 //!
 //! `cargo run --release -p lalo-backends --example gpu_bench [-- REPEATS]`; `LALO_ADAPTER` picks the adapter.
 
@@ -15,7 +17,11 @@ const APPROACHES: &[(&str, &str)] = &[
         "lower-locals(approach=expand-tuples,variant=binary),simplify",
     ),
     (
-        "global-stack",
+        "global-stack thread-major",
+        "lower-locals(approach=global-stack,layout=thread-major),simplify",
+    ),
+    (
+        "global-stack interleaved",
         "lower-locals(approach=global-stack,layout=interleaved),simplify",
     ),
     (
@@ -33,8 +39,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "adapter: {} ({}, {}, {})",
         a.name, a.driver, a.driver_info, a.device_type
     );
-    println!("| N | approach | shader | median ms | min-max ms | timing |");
-    println!("|---|---|---|---|---|---|");
+    println!("| N | approach | shader | median ms | min-max ms | timing | dispatches |");
+    println!("|---|---|---|---|---|---|---|");
     for n in [4u32, 16, 64] {
         let text = src
             .replace("vec_fill<16>", &format!("vec_fill<{n}>"))
@@ -45,7 +51,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let lowered = match run_pipeline(&p, m.clone(), &RunOptions::default(), &mut |_| {}) {
                 Ok((m, _)) => m,
                 Err(e) => {
-                    println!("| {n} | {name} | - | lowering failed: {e} | | |");
+                    println!("| {n} | {name} | - | lowering failed: {e} | | | |");
                     continue;
                 }
             };
@@ -65,15 +71,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     Ok(r) => {
                         let d = r.timing.dispatch_ms;
                         println!(
-                            "| {n} | {name} | {} | {:.2} | {:.2}-{:.2} | {} |",
+                            "| {n} | {name} | {} | {:.2} | {:.2}-{:.2} | {} | {} |",
                             shader.kind(),
                             d.median,
                             d.min,
                             d.max,
-                            r.timing.source.name()
+                            r.timing.source.name(),
+                            r.tiles.len()
                         );
                     }
-                    Err(e) => println!("| {n} | {name} | {} | error: {e} | | |", shader.kind()),
+                    Err(e) => println!("| {n} | {name} | {} | error: {e} | | | |", shader.kind()),
                 }
             }
         }

@@ -4,20 +4,25 @@
 //!
 //! | binding | what | SPIR-V | WGSL |
 //! |---|---|---|---|
-//! | 0 | the uniform block: grid width, grid height, grid offset x, grid offset y (u32 each), then the kernel's parameters in declaration order, one 4-byte word each (`bool` as u32 0/1) | `Uniform` `Block` struct | `var<uniform> params: Params` |
+//! | 0 | the uniform block: grid width, grid height, grid offset x, grid offset y, scratch base (u32 each), then the kernel's parameters in declaration order, one 4-byte word each (`bool` as u32 0/1) | `Uniform` `Block` struct | `var<uniform> params: Params` |
 //! | 1 .. 1+I | the input buffers, in declaration order | `StorageBuffer` `Block` struct with a `NonWritable` runtime array | `var<storage, read> NAME: array<T>` |
 //! | 1+I .. 1+I+O | the output buffers, in declaration order | `StorageBuffer` `Block` struct with a runtime array | `var<storage, read_write> NAME: array<T>` |
 //! | 1+I+O | the scratch buffer of global-stack, if the kernel has one (u32 words) | as outputs | `var<storage, read_write> scratch: array<u32>` |
 //!
 //! The grid offset lets the runtime split a large grid into several dispatches: the invocation's coordinate is
 //! `offset + gl_GlobalInvocationID`, and invocations outside the grid return at once.
+//!
+//! The scratch base lets those dispatches share one scratch buffer smaller than the whole grid's: lowered code
+//! computes absolute scratch offsets (over the whole grid), and generated code accesses element
+//! `offset - scratch_base` (wrapping, like all u32 arithmetic) of the scratch binding. A single dispatch has
+//! `scratch_base = 0`; see [`crate::gpu`] for how thread-major kernels are tiled.
 
 use lalo_ir::{Kernel, Scalar};
 
 /// What a binding holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BindingKind {
-    /// The uniform block of grid size, grid offset and parameters.
+    /// The uniform block of grid size, grid offset, scratch base and parameters.
     Params,
     /// A read-only input buffer (index into the kernel's inputs).
     Input(u32),
@@ -41,7 +46,10 @@ pub struct Binding {
 }
 
 /// Number of u32 words in the uniform block before the kernel's parameters.
-pub const PARAMS_HEADER_WORDS: u32 = 4;
+pub const PARAMS_HEADER_WORDS: u32 = 5;
+
+/// The header word that holds the scratch base, in elements of the scratch buffer.
+pub const SCRATCH_BASE_WORD: u32 = 4;
 
 /// The bindings of a kernel, in binding order.
 #[derive(Clone, Debug, PartialEq, Eq)]

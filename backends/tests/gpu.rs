@@ -4,14 +4,15 @@
 //! to skip them on a machine that cannot have one.
 
 use lalo_backends::gpu::{
-    Gpu, GpuError, GpuRun, GpuRunOptions, ShaderInput, TimingSource, FUEL_OUTPUT, INSTALL_HINT,
+    Gpu, GpuError, GpuRun, GpuRunOptions, ShaderInput, Tile, TimingSource, FUEL_OUTPUT,
+    INSTALL_HINT,
 };
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_backends::interp::{run_kernel, InterpOptions};
 use lalo_backends::{spirv, wgsl};
 use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::text::parse_module;
-use lalo_ir::{Kernel, Module};
+use lalo_ir::{Kernel, Module, ScratchLayout};
 use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
 use std::sync::Mutex;
 
@@ -187,7 +188,7 @@ const HAND_KERNEL: &str = "kernel hand dims(2) {
 /// `HAND_KERNEL` in WGSL, with the binding layout of layout.rs and workgroup size `wg`.
 fn hand_wgsl(wg: (u32, u32)) -> String {
     format!(
-        "struct Params {{ width: u32, height: u32, off_x: u32, off_y: u32, s: f32, m: u32 }}
+        "struct Params {{ width: u32, height: u32, off_x: u32, off_y: u32, scratch_base: u32, s: f32, m: u32 }}
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
 @group(0) @binding(2) var<storage, read_write> f: array<f32>;
@@ -307,10 +308,10 @@ fn an_adapter_filter_that_matches_nothing_lists_the_adapters() {
 }
 
 #[test]
-fn a_scratch_buffer_over_the_binding_limit_is_refused_by_name() {
+fn an_interleaved_scratch_buffer_over_the_binding_limit_is_refused_by_name() {
     with_gpu(|g| {
         let k = kernel(
-            "kernel big dims(2) { scratch: [u32; 1024]; output r: u32; \
+            "kernel big dims(2) { scratch: [u32; 1024] interleaved; output r: u32; \
              let t = scratch_store(token_start, 0u, 1u); scratch_load<u32>(t, 0u) }",
         );
         let limit = g.adapter().max_storage_buffer_binding_size;
@@ -333,9 +334,208 @@ fn a_scratch_buffer_over_the_binding_limit_is_refused_by_name() {
                     msg.contains(&size.to_string()) && msg.contains(&limit.to_string()),
                     "{msg}"
                 );
+                assert!(
+                    msg.contains("interleaved layout")
+                        && msg.contains("whole scratch buffer in one binding")
+                        && msg.contains("thread-major"),
+                    "{msg}"
+                );
             }
             other => panic!("expected BufferTooLarge, got {other}"),
         }
+    });
+}
+
+// ---- thread-major scratch split into tiles -------------------------------------------------------
+
+/// examples/stack_dfs.lalo lowered to global-stack with `layout`: as written (1D), or, with `dims2`, a 2D
+/// kernel whose pruning key mixes both coordinates.
+fn stack_dfs(layout: &str, dims2: bool) -> Kernel {
+    let mut src = include_str!("../../examples/stack_dfs.lalo").to_string();
+    if dims2 {
+        for (from, to) in [
+            ("dims(1) grid(256)", "dims(2)"),
+            (
+                "let x = global_id.x;",
+                "let x = add(mul(global_id.y, 7u), global_id.x);",
+            ),
+        ] {
+            assert!(src.contains(from), "stack_dfs.lalo changed: no `{from}`");
+            src = src.replace(from, to);
+        }
+    }
+    let m = parse_module(&src).unwrap_or_else(|e| panic!("{}", e.render("stack_dfs", &src)));
+    let pipeline = format!("lower-locals(approach=global-stack,layout={layout}),simplify");
+    let lowered = lower(&m, &pipeline).unwrap_or_else(|e| panic!("{pipeline}: {e}"));
+    lowered.kernels.into_iter().next().expect("one kernel")
+}
+
+/// The slab size of a lowered kernel, in u32 words.
+fn slab_words(k: &Kernel) -> u32 {
+    k.scratch.expect("a global-stack kernel").per_invocation
+}
+
+/// Runs `k` with options `o` on both backends, checks both bit for bit against the interpreter, and
+/// returns the dispatches (the same for both).
+fn tiled_differential(
+    g: &Gpu,
+    what: &str,
+    k: &Kernel,
+    inputs: &Inputs,
+    o: &GpuRunOptions,
+) -> Vec<Tile> {
+    let want = run_kernel(k, inputs, &InterpOptions::default())
+        .unwrap_or_else(|e| panic!("{what}: interpreter: {e}"));
+    let wg = o.workgroup_for(k);
+    let wgsl_opts = wgsl::WgslOptions {
+        workgroup: wg,
+        ..Default::default()
+    };
+    let spirv_opts = spirv::SpirvOptions {
+        workgroup: wg,
+        ..Default::default()
+    };
+    let shaders = [
+        ShaderInput::Wgsl(wgsl::emit(k, &wgsl_opts).expect("WGSL")),
+        ShaderInput::Spirv(spirv::emit(k, &spirv_opts).expect("SPIR-V")),
+    ];
+    let mut tiles = Vec::new();
+    for shader in &shaders {
+        let got = g
+            .run(k, shader, inputs, o)
+            .unwrap_or_else(|e| panic!("{what} ({}): {e}", shader.kind()));
+        assert_same(
+            &format!("{what} ({})", shader.kind()),
+            k,
+            &got.outputs,
+            &want,
+            0,
+        );
+        if !tiles.is_empty() {
+            assert_eq!(got.tiles, tiles, "{what}: both backends dispatch alike");
+        }
+        tiles = got.tiles;
+    }
+    tiles
+}
+
+#[test]
+fn thread_major_scratch_over_the_limit_runs_in_bands_of_rows() {
+    with_gpu(|g| {
+        let k = stack_dfs("thread-major", true);
+        assert_eq!(
+            k.scratch.map(|s| s.layout),
+            Some(ScratchLayout::ThreadMajor)
+        );
+        let p = u64::from(slab_words(&k));
+        let grid = (37u32, 29u32);
+        // Room for 16 rows and 5 invocations: two bands of whole 8-row workgroup rows, 16 rows and 13.
+        let o = GpuRunOptions {
+            max_scratch_binding_bytes: Some((16 * 37 + 5) * p * 4),
+            ..GpuRunOptions::default()
+        };
+        let inputs = random_inputs(&k, 11, grid);
+        let tiles = tiled_differential(g, "stack_dfs 2D in bands", &k, &inputs, &o);
+        let band = |y0: u32, rows: u32| Tile {
+            offset: (0, y0),
+            groups: (37u32.div_ceil(8), rows.div_ceil(8)),
+            scratch_base: (u64::from(y0) * 37 * p) as u32,
+        };
+        assert_eq!(tiles, vec![band(0, 16), band(16, 13)]);
+    });
+}
+
+#[test]
+fn thread_major_scratch_splits_a_row_when_one_workgroup_row_is_too_big() {
+    with_gpu(|g| {
+        // 1D: the grid is one row of 1000, workgroups of 64, room for 200 slabs: pieces of 3 workgroups.
+        let k = stack_dfs("thread-major", false);
+        let p = u64::from(slab_words(&k));
+        let o = GpuRunOptions {
+            max_scratch_binding_bytes: Some(200 * p * 4),
+            ..GpuRunOptions::default()
+        };
+        let inputs = random_inputs(&k, 12, (1000, 1));
+        let tiles = tiled_differential(g, "stack_dfs 1D in pieces", &k, &inputs, &o);
+        let want: Vec<Tile> = (0..6)
+            .map(|i| Tile {
+                offset: (192 * i, 0),
+                groups: (if i < 5 { 3 } else { 1 }, 1),
+                scratch_base: (u64::from(192 * i) * p) as u32,
+            })
+            .collect();
+        assert_eq!(tiles, want);
+
+        // 2D with 8x8 workgroups on a grid 37 wide: a piece of c columns spans 7 * 37 + c slabs, so room for
+        // 7 * 37 + 16 gives pieces of 16 columns; the last workgroup row (5 grid rows) fits whole.
+        let k = stack_dfs("thread-major", true);
+        let p = u64::from(slab_words(&k));
+        let o = GpuRunOptions {
+            max_scratch_binding_bytes: Some((7 * 37 + 16) * p * 4),
+            ..GpuRunOptions::default()
+        };
+        let inputs = random_inputs(&k, 13, (37, 29));
+        let tiles = tiled_differential(g, "stack_dfs 2D in pieces", &k, &inputs, &o);
+        let mut want = Vec::new();
+        for y0 in [0u32, 8, 16] {
+            for (x0, groups) in [(0u32, 2u32), (16, 2), (32, 1)] {
+                want.push(Tile {
+                    offset: (x0, y0),
+                    groups: (groups, 1),
+                    scratch_base: ((u64::from(y0) * 37 + u64::from(x0)) * p) as u32,
+                });
+            }
+        }
+        want.push(Tile {
+            offset: (0, 24),
+            groups: (5, 1),
+            scratch_base: (24 * 37 * p) as u32,
+        });
+        assert_eq!(tiles, want);
+    });
+}
+
+#[test]
+fn scratch_that_no_tiling_can_fit_is_refused_with_the_reason() {
+    with_gpu(|g| {
+        // One workgroup of 64 slabs does not fit a binding of 63.
+        let k = stack_dfs("thread-major", false);
+        let slab = u64::from(slab_words(&k)) * 4;
+        let o = GpuRunOptions {
+            max_scratch_binding_bytes: Some(63 * slab),
+            ..GpuRunOptions::default()
+        };
+        let inputs = random_inputs(&k, 14, (1000, 1));
+        let shader = ShaderInput::Wgsl(wgsl::emit(&k, &Default::default()).expect("WGSL"));
+        let e = g.run(&k, &shader, &inputs, &o).expect_err("cannot fit");
+        let msg = e.to_string();
+        match e {
+            GpuError::BufferTooLarge {
+                size,
+                limit,
+                limit_name,
+                ..
+            } => {
+                assert_eq!((size, limit), (1000 * slab, 63 * slab));
+                assert!(limit_name.contains("max_scratch_binding_bytes"), "{msg}");
+                assert!(msg.contains("one workgroup of 64x1"), "{msg}");
+                assert!(msg.contains(&format!("{} bytes", 64 * slab)), "{msg}");
+            }
+            other => panic!("expected BufferTooLarge, got {other}"),
+        }
+
+        // The interleaved layout over the same limit names the layout instead.
+        let k = stack_dfs("interleaved", false);
+        assert_eq!(
+            k.scratch.map(|s| s.layout),
+            Some(ScratchLayout::Interleaved)
+        );
+        let shader = ShaderInput::Wgsl(wgsl::emit(&k, &Default::default()).expect("WGSL"));
+        let msg = g
+            .run(&k, &shader, &inputs, &o)
+            .expect_err("interleaved cannot be tiled")
+            .to_string();
+        assert!(msg.contains("interleaved layout"), "{msg}");
     });
 }
 

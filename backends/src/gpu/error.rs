@@ -44,7 +44,7 @@ pub enum GpuError {
     #[error("invalid run options: {0}")]
     Options(String),
     /// A buffer is larger than the adapter allows.
-    #[error("buffer `{buffer}` of kernel `{kernel}` needs {} but adapter `{adapter}` allows at most {} ({limit_name})", bytes(*.size), bytes(*.limit))]
+    #[error("buffer `{buffer}` of kernel `{kernel}` needs {} but adapter `{adapter}` allows at most {} ({limit_name}){note}", bytes(*.size), bytes(*.limit))]
     BufferTooLarge {
         /// The kernel.
         kernel: String,
@@ -58,6 +58,9 @@ pub enum GpuError {
         limit_name: &'static str,
         /// The adapter's name.
         adapter: String,
+        /// Why the runtime could not split the buffer, starting with `; ` (empty for buffers it never splits;
+        /// boxed to keep the error small).
+        note: Box<str>,
     },
     /// The shader did not compile or validate, or the pipeline could not be created from it.
     #[error("shader for kernel `{kernel}` was rejected ({stage}): {message}")]
@@ -128,6 +131,6 @@ fn list(names: &[String]) -> String {
 }
 
 /// `N bytes (M MiB)`.
-fn bytes(n: u64) -> String {
+pub(super) fn bytes(n: u64) -> String {
     format!("{n} bytes ({:.1} MiB)", n as f64 / (1024.0 * 1024.0))
 }

@@ -5,9 +5,13 @@
 //! which passthrough shaders require and which makes WGSL and SPIR-V runs identical on the host side.
 //!
 //! A grid larger than the adapter's workgroup-count limit is split into tiles, one dispatch each, with the
-//! tile's grid offset in its own slice of the uniform buffer. Scratch offsets in lowered code are absolute
-//! (`tid * N + i` over the whole grid), so the scratch buffer always spans the whole grid; one that does
-//! not fit the adapter's storage-binding limit is a clear error, not a silent tiling.
+//! tile's grid offset in its own slice of the uniform buffer. A global-stack scratch buffer larger than the
+//! adapter's storage-binding limit splits the grid too, when its layout is thread-major: each dispatch covers
+//! invocations whose slabs are contiguous, binds one shared buffer sized for the largest dispatch, and gets
+//! the element its slabs start at as the scratch base (see [`crate::layout`] and `tiles.rs`). wgpu orders
+//! the dispatches with a barrier on the read-write scratch binding, so a tile never sees another's slabs.
+//! Interleaved scratch spreads every slab over the whole buffer, so it cannot be tiled and a buffer over the
+//! limit is a clear error.
 //!
 //! Every wait is bounded ([`GpuRunOptions::timeout`]); wgpu's validation errors are caught in error scopes,
 //! and an uncaptured-error handler keeps wgpu's default (a panic) out of the way.
@@ -22,7 +26,7 @@ pub use tiles::{plan as plan_tiles, Tile};
 
 use crate::inputs::{check_inputs, BufferData, Inputs};
 use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS};
-use lalo_ir::{Kernel, Literal, Scalar};
+use lalo_ir::{Kernel, Literal, Scalar, ScratchLayout};
 use std::borrow::Cow;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -70,6 +74,9 @@ pub struct GpuRunOptions {
     /// Parse and validate SPIR-V with naga before handing it to the driver, so that a malformed module is a
     /// clear error rather than a driver crash.
     pub check_spirv: bool,
+    /// A storage-binding limit for the scratch buffer below the adapter's, in bytes (tests use it to force
+    /// tiling on small grids); `None` keeps the adapter's.
+    pub max_scratch_binding_bytes: Option<u64>,
 }
 
 impl Default for GpuRunOptions {
@@ -80,6 +87,7 @@ impl Default for GpuRunOptions {
             repeats: 1,
             timeout: Duration::from_secs(60),
             check_spirv: true,
+            max_scratch_binding_bytes: None,
         }
     }
 }
@@ -289,17 +297,14 @@ impl Gpu {
         self.check_no_loss(k)?;
         let layout = BindingLayout::of(k);
         let limits = self.device.limits();
-        let plan = self.buffer_plan(k, &layout, inputs, &limits)?;
-        let tiles = tiles::plan(
-            inputs.grid,
-            (wg.0, wg.1),
-            limits.max_compute_workgroups_per_dimension,
-        );
+        let plan = self.dispatch_plan(k, inputs, (wg.0, wg.1), &limits, o)?;
+        let sizes = self.buffer_sizes(k, &layout, inputs, plan.scratch_invocations, &limits)?;
+        let tiles = plan.tiles;
 
         let pipeline = self.pipeline(k, shader, &layout, o)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let result = self.execute(k, &layout, &plan, inputs, &tiles, &pipeline, o);
+        let result = self.execute(k, &layout, &sizes, inputs, &tiles, &pipeline, o);
         let oom = pollster::block_on(oom.pop());
         let validation = pollster::block_on(scope.pop());
         self.check_no_loss(k)?;
@@ -324,12 +329,68 @@ impl Gpu {
         })
     }
 
-    /// The byte size of every binding, checked against the adapter's limits.
-    fn buffer_plan(
+    /// The dispatches of one run: the workgroup-count tiling, and for scratch over the binding limit the
+    /// thread-major tiling (or, for interleaved scratch, the error that says why there is none).
+    fn dispatch_plan(
+        &self,
+        k: &Kernel,
+        inputs: &Inputs,
+        wg: (u32, u32),
+        limits: &wgpu::Limits,
+        o: &GpuRunOptions,
+    ) -> Result<tiles::Plan, GpuError> {
+        let max_groups = limits.max_compute_workgroups_per_dimension;
+        let invocations = inputs.invocations();
+        let whole = || tiles::Plan {
+            tiles: tiles::plan(inputs.grid, wg, max_groups),
+            scratch_invocations: invocations,
+        };
+        let Some(s) = k.scratch else {
+            return Ok(whole());
+        };
+        let (limit, limit_name) = scratch_limit(limits, o);
+        let size = s.bytes(invocations);
+        if size <= limit {
+            return Ok(whole());
+        }
+        let too_large = |note: String| GpuError::BufferTooLarge {
+            kernel: k.name.clone(),
+            buffer: "scratch".into(),
+            size,
+            limit,
+            limit_name,
+            adapter: self.adapter.name.clone(),
+            note: note.into(),
+        };
+        match s.layout {
+            ScratchLayout::Interleaved => Err(too_large(
+                "; the interleaved layout spreads every invocation's slab over the whole buffer, so it needs \
+                 the whole scratch buffer in one binding (the thread-major layout, `layout=thread-major`, is \
+                 split into dispatches that fit)"
+                    .into(),
+            )),
+            ScratchLayout::ThreadMajor => {
+                let slab = u64::from(s.per_invocation) * 4;
+                tiles::plan_scratch(inputs.grid, wg, max_groups, s.per_invocation, limit / slab)
+                    .map_err(|e| {
+                        too_large(format!(
+                            "; even split into dispatches it does not fit: {}, {} of scratch",
+                            e.what,
+                            error::bytes(e.invocations * slab)
+                        ))
+                    })
+            }
+        }
+    }
+
+    /// The byte size of every binding (scratch for `scratch_invocations` slabs), checked against the adapter's
+    /// limits.
+    fn buffer_sizes(
         &self,
         k: &Kernel,
         layout: &BindingLayout,
         inputs: &Inputs,
+        scratch_invocations: u64,
         limits: &wgpu::Limits,
     ) -> Result<Vec<u64>, GpuError> {
         let invocations = inputs.invocations();
@@ -352,7 +413,7 @@ impl Gpu {
                     "max_storage_buffer_binding_size",
                 ),
                 BindingKind::Scratch => (
-                    k.scratch.map_or(0, |s| s.bytes(invocations)),
+                    k.scratch.map_or(0, |s| s.bytes(scratch_invocations)),
                     limits.max_storage_buffer_binding_size,
                     "max_storage_buffer_binding_size",
                 ),
@@ -364,6 +425,7 @@ impl Gpu {
                 limit,
                 limit_name,
                 adapter: self.adapter.name.clone(),
+                note: Box::default(),
             };
             if size > limit {
                 return Err(too_large(limit, limit_name));
@@ -517,7 +579,7 @@ impl Gpu {
             mapped_at_creation: false,
         });
         for (i, t) in tiles.iter().enumerate() {
-            let words = params_words(layout, inputs, t.offset);
+            let words = params_words(layout, inputs, t);
             self.queue
                 .write_buffer(&uniform, i as u64 * params_stride, &words_bytes(&words));
         }
@@ -777,9 +839,30 @@ impl Gpu {
     }
 }
 
-/// The words of one tile's uniform block: grid size, grid offset, parameters, zero padding.
-fn params_words(layout: &BindingLayout, inputs: &Inputs, offset: (u32, u32)) -> Vec<u32> {
-    let mut words = vec![inputs.grid.0, inputs.grid.1, offset.0, offset.1];
+/// The largest scratch binding allowed, in bytes, and the name of the limit that sets it.
+fn scratch_limit(limits: &wgpu::Limits, o: &GpuRunOptions) -> (u64, &'static str) {
+    let mut limit = (
+        limits.max_storage_buffer_binding_size,
+        "max_storage_buffer_binding_size",
+    );
+    if limits.max_buffer_size < limit.0 {
+        limit = (limits.max_buffer_size, "max_buffer_size");
+    }
+    match o.max_scratch_binding_bytes {
+        Some(b) if b < limit.0 => (b, "the run option max_scratch_binding_bytes"),
+        _ => limit,
+    }
+}
+
+/// The words of one tile's uniform block: grid size, grid offset, scratch base, parameters, zero padding.
+fn params_words(layout: &BindingLayout, inputs: &Inputs, tile: &Tile) -> Vec<u32> {
+    let mut words = vec![
+        inputs.grid.0,
+        inputs.grid.1,
+        tile.offset.0,
+        tile.offset.1,
+        tile.scratch_base,
+    ];
     debug_assert_eq!(words.len() as u32, PARAMS_HEADER_WORDS);
     words.extend(inputs.params.iter().map(|&p| literal_word(p)));
     words.resize(layout.params_bytes as usize / 4, 0);
@@ -905,8 +988,13 @@ mod tests {
             params: vec![Literal::Bool(true), Literal::f32(-0.0)],
             buffers: vec![],
         };
-        let w = params_words(&layout, &inputs, (5, 2));
-        assert_eq!(w, vec![7, 3, 5, 2, 1, 0x8000_0000, 0, 0]);
+        let tile = Tile {
+            offset: (5, 2),
+            groups: (1, 1),
+            scratch_base: 96,
+        };
+        let w = params_words(&layout, &inputs, &tile);
+        assert_eq!(w, vec![7, 3, 5, 2, 96, 1, 0x8000_0000, 0]);
     }
 
     #[test]

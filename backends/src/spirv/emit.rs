@@ -2,7 +2,7 @@
 
 use super::facts::Facts;
 use super::{SpirvError, SpirvOptions};
-use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS};
+use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS, SCRATCH_BASE_WORD};
 use lalo_ir::linearity::Linearity;
 use lalo_ir::verify::{verify_kernel, Stage, VerifyOptions};
 use lalo_ir::{Axis, BoundsPolicy, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, VarId};
@@ -117,6 +117,8 @@ struct Emitter<'k> {
     /// Values of `global_id.x/y` (offset included) and `grid_size.x/y`.
     gid: [Word; 2],
     size: [Word; 2],
+    /// The dispatch's scratch base (see [`crate::layout`]), loaded at the top when there is a scratch buffer.
+    scratch_base: Word,
     /// The value of each bound variable.
     env: Vec<Option<Val>>,
     /// Variables that have been bound at some point (a second binding invalidates the cache).
@@ -176,6 +178,7 @@ pub(super) fn emit(k: &Kernel, o: &SpirvOptions) -> Result<Vec<u32>> {
         },
         gid: [0; 2],
         size: [0; 2],
+        scratch_base: 0,
         env: vec![None; k.vars.len()],
         ever_bound: vec![false; k.vars.len()],
         cache: HashMap::new(),
@@ -582,6 +585,9 @@ impl Emitter<'_> {
             self.gid[axis as usize] = self.op(Op::IAdd, u, &[raw, offset])?;
             self.size[axis as usize] = self.uniform(axis, Scalar::U32)?;
         }
+        if self.io.scratch.is_some() {
+            self.scratch_base = self.uniform(SCRATCH_BASE_WORD, Scalar::U32)?;
+        }
         let in_x = self.bool_op(Op::ULessThan, &[self.gid[0], self.size[0]])?;
         let in_y = self.bool_op(Op::ULessThan, &[self.gid[1], self.size[1]])?;
         let inside = self.bool_op(Op::LogicalAnd, &[in_x, in_y])?;
@@ -941,13 +947,16 @@ impl Emitter<'_> {
             .ok_or_else(|| self.invalid(e, "the kernel declares no scratch buffer"))
     }
 
-    /// The offset actually accessed: clamped into the buffer unless the bounds policy is `unchecked`, so that a
-    /// faulty offset can never touch memory outside the binding.
+    /// The element accessed for the absolute offset `off`: relative to the dispatch's scratch base (the binding
+    /// may hold only this dispatch's slabs), then clamped into the buffer unless the bounds policy is
+    /// `unchecked`, so that a faulty offset can never touch memory outside the binding.
     fn scratch_offset(&mut self, scratch: Word, off: Word) -> Result<Word> {
+        let u = self.ty(Scalar::U32);
+        let rel = self.op(Op::ISub, u, &[off, self.scratch_base])?;
         if self.bounds == BoundsPolicy::Unchecked {
-            return Ok(off);
+            return Ok(rel);
         }
-        Ok(self.clamp_to_buffer(scratch, off)?.0)
+        Ok(self.clamp_to_buffer(scratch, rel)?.0)
     }
 
     /// Evaluates the token operand of the scratch access `e`.

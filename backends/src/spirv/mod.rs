@@ -15,7 +15,8 @@
 //!   construct over Function variables holding the state. An array that an arm (or a loop's init) made or
 //!   updated itself becomes the result's variable, so a stack pushed in one arm and passed on in the other,
 //!   and carried by a loop, is never copied;
-//! - `scratch_load`/`scratch_store` are accesses to the scratch storage buffer, emitted in evaluation order;
+//! - `scratch_load`/`scratch_store` are accesses to the scratch storage buffer at `offset - scratch_base` (the
+//!   dispatch's first slab, see [`crate::layout`]), emitted in evaluation order;
 //!   the backend checks that no token is used after a store (or a move into a loop's or an `if`'s state)
 //!   consumed it, so that this order is the token order; each chain of tokens orders its own region, as
 //!   global-stack lowering makes them.

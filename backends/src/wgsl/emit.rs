@@ -16,7 +16,7 @@
 //! time from their bits.
 
 use super::WgslError;
-use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS};
+use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS, SCRATCH_BASE_WORD};
 use lalo_ir::linearity::Linearity;
 use lalo_ir::{Axis, BoundsPolicy, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, Span, VarId};
 use naga::{
@@ -155,6 +155,8 @@ struct Cx<'k> {
     inputs: Vec<Handle<naga::GlobalVariable>>,
     outputs: Vec<Handle<naga::GlobalVariable>>,
     scratch: Option<Handle<naga::GlobalVariable>>,
+    /// The dispatch's scratch base, loaded once at the top when the kernel has a scratch buffer.
+    scratch_base: Option<H>,
     coord: [Option<H>; 2],
     size: [Option<H>; 2],
 }
@@ -207,6 +209,7 @@ impl<'k> Cx<'k> {
             inputs: Vec::new(),
             outputs: Vec::new(),
             scratch: None,
+            scratch_base: None,
             coord: [None; 2],
             size: [None; 2],
         }
@@ -411,10 +414,9 @@ impl<'k> Cx<'k> {
     fn declare_globals(&mut self, layout: &BindingLayout) {
         let u32_ty = self.scalar_ty(Scalar::U32);
         let mut members = Vec::new();
-        for (i, name) in ["width", "height", "offset_x", "offset_y"]
-            .into_iter()
-            .enumerate()
-        {
+        let header = ["width", "height", "offset_x", "offset_y", "scratch_base"];
+        debug_assert_eq!(header.len() as u32, PARAMS_HEADER_WORDS);
+        for (i, name) in header.into_iter().enumerate() {
             members.push(naga::StructMember {
                 name: Some(name.into()),
                 ty: u32_ty,
@@ -525,6 +527,11 @@ impl<'k> Cx<'k> {
         });
         self.coord = [Some(coord[0]), Some(coord[1])];
         self.size = [Some(width), Some(height)];
+        if self.scratch.is_some() {
+            let base = self.uniform_word(SCRATCH_BASE_WORD);
+            self.name_values(&Value::Scalar(base, Scalar::U32), "scratch_base");
+            self.scratch_base = Some(base);
+        }
         let index = if self.k.grid.dims == 2 {
             let row = self.bin(B::Multiply, coord[1], width);
             self.bin(B::Add, row, coord[0])
@@ -900,8 +907,13 @@ impl<'k> Cx<'k> {
             });
         };
         let off = self.scalar_of(offset, Scalar::U32)?;
+        // Offsets are absolute over the grid; the binding starts at this dispatch's scratch base.
+        let first = self
+            .scratch_base
+            .expect("the scratch base is loaded with the scratch buffer");
+        let index = self.bin(B::Subtract, off, first);
         let base = self.expr(E::GlobalVariable(gv));
-        Ok(self.expr(E::Access { base, index: off }))
+        Ok(self.expr(E::Access { base, index }))
     }
 
     // ---- control flow ----------------------------------------------------------------------------------

@@ -12,7 +12,8 @@
 //!   function-local state variables that breaks when the condition is false. An array that an arm (or a
 //!   loop's init) made or updated itself becomes the result's variable, so a stack pushed in one arm and
 //!   passed on in the other, and carried by a loop, is never copied;
-//! - the scratch buffer of global-stack code is `var<storage, read_write> scratch: array<u32>`;
+//! - the scratch buffer of global-stack code is `var<storage, read_write> scratch: array<u32>`, accessed at
+//!   `offset - params.scratch_base` (the dispatch's first slab, see [`crate::layout`]);
 //! - bindings follow [`crate::layout`].
 //!
 //! The kernel is verified first (at [`Stage::Lowered`]); an ill-formed kernel gives the verifier's errors,
