@@ -16,7 +16,7 @@ fn ms(s: &str) -> String {
 }
 
 /// Compile time per lowering at the given stack sizes: full compile (median, min-max) and each stage's
-/// median, nodes after simplify, SPIR-V words and WGSL bytes.
+/// median, nodes before and after simplify, simplify time per node it was given, SPIR-V words and WGSL bytes.
 pub fn compile_markdown(t: &Table, stacks: &[u32]) -> Result<String> {
     for c in [
         "approach",
@@ -31,8 +31,9 @@ pub fn compile_markdown(t: &Table, stacks: &[u32]) -> Result<String> {
         t.column(c)?;
     }
     let mut out = String::from(
-        "| lowering | N | total ms (min-max) | lower | simplify | emit-spv | emit-wgsl | nodes after | SPIR-V words | WGSL bytes | status |\n\
-         |---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n",
+        "| lowering | N | total ms (min-max) | lower | simplify | emit-spv | emit-wgsl | nodes lowered | nodes after | \
+         simplify ns/node | SPIR-V words | WGSL bytes | status |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n",
     );
     for &n in stacks {
         let n = n.to_string();
@@ -67,17 +68,26 @@ pub fn compile_markdown(t: &Table, stacks: &[u32]) -> Result<String> {
                     s.to_string()
                 }
             };
+            // Per node of the lowered kernel, the simplifier's input.
+            let per_node = of("simplify")
+                .and_then(|r| {
+                    let ms = t.get(r, "median_ms").parse::<f64>().ok()?;
+                    let nodes = t.get(r, "nodes_lowered").parse::<f64>().ok()?;
+                    Some(format!("{:.0}", ms * 1e6 / nodes))
+                })
+                .unwrap_or_else(|| "-".into());
             let status = match t.get(total, "status") {
                 "error" => format!("error: {}", t.get(total, "error")),
                 s => s.to_string(),
             };
             let _ = writeln!(
                 out,
-                "| {l} | {n} | {total_ms} | {} | {} | {} | {} | {} | {} | {} | {status} |",
+                "| {l} | {n} | {total_ms} | {} | {} | {} | {} | {} | {} | {per_node} | {} | {} | {status} |",
                 stage_ms("lower"),
                 stage_ms("simplify"),
                 stage_ms("emit-spv"),
                 stage_ms("emit-wgsl"),
+                or_dash(t.get(total, "nodes_lowered")),
                 or_dash(t.get(total, "nodes_after")),
                 or_dash(t.get(total, "spirv_words")),
                 or_dash(t.get(total, "wgsl_bytes")),

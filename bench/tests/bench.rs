@@ -481,7 +481,29 @@ fn figures_are_written_as_svg_and_png() {
         2,
         "{md}"
     );
-    assert!(md.contains("| expand-tuples/binary | 2 | "), "{md}");
+    // The simplifier's time per node of the lowered kernel, in ns.
+    let binary2 = results
+        .iter()
+        .find(|r| r.lowering.label() == "expand-tuples/binary" && r.stack == 2)
+        .unwrap();
+    let simplify = Summary::of(&binary2.samples(Stage::Simplify))
+        .unwrap()
+        .median;
+    let want = format!(
+        "{:.0}",
+        simplify * 1e6 / binary2.nodes_lowered().unwrap() as f64
+    );
+    let line = md
+        .lines()
+        .find(|l| l.starts_with("| expand-tuples/binary | 2 | "))
+        .unwrap_or_else(|| panic!("{md}"));
+    let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+    assert_eq!(cells[10], want, "{line}");
+    assert_eq!(
+        cells[8],
+        binary2.nodes_lowered().unwrap().to_string(),
+        "{line}"
+    );
     let mut render_t = Table::new(render::COLUMNS);
     let mut row = render::Row {
         scene: "s".into(),
