@@ -164,7 +164,11 @@ fn image_matches_the_interpreter_within_vulkans_division_and_fma_precision() {
 fn collatz_steps(mut n: u32) -> u32 {
     let mut steps = 0;
     while n != 1 && steps < 1000 {
-        n = if n.is_multiple_of(2) { n / 2 } else { 3 * n + 1 };
+        n = if n.is_multiple_of(2) {
+            n / 2
+        } else {
+            3 * n + 1
+        };
         steps += 1;
     }
     steps
