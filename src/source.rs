@@ -30,7 +30,11 @@ pub fn load(path: &str) -> Result<Loaded> {
     let source = read_source(path)?;
     let file = if path == "-" { "<stdin>" } else { path }.to_string();
     let module = text::parse_module(&source).map_err(|e| anyhow!(e.render(&file, &source)))?;
-    if let Err(errors) = verify_module(&module, &VerifyOptions::default()) {
+    // Lowered code (the output of `lalo opt`) carries scratch declarations and tokens; verify it as such.
+    let opts = VerifyOptions {
+        stage: lalo_passes::manager::input_stage(&module),
+    };
+    if let Err(errors) = verify_module(&module, &opts) {
         let rendered: Vec<String> = errors.iter().map(|e| e.render(&file, &source)).collect();
         let n = errors.len();
         return Err(anyhow!(

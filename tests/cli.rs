@@ -227,3 +227,138 @@ fn a_module_with_several_kernels_needs_kernel() {
         .unwrap();
     assert!(out.status.success(), "{}", stderr_of(&out));
 }
+
+#[test]
+fn lowered_output_of_opt_checks_and_runs_like_the_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let source_run = lalo()
+        .args(["run", &example("stack_dfs.lalo"), "--random-inputs", "3"])
+        .output()
+        .unwrap();
+    assert!(source_run.status.success(), "{}", stderr_of(&source_run));
+    for pipeline in [
+        "lower-locals(approach=global-stack,layout=interleaved),simplify",
+        "lower-locals(approach=expand-tuples,variant=cond-tree),simplify",
+        "lower-locals(approach=vector-locals)",
+    ] {
+        let lowered = dir.path().join("lowered.lalo");
+        let out = lalo()
+            .args([
+                "opt",
+                &example("stack_dfs.lalo"),
+                "--passes",
+                pipeline,
+                "-o",
+            ])
+            .arg(&lowered)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{pipeline}: {}", stderr_of(&out));
+        let check = lalo().arg("check").arg(&lowered).output().unwrap();
+        assert!(check.status.success(), "{pipeline}: {}", stderr_of(&check));
+        let run = lalo()
+            .arg("run")
+            .arg(&lowered)
+            .args(["--random-inputs", "3"])
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{pipeline}: {}", stderr_of(&run));
+        assert_eq!(run.stdout, source_run.stdout, "{pipeline}");
+    }
+}
+
+#[test]
+fn opt_time_passes_prints_one_table_and_bad_pipelines_exit_1() {
+    let out = lalo()
+        .args([
+            "opt",
+            &example("stack_dfs.lalo"),
+            "--passes",
+            "lower-locals(approach=expand-tuples,variant=linear),simplify",
+            "--time-passes",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let err = stderr_of(&out);
+    assert_eq!(err.matches("nodes before").count(), 1, "{err}");
+    assert!(err.contains("simplify") && err.contains("total"), "{err}");
+    for (pipeline, expected) in [
+        ("nonsense", "unknown pass `nonsense`"),
+        ("lower-locals(approach=vector)", "bad value `vector`"),
+        (
+            "lower-locals(approach=vector-locals),lower-locals(approach=global-stack)",
+            "may appear only once",
+        ),
+    ] {
+        let out = lalo()
+            .args(["opt", &example("collatz.lalo"), "--passes", pipeline])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{pipeline}");
+        assert!(
+            stderr_of(&out).contains(expected),
+            "{pipeline}: {}",
+            stderr_of(&out)
+        );
+    }
+}
+
+#[test]
+fn compile_writes_valid_spirv_and_infers_the_format_from_the_extension() {
+    let dir = tempfile::tempdir().unwrap();
+    let spv = dir.path().join("k.spv");
+    let out = lalo()
+        .args([
+            "compile",
+            &example("stack_dfs.lalo"),
+            "--approach",
+            "vector-locals",
+            "-o",
+        ])
+        .arg(&spv)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let bytes = std::fs::read(&spv).unwrap();
+    assert_eq!(
+        &bytes[..4],
+        &0x0723_0203u32.to_le_bytes(),
+        "SPIR-V magic number"
+    );
+    let val = std::process::Command::new("spirv-val")
+        .args(["--target-env", "vulkan1.1"])
+        .arg(&spv)
+        .output()
+        .expect(
+            "spirv-val (Debian spirv-tools) must be installed: scripts/setup-debian installs it",
+        );
+    assert!(
+        val.status.success(),
+        "{}",
+        String::from_utf8_lossy(&val.stderr)
+    );
+    let asm = lalo()
+        .args([
+            "compile",
+            &example("stack_dfs.lalo"),
+            "--approach",
+            "vector-locals",
+            "--emit",
+            "spvasm",
+        ])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&asm.stdout).contains("OpLoopMerge"));
+    let wgsl = lalo()
+        .args(["compile", &example("collatz.lalo"), "--emit", "wgsl"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&wgsl.stdout).contains("@compute"));
+    let binary_to_terminal = lalo()
+        .args(["compile", &example("collatz.lalo"), "--emit", "spv"])
+        .output()
+        .unwrap();
+    assert_eq!(binary_to_terminal.status.code(), Some(1));
+    assert!(stderr_of(&binary_to_terminal).contains("-o OUT.spv"));
+}
