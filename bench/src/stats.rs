@@ -19,19 +19,12 @@ impl Summary {
         if samples.is_empty() {
             return None;
         }
-        let mut s = samples.to_vec();
-        s.sort_by(f64::total_cmp);
-        let n = s.len();
-        let median = if n % 2 == 1 {
-            s[n / 2]
-        } else {
-            0.5 * (s[n / 2 - 1] + s[n / 2])
-        };
+        let s = lalo_backends::gpu::Stats::of(samples);
         Some(Summary {
-            median,
-            min: s[0],
-            max: s[n - 1],
-            runs: n,
+            median: s.median,
+            min: s.min,
+            max: s.max,
+            runs: samples.len(),
         })
     }
 }

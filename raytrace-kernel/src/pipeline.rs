@@ -533,15 +533,8 @@ pub fn render_shared(
 
 /// Median, min and max of at least one sample.
 fn stats(samples: &[f64]) -> (f64, f64, f64) {
-    let mut s = samples.to_vec();
-    s.sort_by(f64::total_cmp);
-    let n = s.len();
-    let median = if n % 2 == 1 {
-        s[n / 2]
-    } else {
-        0.5 * (s[n / 2 - 1] + s[n / 2])
-    };
-    (median, s[0], s[n - 1])
+    let s = lalo_backends::gpu::Stats::of(samples);
+    (s.median, s.min, s.max)
 }
 
 fn ms_since(t: Instant) -> f64 {
