@@ -248,48 +248,41 @@ pub fn run_peer(
                 obvhs::ray::Ray::new_inf(Vec3A::from_array(o), Vec3A::from_array(d))
             };
             let started = Instant::now();
+            // The two obvhs trees share their traversal API but no trait, so one macro traces either.
+            macro_rules! trace_with {
+                ($peer:literal, $tree:expr) => {{
+                    let tree = $tree;
+                    let build_ms = started.elapsed().as_secs_f64() * 1e3;
+                    let trace = || -> Vec<(f32, u32)> {
+                        rays32
+                            .par_iter()
+                            .map(|r| {
+                                let mut hit = obvhs::ray::RayHit::none();
+                                let found = tree.ray_traverse(ray_of(r), &mut hit, |ray, id| {
+                                    otris[tree.primitive_indices[id] as usize].intersect(ray)
+                                });
+                                if found {
+                                    (hit.t, tree.primitive_indices[hit.primitive_id as usize])
+                                } else {
+                                    (f32::INFINITY, MISS)
+                                }
+                            })
+                            .collect()
+                    };
+                    let (time, hits) = timed(repeat, trace);
+                    Ok(hits_to_result($peer, build_ms, time, hits))
+                }};
+            }
             if name == "obvhs-bvh2" {
-                let tree = obvhs::bvh2::builder::build_bvh2_from_tris(&otris, params, &mut core);
-                let build_ms = started.elapsed().as_secs_f64() * 1e3;
-                let trace = || -> Vec<(f32, u32)> {
-                    rays32
-                        .par_iter()
-                        .map(|r| {
-                            let mut hit = obvhs::ray::RayHit::none();
-                            let found = tree.ray_traverse(ray_of(r), &mut hit, |ray, id| {
-                                otris[tree.primitive_indices[id] as usize].intersect(ray)
-                            });
-                            if found {
-                                (hit.t, tree.primitive_indices[hit.primitive_id as usize])
-                            } else {
-                                (f32::INFINITY, MISS)
-                            }
-                        })
-                        .collect()
-                };
-                let (time, hits) = timed(repeat, trace);
-                Ok(hits_to_result("obvhs-bvh2", build_ms, time, hits))
+                trace_with!(
+                    "obvhs-bvh2",
+                    obvhs::bvh2::builder::build_bvh2_from_tris(&otris, params, &mut core)
+                )
             } else {
-                let tree = obvhs::cwbvh::builder::build_cwbvh_from_tris(&otris, params, &mut core);
-                let build_ms = started.elapsed().as_secs_f64() * 1e3;
-                let trace = || -> Vec<(f32, u32)> {
-                    rays32
-                        .par_iter()
-                        .map(|r| {
-                            let mut hit = obvhs::ray::RayHit::none();
-                            let found = tree.ray_traverse(ray_of(r), &mut hit, |ray, id| {
-                                otris[tree.primitive_indices[id] as usize].intersect(ray)
-                            });
-                            if found {
-                                (hit.t, tree.primitive_indices[hit.primitive_id as usize])
-                            } else {
-                                (f32::INFINITY, MISS)
-                            }
-                        })
-                        .collect()
-                };
-                let (time, hits) = timed(repeat, trace);
-                Ok(hits_to_result("obvhs-cwbvh", build_ms, time, hits))
+                trace_with!(
+                    "obvhs-cwbvh",
+                    obvhs::cwbvh::builder::build_cwbvh_from_tris(&otris, params, &mut core)
+                )
             }
         }
         "lalo-ref" => {
