@@ -657,17 +657,7 @@ fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
 
 #[test]
 fn a_loop_must_not_consume_a_token_made_outside_it() {
-    let src = "
-kernel outside dims(1) {
-  scratch: [u32; 2];
-  output o: u32;
-  let t0 = token_start;
-  let r = while s = (0u, 0u) { lt(s.0, 2u) } do {
-    let t = scratch_store(t0, s.0, s.0);
-    (add(s.0, 1u), add(s.1, scratch_load<u32>(t, 0u)))
-  };
-  r.1
-}";
+    let src = lowered::TOKEN_FROM_OUTSIDE_LOOP;
     let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
     assert!(
         matches!(
@@ -682,13 +672,7 @@ kernel outside dims(1) {
     assert!(e.to_string().starts_with("7:13:"), "{e}");
     assert!(e.to_string().contains("outside the enclosing loop"), "{e}");
     // The same chain carried by the loop's state is fine.
-    let carried = src
-        .replace("while s = (0u, 0u)", "while s = (0u, 0u, t0)")
-        .replace("scratch_store(t0,", "scratch_store(s.2,")
-        .replace(
-            "scratch_load<u32>(t, 0u)))",
-            "scratch_load<u32>(t, 0u)), t)",
-        );
+    let carried = lowered::token_carried_by_loop();
     compile_checked(&parse_one(&carried), BoundsPolicy::Restrict, "carried");
 }
 

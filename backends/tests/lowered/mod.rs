@@ -164,3 +164,27 @@ pub fn random_lowered(count: u64, max_vec_len: u32) -> RandomLowered {
     }
     RandomLowered { kernels, rejected }
 }
+
+/// A loop that stores through a token made before it (refused by both emitters, at 7:13).
+pub const TOKEN_FROM_OUTSIDE_LOOP: &str = "
+kernel outside dims(1) {
+  scratch: [u32; 2];
+  output o: u32;
+  let t0 = token_start;
+  let r = while s = (0u, 0u) { lt(s.0, 2u) } do {
+    let t = scratch_store(t0, s.0, s.0);
+    (add(s.0, 1u), add(s.1, scratch_load<u32>(t, 0u)))
+  };
+  r.1
+}";
+
+/// [`TOKEN_FROM_OUTSIDE_LOOP`] with the token carried in the loop's state instead, which both emitters accept.
+pub fn token_carried_by_loop() -> String {
+    TOKEN_FROM_OUTSIDE_LOOP
+        .replace("while s = (0u, 0u)", "while s = (0u, 0u, t0)")
+        .replace("scratch_store(t0,", "scratch_store(s.2,")
+        .replace(
+            "scratch_load<u32>(t, 0u)))",
+            "scratch_load<u32>(t, 0u)), t)",
+        )
+}
