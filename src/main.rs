@@ -13,6 +13,7 @@ mod opt;
 mod render;
 mod run;
 mod source;
+mod view;
 
 /// lalo: lowering local arrays for GPU kernels — compile, run and measure.
 #[derive(Parser)]
@@ -49,6 +50,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Render a scene with the traversal kernel (or the f64 reference) and write a PNG and a JSON report.
     Render(render::RenderArgs),
+    /// Show the traversal kernel live in a window; keys switch lowering, backend, builder and stack size.
+    View(view::ViewArgs),
 }
 
 fn check(files: &[String]) -> Result<()> {
@@ -148,6 +151,7 @@ fn main() -> ExitCode {
         Command::Compile(args) => compile::run(args),
         Command::Render(args) => render::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::View(args) => view::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -108,7 +108,7 @@ pub struct RenderArgs {
 }
 
 /// Parses `WxH` with both sides positive.
-fn parse_size(s: &str) -> Result<(u32, u32)> {
+pub(crate) fn parse_size(s: &str) -> Result<(u32, u32)> {
     let parsed = s
         .split_once(['x', 'X'])
         .and_then(|(w, h)| Some((w.trim().parse::<u32>().ok()?, h.trim().parse::<u32>().ok()?)));
@@ -120,28 +120,37 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
     }
 }
 
+/// The builder `--builder` and `--leaf` name.
+pub(crate) fn builder_of(arg: BuilderArg, leaf: u32) -> Result<Builder> {
+    if leaf < 2 {
+        bail!("--leaf {leaf}: leaves must be allowed at least one triangle, so N >= 2");
+    }
+    Ok(match arg {
+        BuilderArg::Median => Builder::Median { leaf_size: leaf },
+        BuilderArg::Sah => Builder::Sah(SahParams {
+            max_leaf: leaf.saturating_sub(1),
+            ..SahParams::default()
+        }),
+    })
+}
+
+/// The camera `--camera` gives, else the default view of [`DEFAULT_SCENE`], else none (the scene's own).
+pub(crate) fn camera_of(spec: Option<&str>, scene: &str) -> Result<Option<Camera>> {
+    Ok(match (spec, scene) {
+        (Some(spec), _) => Some(Camera::parse(spec)?),
+        (None, DEFAULT_SCENE) => Some(Camera::parse(DEFAULT_SCENE_CAMERA)?),
+        (None, _) => None,
+    })
+}
+
 /// The configuration the flags describe.
 fn config(args: &RenderArgs) -> Result<RenderConfig> {
     let backend = args.backend.0;
     let (width, height) = parse_size(&args.size)?;
-    if args.leaf < 2 {
-        bail!(
-            "--leaf {}: leaves must be allowed at least one triangle, so N >= 2",
-            args.leaf
-        );
-    }
     if args.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
-    let builder = match args.builder {
-        BuilderArg::Median => Builder::Median {
-            leaf_size: args.leaf,
-        },
-        BuilderArg::Sah => Builder::Sah(SahParams {
-            max_leaf: args.leaf.saturating_sub(1),
-            ..SahParams::default()
-        }),
-    };
+    let builder = builder_of(args.builder, args.leaf)?;
     if args.brute_force && backend != Backend::CpuRef {
         bail!("--brute-force is for --backend cpu-ref; the kernel always traverses a BVH");
     }
@@ -163,11 +172,7 @@ fn config(args: &RenderArgs) -> Result<RenderConfig> {
         backend,
         width,
         height,
-        camera: match (&args.camera, args.scene.as_str()) {
-            (Some(spec), _) => Some(Camera::parse(spec)?),
-            (None, DEFAULT_SCENE) => Some(Camera::parse(DEFAULT_SCENE_CAMERA)?),
-            (None, _) => None,
-        },
+        camera: camera_of(args.camera.as_deref(), &args.scene)?,
         repeat: args.repeat,
         reference: args.reference,
         bounds: args.bounds.map(|b| b.0),

@@ -191,6 +191,15 @@ impl RenderConfig {
     }
 }
 
+impl RenderConfig {
+    /// The camera a render of `scene` uses: the given one, else the scene's own view, else the framing one.
+    pub fn camera_for(&self, scene: &Scene) -> Camera {
+        self.camera
+            .or(scene.view)
+            .unwrap_or_else(|| Camera::framing(&scene.bounds))
+    }
+}
+
 /// Compile times in milliseconds; a step that did not run is `None`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct CompileMs {
@@ -516,10 +525,7 @@ pub fn render_shared(
             f.height
         );
     }
-    let camera = cfg
-        .camera
-        .or(scene.view)
-        .unwrap_or_else(|| Camera::framing(&scene.bounds));
+    let camera = cfg.camera_for(scene);
 
     let built;
     let bvh = match (shared.bvh, &cfg.builder) {
@@ -573,36 +579,9 @@ pub fn render_shared(
         }
         backend => {
             let bvh = bvh.expect("checked above: kernel backends have a BVH");
-            let stack = match (cfg.traversal, cfg.stack) {
-                (Traversal::Stackless, _) => 0,
-                (_, StackSize::Auto) => bvh.stack_bound(),
-                (_, StackSize::Fixed(n)) => n,
-            };
-            if cfg.traversal == Traversal::ShortStack {
-                ensure!(
-                    stack >= 1,
-                    "--traversal short-stack needs a stack of at least 1 entry"
-                );
-                ensure!(
-                    bvh.stats.depth <= kernel::MAX_TRAIL_DEPTH,
-                    "the BVH is {} levels deep; the short stack's restart trail has room for {}",
-                    bvh.stats.depth,
-                    kernel::MAX_TRAIL_DEPTH
-                );
-            }
-            let (r, why) = robust::resolve(cfg.robustness, scene, &camera, width, height);
+            let (kcfg, why) = kernel_config(cfg, scene, bvh, &camera)?;
             decisions = why;
-            let kcfg = KernelConfig {
-                traversal: cfg.traversal,
-                stack,
-                robust_inverse: r.robust_inverse,
-                ize_padding: r.ize_padding,
-                watertight: r.watertight,
-                rebase: r.rebase,
-                exact_edges: r.exact_edges,
-                plane_distance: r.plane_distance,
-                fused_fma: backend == Backend::Interp,
-            };
+            let stack = kcfg.stack;
             let compiled = compile(cfg, &kcfg, progress)?;
             check_scratch(&compiled.kernel, stack, width, height)?;
             let inputs = kernel::view_inputs(&kcfg, bvh, scene, &camera, width, height)?;
@@ -722,6 +701,133 @@ fn mean(counts: &[u32]) -> f64 {
 
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+/// The kernel's configuration for `cfg` on `bvh`: the stack (`auto` resolved; 0 for `stackless`), checked
+/// against the traversal, and the robustness features with why each was chosen for `scene` and `camera`.
+fn kernel_config(
+    cfg: &RenderConfig,
+    scene: &Scene,
+    bvh: &Bvh,
+    camera: &Camera,
+) -> Result<(KernelConfig, Decisions)> {
+    let stack = match (cfg.traversal, cfg.stack) {
+        (Traversal::Stackless, _) => 0,
+        (_, StackSize::Auto) => bvh.stack_bound(),
+        (_, StackSize::Fixed(n)) => n,
+    };
+    if cfg.traversal == Traversal::ShortStack {
+        ensure!(
+            stack >= 1,
+            "--traversal short-stack needs a stack of at least 1 entry"
+        );
+        ensure!(
+            bvh.stats.depth <= kernel::MAX_TRAIL_DEPTH,
+            "the BVH is {} levels deep; the short stack's restart trail has room for {}",
+            bvh.stats.depth,
+            kernel::MAX_TRAIL_DEPTH
+        );
+    }
+    let (r, why) = robust::resolve(cfg.robustness, scene, camera, cfg.width, cfg.height);
+    let kcfg = KernelConfig {
+        traversal: cfg.traversal,
+        stack,
+        robust_inverse: r.robust_inverse,
+        ize_padding: r.ize_padding,
+        watertight: r.watertight,
+        rebase: r.rebase,
+        exact_edges: r.exact_edges,
+        plane_distance: r.plane_distance,
+        fused_fma: cfg.backend == Backend::Interp,
+    };
+    Ok((kcfg, why))
+}
+
+/// The traversal kernel compiled for a GPU backend, with the inputs of one camera: what a caller that keeps
+/// the kernel on the device (`lalo view`) needs.
+#[derive(Debug)]
+pub struct GpuKernel {
+    /// The kernel after the pass pipeline.
+    pub kernel: Kernel,
+    /// Its WGSL or SPIR-V.
+    pub shader: ShaderInput,
+    /// What it was built for.
+    pub config: KernelConfig,
+    /// Its inputs for the camera it was prepared with (rebased at its eye when `config.rebase`).
+    pub inputs: lalo_backends::inputs::Inputs,
+    /// The point the inputs are relative to (the eye, rebased; else the origin): later cameras' eyes are
+    /// given relative to it ([`kernel::camera_params_at`]).
+    pub origin: glam::DVec3,
+    /// Each robustness feature's status and reason.
+    pub decisions: Decisions,
+    /// The lowering's approach and variant, as the report names them.
+    pub approach: Option<String>,
+    /// See `approach`.
+    pub variant: Option<String>,
+    /// Lowering, simplify and emit times.
+    pub compile_ms: CompileMs,
+}
+
+/// Builds, lowers and emits the traversal kernel of `cfg` (backend `wgsl` or `spv`) for `bvh` over `scene`,
+/// with its inputs for `camera`.
+pub fn gpu_kernel(
+    cfg: &RenderConfig,
+    scene: &Scene,
+    bvh: &Bvh,
+    camera: &Camera,
+) -> Result<GpuKernel> {
+    ensure!(
+        cfg.backend.is_gpu(),
+        "the {} backend does not run on a GPU",
+        cfg.backend.name()
+    );
+    let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
+    let compiled = compile(cfg, &config, &mut |_| {})?;
+    check_scratch(&compiled.kernel, config.stack, cfg.width, cfg.height)?;
+    let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
+    let bounds = cfg.bounds.unwrap_or(BoundsPolicy::Unchecked);
+    let t = Instant::now();
+    let shader = emit_shader(cfg.backend, &compiled.kernel, bounds)?;
+    let emit = ms_since(t);
+    Ok(GpuKernel {
+        kernel: compiled.kernel,
+        shader,
+        config,
+        inputs,
+        origin: if config.rebase {
+            camera.eye
+        } else {
+            glam::DVec3::ZERO
+        },
+        decisions,
+        approach: compiled.approach,
+        variant: compiled.variant,
+        compile_ms: CompileMs {
+            lower: compiled.lower_ms,
+            simplify: compiled.simplify_ms,
+            emit: Some(emit),
+        },
+    })
+}
+
+/// The kernel as WGSL (`Backend::Wgsl`) or lalo's SPIR-V (otherwise).
+fn emit_shader(backend: Backend, k: &Kernel, bounds: BoundsPolicy) -> Result<ShaderInput> {
+    Ok(match backend {
+        Backend::Wgsl => {
+            let opts = wgsl::WgslOptions {
+                bounds,
+                ..Default::default()
+            };
+            ShaderInput::Wgsl(wgsl::emit(k, &opts).map_err(|e| anyhow!("WGSL: {e}"))?)
+        }
+        _ => {
+            let opts = spirv::SpirvOptions {
+                bounds,
+                ..Default::default()
+            };
+            ShaderInput::Spirv(spirv::emit(k, &opts).map_err(|e| anyhow!("SPIR-V: {e}"))?)
+        }
+    })
 }
 
 /// Builds the kernel with a stack of `stack` entries and runs the pass pipeline over it.
@@ -932,22 +1038,7 @@ fn run_gpu(
 ) -> Result<Ran> {
     progress(&format!("emitting {}", cfg.backend.name()));
     let t = Instant::now();
-    let shader = match cfg.backend {
-        Backend::Wgsl => {
-            let opts = wgsl::WgslOptions {
-                bounds,
-                ..Default::default()
-            };
-            ShaderInput::Wgsl(wgsl::emit(k, &opts).map_err(|e| anyhow!("WGSL: {e}"))?)
-        }
-        _ => {
-            let opts = spirv::SpirvOptions {
-                bounds,
-                ..Default::default()
-            };
-            ShaderInput::Spirv(spirv::emit(k, &opts).map_err(|e| anyhow!("SPIR-V: {e}"))?)
-        }
-    };
+    let shader = emit_shader(cfg.backend, k, bounds)?;
     let emit_ms = ms_since(t);
     let opened;
     let gpu = match gpu {

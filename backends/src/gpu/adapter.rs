@@ -48,7 +48,7 @@ impl AdapterDesc {
 }
 
 /// A Vulkan-only wgpu instance.
-pub(super) fn instance() -> wgpu::Instance {
+pub fn instance() -> wgpu::Instance {
     wgpu::Instance::new(wgpu::InstanceDescriptor {
         backends: wgpu::Backends::VULKAN,
         ..wgpu::InstanceDescriptor::new_without_display_handle()
@@ -79,15 +79,24 @@ pub fn list_adapters() -> Vec<AdapterDesc> {
     adapters(&instance()).iter().map(AdapterDesc::of).collect()
 }
 
-/// The best adapter, or the best whose name contains `filter` (case-insensitive).
+/// The best adapter, or the best whose name contains `filter` (case-insensitive); with `surface`, only
+/// adapters that can present to it.
 pub(super) fn choose(
     instance: &wgpu::Instance,
     filter: Option<&str>,
     from_env: bool,
+    surface: Option<&wgpu::Surface<'_>>,
 ) -> Result<(wgpu::Adapter, AdapterDesc), GpuError> {
-    let all = adapters(instance);
+    let mut all = adapters(instance);
     if all.is_empty() {
         return Err(GpuError::NoAdapter);
+    }
+    if let Some(s) = surface {
+        let names: Vec<String> = all.iter().map(|a| a.get_info().name).collect();
+        all.retain(|a| a.is_surface_supported(s));
+        if all.is_empty() {
+            return Err(GpuError::NoPresentingAdapter { available: names });
+        }
     }
     let wanted = filter.map(str::to_lowercase);
     let pos = all.iter().position(|a| match &wanted {

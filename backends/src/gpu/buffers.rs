@@ -146,7 +146,7 @@ impl Gpu {
 }
 
 /// The words of one tile's uniform block: grid size, grid offset, scratch base, parameters, zero padding.
-fn params_words(layout: &BindingLayout, inputs: &Inputs, tile: &Tile) -> Vec<u32> {
+pub(super) fn params_words(layout: &BindingLayout, inputs: &Inputs, tile: &Tile) -> Vec<u32> {
     let mut words = vec![
         inputs.grid.0,
         inputs.grid.1,
@@ -171,7 +171,7 @@ fn literal_word(l: Literal) -> u32 {
 }
 
 /// Words as little-endian bytes, as buffers hold them.
-fn words_bytes(words: &[u32]) -> Vec<u8> {
+pub(super) fn words_bytes(words: &[u32]) -> Vec<u8> {
     words.iter().flat_map(|w| w.to_le_bytes()).collect()
 }
 

@@ -9,14 +9,31 @@ impl Gpu {
     /// Opens the best Vulkan adapter (discrete > integrated > virtual > CPU), or the first whose name
     /// contains `filter`, else `LALO_ADAPTER`; requests passthrough shaders and timestamps where offered.
     pub fn new(filter: Option<&str>) -> Result<Gpu, GpuError> {
+        Gpu::open(&adapter::instance(), filter, None)
+    }
+
+    /// As [`Gpu::new`], among the adapters of `instance` that can present to `surface` (made from the
+    /// same instance, see [`super::vulkan_instance`]).
+    pub fn for_surface(
+        instance: &wgpu::Instance,
+        surface: &wgpu::Surface<'_>,
+        filter: Option<&str>,
+    ) -> Result<Gpu, GpuError> {
+        Gpu::open(instance, filter, Some(surface))
+    }
+
+    fn open(
+        instance: &wgpu::Instance,
+        filter: Option<&str>,
+        surface: Option<&wgpu::Surface<'_>>,
+    ) -> Result<Gpu, GpuError> {
         let env = std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty());
         let (filter, from_env) = match (filter, env.as_deref()) {
             (Some(f), _) => (Some(f), false),
             (None, Some(e)) => (Some(e), true),
             (None, None) => (None, false),
         };
-        let instance = adapter::instance();
-        let (adapter, desc) = adapter::choose(&instance, filter, from_env)?;
+        let (adapter, desc) = adapter::choose(instance, filter, from_env, surface)?;
 
         let offered = adapter.features();
         let wanted = wgpu::Features::PASSTHROUGH_SHADERS
@@ -59,6 +76,7 @@ impl Gpu {
             timestamps: required_features.contains(wgpu::Features::TIMESTAMP_QUERY),
             passthrough: required_features.contains(wgpu::Features::PASSTHROUGH_SHADERS),
             adapter: desc,
+            raw_adapter: adapter,
             device,
             queue,
             lost,
@@ -69,6 +87,21 @@ impl Gpu {
     /// The adapter this device runs on.
     pub fn adapter(&self) -> &AdapterDesc {
         &self.adapter
+    }
+
+    /// The wgpu adapter (for a surface's capabilities).
+    pub fn wgpu_adapter(&self) -> &wgpu::Adapter {
+        &self.raw_adapter
+    }
+
+    /// The wgpu device, for callers that add their own passes (the viewer's present pass).
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    /// The device's queue.
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
     }
 
     /// Whether SPIR-V can be run unmodified.

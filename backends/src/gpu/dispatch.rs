@@ -136,30 +136,7 @@ impl Gpu {
         o: &GpuRunOptions,
     ) -> Result<Vec<f64>, GpuError> {
         let dev = &self.device;
-        let (params_stride, params_bytes) = (up.params_stride, up.params_bytes);
-        let groups: Vec<wgpu::BindGroup> = (0..tiles.len())
-            .map(|i| {
-                let mut entries = vec![wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: &up.uniform,
-                        offset: i as u64 * params_stride,
-                        size: wgpu::BufferSize::new(params_bytes),
-                    }),
-                }];
-                entries.extend(up.buffers.iter().enumerate().map(|(j, buf)| {
-                    wgpu::BindGroupEntry {
-                        binding: j as u32 + 1,
-                        resource: buf.as_entire_binding(),
-                    }
-                }));
-                dev.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some("lalo tile"),
-                    layout: &pipeline.get_bind_group_layout(0),
-                    entries: &entries,
-                })
-            })
-            .collect();
+        let groups = self.bind_groups(up, tiles.len(), pipeline);
 
         let stamps = self.timestamps.then(|| {
             let set = dev.create_query_set(&wgpu::QuerySetDescriptor {
@@ -228,6 +205,39 @@ impl Gpu {
             }
         }
         Ok(samples)
+    }
+
+    /// One bind group per tile: its slice of the uniform buffer, then every storage buffer.
+    pub(super) fn bind_groups(
+        &self,
+        up: &Uploaded,
+        tiles: usize,
+        pipeline: &wgpu::ComputePipeline,
+    ) -> Vec<wgpu::BindGroup> {
+        let (params_stride, params_bytes) = (up.params_stride, up.params_bytes);
+        (0..tiles)
+            .map(|i| {
+                let mut entries = vec![wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &up.uniform,
+                        offset: i as u64 * params_stride,
+                        size: wgpu::BufferSize::new(params_bytes),
+                    }),
+                }];
+                entries.extend(up.buffers.iter().enumerate().map(|(j, buf)| {
+                    wgpu::BindGroupEntry {
+                        binding: j as u32 + 1,
+                        resource: buf.as_entire_binding(),
+                    }
+                }));
+                self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some("lalo tile"),
+                    layout: &pipeline.get_bind_group_layout(0),
+                    entries: &entries,
+                })
+            })
+            .collect()
     }
 }
 

@@ -23,6 +23,12 @@ pub enum GpuError {
         /// Names of the adapters found.
         available: Vec<String>,
     },
+    /// Adapters exist, but none can present to the window's surface.
+    #[error("no Vulkan adapter can present to this window; the adapters are: {}", list(.available))]
+    NoPresentingAdapter {
+        /// Names of the adapters found.
+        available: Vec<String>,
+    },
     /// The device could not be created.
     #[error("could not open adapter `{adapter}`: {message}")]
     RequestDevice {

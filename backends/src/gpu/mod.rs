@@ -18,7 +18,8 @@
 //!
 //! By job: `adapter.rs` chooses the adapter, `device.rs` opens the device and bounds every wait,
 //! `buffers.rs` sizes and uploads the buffers, `pipeline.rs` builds shader modules and the pipeline,
-//! `dispatch.rs` plans, runs and times the dispatches, `readback.rs` reads the outputs back, and this file
+//! `dispatch.rs` plans, runs and times the dispatches, `readback.rs` reads the outputs back, `resident.rs`
+//! keeps a kernel on the device for repeated dispatches (the viewer), and this file
 //! holds the public types and [`Gpu::run`], which goes through those steps in order.
 
 mod adapter;
@@ -28,11 +29,13 @@ mod dispatch;
 mod error;
 mod pipeline;
 mod readback;
+mod resident;
 mod tiles;
 
-pub use adapter::{list_adapters, AdapterDesc};
+pub use adapter::{instance as vulkan_instance, list_adapters, AdapterDesc};
 pub use dispatch::{Stats, Timing, TimingSource};
 pub use error::{GpuError, INSTALL_HINT};
+pub use resident::ResidentKernel;
 pub use tiles::{plan as plan_tiles, Tile};
 
 use crate::inputs::{check_inputs, BufferData, Inputs};
@@ -121,6 +124,7 @@ pub struct GpuRun {
 /// An open Vulkan device on the chosen adapter.
 pub struct Gpu {
     adapter: AdapterDesc,
+    raw_adapter: wgpu::Adapter,
     device: wgpu::Device,
     queue: wgpu::Queue,
     timestamps: bool,

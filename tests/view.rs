@@ -1,0 +1,256 @@
+//! `lalo view` in a real window: under Xvfb (installed by the setup script) with the Vulkan adapter that can
+//! present to it (lavapipe in CI). Screenshots are read back from the presented surface texture, and each is
+//! compared pixel for pixel with `lalo render`'s image of the same camera.
+//!
+//! Fails when Xvfb or the adapter is missing, unless `LALO_SKIP_GPU_TESTS=1`.
+
+use assert_cmd::cargo::cargo_bin;
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// A view of builtin:small from above its front right corner; most pixels hit.
+const CAMERA: &str = "eye=24,19,30;target=-1.2,0,-2.4;fov=40";
+const SIZE: &str = "96x72";
+
+fn skip() -> bool {
+    let skip = std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1");
+    if skip {
+        eprintln!("LALO_SKIP_GPU_TESTS=1: skipping a window test");
+    }
+    skip
+}
+
+/// Runs `lalo view ARGS` under a fresh Xvfb display.
+fn view(args: &[&str]) -> Output {
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 640x480x24"])
+        .arg(cargo_bin("lalo"))
+        .arg("view")
+        .args([
+            "--scene",
+            "builtin:small",
+            "--size",
+            SIZE,
+            "--camera",
+            CAMERA,
+        ])
+        .args(args)
+        .output()
+        .expect("xvfb-run must be installed (scripts/setup-debian installs the package xvfb)");
+    assert!(
+        out.status.success(),
+        "lalo view {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// `lalo render`'s image of the same scene and camera, and its report.
+fn render(dir: &Path, backend: &str) -> (Vec<u8>, serde_json::Value) {
+    let png = dir.join(format!("render-{backend}.png"));
+    let report = dir.join(format!("render-{backend}.json"));
+    let out = Command::new(cargo_bin("lalo"))
+        .arg("render")
+        .args([
+            "--scene",
+            "builtin:small",
+            "--size",
+            SIZE,
+            "--camera",
+            CAMERA,
+        ])
+        .args(["--backend", backend])
+        .arg("--out")
+        .arg(&png)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (pixels(&png), json(&report))
+}
+
+/// The RGBA8 pixels of a PNG, checked to be 96x72.
+fn pixels(path: &Path) -> Vec<u8> {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut dec = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; dec.output_buffer_size()];
+    let info = dec.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (96, 72), "{}", path.display());
+    assert_eq!(info.color_type, png::ColorType::Rgba, "{}", path.display());
+    buf.truncate(info.buffer_size());
+    buf
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Pixels that differ between two RGBA8 images.
+fn differing(a: &[u8], b: &[u8]) -> usize {
+    assert_eq!(a.len(), b.len());
+    a.chunks_exact(4)
+        .zip(b.chunks_exact(4))
+        .filter(|(p, q)| p != q)
+        .count()
+}
+
+#[test]
+fn the_presented_frame_is_lalo_renders_image() {
+    if skip() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (want, report) = render(dir.path(), "wgsl");
+    // Most pixels hit something, so the comparison is about the scene, not the background.
+    let background = want.chunks_exact(4).filter(|p| p == &&want[..4]).count();
+    assert!(
+        background < want.len() / 8,
+        "{background} background pixels"
+    );
+
+    let shot = dir.path().join("view.png");
+    let rep = dir.path().join("view.json");
+    view(&[
+        "--frames",
+        "3",
+        "--screenshot",
+        shot.to_str().unwrap(),
+        "--report",
+        rep.to_str().unwrap(),
+    ]);
+    assert_eq!(differing(&pixels(&shot), &want), 0);
+
+    let r = json(&rep);
+    let frames = r["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 3);
+    // Only the camera goes up and only the readout comes down, every frame; the scene went up once.
+    for f in frames {
+        assert!(f["camera_bytes_up"].as_u64().unwrap() <= 256, "{f}");
+        assert_eq!(f["readout_bytes_down"], 20);
+        assert_eq!(f["overflow_pixels"], 0);
+    }
+    assert!(frames[0]["upload_bytes"].as_u64().unwrap() > 10_000);
+    assert_eq!(frames[1]["upload_bytes"], 0);
+    assert_eq!(frames[2]["screenshot_bytes_down"], 96 * 72 * 4);
+    assert_eq!(frames[1]["screenshot_bytes_down"], 0);
+    assert_eq!(r["adapter"], report["adapter"]);
+}
+
+#[test]
+fn switching_lowering_and_backend_mid_run_keeps_the_image() {
+    if skip() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (want, _) = render(dir.path(), "wgsl");
+    let (want_spv, _) = render(dir.path(), "spv");
+    assert_eq!(differing(&want, &want_spv), 0);
+    let shots = dir.path().join("shots");
+    let rep = dir.path().join("view.json");
+    // Five lowering switches, then SPIR-V, then the short stack: every frame a different kernel.
+    view(&[
+        "--frames",
+        "8",
+        "--keys",
+        "lllllbt",
+        "--screenshots",
+        shots.to_str().unwrap(),
+        "--report",
+        rep.to_str().unwrap(),
+    ]);
+    let r = json(&rep);
+    let frames = r["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 8);
+    let mut lowerings: Vec<&str> = frames
+        .iter()
+        .map(|f| f["lowering"].as_str().unwrap())
+        .collect();
+    lowerings.dedup();
+    assert_eq!(lowerings.len(), 6, "{lowerings:?}");
+    assert_eq!(frames[5]["backend"], "wgsl");
+    assert_eq!(frames[6]["backend"], "spv");
+    assert_eq!(frames[7]["traversal"], "short-stack");
+    for (i, f) in frames.iter().enumerate() {
+        assert!(
+            f["compile_ms"].as_f64().is_some(),
+            "frame {i} recompiled: {f}"
+        );
+        let got = pixels(&shots.join(format!("frame-{i:04}.png")));
+        assert_eq!(differing(&got, &want), 0, "frame {i}: {f}");
+    }
+}
+
+#[test]
+fn the_camera_moves_and_comes_back() {
+    if skip() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (want, _) = render(dir.path(), "wgsl");
+    let shots = dir.path().join("shots");
+    let out_dir = dir.path().join("p");
+    view(&[
+        "--frames",
+        "4",
+        "--keys",
+        "drp",
+        "--screenshots",
+        shots.to_str().unwrap(),
+        "--out-dir",
+        out_dir.to_str().unwrap(),
+    ]);
+    let frame = |i: usize| pixels(&shots.join(format!("frame-{i:04}.png")));
+    // Orbited: a visibly different image (what was presented, not a stale buffer); reset: the same again.
+    assert!(differing(&frame(1), &want) > 96 * 72 / 10);
+    assert_eq!(differing(&frame(2), &want), 0);
+    assert_eq!(differing(&frame(3), &want), 0);
+    // The screenshot key wrote the frame and a report with the render's checksum.
+    let p = out_dir.join("lalo-view-0003.png");
+    assert_eq!(differing(&pixels(&p), &want), 0);
+    let (_, report) = render(dir.path(), "wgsl");
+    let shot = json(&p.with_extension("json"));
+    assert_eq!(shot["hit_checksum"], report["hit_checksum"]);
+    assert_eq!(shot["frame"]["lowering"], "vector-locals");
+}
+
+#[test]
+fn without_a_display_it_says_what_to_do() {
+    let out = Command::new(cargo_bin("lalo"))
+        .args(["view", "--scene", "builtin:small", "--frames", "1"])
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no display"), "{err}");
+    assert!(err.contains("lalo render"), "{err}");
+    assert!(err.contains("xvfb-run"), "{err}");
+}
+
+#[test]
+fn bad_flags_are_refused_before_a_window_opens() {
+    for (args, says) in [
+        (vec!["--keys", "lk"], "`k` at position 2"),
+        (vec!["--backend", "interp"], "runs the kernel on the GPU"),
+        (vec!["--screenshot", "x.png"], "give --frames"),
+        (vec!["--frames", "0"], "at least 1"),
+    ] {
+        let out = Command::new(cargo_bin("lalo"))
+            .args(["view", "--scene", "builtin:small"])
+            .args(&args)
+            .env_remove("DISPLAY")
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}

@@ -1,0 +1,94 @@
+//! What `lalo view` records: one entry per frame and a summary, as JSON.
+
+use serde::Serialize;
+
+/// One presented frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameRecord {
+    /// Frame number, from 0.
+    pub frame: u32,
+    /// The lowering (`approach/variant`).
+    pub lowering: String,
+    /// `wgsl` or `spv`.
+    pub backend: &'static str,
+    /// `median` or `sah`.
+    pub builder: &'static str,
+    /// `stack`, `short-stack` or `stackless`.
+    pub traversal: &'static str,
+    /// Stack entries of the kernel (0 for stackless).
+    pub stack_size: u32,
+    /// Image size.
+    pub width: u32,
+    /// Image size.
+    pub height: u32,
+    /// The camera, as `--camera` takes it.
+    pub camera: String,
+    /// Milliseconds to build, lower, simplify and emit the kernel, when this frame recompiled it.
+    pub compile_ms: Option<f64>,
+    /// The kernel's compute pass by GPU timestamps (`null` without them).
+    pub kernel_ms: Option<f64>,
+    /// Host time from one frame's start to the next's (acquire, encode, submit, wait, present).
+    pub frame_ms: f64,
+    /// Million rays per second over `kernel_ms` (else `frame_ms`).
+    pub mrays_per_s: f64,
+    /// Pixels whose traversal overflowed the stack.
+    pub overflow_pixels: u32,
+    /// Bytes written from host to device this frame for the camera (uniform blocks).
+    pub camera_bytes_up: u64,
+    /// Bytes read back to the host this frame for the readout (timestamps, overflow count).
+    pub readout_bytes_down: u64,
+    /// Bytes uploaded when this frame rebuilt the kernel's buffers (scene, BVH), else 0.
+    pub upload_bytes: u64,
+    /// Bytes read back for a screenshot of this frame, else 0.
+    pub screenshot_bytes_down: u64,
+    /// Where the screenshot of this frame was written.
+    pub screenshot: Option<String>,
+}
+
+/// The run of `lalo view`: where it ran and every frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ViewReport {
+    /// The scene's name.
+    pub scene: String,
+    /// Its triangles.
+    pub triangles: usize,
+    /// The adapter (name, driver, device type).
+    pub adapter: String,
+    /// The surface's texture format.
+    pub surface_format: String,
+    /// The present mode.
+    pub present_mode: String,
+    /// `timestamp` (GPU) or `host`: where `kernel_ms` comes from.
+    pub timing: &'static str,
+    /// Median kernel milliseconds over frames that did not recompile.
+    pub kernel_ms_median: Option<f64>,
+    /// Median frame milliseconds over frames that did not recompile.
+    pub frame_ms_median: Option<f64>,
+    /// Host-to-device bytes per frame for the camera (the image itself stays on the device).
+    pub bytes_up_per_frame: u64,
+    /// Device-to-host bytes per frame for the readout.
+    pub bytes_down_per_frame: u64,
+    /// Every frame.
+    pub frames: Vec<FrameRecord>,
+}
+
+impl ViewReport {
+    /// The report as pretty-printed JSON with a final newline.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a report always serialises") + "\n"
+    }
+}
+
+/// The median of `v` (`None` when empty).
+pub(crate) fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
