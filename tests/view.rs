@@ -7,6 +7,7 @@
 use assert_cmd::cargo::cargo_bin;
 use std::path::Path;
 use std::process::{Command, Output};
+use std::sync::Mutex;
 
 /// A view of builtin:small from above its front right corner; most pixels hit.
 const CAMERA: &str = "eye=24,19,30;target=-1.2,0,-2.4;fov=40";
@@ -20,8 +21,12 @@ fn skip() -> bool {
     skip
 }
 
+/// One Xvfb at a time: `xvfb-run -a` picks a free display number, and two started at once can pick the same.
+static XVFB: Mutex<()> = Mutex::new(());
+
 /// Runs `lalo view ARGS` under a fresh Xvfb display.
 fn view(args: &[&str]) -> Output {
+    let _one = XVFB.lock().unwrap_or_else(|p| p.into_inner());
     let out = Command::new("xvfb-run")
         .args(["-a", "-s", "-screen 0 640x480x24"])
         .arg(cargo_bin("lalo"))

@@ -25,7 +25,9 @@ pub struct FrameRecord {
     pub camera: String,
     /// Milliseconds to build, lower, simplify and emit the kernel, when this frame recompiled it.
     pub compile_ms: Option<f64>,
-    /// The kernel's compute pass by GPU timestamps (`null` without them).
+    /// The kernel's compute pass by GPU timestamps (`null` without them). A frame that rebuilt the kernel
+    /// is left out of the medians: its first dispatch is not a steady frame (on lavapipe its timestamps
+    /// read far below the steady frames', for reasons not examined).
     pub kernel_ms: Option<f64>,
     /// Host time from one frame's start to the next's (acquire, encode, submit, wait, present).
     pub frame_ms: f64,
