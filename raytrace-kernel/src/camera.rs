@@ -5,7 +5,9 @@
 //! the width follows the image's aspect ratio). `up` defaults to `0,1,0`, `fov` to 45.
 //!
 //! Pixel `(x, y)` with `y = 0` the top row samples its centre: `sx = 2 (x + 0.5) / w - 1` and
-//! `sy = 1 - 2 (y + 0.5) / h`, so both lie in (-1, 1).
+//! `sy = 1 - 2 (y + 0.5) / h`, so both lie in (-1, 1). It is computed as `(2x + 1 - w)` and `(h - 1 - 2y)`
+//! half-pixel steps from the centre ([`Camera::half_steps`]), in f64 here and in f32 by the kernel, so
+//! that both place symmetric pixels symmetrically and exactly representable centres exactly.
 
 use anyhow::{bail, Result};
 use glam::DVec3;
@@ -219,28 +221,37 @@ impl Camera {
     }
 
     /// As [`Camera::ray`], with the basis computed once by the caller.
+    ///
+    /// The pixel's offset from the image centre is `(2x + 1 - w)` and `(h - 1 - 2y)` half-pixel steps
+    /// ([`Camera::half_steps`]): both counts are exact integers, so each offset is one rounding of a product.
+    /// Pixels placed symmetrically get symmetric rays, and a centre that is a representable multiple of the
+    /// step is exact: the kernel computes the same in f32.
     pub fn ray_with(&self, b: &Basis, x: u32, y: u32, width: u32, height: u32) -> Ray {
-        let (w, h) = (f64::from(width), f64::from(height));
-        let sx = 2.0 * (f64::from(x) + 0.5) / w - 1.0;
-        let sy = 1.0 - 2.0 * (f64::from(y) + 0.5) / h;
-        let aspect = w / h;
+        let i = f64::from(2 * x + 1) - f64::from(width);
+        let j = f64::from(height) - f64::from(2 * y + 1);
+        let (right, up) = self.half_steps(b, height);
         match self.projection {
-            Projection::Pinhole { fov_deg } => {
-                let half = (0.5 * fov_deg.to_radians()).tan();
-                let dir = b.forward + b.right * (sx * half * aspect) + b.up * (sy * half);
-                Ray {
-                    origin: self.eye,
-                    dir: dir.normalize(),
-                }
-            }
-            Projection::Orthographic { height } => {
-                let half = 0.5 * height;
-                Ray {
-                    origin: self.eye + b.right * (sx * half * aspect) + b.up * (sy * half),
-                    dir: b.forward,
-                }
-            }
+            Projection::Pinhole { .. } => Ray {
+                origin: self.eye,
+                dir: (b.forward + right * i + up * j).normalize(),
+            },
+            Projection::Orthographic { .. } => Ray {
+                origin: self.eye + right * i + up * j,
+                dir: b.forward,
+            },
         }
+    }
+
+    /// Half a pixel's step along image right and up in an image `height` pixels high (pixels are square):
+    /// the unit `right` and `up` of `b` times `tan(fov / 2) / height` (pinhole, per unit of the view
+    /// direction) or half the view's height over `height` (orthographic).
+    pub fn half_steps(&self, b: &Basis, height: u32) -> (DVec3, DVec3) {
+        let half = match self.projection {
+            Projection::Pinhole { fov_deg } => (0.5 * fov_deg.to_radians()).tan(),
+            Projection::Orthographic { height } => 0.5 * height,
+        };
+        let step = half / f64::from(height);
+        (b.right * step, b.up * step)
     }
 }
 

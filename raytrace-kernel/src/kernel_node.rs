@@ -19,7 +19,7 @@ use lalo_ir::{Expr, ExprId, Kernel, Type};
 use lalo_passes::accelerate::pile::{pile_fill, pile_pop, pile_push};
 
 use crate::bvh::{LEAF_FLAG, NODE_WORDS, TRIANGLE_WORDS};
-use crate::kernel::{cross, dot, pack_rgba, sub3, CAMERA_PARAMS, OVERFLOW_RGBA, V3};
+use crate::kernel::{cross, dot, half_steps, pack_rgba, sub3, CAMERA_PARAMS, OVERFLOW_RGBA, V3};
 use crate::reference::{BACKGROUND, MISS};
 
 /// The kernel's name.
@@ -170,21 +170,8 @@ impl G {
         let fwd = [p[3], p[4], p[5]];
         let right = [p[6], p[7], p[8]];
         let up = [p[9], p[10], p[11]];
-        let x = b.global_id_x();
-        let y = b.global_id_y();
-        let w = b.grid_width();
-        let h = b.grid_height();
-        let (x, y) = (b.cast::<f32, u32>(x), b.cast::<f32, u32>(y));
-        let (w, h) = (b.cast::<f32, u32>(w), b.cast::<f32, u32>(h));
-        let (half, two, one) = (b.lit(0.5f32), b.lit(2.0f32), b.lit(1.0f32));
-        let xc = b.add(x, half);
-        let xc = b.mul(two, xc);
-        let xc = b.div(xc, w);
-        let sx = b.sub(xc, one);
-        let yc = b.add(y, half);
-        let yc = b.mul(two, yc);
-        let yc = b.div(yc, h);
-        let sy = b.sub(one, yc);
+        let [sx, sy] = half_steps(b);
+        let one = b.lit(1.0f32);
         let (sx, sy) = (b.bind("sx", sx), b.bind("sy", sy));
         let axpy = |b: &mut KernelBuilder, a: V3, s: Ex<f32>, v: V3| -> V3 {
             std::array::from_fn(|i| {

@@ -118,23 +118,12 @@ pub fn camera_params(camera: &Camera, width: u32, height: u32) -> Vec<Literal> {
 }
 
 /// As [`camera_params`], with the eye given relative to `origin` (subtracted in f64).
-pub fn camera_params_at(camera: &Camera, width: u32, height: u32, origin: DVec3) -> Vec<Literal> {
+pub fn camera_params_at(camera: &Camera, _width: u32, height: u32, origin: DVec3) -> Vec<Literal> {
     let basis = camera.basis();
-    let aspect = f64::from(width) / f64::from(height);
-    let (half_w, half_h, ortho) = match camera.projection {
-        Projection::Pinhole { fov_deg } => {
-            let half = (0.5 * fov_deg.to_radians()).tan();
-            (half * aspect, half, 0)
-        }
-        Projection::Orthographic { height } => (0.5 * height * aspect, 0.5 * height, 1),
-    };
+    let (right, up) = camera.half_steps(&basis, height);
+    let ortho = u32::from(matches!(camera.projection, Projection::Orthographic { .. }));
     let mut out = Vec::with_capacity(CAMERA_PARAMS.len());
-    for v in [
-        camera.eye - origin,
-        basis.forward,
-        basis.right * half_w,
-        basis.up * half_h,
-    ] {
+    for v in [camera.eye - origin, basis.forward, right, up] {
         out.extend(v.to_array().map(|c| Literal::f32(c as f32)));
     }
     out.push(Literal::U32(ortho));

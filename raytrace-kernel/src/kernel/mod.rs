@@ -15,8 +15,8 @@
 //! | input | `escapes` | `u32` | [`Bvh::escapes`] (`stackless` only) |
 //! | param | `eye_x`, `eye_y`, `eye_z` | `f32` | the eye |
 //! | param | `forward_x`, ... | `f32` | the unit view direction |
-//! | param | `right_x`, ... | `f32` | image right, scaled by `tan(fov / 2) * aspect` (pinhole) or `height / 2 * aspect` (ortho) |
-//! | param | `up_x`, ... | `f32` | image up, scaled by `tan(fov / 2)` (pinhole) or `height / 2` (ortho) |
+//! | param | `right_x`, ... | `f32` | half a pixel's step along image right ([`Camera::half_steps`]) |
+//! | param | `up_x`, ... | `f32` | half a pixel's step along image up |
 //! | param | `ortho` | `u32` | 1 for an orthographic camera, 0 for a pinhole |
 //! | output | `id` | `u32` | scene triangle id, `u32::MAX` for a miss |
 //! | output | `t` | `f32` | hit distance along the unit direction, `+inf` for a miss |
@@ -25,9 +25,13 @@
 //! | output | `visits` | `u32` | nodes visited: internal nodes whose children were tested, leaves whose triangles were |
 //! | output | `restarts` | `u32` | restarts from the root (`short-stack`; else 0) |
 //!
-//! With `(sx, sy)` the pixel's screen position of [`crate::camera`], a pinhole ray starts at the eye with
-//! direction `normalize(forward + sx right + sy up)`; an orthographic ray starts at `eye + sx right + sy up`
-//! with direction `forward`.
+//! With `(i, j) = (2x + 1 - w, h - 1 - 2y)` the pixel's offset from the image centre in half-pixel steps
+//! (exact integers in f32), a pinhole ray starts at the eye with direction `normalize(forward + i right + j
+//! up)`; an orthographic ray starts at `eye + i right + j up` with direction `forward`. This is
+//! [`Camera::ray_with`] in f32: each offset is one rounded product, so a pixel centre that is a representable
+//! multiple of the step is exact and symmetric pixels get symmetric rays, in the kernel as in the reference
+//! (a centre computed as `sx` times the half-width rounds twice and can land on either side of a face or
+//! diagonal that the other rounding puts it on).
 //!
 //! # Traversal
 //!
@@ -97,6 +101,8 @@
 //! shade. `intersect.rs` has the ray/box and ray/triangle tests, `traverse.rs` the loop and its stack,
 //! `shade.rs` the colour, and `host.rs` what the host configures, packs and decodes.
 //!
+//! [`Camera::half_steps`]: crate::Camera::half_steps
+//! [`Camera::ray_with`]: crate::Camera::ray_with
 //! [`Bvh::node_words`]: crate::bvh::Bvh::node_words
 //! [`Bvh::triangle_words`]: crate::bvh::Bvh::triangle_words
 //! [`Bvh::triangle_ids`]: crate::bvh::Bvh::triangle_ids
@@ -306,26 +312,26 @@ fn axis_is(b: &mut KernelBuilder, k: Ex<u32>) -> [Ex<bool>; 2] {
     [b.eq(k, zero), b.eq(k, one)]
 }
 
-/// This invocation's camera ray, bound: `(origin, unit direction)`.
-fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
+/// This invocation's offset from the image centre in half-pixel steps, `[2x + 1 - w, h - 1 - 2y]`: exact
+/// integers (the image is below 2^23 pixels on a side), as in [`Camera::ray_with`](crate::Camera::ray_with).
+pub(crate) fn half_steps(b: &mut KernelBuilder) -> [Ex<f32>; 2] {
+    let one = b.lit(1u32);
+    let two = b.lit(2u32);
     let x = b.global_id_x();
     let y = b.global_id_y();
+    let x2 = b.mul(two, x);
+    let x2 = b.add(x2, one);
+    let y2 = b.mul(two, y);
+    let y2 = b.add(y2, one);
     let w = b.grid_width();
     let h = b.grid_height();
-    let (x, y) = (b.cast::<f32, u32>(x), b.cast::<f32, u32>(y));
-    let (w, h) = (b.cast::<f32, u32>(w), b.cast::<f32, u32>(h));
-    let half = b.lit(0.5f32);
-    let two = b.lit(2.0f32);
-    let one = b.lit(1.0f32);
-    // sx = 2 (x + 0.5) / w - 1, sy = 1 - 2 (y + 0.5) / h, as in `Camera::ray_with`.
-    let xc = b.add(x, half);
-    let xc = b.mul(two, xc);
-    let xc = b.div(xc, w);
-    let sx = b.sub(xc, one);
-    let yc = b.add(y, half);
-    let yc = b.mul(two, yc);
-    let yc = b.div(yc, h);
-    let sy = b.sub(one, yc);
+    let [x2, y2, w, h] = [x2, y2, w, h].map(|v| b.cast::<f32, u32>(v));
+    [b.sub(x2, w), b.sub(h, y2)]
+}
+
+/// This invocation's camera ray, bound: `(origin, unit direction)`.
+fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
+    let [sx, sy] = half_steps(b);
     let [sx, sy] = bind_n(b, "screen", [sx, sy]);
 
     // The pinhole direction (unnormalised) and the orthographic origin.
