@@ -166,8 +166,9 @@ pub fn traversal_inputs(
 ///
 /// Rebase: each vertex is `p - eye` computed in f64 and rounded to the nearest f32, and every box is the
 /// union of its triangles' rounded vertices, built bottom-up, so it contains what the kernel tests exactly.
-/// Planes ([`PLANE_WORDS`] per triangle slot): the unit normal of the f64 triangle rounded to f32, and the
-/// offset `n . (a - origin)` in f64 with that rounded normal, `origin` the eye when rebased (else 0).
+/// Planes ([`PLANE_WORDS`] per triangle slot): the unit normal of the f64 triangle rounded to f32, the
+/// offset `n . (a - origin)` in f64 with that rounded normal, and the moments `(p - origin) x (q - origin)`
+/// of its edges in f64, each rounded to f32; `origin` is the eye when rebased (else 0).
 pub fn view_inputs(
     cfg: &KernelConfig,
     bvh: &Bvh,
@@ -198,8 +199,9 @@ pub fn view_inputs(
     Ok(inputs)
 }
 
-/// f32 words per triangle slot in the `planes` input: normal x, y, z and offset.
-pub const PLANE_WORDS: usize = 4;
+/// f32 words per triangle slot in the `planes` input: normal x, y, z, offset, and the moments of the edges
+/// `b c`, `c a` and `a b` (x, y, z each).
+pub const PLANE_WORDS: usize = 13;
 
 /// The node and triangle words of `bvh` with everything relative to `origin` (see [`view_inputs`]).
 fn rebased(bvh: &Bvh, scene: &Scene, origin: DVec3) -> (Vec<u32>, Vec<f32>) {
@@ -251,6 +253,12 @@ fn planes(bvh: &Bvh, scene: &Scene, origin: DVec3) -> Vec<f32> {
         let offset = n32.dot(a - origin);
         out.extend(nf);
         out.push(offset as f32);
+        // `p x q` is exactly `-(q x p)` in f64 (each component is `fl(fl(x y) - fl(z w))`), so the two
+        // triangles on an edge read moments of opposite sign, bit for bit.
+        let [a, b, c] = [a, b, c].map(|p| p - origin);
+        for (p, q) in [(b, c), (c, a), (a, b)] {
+            out.extend(p.cross(q).to_array().map(|c| c as f32));
+        }
     }
     out
 }

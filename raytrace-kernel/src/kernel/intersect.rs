@@ -106,7 +106,7 @@ impl Gen {
                     let stride = b.lit(PLANE_WORDS as u32);
                     let base = b.mul(slot, stride);
                     let base = b.bind("plane_base", base);
-                    let words: [Ex<f32>; 4] = std::array::from_fn(|w| {
+                    let words: [Ex<f32>; PLANE_WORDS] = std::array::from_fn(|w| {
                         let off = b.lit(w as u32);
                         let i = b.add(base, off);
                         b.load(buf, i)
@@ -186,8 +186,11 @@ fn watertight(
     v: [V3; 3],
     tmax: Ex<f32>,
     opts: EdgeOpts,
-    plane: Option<[Ex<f32>; 4]>,
+    plane: Option<[Ex<f32>; PLANE_WORDS]>,
 ) -> Ex<HitTuple> {
+    if let Some(pl) = plane {
+        return plane_edges(b, r, v, tmax, pl);
+    }
     // Vertices relative to the origin, permuted to (kx, ky, kz), then sheared: the ray becomes +z.
     let rel = v.map(|p| sub3(b, p, r.origin));
     let rel: [Ex<f32>; 9] = bind_n(b, "rel", std::array::from_fn(|i| rel[i / 3][i % 3]));
@@ -204,26 +207,81 @@ fn watertight(
         }
     });
     let s = bind_n(b, "shear", sheared);
-    let plane_t = plane.map(|pl| {
-        // t = (offset - n . origin) / (n . d).
-        let n = [pl[0], pl[1], pl[2]];
-        let no = dot(b, n, r.origin);
-        let num = b.sub(pl[3], no);
-        let nd = dot(b, n, r.dir);
-        b.div(num, nd)
+    watertight_edges(b, s, tmax, opts)
+}
+
+/// The test with `plane_distance`: each edge function is `d . ((p - o) x (q - o)) = d . m_pq + (q - p) .
+/// (o x d)` with `m_pq` the edge's moment from the host ([`PLANE_WORDS`]), and the distance is the plane's
+/// `t = (offset - n . o) / (n . d)`.
+///
+/// The moments are exact to f32 rounding however large the triangle: the sheared vertices of the other
+/// form carry errors of `u` times the vertices' distance, which moves an edge near the eye by far more
+/// than a pixel when the triangle reaches far beyond it. The two triangles on an edge read moments of
+/// opposite sign and compute `q - p` in the opposite order, so every rounding is mirrored and their edge
+/// functions are exact negatives: a ray is inside one of them or on the edge of both.
+fn plane_edges(
+    b: &mut KernelBuilder,
+    r: &RayVars,
+    v: [V3; 3],
+    tmax: Ex<f32>,
+    pl: [Ex<f32>; PLANE_WORDS],
+) -> Ex<HitTuple> {
+    let moment = r
+        .moment
+        .expect("the ray's moment is bound with plane_distance");
+    let e: [Ex<f32>; 3] = std::array::from_fn(|k| {
+        let (p, q) = [(1, 2), (2, 0), (0, 1)][k];
+        let m = [pl[4 + 3 * k], pl[5 + 3 * k], pl[6 + 3 * k]];
+        let dm = dot(b, r.dir, m);
+        let pq = sub3(b, v[q], v[p]);
+        let em = dot(b, pq, moment);
+        b.add(dm, em)
     });
-    watertight_edges(b, s, tmax, opts, plane_t)
+    let uvw = bind_n(b, "uvw", e);
+    let (mixed, det) = signs(b, uvw);
+    // t = (offset - n . origin) / (n . d).
+    let n = [pl[0], pl[1], pl[2]];
+    let no = dot(b, n, r.origin);
+    let num = b.sub(pl[3], no);
+    let nd = dot(b, n, r.dir);
+    let t = b.div(num, nd);
+    let det = b.bind("det", det);
+    let t = b.bind("t", t);
+    let zero = b.lit(0.0f32);
+    let det_zero = b.eq(det, zero);
+    let behind = b.lt(t, zero);
+    let beyond = b.gt(t, tmax);
+    let miss = b.or(mixed, det_zero);
+    let out = b.or(behind, beyond);
+    let miss = b.or(miss, out);
+    let hit = b.not(miss);
+    // inf and NaN (a ray in the triangle's plane): reject a NaN distance explicitly.
+    let t_ok = b.eq(t, t);
+    let hit = b.and(hit, t_ok);
+    Hit { hit, t }.pack(b)
+}
+
+/// Whether the edge functions have mixed signs (a miss; 0 goes with either sign), and their sum.
+fn signs(b: &mut KernelBuilder, [u, v, w]: [Ex<f32>; 3]) -> (Ex<bool>, Ex<f32>) {
+    let zero = b.lit(0.0f32);
+    let (un, vn, wn) = (b.lt(u, zero), b.lt(v, zero), b.lt(w, zero));
+    let (up, vp, wp) = (b.gt(u, zero), b.gt(v, zero), b.gt(w, zero));
+    let any_neg = b.or(un, vn);
+    let any_neg = b.or(any_neg, wn);
+    let any_pos = b.or(up, vp);
+    let any_pos = b.or(any_pos, wp);
+    let mixed = b.and(any_neg, any_pos);
+    let uv = b.add(u, v);
+    (mixed, b.add(uv, w))
 }
 
 /// The edge functions, determinant and distance of the watertight test from the sheared vertices
-/// `[ax, ay, az, bx, by, bz, cx, cy, cz]` (z already scaled by `1 / d[kz]`); the distance is `plane_t`
-/// where given.
+/// `[ax, ay, az, bx, by, bz, cx, cy, cz]` (z already scaled by `1 / d[kz]`).
 fn watertight_edges(
     b: &mut KernelBuilder,
     s: [Ex<f32>; 9],
     tmax: Ex<f32>,
     opts: EdgeOpts,
-    plane_t: Option<Ex<f32>>,
 ) -> Ex<HitTuple> {
     let [ax, ay, az, bx, by, bz, cx, cy, cz] = s;
     // Each edge function is `p q - s t`; its products are bound for the exact recomputation.
@@ -275,31 +333,7 @@ fn watertight_edges(
     } else {
         [u, v, w]
     };
-    let zero = b.lit(0.0f32);
-    let (un, vn, wn) = (b.lt(u, zero), b.lt(v, zero), b.lt(w, zero));
-    let (up, vp, wp) = (b.gt(u, zero), b.gt(v, zero), b.gt(w, zero));
-    let any_neg = b.or(un, vn);
-    let any_neg = b.or(any_neg, wn);
-    let any_pos = b.or(up, vp);
-    let any_pos = b.or(any_pos, wp);
-    let mixed = b.and(any_neg, any_pos);
-    let uv = b.add(u, v);
-    let det = b.add(uv, w);
-    if let Some(t) = plane_t {
-        let det = b.bind("det", det);
-        let t = b.bind("t", t);
-        let det_zero = b.eq(det, zero);
-        let behind = b.lt(t, zero);
-        let beyond = b.gt(t, tmax);
-        let miss = b.or(mixed, det_zero);
-        let out = b.or(behind, beyond);
-        let miss = b.or(miss, out);
-        let hit = b.not(miss);
-        // inf and NaN (a ray in the triangle's plane): reject a NaN distance explicitly.
-        let t_ok = b.eq(t, t);
-        let hit = b.and(hit, t_ok);
-        return Hit { hit, t }.pack(b);
-    }
+    let (mixed, det) = signs(b, [u, v, w]);
     let tu = b.mul(u, az);
     let tv = b.mul(v, bz);
     let tw = b.mul(w, cz);

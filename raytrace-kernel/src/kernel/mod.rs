@@ -212,6 +212,8 @@ struct RayVars {
     shear: V3,
     /// Watertight: `k == 0` and `k == 1` for k = kx, ky, kz (the permutation as selects).
     perm: [[Ex<bool>; 2]; 3],
+    /// With `plane_distance`: the ray's moment `origin x dir`.
+    moment: Option<V3>,
 }
 
 /// What every part of the kernel reads: the configuration and the input buffers.
@@ -418,9 +420,14 @@ impl Gen {
             "axis",
             [kx_is[0], kx_is[1], ky_is[0], ky_is[1], kz_is[0], kz_is[1]],
         );
+        let moment = self.planes.map(|_| {
+            let m = cross(b, origin, dir);
+            bind_n(b, "moment", m)
+        });
         RayVars {
             origin,
             dir,
+            moment,
             inv: v3(&f, 0),
             shear: v3(&f, 1),
             perm: [[p[0], p[1]], [p[2], p[3]], [p[4], p[5]]],
