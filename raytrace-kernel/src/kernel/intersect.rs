@@ -191,15 +191,18 @@ fn watertight(
     if let Some(pl) = plane {
         return plane_edges(b, r, v, tmax, pl);
     }
+    let sh = r
+        .sheared
+        .expect("the sheared set-up is bound for the watertight test");
     // Vertices relative to the origin, permuted to (kx, ky, kz), then sheared: the ray becomes +z.
     let rel = v.map(|p| sub3(b, p, r.origin));
     let rel: [Ex<f32>; 9] = bind_n(b, "rel", std::array::from_fn(|i| rel[i / 3][i % 3]));
-    let perm: [Ex<f32>; 9] = std::array::from_fn(|i| pick(b, v3(&rel, i / 3), r.perm[i % 3]));
+    let perm: [Ex<f32>; 9] = std::array::from_fn(|i| pick(b, v3(&rel, i / 3), sh.perm[i % 3]));
     let p = bind_n(b, "perm", perm);
     let sheared: [Ex<f32>; 9] = std::array::from_fn(|i| {
         let (v, c) = (i / 3, i % 3);
         let z = p[3 * v + 2];
-        let m = b.mul(r.shear[c], z);
+        let m = b.mul(sh.shear[c], z);
         if c == 2 {
             m
         } else {

@@ -208,12 +208,64 @@ struct RayVars {
     origin: V3,
     dir: V3,
     inv: V3,
-    /// Watertight: `d[kx] / d[kz]`, `d[ky] / d[kz]`, `1 / d[kz]`.
-    shear: V3,
-    /// Watertight: `k == 0` and `k == 1` for k = kx, ky, kz (the permutation as selects).
-    perm: [[Ex<bool>; 2]; 3],
+    /// The sheared watertight test's set-up (not built for Möller-Trumbore or the plane test).
+    sheared: Option<Shear>,
     /// With `plane_distance`: the ray's moment `origin x dir`.
     moment: Option<V3>,
+}
+
+/// The per-ray constants of the sheared watertight test.
+#[derive(Clone, Copy)]
+struct Shear {
+    /// `d[kx] / d[kz]`, `d[ky] / d[kz]`, `1 / d[kz]`.
+    shear: V3,
+    /// `k == 0` and `k == 1` for k = kx, ky, kz (the permutation as selects).
+    perm: [[Ex<bool>; 2]; 3],
+}
+
+/// Binds the watertight test's axis permutation and shear for direction `dir`: kz the axis of largest
+/// `|d|`, kx and ky the next two, swapped when `d[kz] < 0` so that the winding (and the sign of the edge
+/// functions) is kept.
+fn shear_setup(b: &mut KernelBuilder, dir: V3) -> Shear {
+    let a = dir.map(|d| b.abs(d));
+    let a = bind_n(b, "abs_dir", a);
+    let x_ge_y = b.ge(a[0], a[1]);
+    let x_ge_z = b.ge(a[0], a[2]);
+    let y_ge_z = b.ge(a[1], a[2]);
+    let kz_is_x = b.and(x_ge_y, x_ge_z);
+    let (k0, k1, k2) = (b.lit(0u32), b.lit(1u32), b.lit(2u32));
+    let yz = b.select(y_ge_z, k1, k2);
+    let kz = b.select(kz_is_x, k0, yz);
+    let kz = b.bind("kz", kz);
+    let kx = next_axis(b, kz);
+    let kx = b.bind("kx", kx);
+    let ky = next_axis(b, kx);
+    let kz_is = axis_is(b, kz);
+    let dkz = pick(b, dir, kz_is);
+    let dkz = b.bind("dkz", dkz);
+    let zero = b.lit(0.0f32);
+    let flip = b.lt(dkz, zero);
+    let flip = b.bind("flip", flip);
+    let kx2 = b.select(flip, ky, kx);
+    let ky2 = b.select(flip, kx, ky);
+    let [kx, ky] = bind_n(b, "kxy", [kx2, ky2]);
+    let kx_is = axis_is(b, kx);
+    let ky_is = axis_is(b, ky);
+    let dkx = pick(b, dir, kx_is);
+    let dky = pick(b, dir, ky_is);
+    let one = b.lit(1.0f32);
+    let shear = [b.div(dkx, dkz), b.div(dky, dkz), b.div(one, dkz)];
+    let shear = bind_n(b, "shear", shear);
+    let kz_is = axis_is(b, kz);
+    let p = bind_n(
+        b,
+        "axis",
+        [kx_is[0], kx_is[1], ky_is[0], ky_is[1], kz_is[0], kz_is[1]],
+    );
+    Shear {
+        shear,
+        perm: [[p[0], p[1]], [p[2], p[3]], [p[4], p[5]]],
+    }
 }
 
 /// What every part of the kernel reads: the configuration and the input buffers.
@@ -378,48 +430,8 @@ impl Gen {
             };
             b.div(one, d)
         });
-        // Watertight set-up: kz the axis of largest |d|, kx and ky the next two, swapped when d[kz] < 0
-        // so that the winding (and the sign of the edge functions) is kept.
-        let a = dir.map(|d| b.abs(d));
-        let a = bind_n(b, "abs_dir", a);
-        let x_ge_y = b.ge(a[0], a[1]);
-        let x_ge_z = b.ge(a[0], a[2]);
-        let y_ge_z = b.ge(a[1], a[2]);
-        let kz_is_x = b.and(x_ge_y, x_ge_z);
-        let (k0, k1, k2) = (b.lit(0u32), b.lit(1u32), b.lit(2u32));
-        let yz = b.select(y_ge_z, k1, k2);
-        let kz = b.select(kz_is_x, k0, yz);
-        let kz = b.bind("kz", kz);
-        let kx = next_axis(b, kz);
-        let kx = b.bind("kx", kx);
-        let ky = next_axis(b, kx);
-        let kz_is = axis_is(b, kz);
-        let dkz = pick(b, dir, kz_is);
-        let dkz = b.bind("dkz", dkz);
-        let zero = b.lit(0.0f32);
-        let flip = b.lt(dkz, zero);
-        let flip = b.bind("flip", flip);
-        let kx2 = b.select(flip, ky, kx);
-        let ky2 = b.select(flip, kx, ky);
-        let [kx, ky] = bind_n(b, "kxy", [kx2, ky2]);
-        let kx_is = axis_is(b, kx);
-        let ky_is = axis_is(b, ky);
-        let dkx = pick(b, dir, kx_is);
-        let dky = pick(b, dir, ky_is);
-        let one = b.lit(1.0f32);
-        let shear = [b.div(dkx, dkz), b.div(dky, dkz), b.div(one, dkz)];
-        let kz_is = axis_is(b, kz);
-        // The shear is bound with the inverse, as `inv3` .. `inv5`.
-        let f = bind_n(
-            b,
-            "inv",
-            [inv[0], inv[1], inv[2], shear[0], shear[1], shear[2]],
-        );
-        let p = bind_n(
-            b,
-            "axis",
-            [kx_is[0], kx_is[1], ky_is[0], ky_is[1], kz_is[0], kz_is[1]],
-        );
+        let inv = bind_n(b, "inv", inv);
+        let sheared = (self.cfg.watertight && self.planes.is_none()).then(|| shear_setup(b, dir));
         let moment = self.planes.map(|_| {
             let m = cross(b, origin, dir);
             bind_n(b, "moment", m)
@@ -428,9 +440,8 @@ impl Gen {
             origin,
             dir,
             moment,
-            inv: v3(&f, 0),
-            shear: v3(&f, 1),
-            perm: [[p[0], p[1]], [p[2], p[3]], [p[4], p[5]]],
+            inv,
+            sheared,
         }
     }
 }
