@@ -9,11 +9,15 @@
 //!
 //! Every case runs in the interpreter and, unless `LALO_SKIP_GPU_TESTS=1`, as WGSL and SPIR-V on the
 //! Vulkan adapter (lavapipe in CI; the test fails when there is none); a subset runs under every lowering
-//! on both. Another test shows that the suite fails on its own cases with the features off.
+//! on both. Another test shows that the suite fails on its own cases with a feature left out of `auto`'s
+//! choice.
 //! `cargo test --test stability -- --nocapture` prints the table of cases and figures.
 //!
-//! Not all cases meet these bounds yet: the three tests over the case table are `#[ignore]`d with the failure
-//! each shows, and `cargo test --test stability -- --ignored --nocapture` runs them.
+//! One case does not meet these bounds: in `slivers (fan and disc of 2000)` 7 pixel centres lie within
+//! `1e-16` of a shared edge (2 exactly on a fan edge in real arithmetic, 5 on a disc edge that f64 tilts by
+//! one ulp of 0.5 and f32 does not), below f32's resolution of the ray and the vertices; each is a tie, but
+//! ties count. The test over the whole table is `#[ignore]`d for it, and
+//! `cargo test --test stability -- --ignored --nocapture` runs it.
 //!
 //! Image sizes are odd so that the centre row and column of a pinhole view have exactly zero direction
 //! components (`sx = 2 (x + 0.5) / w - 1` is 0 for `x = (w - 1) / 2`).
@@ -324,6 +328,19 @@ fn on_ground(r: f64, g: f64, extra: &[([f64; 3], [f64; 3])]) -> Scene {
     mesh(&format!("{r:e} sphere on a {g:e} ground"), &p, t)
 }
 
+/// Two triangles in z = 0 sharing the edge `b c`, which passes `~2^-25` beside the origin: seen along -z
+/// the watertight test's sheared coordinates are `(world y, world x)`, and the edge function of `b c` at
+/// the origin is `(1 + 2^-12)^2 - (1 + 2^-11) = 2^-24` while both products round to `1 + 2^-11` in f32.
+/// The ray through the origin lies in the second triangle; an f32 value of 0 would give it to both and
+/// the tie to the first.
+fn rounded_tie() -> Scene {
+    let h = 1.0 / 4096.0;
+    let b = [1.0 + 2.0 * h, 1.0 + h, 0.0];
+    let c = [-(1.0 + h), -1.0, 0.0];
+    let p = [b, c, [1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]];
+    mesh("rounded tie", &p, vec![[3, 1, 0], [2, 0, 1]])
+}
+
 /// The categories of cases the first version of the suite did not have.
 fn new_categories(small: &Scene, small_view: &Camera) -> Vec<Case> {
     let mut v = Vec::new();
@@ -377,6 +394,16 @@ fn new_categories(small: &Scene, small_view: &Camera) -> Vec<Case> {
             "ortho onto the quad grid from below",
             grid,
             cam("ortho;eye=4.125,4.125,-5;target=4.125,4.125,0;height=8"),
+        )
+        .exact_ties(),
+    );
+    // Two triangles on an edge whose edge function at the centre pixel's ray is `2^-24`, with both of its
+    // products rounding to the same f32: only an exact sign puts the ray in the right one.
+    v.push(
+        Case::new(
+            "ortho onto an edge whose products round to the same f32",
+            rounded_tie(),
+            cam("ortho;eye=-0.125,0.125,5;target=-0.125,0.125,0;height=8"),
         )
         .exact_ties(),
     );
@@ -659,7 +686,7 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
 }
 
 #[test]
-#[ignore = "known to fail: axis-aligned pinhole and grazing cases differ in 3-32 of 1,271 ids (up to 18 holes); run with --ignored to see the table"]
+#[ignore = "known to fail: slivers (fan and disc of 2000) differ in 7 of 1,271 ids, all ties on shared edges within 1e-16 of the pixel centre; run with --ignored to see the table"]
 fn stiff_and_extreme_cases_match_the_f64_reference() {
     let gpu = gpu();
     let cases = cases();
@@ -754,7 +781,6 @@ fn stiff_and_extreme_cases_match_the_f64_reference() {
 
 /// A few hard cases under every lowering on both GPU backends (and in the interpreter without a GPU).
 #[test]
-#[ignore = "known to fail: the 1e-3 sphere on a 5e4 ground differs in 51 of 1,271 ids under every lowering and backend"]
 fn a_subset_holds_under_every_lowering_and_backend() {
     let gpu = gpu();
     let backends: Vec<Backend> = if gpu.is_some() {
@@ -793,7 +819,6 @@ fn a_subset_holds_under_every_lowering_and_backend() {
 
 /// The suite can fail: each new feature, left out of `auto`'s choice, breaks a case that needs it.
 #[test]
-#[ignore = "meaningful only once the suite passes with the features on"]
 fn the_suite_fails_with_the_features_off() {
     let gpu = gpu();
     let backend = if gpu.is_some() {
@@ -806,7 +831,7 @@ fn the_suite_fails_with_the_features_off() {
     for (prefix, feature) in [
         ("sheet 0.3 wide", Feature::Rebase),
         ("1e-3 sphere on a 5e4 ground", Feature::PlaneDistance),
-        ("ortho onto a quad grid", Feature::ExactEdges),
+        ("ortho onto an edge whose products", Feature::ExactEdges),
     ] {
         let case = find(prefix);
         let reference = reference(case);
@@ -829,8 +854,10 @@ fn the_suite_fails_with_the_features_off() {
             "{}",
             case.name
         );
-        let full = lalo_raytrace::robust::Robustness::FULL;
-        let off = RobustChoice::Set(full.with(feature, false));
+        let (w, h) = size_of(case);
+        let (chosen, _) =
+            lalo_raytrace::robust::resolve(RobustChoice::Auto, &case.scene, &case.camera, w, h);
+        let off = RobustChoice::Set(chosen.with(feature, false));
         let out = render_with(case, backend, Approach::VectorLocals, off, gpu.as_ref());
         let v = judge(case, &reference, &out);
         eprintln!(
