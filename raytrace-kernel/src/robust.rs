@@ -6,8 +6,8 @@
 //! | `ize` | the slab test's rounding culling a box the ray meets at its boundary (Ize 2013) | kernel |
 //! | `watertight` | cracks between neighbours (Woop, Benthin, Wald 2013; else Möller-Trumbore) | kernel |
 //! | `rebase` | world coordinates quantised to f32 far from the origin: the host subtracts the eye in f64 | host |
-//! | `exact-edges` | an edge function that is 0 exactly but not after f32 rounding (ties on shared edges) | kernel |
-//! | `plane-distance` | the barycentric distance cancelling for a triangle much larger than its distance | kernel, host |
+//! | `exact-edges` | an edge function that rounds to 0 but is not 0 exactly (ties on shared edges) | kernel |
+//! | `plane-distance` | the barycentric distance and the sheared edges losing a triangle much larger than its distance | kernel, host |
 //!
 //! # The analysis of `auto`
 //!
@@ -32,9 +32,12 @@
 //!   `8 u R` (`R` the largest distance of the triangle's vertices from the eye; pbrt-v3 derives a bound of
 //!   this form), against the distance `D` from the eye to the triangle's bounding box. Included when some
 //!   triangle has `8 u R > 2^-12 D`: then its distance can be wrong by more than the kernel's cull pad, and
-//!   surfaces that close in depth can swap.
+//!   surfaces that close in depth can swap. The sheared vertices' errors, `u R` as well, move such a
+//!   triangle's edges near the eye by `u R` too, which the edge moments it brings avoid.
 //!
-//! `exact-edges` and `plane-distance` refine the watertight test and are left out without it.
+//! `exact-edges` and `plane-distance` refine the watertight test and are left out without it. With
+//! `plane-distance` the edge functions come from the host's f64 edge moments instead of the sheared
+//! vertices, so `exact-edges`, which corrects the sheared ones, has no code in that kernel.
 
 use anyhow::{bail, Result};
 use glam::DVec3;
@@ -102,7 +105,7 @@ pub struct Robustness {
     pub rebase: bool,
     /// Exact signs of the watertight test's edge functions.
     pub exact_edges: bool,
-    /// The hit distance from the triangle's plane (precomputed in f64) instead of the barycentric sum.
+    /// The hit distance and edge functions from the triangle's plane and edge moments (precomputed in f64).
     pub plane_distance: bool,
 }
 

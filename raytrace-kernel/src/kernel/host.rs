@@ -52,7 +52,8 @@ pub struct KernelConfig {
     pub rebase: bool,
     /// Exact signs of the watertight test's edge functions (error-free products where one rounds to 0).
     pub exact_edges: bool,
-    /// The hit distance from each triangle's plane (input `planes`) instead of the barycentric sum.
+    /// The hit distance and edge functions from each triangle's plane and edge moments (input `planes`)
+    /// instead of the barycentric sum and the sheared vertices.
     pub plane_distance: bool,
     /// The backend promises a fused `fma` (the interpreter): exact edges use Kahan's fma form, else
     /// Dekker's two-product.

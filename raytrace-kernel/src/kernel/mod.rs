@@ -91,7 +91,16 @@
 //!   instead of `t = (u z_a + v z_b + w z_c) / det`, whose rounding grows with the vertices' distance from
 //!   the eye and swamps the distance of a huge triangle seen from close by. pbrt-v3's error bound on the
 //!   barycentric `t` only says how far off it may be; it cannot make it right, and the measured error on
-//!   the stress scenes decides for the plane. Off: the barycentric distance.
+//!   the stress scenes decides for the plane. The edge functions come from the planes too: each is
+//!   `d . m + (q - p) . (origin x d)` with `m = (p - o) x (q - o)` the edge's moment (Plücker coordinates)
+//!   computed by the host in f64, because the sheared vertices of a triangle reaching far beyond the eye
+//!   carry errors of `u` times their distance, which moved a 1e4 ground's diagonal near the eye by pixels.
+//!   The two triangles on an edge read moments of opposite sign, bit for bit, and compute `q - p` in the
+//!   opposite order, so their edge functions are exact negatives: a ray is inside one or on the edge of
+//!   both, never in neither. The moments of the edges at a shared vertex are rounded independently, so
+//!   a ray within about `u` radians of that vertex is not covered by this argument (the sheared test is
+//!   watertight there too). The sheared test, and with it `exact_edges`, is not built then. Off: the
+//!   barycentric distance and the sheared edge functions.
 //!
 //! Rebasing (`rebase`) changes the inputs, not the code: see [`view_inputs`].
 //!
