@@ -969,3 +969,27 @@ fn overflowing_pixels_are_counted_and_marked_magenta() {
     let out = pipeline::render_scene(&auto, &scene, None, &mut |_| {}).unwrap();
     assert_eq!(out.report.overflow_pixels, 0);
 }
+
+/// Pixel centres are odd multiples of a half-pixel step from the image centre, each one rounded product:
+/// centres that are representable are exact, and mirrored pixels get mirrored rays (the grazing and
+/// pinhole cases above rely on both, in f64 here and in the kernel's f32).
+#[test]
+fn pixel_centres_are_exact_and_symmetric() {
+    let ortho = cam("ortho;eye=0,0,6;target=0,0,0;height=3.875");
+    for x in 0..W {
+        let o = ortho.ray(x, 0, W, H).origin;
+        assert_eq!(
+            o.x,
+            (2.0 * f64::from(x) + 1.0 - f64::from(W)) / 16.0,
+            "column {x}"
+        );
+    }
+    let pin = cam("eye=0,0,6;target=0,0,0;fov=40");
+    // Pixels (20 - k, 15 - k) lie on the image's diagonal x = y (in half-steps: i = j = -2k).
+    for k in 1..=15 {
+        let d = pin.ray(20 - k, 15 + k, W, H).dir;
+        assert_eq!(d.x, d.y, "k = {k}");
+        let e = pin.ray(20 + k, 15 + k, W, H).dir;
+        assert_eq!(e.x, -d.x, "k = {k}");
+    }
+}
