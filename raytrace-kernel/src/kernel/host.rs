@@ -52,7 +52,8 @@ pub struct KernelConfig {
     pub rebase: bool,
     /// Exact signs of the watertight test's edge functions (error-free products where one rounds to 0).
     pub exact_edges: bool,
-    /// The hit distance from each triangle's plane (input `planes`) instead of the barycentric sum.
+    /// The hit distance and edge functions from each triangle's plane and edge moments (input `planes`)
+    /// instead of the barycentric sum and the sheared vertices.
     pub plane_distance: bool,
     /// The backend promises a fused `fma` (the interpreter): exact edges use Kahan's fma form, else
     /// Dekker's two-product.
@@ -118,23 +119,12 @@ pub fn camera_params(camera: &Camera, width: u32, height: u32) -> Vec<Literal> {
 }
 
 /// As [`camera_params`], with the eye given relative to `origin` (subtracted in f64).
-pub fn camera_params_at(camera: &Camera, width: u32, height: u32, origin: DVec3) -> Vec<Literal> {
+pub fn camera_params_at(camera: &Camera, _width: u32, height: u32, origin: DVec3) -> Vec<Literal> {
     let basis = camera.basis();
-    let aspect = f64::from(width) / f64::from(height);
-    let (half_w, half_h, ortho) = match camera.projection {
-        Projection::Pinhole { fov_deg } => {
-            let half = (0.5 * fov_deg.to_radians()).tan();
-            (half * aspect, half, 0)
-        }
-        Projection::Orthographic { height } => (0.5 * height * aspect, 0.5 * height, 1),
-    };
+    let (right, up) = camera.half_steps(&basis, height);
+    let ortho = u32::from(matches!(camera.projection, Projection::Orthographic { .. }));
     let mut out = Vec::with_capacity(CAMERA_PARAMS.len());
-    for v in [
-        camera.eye - origin,
-        basis.forward,
-        basis.right * half_w,
-        basis.up * half_h,
-    ] {
+    for v in [camera.eye - origin, basis.forward, right, up] {
         out.extend(v.to_array().map(|c| Literal::f32(c as f32)));
     }
     out.push(Literal::U32(ortho));
@@ -177,8 +167,9 @@ pub fn traversal_inputs(
 ///
 /// Rebase: each vertex is `p - eye` computed in f64 and rounded to the nearest f32, and every box is the
 /// union of its triangles' rounded vertices, built bottom-up, so it contains what the kernel tests exactly.
-/// Planes ([`PLANE_WORDS`] per triangle slot): the unit normal of the f64 triangle rounded to f32, and the
-/// offset `n . (a - origin)` in f64 with that rounded normal, `origin` the eye when rebased (else 0).
+/// Planes ([`PLANE_WORDS`] per triangle slot): the unit normal of the f64 triangle rounded to f32, the
+/// offset `n . (a - origin)` in f64 with that rounded normal, and the moments `(p - origin) x (q - origin)`
+/// of its edges in f64, each rounded to f32; `origin` is the eye when rebased (else 0).
 pub fn view_inputs(
     cfg: &KernelConfig,
     bvh: &Bvh,
@@ -209,8 +200,9 @@ pub fn view_inputs(
     Ok(inputs)
 }
 
-/// f32 words per triangle slot in the `planes` input: normal x, y, z and offset.
-pub const PLANE_WORDS: usize = 4;
+/// f32 words per triangle slot in the `planes` input: normal x, y, z, offset, and the moments of the edges
+/// `b c`, `c a` and `a b` (x, y, z each).
+pub const PLANE_WORDS: usize = 13;
 
 /// The node and triangle words of `bvh` with everything relative to `origin` (see [`view_inputs`]).
 fn rebased(bvh: &Bvh, scene: &Scene, origin: DVec3) -> (Vec<u32>, Vec<f32>) {
@@ -262,6 +254,12 @@ fn planes(bvh: &Bvh, scene: &Scene, origin: DVec3) -> Vec<f32> {
         let offset = n32.dot(a - origin);
         out.extend(nf);
         out.push(offset as f32);
+        // `p x q` is exactly `-(q x p)` in f64 (each component is `fl(fl(x y) - fl(z w))`), so the two
+        // triangles on an edge read moments of opposite sign, bit for bit.
+        let [a, b, c] = [a, b, c].map(|p| p - origin);
+        for (p, q) in [(b, c), (c, a), (a, b)] {
+            out.extend(p.cross(q).to_array().map(|c| c as f32));
+        }
     }
     out
 }

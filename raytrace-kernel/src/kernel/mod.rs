@@ -15,8 +15,8 @@
 //! | input | `escapes` | `u32` | [`Bvh::escapes`] (`stackless` only) |
 //! | param | `eye_x`, `eye_y`, `eye_z` | `f32` | the eye |
 //! | param | `forward_x`, ... | `f32` | the unit view direction |
-//! | param | `right_x`, ... | `f32` | image right, scaled by `tan(fov / 2) * aspect` (pinhole) or `height / 2 * aspect` (ortho) |
-//! | param | `up_x`, ... | `f32` | image up, scaled by `tan(fov / 2)` (pinhole) or `height / 2` (ortho) |
+//! | param | `right_x`, ... | `f32` | half a pixel's step along image right ([`Camera::half_steps`]) |
+//! | param | `up_x`, ... | `f32` | half a pixel's step along image up |
 //! | param | `ortho` | `u32` | 1 for an orthographic camera, 0 for a pinhole |
 //! | output | `id` | `u32` | scene triangle id, `u32::MAX` for a miss |
 //! | output | `t` | `f32` | hit distance along the unit direction, `+inf` for a miss |
@@ -25,9 +25,13 @@
 //! | output | `visits` | `u32` | nodes visited: internal nodes whose children were tested, leaves whose triangles were |
 //! | output | `restarts` | `u32` | restarts from the root (`short-stack`; else 0) |
 //!
-//! With `(sx, sy)` the pixel's screen position of [`crate::camera`], a pinhole ray starts at the eye with
-//! direction `normalize(forward + sx right + sy up)`; an orthographic ray starts at `eye + sx right + sy up`
-//! with direction `forward`.
+//! With `(i, j) = (2x + 1 - w, h - 1 - 2y)` the pixel's offset from the image centre in half-pixel steps
+//! (exact integers in f32), a pinhole ray starts at the eye with direction `normalize(forward + i right + j
+//! up)`; an orthographic ray starts at `eye + i right + j up` with direction `forward`. This is
+//! [`Camera::ray_with`] in f32: each offset is one rounded product, so a pixel centre that is a representable
+//! multiple of the step is exact and symmetric pixels get symmetric rays, in the kernel as in the reference
+//! (a centre computed as `sx` times the half-width rounds twice and can land on either side of a face or
+//! diagonal that the other rounding puts it on).
 //!
 //! # Traversal
 //!
@@ -87,7 +91,16 @@
 //!   instead of `t = (u z_a + v z_b + w z_c) / det`, whose rounding grows with the vertices' distance from
 //!   the eye and swamps the distance of a huge triangle seen from close by. pbrt-v3's error bound on the
 //!   barycentric `t` only says how far off it may be; it cannot make it right, and the measured error on
-//!   the stress scenes decides for the plane. Off: the barycentric distance.
+//!   the stress scenes decides for the plane. The edge functions come from the planes too: each is
+//!   `d . m + (q - p) . (origin x d)` with `m = (p - o) x (q - o)` the edge's moment (Plücker coordinates)
+//!   computed by the host in f64, because the sheared vertices of a triangle reaching far beyond the eye
+//!   carry errors of `u` times their distance, which moved a 1e4 ground's diagonal near the eye by pixels.
+//!   The two triangles on an edge read moments of opposite sign, bit for bit, and compute `q - p` in the
+//!   opposite order, so their edge functions are exact negatives: a ray is inside one or on the edge of
+//!   both, never in neither. The moments of the edges at a shared vertex are rounded independently, so
+//!   a ray within about `u` radians of that vertex is not covered by this argument (the sheared test is
+//!   watertight there too). The sheared test, and with it `exact_edges`, is not built then. Off: the
+//!   barycentric distance and the sheared edge functions.
 //!
 //! Rebasing (`rebase`) changes the inputs, not the code: see [`view_inputs`].
 //!
@@ -97,6 +110,8 @@
 //! shade. `intersect.rs` has the ray/box and ray/triangle tests, `traverse.rs` the loop and its stack,
 //! `shade.rs` the colour, and `host.rs` what the host configures, packs and decodes.
 //!
+//! [`Camera::half_steps`]: crate::Camera::half_steps
+//! [`Camera::ray_with`]: crate::Camera::ray_with
 //! [`Bvh::node_words`]: crate::bvh::Bvh::node_words
 //! [`Bvh::triangle_words`]: crate::bvh::Bvh::triangle_words
 //! [`Bvh::triangle_ids`]: crate::bvh::Bvh::triangle_ids
@@ -202,10 +217,64 @@ struct RayVars {
     origin: V3,
     dir: V3,
     inv: V3,
-    /// Watertight: `d[kx] / d[kz]`, `d[ky] / d[kz]`, `1 / d[kz]`.
+    /// The sheared watertight test's set-up (not built for Möller-Trumbore or the plane test).
+    sheared: Option<Shear>,
+    /// With `plane_distance`: the ray's moment `origin x dir`.
+    moment: Option<V3>,
+}
+
+/// The per-ray constants of the sheared watertight test.
+#[derive(Clone, Copy)]
+struct Shear {
+    /// `d[kx] / d[kz]`, `d[ky] / d[kz]`, `1 / d[kz]`.
     shear: V3,
-    /// Watertight: `k == 0` and `k == 1` for k = kx, ky, kz (the permutation as selects).
+    /// `k == 0` and `k == 1` for k = kx, ky, kz (the permutation as selects).
     perm: [[Ex<bool>; 2]; 3],
+}
+
+/// Binds the watertight test's axis permutation and shear for direction `dir`: kz the axis of largest
+/// `|d|`, kx and ky the next two, swapped when `d[kz] < 0` so that the winding (and the sign of the edge
+/// functions) is kept.
+fn shear_setup(b: &mut KernelBuilder, dir: V3) -> Shear {
+    let a = dir.map(|d| b.abs(d));
+    let a = bind_n(b, "abs_dir", a);
+    let x_ge_y = b.ge(a[0], a[1]);
+    let x_ge_z = b.ge(a[0], a[2]);
+    let y_ge_z = b.ge(a[1], a[2]);
+    let kz_is_x = b.and(x_ge_y, x_ge_z);
+    let (k0, k1, k2) = (b.lit(0u32), b.lit(1u32), b.lit(2u32));
+    let yz = b.select(y_ge_z, k1, k2);
+    let kz = b.select(kz_is_x, k0, yz);
+    let kz = b.bind("kz", kz);
+    let kx = next_axis(b, kz);
+    let kx = b.bind("kx", kx);
+    let ky = next_axis(b, kx);
+    let kz_is = axis_is(b, kz);
+    let dkz = pick(b, dir, kz_is);
+    let dkz = b.bind("dkz", dkz);
+    let zero = b.lit(0.0f32);
+    let flip = b.lt(dkz, zero);
+    let flip = b.bind("flip", flip);
+    let kx2 = b.select(flip, ky, kx);
+    let ky2 = b.select(flip, kx, ky);
+    let [kx, ky] = bind_n(b, "kxy", [kx2, ky2]);
+    let kx_is = axis_is(b, kx);
+    let ky_is = axis_is(b, ky);
+    let dkx = pick(b, dir, kx_is);
+    let dky = pick(b, dir, ky_is);
+    let one = b.lit(1.0f32);
+    let shear = [b.div(dkx, dkz), b.div(dky, dkz), b.div(one, dkz)];
+    let shear = bind_n(b, "shear", shear);
+    let kz_is = axis_is(b, kz);
+    let p = bind_n(
+        b,
+        "axis",
+        [kx_is[0], kx_is[1], ky_is[0], ky_is[1], kz_is[0], kz_is[1]],
+    );
+    Shear {
+        shear,
+        perm: [[p[0], p[1]], [p[2], p[3]], [p[4], p[5]]],
+    }
 }
 
 /// What every part of the kernel reads: the configuration and the input buffers.
@@ -306,26 +375,26 @@ fn axis_is(b: &mut KernelBuilder, k: Ex<u32>) -> [Ex<bool>; 2] {
     [b.eq(k, zero), b.eq(k, one)]
 }
 
-/// This invocation's camera ray, bound: `(origin, unit direction)`.
-fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
+/// This invocation's offset from the image centre in half-pixel steps, `[2x + 1 - w, h - 1 - 2y]`: exact
+/// integers (the image is below 2^23 pixels on a side), as in [`Camera::ray_with`](crate::Camera::ray_with).
+pub(crate) fn half_steps(b: &mut KernelBuilder) -> [Ex<f32>; 2] {
+    let one = b.lit(1u32);
+    let two = b.lit(2u32);
     let x = b.global_id_x();
     let y = b.global_id_y();
+    let x2 = b.mul(two, x);
+    let x2 = b.add(x2, one);
+    let y2 = b.mul(two, y);
+    let y2 = b.add(y2, one);
     let w = b.grid_width();
     let h = b.grid_height();
-    let (x, y) = (b.cast::<f32, u32>(x), b.cast::<f32, u32>(y));
-    let (w, h) = (b.cast::<f32, u32>(w), b.cast::<f32, u32>(h));
-    let half = b.lit(0.5f32);
-    let two = b.lit(2.0f32);
-    let one = b.lit(1.0f32);
-    // sx = 2 (x + 0.5) / w - 1, sy = 1 - 2 (y + 0.5) / h, as in `Camera::ray_with`.
-    let xc = b.add(x, half);
-    let xc = b.mul(two, xc);
-    let xc = b.div(xc, w);
-    let sx = b.sub(xc, one);
-    let yc = b.add(y, half);
-    let yc = b.mul(two, yc);
-    let yc = b.div(yc, h);
-    let sy = b.sub(one, yc);
+    let [x2, y2, w, h] = [x2, y2, w, h].map(|v| b.cast::<f32, u32>(v));
+    [b.sub(x2, w), b.sub(h, y2)]
+}
+
+/// This invocation's camera ray, bound: `(origin, unit direction)`.
+fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
+    let [sx, sy] = half_steps(b);
     let [sx, sy] = bind_n(b, "screen", [sx, sy]);
 
     // The pinhole direction (unnormalised) and the orthographic origin.
@@ -370,54 +439,18 @@ impl Gen {
             };
             b.div(one, d)
         });
-        // Watertight set-up: kz the axis of largest |d|, kx and ky the next two, swapped when d[kz] < 0
-        // so that the winding (and the sign of the edge functions) is kept.
-        let a = dir.map(|d| b.abs(d));
-        let a = bind_n(b, "abs_dir", a);
-        let x_ge_y = b.ge(a[0], a[1]);
-        let x_ge_z = b.ge(a[0], a[2]);
-        let y_ge_z = b.ge(a[1], a[2]);
-        let kz_is_x = b.and(x_ge_y, x_ge_z);
-        let (k0, k1, k2) = (b.lit(0u32), b.lit(1u32), b.lit(2u32));
-        let yz = b.select(y_ge_z, k1, k2);
-        let kz = b.select(kz_is_x, k0, yz);
-        let kz = b.bind("kz", kz);
-        let kx = next_axis(b, kz);
-        let kx = b.bind("kx", kx);
-        let ky = next_axis(b, kx);
-        let kz_is = axis_is(b, kz);
-        let dkz = pick(b, dir, kz_is);
-        let dkz = b.bind("dkz", dkz);
-        let zero = b.lit(0.0f32);
-        let flip = b.lt(dkz, zero);
-        let flip = b.bind("flip", flip);
-        let kx2 = b.select(flip, ky, kx);
-        let ky2 = b.select(flip, kx, ky);
-        let [kx, ky] = bind_n(b, "kxy", [kx2, ky2]);
-        let kx_is = axis_is(b, kx);
-        let ky_is = axis_is(b, ky);
-        let dkx = pick(b, dir, kx_is);
-        let dky = pick(b, dir, ky_is);
-        let one = b.lit(1.0f32);
-        let shear = [b.div(dkx, dkz), b.div(dky, dkz), b.div(one, dkz)];
-        let kz_is = axis_is(b, kz);
-        // The shear is bound with the inverse, as `inv3` .. `inv5`.
-        let f = bind_n(
-            b,
-            "inv",
-            [inv[0], inv[1], inv[2], shear[0], shear[1], shear[2]],
-        );
-        let p = bind_n(
-            b,
-            "axis",
-            [kx_is[0], kx_is[1], ky_is[0], ky_is[1], kz_is[0], kz_is[1]],
-        );
+        let inv = bind_n(b, "inv", inv);
+        let sheared = (self.cfg.watertight && self.planes.is_none()).then(|| shear_setup(b, dir));
+        let moment = self.planes.map(|_| {
+            let m = cross(b, origin, dir);
+            bind_n(b, "moment", m)
+        });
         RayVars {
             origin,
             dir,
-            inv: v3(&f, 0),
-            shear: v3(&f, 1),
-            perm: [[p[0], p[1]], [p[2], p[3]], [p[4], p[5]]],
+            moment,
+            inv,
+            sheared,
         }
     }
 }
