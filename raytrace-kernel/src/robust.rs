@@ -276,6 +276,20 @@ pub fn resolve(
             },
         );
     }
+    // With plane distance the kernel decides edges from f64 edge moments, and the sheared test whose signs
+    // exact edges make exact is not built: report what the kernel holds.
+    if r.plane_distance && r.exact_edges {
+        r = r.with(Feature::ExactEdges, false);
+        out.insert(
+            Feature::ExactEdges.name(),
+            Decision {
+                status: "left_out",
+                reason: "plane-distance decides edges from f64 edge moments; the sheared test it would refine \
+                         is not built"
+                    .into(),
+            },
+        );
+    }
     (r, out)
 }
 

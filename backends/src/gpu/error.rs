@@ -29,6 +29,24 @@ pub enum GpuError {
         /// Names of the adapters found.
         available: Vec<String>,
     },
+    /// The driver would run the shader but compute wrong results: its `if`s nest deeper than it keeps
+    /// execution masks for.
+    #[error(
+        "kernel `{kernel}`: its `if`s nest {depth} deep, and `{adapter}` (Mesa's llvmpipe) keeps execution masks \
+         for only {limit} nested `if`s and runs deeper ones under the wrong mask without an error, so the \
+         results would be wrong; refused. A lowering with shallower code (vector-locals, expand-tuples/binary) \
+         or another adapter runs it"
+    )]
+    NestingTooDeep {
+        /// The kernel's name.
+        kernel: String,
+        /// The adapter's name.
+        adapter: String,
+        /// The shader's deepest nesting of selection constructs.
+        depth: u32,
+        /// The driver's limit.
+        limit: u32,
+    },
     /// The device could not be created.
     #[error("could not open adapter `{adapter}`: {message}")]
     RequestDevice {

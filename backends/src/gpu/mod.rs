@@ -27,6 +27,7 @@ mod buffers;
 mod device;
 mod dispatch;
 mod error;
+pub mod nesting;
 mod pipeline;
 mod readback;
 mod resident;

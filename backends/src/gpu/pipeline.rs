@@ -1,7 +1,7 @@
 //! Pipeline creation: shader modules (WGSL through naga, SPIR-V passed through after checks) and the
 //! compute pipeline with the explicit layout of [`crate::layout`].
 
-use super::{error_chain, Gpu, GpuError, GpuRunOptions, ShaderInput};
+use super::{error_chain, nesting, Gpu, GpuError, GpuRunOptions, ShaderInput};
 use crate::layout::{BindingKind, BindingLayout};
 use lalo_ir::Kernel;
 use std::borrow::Cow;
@@ -34,6 +34,7 @@ impl Gpu {
                 naga_check_spirv(words).map_err(|m| shader_error("spir-v (naga)", m))?;
             }
         }
+        self.check_nesting(k, shader)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = match shader {
             ShaderInput::Wgsl(text) => {
@@ -122,6 +123,34 @@ impl Gpu {
             return Err(shader_error("pipeline", m));
         }
         Ok(pipeline)
+    }
+}
+
+impl Gpu {
+    /// Refuses, on llvmpipe, a shader whose selection constructs nest deeper than its execution-mask stack
+    /// (see `nesting.rs`): it would run and give wrong results.
+    fn check_nesting(&self, k: &Kernel, shader: &ShaderInput) -> Result<(), GpuError> {
+        if self.adapter.driver != "llvmpipe" {
+            return Ok(());
+        }
+        let depth = match shader {
+            ShaderInput::Spirv(words) => nesting::spirv_selection_depth(words),
+            // A module naga cannot parse is wgpu's to report, with its message.
+            ShaderInput::Wgsl(text) => lalo_ir::stack::on_large_stack(|| {
+                naga::front::wgsl::parse_str(text)
+                    .map(|m| nesting::naga_selection_depth(&m))
+                    .unwrap_or(0)
+            }),
+        };
+        if depth > nesting::LLVMPIPE_MAX_NESTING {
+            return Err(GpuError::NestingTooDeep {
+                kernel: k.name.clone(),
+                adapter: self.adapter.name.clone(),
+                depth,
+                limit: nesting::LLVMPIPE_MAX_NESTING,
+            });
+        }
+        Ok(())
     }
 }
 
