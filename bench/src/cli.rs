@@ -5,7 +5,6 @@ use crate::compile::{self, CellResult, CellSpec, CompileConfig, KernelSource, Wo
 use crate::render::{self, RenderSweep, Row};
 use anyhow::{bail, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use lalo_raytrace::pipeline::RobustChoice;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -126,7 +125,10 @@ pub struct RenderArgs {
     /// Write the table as CSV here.
     #[arg(long)]
     pub csv: Option<PathBuf>,
-    /// Robustness choices, `;`-separated: `auto`, `full`, `minimal` or comma-separated feature lists.
+    /// Robustness choices to sweep, `;`-separated (quote them), each a configuration of its own: `auto`,
+    /// `full`, `minimal`, a comma-separated feature list as `lalo render --robust LIST` takes (exactly those
+    /// features), or `full-LIST` (every feature but those listed). Features: safe-inverse, ize,
+    /// watertight, rebase, exact-edges, plane-distance. E.g. `auto;full;minimal;full-plane-distance`.
     #[arg(long, default_value = "auto")]
     pub robust: String,
 }
@@ -268,7 +270,7 @@ impl render::Progress for RenderProgress {
     fn row(&mut self, r: &Row) {
         let what = if r.peer.is_empty() {
             format!(
-                "{} {} {}{} N={} {}",
+                "{} {} {}{} {} N={} --robust {} {}",
                 r.scene,
                 r.bvh_builder,
                 r.approach,
@@ -277,7 +279,9 @@ impl render::Progress for RenderProgress {
                 } else {
                     format!("/{}", r.variant)
                 },
+                r.traversal,
                 r.stack_size.unwrap_or(0),
+                r.robust_choice,
                 r.backend
             )
         } else {
@@ -327,13 +331,7 @@ fn run_render(a: &RenderArgs) -> Result<()> {
         repeat: a.repeat,
         timeout: seconds("--timeout-s", a.timeout_s)?,
         adapter: a.adapter.clone(),
-        robust: a
-            .robust
-            .split(';')
-            .map(str::trim)
-            .filter(|r| !r.is_empty())
-            .map(RobustChoice::parse)
-            .collect::<Result<Vec<_>>>()?,
+        robust: render::parse_robust_choices(&a.robust)?,
     };
     let pb = ProgressBar::new_spinner();
     pb.enable_steady_tick(Duration::from_millis(200));

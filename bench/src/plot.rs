@@ -6,7 +6,9 @@
 //! - `render_time`: median run time (min-max bars) per lowering and backend at `--stack auto`, the peers
 //!   beside them, for the first scene and builder of the render CSV.
 //! - `error_vs_time`: one point per configuration (every scene, builder, stack size, backend and peer):
-//!   run time against the fraction of pixels whose triangle differs from the f64 reference.
+//!   run time per ray against the fraction of pixels whose triangle differs from the f64 reference; with
+//!   `traversal.csv` beside `render.csv`, its short-stack (one marker per N) and stackless points too. The
+//!   SIMT model's rows are left out (its time is not a frame's).
 //! - `simt_ms_rtx3070_laptop_vs_n`, `simt_ms_h100_sxm_vs_n` and `simt_sectors_vs_n`, from `simt.csv` (a
 //!   render sweep on the SIMT model): modelled frame time per GPU profile and sectors per ray against the
 //!   stack size `N`, one line per lowering.
@@ -68,6 +70,8 @@ enum Figure<'a> {
     },
     Errors {
         points: &'a [ErrorPoint],
+        /// The image sizes of the points, for the axis label.
+        sizes: &'a str,
     },
 }
 
@@ -83,7 +87,15 @@ impl Figure<'_> {
                 y_label,
             } => draw_lines(root, title, series, y_label),
             Figure::Bars { title, bars } => draw_bars(root, title, bars),
-            Figure::Errors { points } => draw_errors(root, points),
+            Figure::Errors { points, sizes } => draw_errors(root, points, sizes),
+        }
+    }
+
+    /// The image size in pixels (the error figure's legend is long: it is larger).
+    fn size(&self) -> (u32, u32) {
+        match self {
+            Figure::Errors { .. } => (1120, 720),
+            _ => SIZE,
         }
     }
 }
@@ -95,13 +107,13 @@ fn both(out: &Path, name: &str, fig: Figure) -> Result<Vec<PathBuf>> {
     let svg = out.join(format!("{name}.svg"));
     let png = out.join(format!("{name}.png"));
     {
-        let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
+        let root = SVGBackend::new(&svg, fig.size()).into_drawing_area();
         fig.draw(&root)?;
         root.present()
             .map_err(|e| anyhow!("{}: {e:?}", svg.display()))?;
     }
     {
-        let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
+        let root = BitMapBackend::new(&png, fig.size()).into_drawing_area();
         fig.draw(&root)?;
         root.present()
             .map_err(|e| anyhow!("{}: {e:?}", png.display()))?;
@@ -318,7 +330,8 @@ pub fn render_bars(t: &Table) -> Result<(String, Vec<Bar>)> {
             continue;
         }
         let peer = t.get(row, "peer");
-        let auto = t.get(row, "stack_size") == t.get(row, "stack_bound");
+        let auto = t.get(row, "stack_size") == t.get(row, "stack_bound")
+            && matches!(t.get(row, "traversal"), "" | "stack");
         if peer.is_empty() && !auto {
             continue;
         }
@@ -440,22 +453,60 @@ where
     Ok(())
 }
 
+/// How a configuration of the error figure walks the BVH: its marker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Walk {
+    /// The full stack (or a stack of fixed size that may overflow): a filled circle.
+    Stack,
+    /// A short stack of `n` entries with a restart trail (`bound`: `n` is the BVH's bound).
+    ShortStack {
+        /// `n` is the BVH's exact bound.
+        bound: bool,
+        /// The ring's entries.
+        n: u32,
+    },
+    /// The threaded stackless walk.
+    Stackless,
+    /// A CPU peer (a filled circle, its own colour).
+    Peer,
+}
+
+impl Walk {
+    /// The legend text of the marker.
+    pub fn label(self) -> String {
+        match self {
+            Walk::Stack => "stack".into(),
+            Walk::ShortStack { bound: true, .. } => "short-stack, N = bound".into(),
+            Walk::ShortStack { n, .. } => format!("short-stack, N = {n}"),
+            Walk::Stackless => "stackless".into(),
+            Walk::Peer => "peer".into(),
+        }
+    }
+}
+
 /// One configuration of the error figure.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ErrorPoint {
-    /// Group (approach or `peer`), for the colour.
+    /// Group (approach and backend, or `peer NAME`), for the colour.
     pub group: String,
-    /// Median run time, ms.
-    pub ms: f64,
+    /// The traversal, for the marker.
+    pub walk: Walk,
+    /// Median run time per ray (the frame's time over its pixels), ns.
+    pub ns_per_ray: f64,
     /// Mismatch fraction against the reference.
     pub mismatch: f64,
 }
 
-/// The points of the error figure: every row that ran and was compared.
+/// The points of the error figure: every row of a render table that ran and was compared, on a backend
+/// that measures time (the SIMT model's rows are left out: its time is the model's own, not a frame's).
+/// A table without a `traversal` column (an older one) holds stack rows.
 pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
     for c in [
         "approach",
         "peer",
+        "backend",
+        "width",
+        "height",
         "render_ms_median",
         "reference_mismatch_fraction",
         "status",
@@ -464,31 +515,84 @@ pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
     }
     Ok(t.rows
         .iter()
-        .filter(|r| t.get(r, "status") == "ok")
+        .filter(|r| t.get(r, "status") == "ok" && t.get(r, "backend") != "simt")
         .filter_map(|r| {
-            let group = match t.get(r, "peer") {
-                "" => format!("{} ({})", t.get(r, "approach"), t.get(r, "backend")),
-                p => format!("peer {p}"),
+            let (group, walk) = match t.get(r, "peer") {
+                "" => {
+                    let walk = match t.get(r, "traversal") {
+                        "" | "stack" => Walk::Stack,
+                        "short-stack" => Walk::ShortStack {
+                            bound: t.get(r, "stack_size") == t.get(r, "stack_bound"),
+                            n: t.get(r, "stack_size").parse().ok()?,
+                        },
+                        "stackless" => Walk::Stackless,
+                        _ => return None,
+                    };
+                    let group = format!("{} ({})", t.get(r, "approach"), t.get(r, "backend"));
+                    (group, walk)
+                }
+                p => (format!("peer {p}"), Walk::Peer),
             };
+            let pixels = num(t.get(r, "width"))? * num(t.get(r, "height"))?;
             Some(ErrorPoint {
                 group,
-                ms: num(t.get(r, "render_ms_median"))?,
+                walk,
+                ns_per_ray: num(t.get(r, "render_ms_median"))? * 1e6 / pixels,
                 mismatch: num(t.get(r, "reference_mismatch_fraction"))?,
             })
         })
         .collect())
 }
 
+/// The marker shapes of the short stack's sizes, in the order of the sizes, then `bound`.
+const SHORT_STACK_SHAPES: usize = 5;
+
+/// Marker `k` (0 a filled circle, 1-5 the short stack's sizes, 6 the stackless walk) as pixel offsets: a
+/// filled polygon and two strokes (any of them empty).
+type Shape = (Vec<(i32, i32)>, Vec<(i32, i32)>, Vec<(i32, i32)>);
+
+fn shape_of(k: usize) -> Shape {
+    let ring = |r: f64, n: usize| -> Vec<(i32, i32)> {
+        (0..=n)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / n as f64;
+                ((r * a.cos()).round() as i32, (r * a.sin()).round() as i32)
+            })
+            .collect()
+    };
+    match k {
+        0 => (ring(4.5, 16), vec![], vec![]),
+        1 => (vec![(0, -6), (6, 5), (-6, 5)], vec![], vec![]),
+        2 => (vec![(-4, -4), (4, -4), (4, 4), (-4, 4)], vec![], vec![]),
+        3 => (vec![(0, -6), (6, 0), (0, 6), (-6, 0)], vec![], vec![]),
+        4 => (vec![], vec![(-5, -5), (5, 5)], vec![(-5, 5), (5, -5)]),
+        5 => (vec![], ring(6.0, 20), vec![]),
+        _ => (vec![], vec![(-7, 0), (7, 0)], vec![(0, -7), (0, 7)]),
+    }
+}
+
+/// The element of marker `k` at `at` in colour `c`.
+macro_rules! marker {
+    ($at:expr, $k:expr, $c:expr) => {{
+        let (fill, a, b) = shape_of($k);
+        EmptyElement::at($at)
+            + Polygon::new(fill, $c.filled())
+            + PathElement::new(a, $c.stroke_width(2))
+            + PathElement::new(b, $c.stroke_width(2))
+    }};
+}
+
 fn draw_errors<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     points: &[ErrorPoint],
+    sizes: &str,
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
     root.fill(&WHITE).map_err(err)?;
-    let (x0, x1) = log_range(points.iter().map(|p| p.ms), 1.5);
+    let (x0, x1) = log_range(points.iter().map(|p| p.ns_per_ray), 1.5);
     let ymax = points
         .iter()
         .map(|p| p.mismatch * 100.0)
@@ -507,7 +611,9 @@ where
         .map_err(err)?;
     chart
         .configure_mesh()
-        .x_desc("render time per frame, ms (median)")
+        .x_desc(format!(
+            "render time per ray, ns (median frame over its pixels; {sizes})"
+        ))
         .y_desc("pixels whose triangle differs from the f64 reference, %")
         .label_style(("sans-serif", 14))
         .x_label_formatter(&|v| format!("{v}"))
@@ -519,25 +625,59 @@ where
             groups.push(p.group.clone());
         }
     }
+    // The short stack's sizes, increasing, `bound` last: each its own shape.
+    let mut short: Vec<Walk> = points
+        .iter()
+        .map(|p| p.walk)
+        .filter(|w| matches!(w, Walk::ShortStack { .. }))
+        .collect();
+    short.sort_unstable();
+    short.dedup();
+    let shape = |w: Walk| match w {
+        Walk::ShortStack { .. } => {
+            1 + short.iter().position(|s| *s == w).unwrap_or(0) % SHORT_STACK_SHAPES
+        }
+        Walk::Stackless => 1 + SHORT_STACK_SHAPES,
+        Walk::Stack | Walk::Peer => 0,
+    };
     for (gi, g) in groups.iter().enumerate() {
         let c = colour(gi);
+        let mine: Vec<&ErrorPoint> = points.iter().filter(|p| &p.group == g).collect();
+        for k in 0..=SHORT_STACK_SHAPES + 1 {
+            chart
+                .draw_series(
+                    mine.iter()
+                        .filter(|p| shape(p.walk) == k)
+                        .map(|p| marker!((p.ns_per_ray, p.mismatch * 100.0), k, c)),
+                )
+                .map_err(err)?;
+        }
         chart
-            .draw_series(
-                points
-                    .iter()
-                    .filter(|p| &p.group == g)
-                    .map(|p| Circle::new((p.ms, p.mismatch * 100.0), 4, c.filled())),
-            )
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
             .map_err(err)?
             .label(g.clone())
             .legend(move |(x, y)| Circle::new((x + 6, y), 4, c.filled()));
     }
+    // The traversals' markers, in black.
+    let mut walks: Vec<Walk> = points.iter().map(|p| p.walk).collect();
+    walks.sort_unstable();
+    walks.dedup();
+    if walks.iter().any(|w| !matches!(w, Walk::Stack | Walk::Peer)) {
+        for w in walks.into_iter().filter(|w| *w != Walk::Peer) {
+            let k = shape(w);
+            chart
+                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                .map_err(err)?
+                .label(w.label())
+                .legend(move |(x, y)| marker!((x + 6, y), k, BLACK));
+        }
+    }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .label_font(("sans-serif", 14))
+        .label_font(("sans-serif", 13))
         .draw()
         .map_err(err)?;
     Ok(())
@@ -596,11 +736,33 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
                 bars: &bars,
             },
         )?);
-        let points = error_points(&t)?;
+        let mut points = error_points(&t)?;
+        let mut sizes = vec![render_size(&t)];
+        // The traversal study's short-stack and stackless points (its stack rows are render.csv's kind).
+        let traversal = data.join("traversal.csv");
+        if traversal.exists() {
+            let t = Table::read(&traversal)?;
+            let walks = error_points(&t)?;
+            if walks.iter().any(|p| p.walk != Walk::Stack) {
+                sizes.push(format!(
+                    "short-stack and stackless: traversal.csv, {}",
+                    render_size(&t)
+                ));
+                points.extend(walks.into_iter().filter(|p| p.walk != Walk::Stack));
+            }
+        }
+        let sizes = if sizes.len() > 1 {
+            format!("render.csv {}", sizes.join("; "))
+        } else {
+            sizes.remove(0)
+        };
         written.extend(both(
             out,
             "error_vs_time",
-            Figure::Errors { points: &points },
+            Figure::Errors {
+                points: &points,
+                sizes: &sizes,
+            },
         )?);
     }
     if simt.exists() {
@@ -639,6 +801,18 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
     }
     written.push(write_tables(data, out)?);
     Ok(written)
+}
+
+/// The image sizes of a render table's rows that ran, `WxH` (comma-separated if several).
+fn render_size(t: &Table) -> String {
+    let mut sizes: Vec<String> = Vec::new();
+    for r in t.rows.iter().filter(|r| t.get(r, "status") == "ok") {
+        let s = format!("{}x{}", t.get(r, "width"), t.get(r, "height"));
+        if !sizes.contains(&s) {
+            sizes.push(s);
+        }
+    }
+    sizes.join(", ")
 }
 
 /// Writes `out/tables.md`: the Markdown tables of every CSV in `data` that [`crate::tables`] knows

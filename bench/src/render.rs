@@ -23,6 +23,7 @@ use lalo_backends::gpu::Gpu;
 use lalo_raytrace::bvh::{self, Builder, SahParams};
 use lalo_raytrace::pipeline::{self, Report, RobustChoice, Shared};
 use lalo_raytrace::reference::{self, Accel, Frame};
+use lalo_raytrace::robust::{Feature, Robustness};
 use lalo_raytrace::{hit_checksum, Bvh, Camera, Scene};
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -177,6 +178,69 @@ pub fn parse_backends(list: &str) -> Result<Vec<Backend>> {
     Ok(out)
 }
 
+/// One robustness choice of a sweep: as written (the `robust_choice` column) and what it asks for.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Robust {
+    /// The choice as given, trimmed (`auto`, `full`, `minimal`, a feature list or `full-LIST`).
+    pub label: String,
+    /// What it asks for.
+    pub choice: RobustChoice,
+}
+
+impl From<RobustChoice> for Robust {
+    fn from(choice: RobustChoice) -> Robust {
+        Robust {
+            label: choice.to_string(),
+            choice,
+        }
+    }
+}
+
+/// Parses `--robust`: choices separated by `;`, each `auto`, `full`, `minimal` (or `none`), a
+/// comma-separated list of features (exactly those, as `lalo render --robust LIST`), or `full-LIST`: every
+/// feature but those of the comma-separated LIST (`full-plane-distance`, `full-ize,rebase`). A feature left
+/// out takes the features that refine it along (`watertight`: `exact-edges` and `plane-distance`).
+pub fn parse_robust_choices(list: &str) -> Result<Vec<Robust>> {
+    let mut out: Vec<Robust> = Vec::new();
+    for item in list.split(';').map(str::trim).filter(|s| !s.is_empty()) {
+        let choice = match item.strip_prefix("full-") {
+            Some(rest) => {
+                if rest.split(',').all(|f| f.trim().is_empty()) {
+                    bail!("--robust `{item}`: name the features `full-` leaves out");
+                }
+                let RobustChoice::Set(without) = RobustChoice::parse(rest)? else {
+                    bail!("--robust `{item}`: `full-` takes a list of features, not `auto`");
+                };
+                if rest
+                    .split(',')
+                    .any(|f| matches!(f.trim(), "full" | "minimal" | "none"))
+                {
+                    bail!("--robust `{item}`: `full-` takes a list of features");
+                }
+                let mut r = Robustness::FULL;
+                for f in Feature::ALL {
+                    if without.has(f) {
+                        r = r.with(f, false);
+                    }
+                }
+                RobustChoice::Set(r)
+            }
+            None => RobustChoice::parse(item)?,
+        };
+        let r = Robust {
+            label: item.split(',').map(str::trim).collect::<Vec<_>>().join(","),
+            choice,
+        };
+        if !out.contains(&r) {
+            out.push(r);
+        }
+    }
+    if out.is_empty() {
+        bail!("--robust: give at least one choice");
+    }
+    Ok(out)
+}
+
 /// A render sweep.
 #[derive(Clone, Debug)]
 pub struct RenderSweep {
@@ -202,8 +266,9 @@ pub struct RenderSweep {
     pub timeout: Duration,
     /// An adapter name substring (else `LALO_ADAPTER`, else the best adapter).
     pub adapter: Option<String>,
-    /// Robustness choices (`auto`, `full`, `minimal`, feature lists); each is a configuration of its own.
-    pub robust: Vec<RobustChoice>,
+    /// Robustness choices (`auto`, `full`, `minimal`, feature lists, `full-LIST`); each is a
+    /// configuration of its own ([`parse_robust_choices`]).
+    pub robust: Vec<Robust>,
     /// Traversals; `stackless` runs once per lowering (it has no stack to size).
     pub traversals: Vec<Traversal>,
 }
@@ -543,7 +608,7 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                 });
                 for (traversal, stack) in sized.collect::<Vec<_>>() {
                     for &backend in &cfg.backends {
-                        for &robust in &cfg.robust {
+                        for robust in &cfg.robust {
                             let row = configuration(
                                 &prep,
                                 cfg,
@@ -577,15 +642,16 @@ fn configuration(
     prep: &Prepared,
     cfg: &RenderSweep,
     lowering: &Lowering,
-    (traversal, stack, robust): (Traversal, u32, RobustChoice),
+    (traversal, stack, robust): (Traversal, u32, &Robust),
     backend: Backend,
     gpu: Option<&Gpu>,
     progress: &mut dyn Progress,
 ) -> Row {
     let what = format!(
-        "{} {} {traversal} N={stack} --robust {robust} on {}",
+        "{} {} {traversal} N={stack} --robust {} on {}",
         prep.scene.name,
         lowering,
+        robust.label,
         backend.name()
     );
     progress.step(&what);
@@ -604,7 +670,7 @@ fn configuration(
         reference: true,
         bounds: None,
         load: lalo_raytrace::LoadOptions::default(),
-        robustness: robust,
+        robustness: robust.choice,
         adapter: cfg.adapter.clone(),
         timeout: cfg.timeout,
         warp_width: lalo_backends::simt::DEFAULT_WARP_WIDTH,
@@ -621,12 +687,12 @@ fn configuration(
             let threads = matches!(backend, Backend::Interp | Backend::Native)
                 .then(rayon::current_num_threads);
             Row {
-                robust_choice: robust.to_string(),
+                robust_choice: robust.label.clone(),
                 ..Row::from_report(&o.report, prep.bvh.stack_bound(), cfg.repeat, threads)
             }
         }
         Err(e) => Row {
-            robust_choice: robust.to_string(),
+            robust_choice: robust.label.clone(),
             approach: lowering.family().to_string(),
             variant: lowering.variant().unwrap_or_default().to_string(),
             backend: backend.name().to_string(),

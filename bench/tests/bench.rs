@@ -285,7 +285,7 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
         repeat: 1,
         timeout: Duration::from_secs(60),
         adapter: None,
-        robust: vec![lalo_raytrace::pipeline::RobustChoice::Auto],
+        robust: vec![lalo_raytrace::pipeline::RobustChoice::Auto.into()],
     }
 }
 
@@ -553,4 +553,170 @@ fn figures_are_written_as_svg_and_png() {
         }
     }
     assert!(lalo_bench::plot::plot_all(&dir.path().join("nothing"), &out, 1.0).is_err());
+}
+
+#[test]
+fn robust_choices_parse_as_lalo_render_takes_them_and_leave_features_out() {
+    use lalo_raytrace::robust::{Feature, RobustChoice, Robustness};
+    let r = render::parse_robust_choices(
+        " auto; full ;minimal;ize, watertight;full-plane-distance;full-ize,rebase;auto",
+    )
+    .unwrap();
+    let labels: Vec<&str> = r.iter().map(|c| c.label.as_str()).collect();
+    assert_eq!(
+        labels,
+        [
+            "auto",
+            "full",
+            "minimal",
+            "ize,watertight",
+            "full-plane-distance",
+            "full-ize,rebase"
+        ],
+        "trimmed, a repeated choice once"
+    );
+    assert_eq!(r[0].choice, RobustChoice::Auto);
+    assert_eq!(r[1].choice, RobustChoice::Set(Robustness::FULL));
+    assert_eq!(r[2].choice, RobustChoice::Set(Robustness::MINIMAL));
+    assert_eq!(r[3].choice, RobustChoice::parse("ize,watertight").unwrap());
+    assert_eq!(
+        r[4].choice,
+        RobustChoice::Set(Robustness::FULL.with(Feature::PlaneDistance, false))
+    );
+    assert_eq!(
+        r[5].choice,
+        RobustChoice::Set(
+            Robustness::FULL
+                .with(Feature::Ize, false)
+                .with(Feature::Rebase, false)
+        )
+    );
+    for bad in [
+        "",
+        ";",
+        "full-",
+        "full-auto",
+        "full-full",
+        "full-nope",
+        "nope",
+    ] {
+        assert!(render::parse_robust_choices(bad).is_err(), "{bad}");
+    }
+}
+
+#[test]
+fn a_sweep_over_robust_choices_has_a_row_and_a_label_per_choice() {
+    let mut cfg = tiny_sweep(vec![StackSize::Auto]);
+    cfg.robust = render::parse_robust_choices("auto;full-watertight;minimal").unwrap();
+    let rows = render::sweep(&cfg, &mut Quiet).unwrap();
+    let t = render::table(&rows);
+    let choices: Vec<&str> = t.rows.iter().map(|r| t.get(r, "robust_choice")).collect();
+    assert_eq!(choices, ["auto", "full-watertight", "minimal"]);
+    let leaves_out = &t.rows[1];
+    // Without the watertight test its two refinements go too; the rest of `full` stays.
+    for (feature, want) in [
+        ("watertight", "left_out"),
+        ("exact-edges", "left_out"),
+        ("plane-distance", "left_out"),
+        ("ize", "included"),
+        ("rebase", "included"),
+        ("safe-inverse", "included"),
+    ] {
+        assert_eq!(
+            t.get(leaves_out, &format!("robust_{feature}")),
+            want,
+            "{feature}"
+        );
+        assert_eq!(t.get(&t.rows[2], &format!("robust_{feature}")), "left_out");
+    }
+    for r in &t.rows {
+        assert_eq!(t.get(r, "status"), "ok", "{}", t.get(r, "error"));
+        assert!(!t.get(r, "reference_mismatch_fraction").is_empty());
+        assert!(!t.get(r, "reference_holes").is_empty());
+        assert!(!t.get(r, "render_ms_median").is_empty());
+    }
+}
+
+#[test]
+fn the_error_figure_takes_the_traversal_study_s_points() {
+    use lalo_bench::plot::{self, Walk};
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let row = |traversal: &str, n: u32, backend: &str| render::Row {
+        scene: "s".into(),
+        bvh_builder: "median".into(),
+        approach: "vector-locals".into(),
+        backend: backend.into(),
+        traversal: traversal.into(),
+        stack_size: Some(n),
+        stack_bound: 14,
+        width: 16,
+        height: 10,
+        time: Summary::of(&[2.0]),
+        reference_mismatch_fraction: Some(0.0),
+        status: "ok".into(),
+        ..Default::default()
+    };
+    render::table(&[row("stack", 14, "wgsl")])
+        .write(&data.join("render.csv"))
+        .unwrap();
+    let mut rows = vec![row("stack", 14, "wgsl"), row("stackless", 14, "native")];
+    for n in [1, 2, 4, 8, 14] {
+        rows.push(row("short-stack", n, "spv"));
+    }
+    rows.push(row("short-stack", 4, "simt"));
+    let t = render::table(&rows);
+    t.write(&data.join("traversal.csv")).unwrap();
+    let points = plot::error_points(&t).unwrap();
+    assert_eq!(points.len(), 7, "the SIMT model's row is left out");
+    assert_eq!(points[0].walk, Walk::Stack);
+    assert_eq!(points[1].walk, Walk::Stackless);
+    assert_eq!(points[1].group, "vector-locals (native)");
+    assert_eq!(points[2].walk, Walk::ShortStack { bound: false, n: 1 });
+    assert_eq!(points[6].walk, Walk::ShortStack { bound: true, n: 14 });
+    assert_eq!(points[6].walk.label(), "short-stack, N = bound");
+    // 2 ms over 160 pixels.
+    assert!((points[0].ns_per_ray - 12_500.0).abs() < 1e-6);
+    let written = plot::plot_all(&data, &dir.path().join("fig"), 10e3).unwrap();
+    let svg = written
+        .iter()
+        .find(|p| p.ends_with("error_vs_time.svg"))
+        .unwrap();
+    let text = std::fs::read_to_string(svg).unwrap();
+    for label in [
+        "short-stack, N = 1",
+        "short-stack, N = 8",
+        "short-stack, N = bound",
+        "stackless",
+        "traversal.csv",
+    ] {
+        assert!(text.contains(label), "{label}");
+    }
+}
+
+#[test]
+fn the_stress_scenes_load_with_their_views_and_parameters() {
+    use lalo_raytrace::Scene;
+    for (name, triangles) in [
+        ("far-sheet", 7_200),
+        ("tiny-on-ground", 1_282),
+        ("ortho-cube", 12),
+    ] {
+        let (scene, _) = Scene::load(&format!("builtin:{name}")).unwrap();
+        assert_eq!(scene.triangles.len(), triangles, "{name}");
+        assert!(scene.view.is_some(), "{name} has its own view");
+    }
+    let (near, _) = Scene::load("builtin:far-sheet:offset=10").unwrap();
+    let (far, _) = Scene::load("builtin:far-sheet").unwrap();
+    assert!(near.bounds.max[0] < 20.0 && far.bounds.min[0] > 1.0e4);
+    let (small, _) = Scene::load("builtin:tiny-on-ground:radius=1e-4:ground=10").unwrap();
+    assert!(small.bounds.max[1] < 3e-4 && small.bounds.max[0] >= 10.0);
+    for bad in [
+        "builtin:far-sheet:offset=-1",
+        "builtin:far-sheet:depth=2",
+        "builtin:ortho-cube:size=2",
+        "builtin:far-sheet:offset",
+    ] {
+        assert!(Scene::load(bad).is_err(), "{bad}");
+    }
 }

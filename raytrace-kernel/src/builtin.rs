@@ -1,9 +1,11 @@
 //! Procedural `builtin:NAME` scenes: deterministic, no files.
 
 use anyhow::{bail, Result};
+use glam::DVec3;
 use lalo_ir::random::SplitMix64;
 use std::collections::HashMap;
 
+use crate::camera::{Camera, Projection};
 use crate::scene::{LoadReport, RawMesh, Scene};
 
 /// The built-in scene names with a one-line description each.
@@ -28,11 +30,66 @@ pub const NAMES: &[(&str, &str)] = &[
         "large",
         "the study's scene four times denser, 1,114,002 triangles",
     ),
+    (
+        "far-sheet",
+        "stress: a 0.15-wide bumpy sheet of 7,200 triangles 2.3e4 from the origin, seen from 0.2 away \
+         (parameters `:offset=2.3e4`, `:size=0.15`)",
+    ),
+    (
+        "tiny-on-ground",
+        "stress: a 1e-3 sphere of 1,280 triangles on a 2e4-wide ground of 2, seen from close \
+         (parameters `:radius=1e-3`, `:ground=1e4`)",
+    ),
+    (
+        "ortho-cube",
+        "stress: a unit cube of 12 triangles, orthographic view along -z (rays in coordinate planes)",
+    ),
 ];
 
-/// Builds the built-in scene `name`.
+/// The built-in stress scenes: each has its own view ([`Scene::view`]) and optional `:KEY=VALUE`
+/// parameters after the name.
+const STRESS: &[(&str, &[(&str, f64)])] = &[
+    ("far-sheet", &[("offset", 2.3e4), ("size", 0.15)]),
+    ("tiny-on-ground", &[("radius", 1e-3), ("ground", 1e4)]),
+    ("ortho-cube", &[]),
+];
+
+/// Builds the built-in scene `name` (a stress scene's name may carry `:KEY=VALUE` parameters).
 pub fn scene(name: &str) -> Result<(Scene, LoadReport)> {
     let full = format!("builtin:{name}");
+    let base = name.split(':').next().unwrap_or_default();
+    if let Some((_, defaults)) = STRESS.iter().find(|(n, _)| *n == base) {
+        let mut params: Vec<(&str, f64)> = defaults.to_vec();
+        for item in name.split(':').skip(1) {
+            let parsed = item
+                .split_once('=')
+                .and_then(|(k, v)| Some((k.trim(), v.trim().parse::<f64>().ok()?)));
+            let Some((key, value)) = parsed.filter(|(_, v)| v.is_finite() && *v > 0.0) else {
+                bail!("{full}: `{item}` is not KEY=VALUE with a positive number");
+            };
+            let Some(p) = params.iter_mut().find(|(k, _)| *k == key) else {
+                let keys: Vec<&str> = defaults.iter().map(|(k, _)| *k).collect();
+                bail!(
+                    "{full}: unknown parameter `{key}`; builtin:{base} takes {}",
+                    if keys.is_empty() {
+                        "none".to_string()
+                    } else {
+                        keys.join(", ")
+                    }
+                );
+            };
+            p.1 = value;
+        }
+        let get = |key: &str| params.iter().find(|(k, _)| *k == key).map_or(0.0, |p| p.1);
+        let ((positions, triangles), view) = match base {
+            "far-sheet" => far_sheet(get("offset"), get("size")),
+            "tiny-on-ground" => tiny_on_ground(get("radius"), get("ground")),
+            _ => ortho_cube(),
+        };
+        let (mut scene, report) = Scene::from_mesh(full, positions, triangles)?;
+        scene.view = Some(view?);
+        return Ok((scene, report));
+    }
     let (positions, triangles) = match name {
         "cornell" => cornell(),
         "small" => field(&Field {
@@ -69,6 +126,72 @@ pub fn scene(name: &str) -> Result<(Scene, LoadReport)> {
         }
     };
     Scene::from_mesh(full, positions, triangles)
+}
+
+/// A bumpy sheet `size` wide of 60 x 60 quads, centred `offset` from the origin (along (1, -1/2, 1/4),
+/// normalised), seen with a pinhole from about `1.4 size` away: world coordinates far larger than the
+/// scene, where f32 quantises them (the case for `rebase`).
+fn far_sheet(offset: f64, size: f64) -> (RawMesh, Result<Camera>) {
+    let n = 60u32;
+    let dir = DVec3::new(1.0, -0.5, 0.25).normalize();
+    let at = dir * offset;
+    let (mut p, mut t) = (Vec::new(), Vec::new());
+    let step = size / f64::from(n);
+    for j in 0..=n {
+        for i in 0..=n {
+            let (x, z) = (
+                f64::from(i) * step - 0.5 * size,
+                f64::from(j) * step - 0.5 * size,
+            );
+            let y = 0.08 * size * (7.0 * x / size).sin() * (5.0 * z / size).cos();
+            p.push((at + DVec3::new(x, y, z)).to_array());
+        }
+    }
+    let a = |i: u32, j: u32| j * (n + 1) + i;
+    for j in 0..n {
+        for i in 0..n {
+            t.push([a(i, j), a(i, j + 1), a(i + 1, j + 1)]);
+            t.push([a(i, j), a(i + 1, j + 1), a(i + 1, j)]);
+        }
+    }
+    let eye = at + DVec3::new(0.8, 0.667, 1.0) * size;
+    let cam = Camera::new(eye, at, DVec3::Y, Projection::Pinhole { fov_deg: 50.0 });
+    ((p, t), cam)
+}
+
+/// An icosphere of radius `radius` (1,280 triangles) resting on a square ground `2 ground` wide, seen from
+/// a few radii away: a huge triangle much nearer than its size (the case for `plane-distance`).
+fn tiny_on_ground(radius: f64, ground: f64) -> (RawMesh, Result<Camera>) {
+    let (sphere, mut t) = icosphere(3);
+    let r = radius;
+    let mut p: Vec<[f64; 3]> = sphere
+        .iter()
+        .map(|v| [r * v[0], r * (1.2 + v[1]), r * v[2]])
+        .collect();
+    let (g, b) = (ground, p.len() as u32);
+    p.extend([[-g, 0.0, -g], [-g, 0.0, g], [g, 0.0, g], [g, 0.0, -g]]);
+    t.extend([[b, b + 1, b + 2], [b, b + 2, b + 3]]);
+    let cam = Camera::new(
+        DVec3::new(2.0, 0.3, 2.0) * r,
+        DVec3::new(0.0, 1.0, 0.0) * r,
+        DVec3::Y,
+        Projection::Pinhole { fov_deg: 60.0 },
+    );
+    ((p, t), cam)
+}
+
+/// The cube `[-1/2, 1/2]^3` seen orthographically along -z, 2 high: rays in coordinate planes, through its
+/// edges and vertices (the case for `exact-edges`).
+fn ortho_cube() -> (RawMesh, Result<Camera>) {
+    let mut m = Mesh::default();
+    m.block([0.0; 3], [0.5; 3], 0.0);
+    let cam = Camera::new(
+        DVec3::new(0.0, 0.0, 6.0),
+        DVec3::ZERO,
+        DVec3::Y,
+        Projection::Orthographic { height: 2.0 },
+    );
+    (m.finish(), cam)
 }
 
 /// A mesh under construction.
