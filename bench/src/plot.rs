@@ -6,9 +6,10 @@
 //! - `render_time`: median run time (min-max bars) per lowering and backend at `--stack auto`, the peers
 //!   beside them, for the first scene and builder of the render CSV.
 //! - `error_vs_time`: one point per configuration (every scene, builder, stack size, backend and peer):
-//!   run time per ray against the fraction of pixels whose triangle differs from the f64 reference; with
-//!   `traversal.csv` beside `render.csv`, its short-stack (one marker per N) and stackless points too. The
-//!   SIMT model's rows are left out (its time is not a frame's).
+//!   run time against the fraction of pixels whose triangle differs from the f64 reference; with
+//!   `traversal.csv` beside `render.csv`, a second panel of its configurations (another image size), a
+//!   marker per traversal (stack, short stack per N, stackless). The SIMT model's rows are left out (its
+//!   time is not a frame's).
 //! - `simt_ms_rtx3070_laptop_vs_n`, `simt_ms_h100_sxm_vs_n` and `simt_sectors_vs_n`, from `simt.csv` (a
 //!   render sweep on the SIMT model): modelled frame time per GPU profile and sectors per ray against the
 //!   stack size `N`, one line per lowering.
@@ -38,7 +39,7 @@ fn register_font() -> Result<()> {
 
 /// A colour per series, distinguishable and stable across figures.
 fn colour(i: usize) -> RGBColor {
-    const P: [RGBColor; 10] = [
+    const P: [RGBColor; 16] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
         RGBColor(44, 160, 44),
@@ -49,6 +50,12 @@ fn colour(i: usize) -> RGBColor {
         RGBColor(127, 127, 127),
         RGBColor(188, 189, 34),
         RGBColor(23, 190, 207),
+        RGBColor(0, 0, 128),
+        RGBColor(128, 128, 0),
+        RGBColor(0, 128, 128),
+        RGBColor(255, 215, 0),
+        RGBColor(128, 0, 0),
+        RGBColor(255, 160, 160),
     ];
     P[i % P.len()]
 }
@@ -68,10 +75,9 @@ enum Figure<'a> {
         title: &'a str,
         bars: &'a [Bar],
     },
+    /// One panel per entry: its title and points.
     Errors {
-        points: &'a [ErrorPoint],
-        /// The image sizes of the points, for the axis label.
-        sizes: &'a str,
+        panels: &'a [(String, Vec<ErrorPoint>)],
     },
 }
 
@@ -87,14 +93,28 @@ impl Figure<'_> {
                 y_label,
             } => draw_lines(root, title, series, y_label),
             Figure::Bars { title, bars } => draw_bars(root, title, bars),
-            Figure::Errors { points, sizes } => draw_errors(root, points, sizes),
+            Figure::Errors { panels } => {
+                root.fill(&WHITE).map_err(|e| anyhow!("drawing: {e:?}"))?;
+                // One colour per group across the panels.
+                let mut groups: Vec<String> = Vec::new();
+                for p in panels.iter().flat_map(|(_, points)| points) {
+                    if !groups.contains(&p.group) {
+                        groups.push(p.group.clone());
+                    }
+                }
+                let areas = root.split_evenly((1, panels.len().max(1)));
+                for (area, (title, points)) in areas.iter().zip(panels.iter()) {
+                    draw_errors(area, points, title, &groups)?;
+                }
+                Ok(())
+            }
         }
     }
 
     /// The image size in pixels (the error figure's legend is long: it is larger).
     fn size(&self) -> (u32, u32) {
         match self {
-            Figure::Errors { .. } => (1120, 720),
+            Figure::Errors { panels } => (if panels.len() > 1 { 1600 } else { 1000 }, 720),
             _ => SIZE,
         }
     }
@@ -491,8 +511,8 @@ pub struct ErrorPoint {
     pub group: String,
     /// The traversal, for the marker.
     pub walk: Walk,
-    /// Median run time per ray (the frame's time over its pixels), ns.
-    pub ns_per_ray: f64,
+    /// Median run time per frame, ms.
+    pub ms: f64,
     /// Mismatch fraction against the reference.
     pub mismatch: f64,
 }
@@ -505,8 +525,6 @@ pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
         "approach",
         "peer",
         "backend",
-        "width",
-        "height",
         "render_ms_median",
         "reference_mismatch_fraction",
         "status",
@@ -533,11 +551,10 @@ pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
                 }
                 p => (format!("peer {p}"), Walk::Peer),
             };
-            let pixels = num(t.get(r, "width"))? * num(t.get(r, "height"))?;
             Some(ErrorPoint {
                 group,
                 walk,
-                ns_per_ray: num(t.get(r, "render_ms_median"))? * 1e6 / pixels,
+                ms: num(t.get(r, "render_ms_median"))?,
                 mismatch: num(t.get(r, "reference_mismatch_fraction"))?,
             })
         })
@@ -585,14 +602,14 @@ macro_rules! marker {
 fn draw_errors<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     points: &[ErrorPoint],
-    sizes: &str,
+    title: &str,
+    colours: &[String],
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
-    root.fill(&WHITE).map_err(err)?;
-    let (x0, x1) = log_range(points.iter().map(|p| p.ns_per_ray), 1.5);
+    let (x0, x1) = log_range(points.iter().map(|p| p.ms), 1.5);
     let ymax = points
         .iter()
         .map(|p| p.mismatch * 100.0)
@@ -600,10 +617,7 @@ where
         .max(0.1)
         * 1.1;
     let mut chart = ChartBuilder::on(root)
-        .caption(
-            "error against run time, one point per configuration",
-            ("sans-serif", 22),
-        )
+        .caption(title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(70)
@@ -611,9 +625,7 @@ where
         .map_err(err)?;
     chart
         .configure_mesh()
-        .x_desc(format!(
-            "render time per ray, ns (median frame over its pixels; {sizes})"
-        ))
+        .x_desc("render time per frame, ms (median)")
         .y_desc("pixels whose triangle differs from the f64 reference, %")
         .label_style(("sans-serif", 14))
         .x_label_formatter(&|v| format!("{v}"))
@@ -640,15 +652,15 @@ where
         Walk::Stackless => 1 + SHORT_STACK_SHAPES,
         Walk::Stack | Walk::Peer => 0,
     };
-    for (gi, g) in groups.iter().enumerate() {
-        let c = colour(gi);
+    for g in &groups {
+        let c = colour(colours.iter().position(|x| x == g).unwrap_or(0));
         let mine: Vec<&ErrorPoint> = points.iter().filter(|p| &p.group == g).collect();
         for k in 0..=SHORT_STACK_SHAPES + 1 {
             chart
                 .draw_series(
                     mine.iter()
                         .filter(|p| shape(p.walk) == k)
-                        .map(|p| marker!((p.ns_per_ray, p.mismatch * 100.0), k, c)),
+                        .map(|p| marker!((p.ms, p.mismatch * 100.0), k, c)),
                 )
                 .map_err(err)?;
         }
@@ -736,33 +748,30 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
                 bars: &bars,
             },
         )?);
-        let mut points = error_points(&t)?;
-        let mut sizes = vec![render_size(&t)];
-        // The traversal study's short-stack and stackless points (its stack rows are render.csv's kind).
+        // The render sweep's points; beside them, the traversal study's (another image size: its own
+        // panel), with a marker per traversal and N.
+        let mut panels = vec![(
+            format!(
+                "error against run time, one point per configuration ({})",
+                render_size(&t)
+            ),
+            error_points(&t)?,
+        )];
         let traversal = data.join("traversal.csv");
         if traversal.exists() {
             let t = Table::read(&traversal)?;
-            let walks = error_points(&t)?;
-            if walks.iter().any(|p| p.walk != Walk::Stack) {
-                sizes.push(format!(
-                    "short-stack and stackless: traversal.csv, {}",
+            panels.push((
+                format!(
+                    "traversals: stack, short stack per N, stackless ({}, traversal.csv)",
                     render_size(&t)
-                ));
-                points.extend(walks.into_iter().filter(|p| p.walk != Walk::Stack));
-            }
+                ),
+                error_points(&t)?,
+            ));
         }
-        let sizes = if sizes.len() > 1 {
-            format!("render.csv {}", sizes.join("; "))
-        } else {
-            sizes.remove(0)
-        };
         written.extend(both(
             out,
             "error_vs_time",
-            Figure::Errors {
-                points: &points,
-                sizes: &sizes,
-            },
+            Figure::Errors { panels: &panels },
         )?);
     }
     if simt.exists() {

@@ -675,8 +675,7 @@ fn the_error_figure_takes_the_traversal_study_s_points() {
     assert_eq!(points[2].walk, Walk::ShortStack { bound: false, n: 1 });
     assert_eq!(points[6].walk, Walk::ShortStack { bound: true, n: 14 });
     assert_eq!(points[6].walk.label(), "short-stack, N = bound");
-    // 2 ms over 160 pixels.
-    assert!((points[0].ns_per_ray - 12_500.0).abs() < 1e-6);
+    assert_eq!(points[0].ms, 2.0);
     let written = plot::plot_all(&data, &dir.path().join("fig"), 10e3).unwrap();
     let svg = written
         .iter()
