@@ -74,6 +74,10 @@ def fmt_ms(r, e):
     return f"{v:.1f} ({lo:.1f}-{hi:.1f})"
 
 
+def and_list(items):
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
 def close(a, b, e):
     """Whether two rows' times are within the noise: their ranges of pass medians overlap (measured
     executors with passes), else within 5% (the SIMT model's modelled ms, or a single pass)."""
@@ -176,7 +180,7 @@ for e in executors:
     per = [(l, summary[(l, e[0])]) for l in lowerings if (l, e[0]) in summary]
     by_n = {}
     for l, (bk, best, near) in per:
-        by_n.setdefault(n_label(bk), []).append(l + (f" (N = {' and '.join(near)} within the noise)" if near else ""))
+        by_n.setdefault(n_label(bk), []).append(l + (f" (N = {and_list(near)} within the noise)" if near else ""))
     parts = [f"N = {n} for {', '.join(ls)}" for n, ls in sorted(by_n.items(), key=lambda x: -len(x[1]))]
     p(f"- **{e[0]}**: the short stack is fastest at " + "; at ".join(parts) + ".")
 p("")
@@ -194,9 +198,28 @@ if full and ss:
 p("- Exact at every size: short-stack at every N and stackless give the full stack's ids "
   "(`raytrace-kernel/tests/traversal.rs` checks this on `builtin:study` and on `Wuson.ply`, under all six "
   "lowerings, on WGSL, SPIR-V and the interpreter; here the checksums agree on every executor).")
-p("- The lavapipe and native times are of one shared 2-core machine; differences of a few percent are within "
-  "the run-to-run spread (the min-max columns). The SIMT model's times are modelled from exact counters, "
-  "not measured on a GPU.\n")
+measured = [e for e in executors if e[3] is not None]
+pairs = [(l, e) for l in lowerings for e in measured if (l, e[0]) in summary]
+slow1 = [(l, e) for l, e in pairs if ("short-stack", 1) in walks
+         and not close(cell(("short-stack", 1), l, e), cell(summary[(l, e[0])][0], l, e), e)
+         and summary[(l, e[0])][0] != ("short-stack", 1)]
+if pairs:
+    p(f"- Measured (lavapipe and native): the fastest N is 8 or the bound for "
+      f"{sum(summary[(l, e[0])][0][1] in (8, bound) for l, e in pairs)} of the {len(pairs)} lowering x "
+      f"executor pairs; N = 1 is slower than the fastest N beyond the noise for {len(slow1)} of them.")
+rel_less = [ms(cell(("stackless", None), l, e), e) / summary[(l, e[0])][1] - 1
+            for l in lowerings for e in executors if (l, e[0]) in summary and cell(("stackless", None), l, e)]
+slowest = [(l, e) for l in lowerings for e in executors if cell(("stackless", None), l, e)
+           and all(ms(cell(k, l, e), e) < ms(cell(("stackless", None), l, e), e)
+                   for k in walks if k[0] != "stackless" and cell(k, l, e))]
+if rel_less:
+    p(f"- The stackless walk is the slowest traversal for {len(slowest)} of the {len(rel_less)} lowering x "
+      f"executor pairs (SIMT profiles counted apart): {100 * min(rel_less):+.0f}% to "
+      f"{100 * max(rel_less):+.0f}% against the fastest short stack.")
+p("- The lavapipe and native times are of one 2-core machine shared with other builds while the sweep ran: "
+  "a median can move by tens of percent from pass to pass (see the min-max columns and the passes' ranges "
+  "in the CSV), so only differences beyond that range are findings. The SIMT model's times are modelled "
+  "from exact counters, not measured on a GPU.\n")
 
 p("## Stackless: why threaded, not parent links\n")
 p("The stackless walk is a threaded BVH (escape links stored at build time, `Bvh::escapes`). It needs no "
