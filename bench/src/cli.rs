@@ -85,7 +85,9 @@ pub struct CompileArgs {
 /// Arguments of `lalo bench render`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct RenderArgs {
-    /// Scenes: `builtin:NAME` or .obj/.ply files (repeatable).
+    /// Scenes: `builtin:NAME` or .obj/.ply files (repeatable). The stress scenes `builtin:far-sheet`,
+    /// `builtin:tiny-on-ground` and `builtin:ortho-cube` bring their own views and take `:KEY=VALUE`
+    /// parameters (e.g. `builtin:far-sheet:offset=1e5`).
     #[arg(long = "scene", default_value = "builtin:study")]
     pub scenes: Vec<String>,
     /// Image size, WxH.

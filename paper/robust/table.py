@@ -82,6 +82,10 @@ def ms(r):
     return f(r["render_ms_median"]) if r else None
 
 
+def short_scene(name):
+    return name.removeprefix("builtin:")
+
+
 def beyond(a, b):
     """Whether the ranges of the passes' medians of rows a and b do not overlap (False without passes)."""
     if f(a.get("pass_median_min")) is None or f(b.get("pass_median_min")) is None:
@@ -138,11 +142,14 @@ if study:
         auto, mini, today = find(g, "auto"), find(g, "minimal"), find(g, TODAY)
         if not (auto and mini and today):
             continue
+        noise = lambda a, b: "beyond the noise" if beyond(a, b) else "within the noise"
         p(f"- {g[1]}x{g[2]}, {EXECUTOR.get(g[3], g[3])}: `auto` ({included(auto)}) {ms(auto):.2f} ms, "
-          f"`minimal` {ms(mini):.2f} ms ({100 * (ms(auto) / ms(mini) - 1):+.1f}% for auto), the original "
-          f"three {ms(today):.2f} ms ({100 * (ms(auto) / ms(today) - 1):+.1f}% for auto); mismatch "
-          f"{err(auto)[0]}, {err(mini)[0]} and {err(today)[0]} pixels, holes {err(auto)[1]}, {err(mini)[1]} "
-          f"and {err(today)[1]}.")
+          f"`minimal` {ms(mini):.2f} ms ({100 * (ms(auto) / ms(mini) - 1):+.1f}% for auto, "
+          f"{noise(auto, mini)}), the original three {ms(today):.2f} ms "
+          f"({100 * (ms(auto) / ms(today) - 1):+.1f}% for auto, {noise(auto, today)}"
+          + ("; the same kernel as auto's here" if included(auto) == included(today) else "")
+          + f"); mismatch {err(auto)[0]}, {err(mini)[0]} and {err(today)[0]} pixels, holes {err(auto)[1]}, "
+          f"{err(mini)[1]} and {err(today)[1]}.")
     p("")
 
 if costs:
@@ -171,5 +178,28 @@ if costs:
             p(f"| {x} | {sc[0].removeprefix('builtin:')} {sc[1]}x{sc[2]} | " + " | ".join(cells) + " | "
               + ", ".join(f"{v:+d}" for v in fixed) + " | " + ", ".join(f"{v:+d}" for v in holes) + " | "
               + (one[9].replace("_", " ") or "-") + " |")
+    p("")
+    p("In words, from the table:\n")
+    for x in FEATURES:
+        mine = [c for c in costs if c[4] == x]
+        fixes = sorted({(c[0].removeprefix("builtin:"), c[7], c[8]) for c in mine if c[7] or c[8]})
+        sig = [c for c in mine if c[10]]
+        pct = [c[6] for c in mine]
+        where = ("fixes " + "; ".join(f"{m:+d} pixels and {h:+d} holes on {sc}" for sc, m, h in fixes)
+                 if fixes else "changes no pixel on any scene")
+        p(f"- **{x}** {where}; its cost ranges over {min(pct):+.0f}% to {max(pct):+.0f}%, beyond the noise "
+          f"in {len(sig)} of {len(mine)} scene x executor cells"
+          + (f" ({', '.join(sorted({f'{short_scene(c[0])} {c[3]} {c[6]:+.0f}%' for c in sig}))})" if sig else "")
+          + ".")
+    missed = sorted({(c[0], c[4], c[7]) for c in costs if c[9] == "left_out" and c[7] > 0})
+    spared = sorted({(c[0], c[4]) for c in costs if c[9] == "included" and c[7] == 0 and c[8] == 0})
+    if missed:
+        p("- `auto` left out a feature that fixes pixels on: "
+          + "; ".join(f"{sc} ({x}, {m} pixels)" for sc, x, m in missed) + ".")
+    else:
+        p("- `auto` left out no feature that fixes a pixel on these scenes.")
+    if spared:
+        p("- `auto` included features that fixed nothing here (its analysis is conservative, or the view "
+          "has no such ray): " + "; ".join(f"{sc} {x}" for sc, x in spared) + ".")
     p("")
 print("\n".join(out))

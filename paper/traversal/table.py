@@ -185,6 +185,16 @@ for e in executors:
     p(f"- **{e[0]}**: the short stack is fastest at " + "; at ".join(parts) + ".")
 p("")
 
+# The mean over the lowerings per N: the trend the noise of single cells hides.
+for e in executors:
+    means = []
+    for k in walks:
+        v = [ms(cell(k, l, e), e) for l in lowerings if cell(k, l, e)]
+        if v:
+            m = sum(v) / len(v)
+            means.append(f"{k[0]} N = {n_label(k)}: {m:.3g}" if k[0] != "stackless" else f"stackless: {m:.3g}")
+    p(f"- Mean over the lowerings, **{e[0]}** (ms): " + "; ".join(means) + ".")
+
 # Node visits and restarts: the cost of a small ring.
 ss = {k[1]: counters(k) for k in shorts}
 full = counters(("stack", bound)) if ("stack", bound) in walks else None
