@@ -1,7 +1,9 @@
 //! Time and error of each robustness feature: `builtin:study` with `auto` against the original three
 //! measures, and the stress scenes with every feature and with each one left out.
 //!
-//! `cargo run --release -p lalo-raytrace --example robust_cost` (needs a Vulkan adapter).
+//! `cargo run --release -p lalo-raytrace --example robust_cost` (needs a Vulkan adapter). The stress scenes are
+//! `builtin:far-sheet`, `builtin:tiny-on-ground` and `builtin:ortho-cube`; `paper/robust/regenerate` measures the
+//! same with `lalo bench render` and writes `paper/robust.md`.
 
 use lalo_backends::gpu::Gpu;
 use lalo_passes::lower::Approach;
