@@ -6,7 +6,10 @@
 //! - `render_time`: median run time (min-max bars) per lowering and backend at `--stack auto`, the peers
 //!   beside them, for the first scene and builder of the render CSV.
 //! - `error_vs_time`: one point per configuration (every scene, builder, stack size, backend and peer):
-//!   run time against the fraction of pixels whose triangle differs from the f64 reference.
+//!   run time against the fraction of pixels whose triangle differs from the f64 reference; with
+//!   `traversal.csv` beside `render.csv`, a second panel of its configurations (another image size), a
+//!   marker per traversal (stack, short stack per N, stackless). The SIMT model's rows are left out (its
+//!   time is not a frame's).
 //! - `simt_ms_rtx3070_laptop_vs_n`, `simt_ms_h100_sxm_vs_n` and `simt_sectors_vs_n`, from `simt.csv` (a
 //!   render sweep on the SIMT model): modelled frame time per GPU profile and sectors per ray against the
 //!   stack size `N`, one line per lowering.
@@ -36,7 +39,7 @@ fn register_font() -> Result<()> {
 
 /// A colour per series, distinguishable and stable across figures.
 fn colour(i: usize) -> RGBColor {
-    const P: [RGBColor; 10] = [
+    const P: [RGBColor; 16] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
         RGBColor(44, 160, 44),
@@ -47,6 +50,12 @@ fn colour(i: usize) -> RGBColor {
         RGBColor(127, 127, 127),
         RGBColor(188, 189, 34),
         RGBColor(23, 190, 207),
+        RGBColor(0, 0, 128),
+        RGBColor(128, 128, 0),
+        RGBColor(0, 128, 128),
+        RGBColor(255, 215, 0),
+        RGBColor(128, 0, 0),
+        RGBColor(255, 160, 160),
     ];
     P[i % P.len()]
 }
@@ -66,8 +75,9 @@ enum Figure<'a> {
         title: &'a str,
         bars: &'a [Bar],
     },
+    /// One panel per entry: its title and points.
     Errors {
-        points: &'a [ErrorPoint],
+        panels: &'a [(String, Vec<ErrorPoint>)],
     },
 }
 
@@ -83,7 +93,29 @@ impl Figure<'_> {
                 y_label,
             } => draw_lines(root, title, series, y_label),
             Figure::Bars { title, bars } => draw_bars(root, title, bars),
-            Figure::Errors { points } => draw_errors(root, points),
+            Figure::Errors { panels } => {
+                root.fill(&WHITE).map_err(|e| anyhow!("drawing: {e:?}"))?;
+                // One colour per group across the panels.
+                let mut groups: Vec<String> = Vec::new();
+                for p in panels.iter().flat_map(|(_, points)| points) {
+                    if !groups.contains(&p.group) {
+                        groups.push(p.group.clone());
+                    }
+                }
+                let areas = root.split_evenly((1, panels.len().max(1)));
+                for (area, (title, points)) in areas.iter().zip(panels.iter()) {
+                    draw_errors(area, points, title, &groups)?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// The image size in pixels (the error figure's legend is long: it is larger).
+    fn size(&self) -> (u32, u32) {
+        match self {
+            Figure::Errors { panels } => (if panels.len() > 1 { 1600 } else { 1000 }, 720),
+            _ => SIZE,
         }
     }
 }
@@ -95,13 +127,13 @@ fn both(out: &Path, name: &str, fig: Figure) -> Result<Vec<PathBuf>> {
     let svg = out.join(format!("{name}.svg"));
     let png = out.join(format!("{name}.png"));
     {
-        let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
+        let root = SVGBackend::new(&svg, fig.size()).into_drawing_area();
         fig.draw(&root)?;
         root.present()
             .map_err(|e| anyhow!("{}: {e:?}", svg.display()))?;
     }
     {
-        let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
+        let root = BitMapBackend::new(&png, fig.size()).into_drawing_area();
         fig.draw(&root)?;
         root.present()
             .map_err(|e| anyhow!("{}: {e:?}", png.display()))?;
@@ -318,7 +350,8 @@ pub fn render_bars(t: &Table) -> Result<(String, Vec<Bar>)> {
             continue;
         }
         let peer = t.get(row, "peer");
-        let auto = t.get(row, "stack_size") == t.get(row, "stack_bound");
+        let auto = t.get(row, "stack_size") == t.get(row, "stack_bound")
+            && matches!(t.get(row, "traversal"), "" | "stack");
         if peer.is_empty() && !auto {
             continue;
         }
@@ -440,22 +473,58 @@ where
     Ok(())
 }
 
+/// How a configuration of the error figure walks the BVH: its marker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Walk {
+    /// The full stack (or a stack of fixed size that may overflow): a filled circle.
+    Stack,
+    /// A short stack of `n` entries with a restart trail (`bound`: `n` is the BVH's bound).
+    ShortStack {
+        /// `n` is the BVH's exact bound.
+        bound: bool,
+        /// The ring's entries.
+        n: u32,
+    },
+    /// The threaded stackless walk.
+    Stackless,
+    /// A CPU peer (a filled circle, its own colour).
+    Peer,
+}
+
+impl Walk {
+    /// The legend text of the marker.
+    pub fn label(self) -> String {
+        match self {
+            Walk::Stack => "stack".into(),
+            Walk::ShortStack { bound: true, .. } => "short-stack, N = bound".into(),
+            Walk::ShortStack { n, .. } => format!("short-stack, N = {n}"),
+            Walk::Stackless => "stackless".into(),
+            Walk::Peer => "peer".into(),
+        }
+    }
+}
+
 /// One configuration of the error figure.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ErrorPoint {
-    /// Group (approach or `peer`), for the colour.
+    /// Group (approach and backend, or `peer NAME`), for the colour.
     pub group: String,
-    /// Median run time, ms.
+    /// The traversal, for the marker.
+    pub walk: Walk,
+    /// Median run time per frame, ms.
     pub ms: f64,
     /// Mismatch fraction against the reference.
     pub mismatch: f64,
 }
 
-/// The points of the error figure: every row that ran and was compared.
+/// The points of the error figure: every row of a render table that ran and was compared, on a backend
+/// that measures time (the SIMT model's rows are left out: its time is the model's own, not a frame's).
+/// A table without a `traversal` column (an older one) holds stack rows.
 pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
     for c in [
         "approach",
         "peer",
+        "backend",
         "render_ms_median",
         "reference_mismatch_fraction",
         "status",
@@ -464,14 +533,27 @@ pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
     }
     Ok(t.rows
         .iter()
-        .filter(|r| t.get(r, "status") == "ok")
+        .filter(|r| t.get(r, "status") == "ok" && t.get(r, "backend") != "simt")
         .filter_map(|r| {
-            let group = match t.get(r, "peer") {
-                "" => format!("{} ({})", t.get(r, "approach"), t.get(r, "backend")),
-                p => format!("peer {p}"),
+            let (group, walk) = match t.get(r, "peer") {
+                "" => {
+                    let walk = match t.get(r, "traversal") {
+                        "" | "stack" => Walk::Stack,
+                        "short-stack" => Walk::ShortStack {
+                            bound: t.get(r, "stack_size") == t.get(r, "stack_bound"),
+                            n: t.get(r, "stack_size").parse().ok()?,
+                        },
+                        "stackless" => Walk::Stackless,
+                        _ => return None,
+                    };
+                    let group = format!("{} ({})", t.get(r, "approach"), t.get(r, "backend"));
+                    (group, walk)
+                }
+                p => (format!("peer {p}"), Walk::Peer),
             };
             Some(ErrorPoint {
                 group,
+                walk,
                 ms: num(t.get(r, "render_ms_median"))?,
                 mismatch: num(t.get(r, "reference_mismatch_fraction"))?,
             })
@@ -479,15 +561,54 @@ pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
         .collect())
 }
 
+/// The marker shapes of the short stack's sizes, in the order of the sizes, then `bound`.
+const SHORT_STACK_SHAPES: usize = 5;
+
+/// Marker `k` (0 a filled circle, 1-5 the short stack's sizes, 6 the stackless walk) as pixel offsets: a
+/// filled polygon and two strokes (any of them empty).
+type Shape = (Vec<(i32, i32)>, Vec<(i32, i32)>, Vec<(i32, i32)>);
+
+fn shape_of(k: usize) -> Shape {
+    let ring = |r: f64, n: usize| -> Vec<(i32, i32)> {
+        (0..=n)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / n as f64;
+                ((r * a.cos()).round() as i32, (r * a.sin()).round() as i32)
+            })
+            .collect()
+    };
+    match k {
+        0 => (ring(4.5, 16), vec![], vec![]),
+        1 => (vec![(0, -6), (6, 5), (-6, 5)], vec![], vec![]),
+        2 => (vec![(-4, -4), (4, -4), (4, 4), (-4, 4)], vec![], vec![]),
+        3 => (vec![(0, -6), (6, 0), (0, 6), (-6, 0)], vec![], vec![]),
+        4 => (vec![], vec![(-5, -5), (5, 5)], vec![(-5, 5), (5, -5)]),
+        5 => (vec![], ring(6.0, 20), vec![]),
+        _ => (vec![], vec![(-7, 0), (7, 0)], vec![(0, -7), (0, 7)]),
+    }
+}
+
+/// The element of marker `k` at `at` in colour `c`.
+macro_rules! marker {
+    ($at:expr, $k:expr, $c:expr) => {{
+        let (fill, a, b) = shape_of($k);
+        EmptyElement::at($at)
+            + Polygon::new(fill, $c.filled())
+            + PathElement::new(a, $c.stroke_width(2))
+            + PathElement::new(b, $c.stroke_width(2))
+    }};
+}
+
 fn draw_errors<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     points: &[ErrorPoint],
+    title: &str,
+    colours: &[String],
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
-    root.fill(&WHITE).map_err(err)?;
     let (x0, x1) = log_range(points.iter().map(|p| p.ms), 1.5);
     let ymax = points
         .iter()
@@ -496,10 +617,7 @@ where
         .max(0.1)
         * 1.1;
     let mut chart = ChartBuilder::on(root)
-        .caption(
-            "error against run time, one point per configuration",
-            ("sans-serif", 22),
-        )
+        .caption(title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(70)
@@ -519,25 +637,59 @@ where
             groups.push(p.group.clone());
         }
     }
-    for (gi, g) in groups.iter().enumerate() {
-        let c = colour(gi);
+    // The short stack's sizes, increasing, `bound` last: each its own shape.
+    let mut short: Vec<Walk> = points
+        .iter()
+        .map(|p| p.walk)
+        .filter(|w| matches!(w, Walk::ShortStack { .. }))
+        .collect();
+    short.sort_unstable();
+    short.dedup();
+    let shape = |w: Walk| match w {
+        Walk::ShortStack { .. } => {
+            1 + short.iter().position(|s| *s == w).unwrap_or(0) % SHORT_STACK_SHAPES
+        }
+        Walk::Stackless => 1 + SHORT_STACK_SHAPES,
+        Walk::Stack | Walk::Peer => 0,
+    };
+    for g in &groups {
+        let c = colour(colours.iter().position(|x| x == g).unwrap_or(0));
+        let mine: Vec<&ErrorPoint> = points.iter().filter(|p| &p.group == g).collect();
+        for k in 0..=SHORT_STACK_SHAPES + 1 {
+            chart
+                .draw_series(
+                    mine.iter()
+                        .filter(|p| shape(p.walk) == k)
+                        .map(|p| marker!((p.ms, p.mismatch * 100.0), k, c)),
+                )
+                .map_err(err)?;
+        }
         chart
-            .draw_series(
-                points
-                    .iter()
-                    .filter(|p| &p.group == g)
-                    .map(|p| Circle::new((p.ms, p.mismatch * 100.0), 4, c.filled())),
-            )
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
             .map_err(err)?
             .label(g.clone())
             .legend(move |(x, y)| Circle::new((x + 6, y), 4, c.filled()));
     }
+    // The traversals' markers, in black.
+    let mut walks: Vec<Walk> = points.iter().map(|p| p.walk).collect();
+    walks.sort_unstable();
+    walks.dedup();
+    if walks.iter().any(|w| !matches!(w, Walk::Stack | Walk::Peer)) {
+        for w in walks.into_iter().filter(|w| *w != Walk::Peer) {
+            let k = shape(w);
+            chart
+                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                .map_err(err)?
+                .label(w.label())
+                .legend(move |(x, y)| marker!((x + 6, y), k, BLACK));
+        }
+    }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .label_font(("sans-serif", 14))
+        .label_font(("sans-serif", 13))
         .draw()
         .map_err(err)?;
     Ok(())
@@ -596,11 +748,30 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
                 bars: &bars,
             },
         )?);
-        let points = error_points(&t)?;
+        // The render sweep's points; beside them, the traversal study's (another image size: its own
+        // panel), with a marker per traversal and N.
+        let mut panels = vec![(
+            format!(
+                "error against run time, one point per configuration ({})",
+                render_size(&t)
+            ),
+            error_points(&t)?,
+        )];
+        let traversal = data.join("traversal.csv");
+        if traversal.exists() {
+            let t = Table::read(&traversal)?;
+            panels.push((
+                format!(
+                    "traversals: stack, short stack per N, stackless ({}, traversal.csv)",
+                    render_size(&t)
+                ),
+                error_points(&t)?,
+            ));
+        }
         written.extend(both(
             out,
             "error_vs_time",
-            Figure::Errors { points: &points },
+            Figure::Errors { panels: &panels },
         )?);
     }
     if simt.exists() {
@@ -639,6 +810,18 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
     }
     written.push(write_tables(data, out)?);
     Ok(written)
+}
+
+/// The image sizes of a render table's rows that ran, `WxH` (comma-separated if several).
+fn render_size(t: &Table) -> String {
+    let mut sizes: Vec<String> = Vec::new();
+    for r in t.rows.iter().filter(|r| t.get(r, "status") == "ok") {
+        let s = format!("{}x{}", t.get(r, "width"), t.get(r, "height"));
+        if !sizes.contains(&s) {
+            sizes.push(s);
+        }
+    }
+    sizes.join(", ")
 }
 
 /// Writes `out/tables.md`: the Markdown tables of every CSV in `data` that [`crate::tables`] knows
