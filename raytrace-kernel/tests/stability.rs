@@ -13,11 +13,9 @@
 //! choice.
 //! `cargo test --test stability -- --nocapture` prints the table of cases and figures.
 //!
-//! One case does not meet these bounds: in `slivers (fan and disc of 2000)` 7 pixel centres lie within
-//! `1e-16` of a shared edge (2 exactly on a fan edge in real arithmetic, 5 on a disc edge that f64 tilts by
-//! one ulp of 0.5 and f32 does not), below f32's resolution of the ray and the vertices; each is a tie, but
-//! ties count. The test over the whole table is `#[ignore]`d for it, and
-//! `cargo test --test stability -- --ignored --nocapture` runs it.
+//! Ties are only asked of geometry the kernel can hold: a case whose pixel centres fall exactly on shared
+//! edges (the orthographic slivers, the cube) has f32-exact vertices and pixel centres, because a vertex f32
+//! cannot hold moves its edges by more than the margin that decides such a centre.
 //!
 //! Image sizes are odd so that the centre row and column of a pinhole view have exactly zero direction
 //! components (`sx = 2 (x + 0.5) / w - 1` is 0 for `x = (w - 1) / 2`).
@@ -117,6 +115,10 @@ fn slivers(n: u32) -> Scene {
     for i in 0..n {
         t.push([c, c + 1 + i, c + 1 + (i + 1) % n]);
     }
+    // Every vertex held exactly in f32, so a tie in this geometry is a tie for the kernel too: a vertex
+    // f32 cannot hold moves its edges by ~3e-8, far more than the 1e-16 that decides a centre on an edge
+    // (f64's sin(pi) alone tilts the disc's edges by one ulp of 0.5).
+    let p: Vec<[f64; 3]> = p.iter().map(|v| v.map(|c| f64::from(c as f32))).collect();
     mesh(&format!("{n} slivers"), &p, t)
 }
 
@@ -516,9 +518,10 @@ fn cases() -> Vec<Case> {
         cam("eye=0.003,0.0005,0.004;target=0,0.0008,0;fov=70"),
     ));
     v.push(Case::new(
-        "slivers (fan and disc of 2000)",
-        slivers(2000),
-        cam("ortho;eye=1.75,0.5,3;target=1.75,0.5,0;height=2.8"),
+        "slivers (fan and disc of 2048)",
+        slivers(2048),
+        // Height 31/8 over 31 rows: pixel centres on the 1/8 grid, exact in f32, many exactly on fan edges.
+        cam("ortho;eye=1.75,0.5,3;target=1.75,0.5,0;height=3.875"),
     ));
     v.push(Case::new(
         "slivers, pinhole, oblique",
@@ -686,7 +689,6 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
 }
 
 #[test]
-#[ignore = "known to fail: slivers (fan and disc of 2000) differ in 7 of 1,271 ids, all ties on shared edges within 1e-16 of the pixel centre; run with --ignored to see the table"]
 fn stiff_and_extreme_cases_match_the_f64_reference() {
     let gpu = gpu();
     let cases = cases();
