@@ -91,6 +91,11 @@ mod tests {
 
     #[test]
     fn an_if_chain_nests_one_level_per_if_in_wgsl_and_in_spirv() {
+        // naga recurses once per level: a deep chain needs more than a test thread's stack in debug builds.
+        lalo_ir::stack::on_large_stack(if_chains);
+    }
+
+    fn if_chains() {
         for depth in [0, 1, 7, 81] {
             let m = naga::front::wgsl::parse_str(&wgsl_ifs(depth)).unwrap();
             assert_eq!(naga_selection_depth(&m), depth as u32);
