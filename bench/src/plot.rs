@@ -8,7 +8,8 @@
 //! - `error_vs_time`: one point per configuration (every scene, builder, stack size, backend and peer):
 //!   run time against the fraction of pixels whose triangle differs from the f64 reference; with
 //!   `traversal.csv` beside `render.csv`, a second panel of its configurations (another image size), a
-//!   marker per traversal (stack, short stack per N, stackless). The SIMT model's rows are left out (its
+//!   marker per traversal (stack, short stack per N, stackless); with `robust.csv`, a third panel with a
+//!   point per `--robust` choice, one colour per scene and executor. The SIMT model's rows are left out (its
 //!   time is not a frame's).
 //! - `simt_ms_rtx3070_laptop_vs_n`, `simt_ms_h100_sxm_vs_n` and `simt_sectors_vs_n`, from `simt.csv` (a
 //!   render sweep on the SIMT model): modelled frame time per GPU profile and sectors per ray against the
@@ -561,6 +562,40 @@ pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
         .collect())
 }
 
+/// The points of the robustness sweep: as [`error_points`], one colour per scene and executor (each point
+/// one `--robust` choice).
+pub fn robust_points(t: &Table) -> Result<Vec<ErrorPoint>> {
+    t.column("scene")?;
+    let mut points = Vec::new();
+    for r in t
+        .rows
+        .iter()
+        .filter(|r| t.get(r, "status") == "ok" && t.get(r, "backend") != "simt")
+    {
+        let (Some(ms), Some(mismatch)) = (
+            num(t.get(r, "render_ms_median")),
+            num(t.get(r, "reference_mismatch_fraction")),
+        ) else {
+            continue;
+        };
+        let scene = t.get(r, "scene");
+        let scene = scene.strip_prefix("builtin:").unwrap_or(scene);
+        points.push(ErrorPoint {
+            group: format!(
+                "{} {}x{} ({})",
+                scene.split(':').next().unwrap_or(scene),
+                t.get(r, "width"),
+                t.get(r, "height"),
+                t.get(r, "backend")
+            ),
+            walk: Walk::Stack,
+            ms,
+            mismatch,
+        });
+    }
+    Ok(points)
+}
+
 /// The marker shapes of the short stack's sizes, in the order of the sizes, then `bound`.
 const SHORT_STACK_SHAPES: usize = 5;
 
@@ -766,6 +801,14 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
                     render_size(&t)
                 ),
                 error_points(&t)?,
+            ));
+        }
+        let robust = data.join("robust.csv");
+        if robust.exists() {
+            let t = Table::read(&robust)?;
+            panels.push((
+                "robustness: every --robust choice per scene and executor (robust.csv)".to_string(),
+                robust_points(&t)?,
             ));
         }
         written.extend(both(

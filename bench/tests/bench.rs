@@ -691,6 +691,38 @@ fn the_error_figure_takes_the_traversal_study_s_points() {
     ] {
         assert!(text.contains(label), "{label}");
     }
+    assert!(
+        !text.contains("robust.csv"),
+        "no robustness panel without its CSV"
+    );
+
+    // The robustness sweep: a third panel, one colour per scene and executor.
+    let robust = |scene: &str, backend: &str, mismatch: f64| render::Row {
+        scene: scene.into(),
+        reference_mismatch_fraction: Some(mismatch),
+        ..row("stack", 14, backend)
+    };
+    let t = render::table(&[
+        robust("builtin:far-sheet", "wgsl", 0.1),
+        robust("builtin:far-sheet", "wgsl", 0.0),
+        robust("builtin:ortho-cube", "native", 0.0),
+        robust("builtin:ortho-cube", "simt", 0.0),
+    ]);
+    t.write(&data.join("robust.csv")).unwrap();
+    let points = plot::robust_points(&t).unwrap();
+    assert_eq!(points.len(), 3, "the SIMT model's row is left out");
+    assert_eq!(points[0].group, "far-sheet 16x10 (wgsl)");
+    assert_eq!(points[0].mismatch, 0.1);
+    assert_eq!(points[2].group, "ortho-cube 16x10 (native)");
+    plot::plot_all(&data, &dir.path().join("fig"), 10e3).unwrap();
+    let text = std::fs::read_to_string(svg).unwrap();
+    for label in [
+        "robust.csv",
+        "far-sheet 16x10 (wgsl)",
+        "ortho-cube 16x10 (native)",
+    ] {
+        assert!(text.contains(label), "{label}");
+    }
 }
 
 #[test]
