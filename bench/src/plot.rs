@@ -115,7 +115,7 @@ impl Figure<'_> {
     /// The image size in pixels (the error figure's legend is long: it is larger).
     fn size(&self) -> (u32, u32) {
         match self {
-            Figure::Errors { panels } => (if panels.len() > 1 { 1600 } else { 1000 }, 720),
+            Figure::Errors { panels } => (1000.max(820 * panels.len() as u32), 720),
             _ => SIZE,
         }
     }
@@ -807,7 +807,7 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
         if robust.exists() {
             let t = Table::read(&robust)?;
             panels.push((
-                "robustness: every --robust choice per scene and executor (robust.csv)".to_string(),
+                "each --robust choice per scene and executor (robust.csv)".to_string(),
                 robust_points(&t)?,
             ));
         }
