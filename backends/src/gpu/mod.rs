@@ -156,18 +156,7 @@ impl Gpu {
         inputs: &Inputs,
         o: &GpuRunOptions,
     ) -> Result<GpuRun, GpuError> {
-        check_inputs(k, inputs)?;
-        let wg = o.workgroup_for(k);
-        if wg.0 == 0 || wg.1 == 0 || wg.2 != 1 {
-            return Err(GpuError::Options(format!(
-                "workgroup size {wg:?}: x and y must be at least 1 and z must be 1"
-            )));
-        }
-        self.check_no_loss(k)?;
-        let layout = BindingLayout::of(k);
-        let limits = self.device.limits();
-        let plan = self.dispatch_plan(k, inputs, (wg.0, wg.1), &limits, o)?;
-        let sizes = self.buffer_sizes(k, &layout, inputs, plan.scratch_invocations, &limits)?;
+        let (layout, plan, sizes) = self.plan_run(k, inputs, o)?;
         let tiles = plan.tiles;
 
         let pipeline = self.pipeline(k, shader, &layout, o)?;
@@ -196,6 +185,29 @@ impl Gpu {
             timing,
             tiles,
         })
+    }
+
+    /// The checks every run makes before touching the device, its binding layout, its dispatches and the byte
+    /// size of every binding.
+    fn plan_run(
+        &self,
+        k: &Kernel,
+        inputs: &Inputs,
+        o: &GpuRunOptions,
+    ) -> Result<(BindingLayout, tiles::Plan, Vec<u64>), GpuError> {
+        check_inputs(k, inputs)?;
+        let wg = o.workgroup_for(k);
+        if wg.0 == 0 || wg.1 == 0 || wg.2 != 1 {
+            return Err(GpuError::Options(format!(
+                "workgroup size {wg:?}: x and y must be at least 1 and z must be 1"
+            )));
+        }
+        self.check_no_loss(k)?;
+        let layout = BindingLayout::of(k);
+        let limits = self.device.limits();
+        let plan = self.dispatch_plan(k, inputs, (wg.0, wg.1), &limits, o)?;
+        let sizes = self.buffer_sizes(k, &layout, inputs, plan.scratch_invocations, &limits)?;
+        Ok((layout, plan, sizes))
     }
 
     /// Uploads, dispatches (warm-up and timed runs) and reads back.

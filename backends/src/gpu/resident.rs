@@ -4,7 +4,7 @@
 
 use super::buffers::{params_words, words_bytes, Uploaded};
 use super::{error_chain, Gpu, GpuError, GpuRunOptions, ShaderInput, Tile};
-use crate::inputs::{check_inputs, BufferData, Inputs};
+use crate::inputs::{BufferData, Inputs};
 use crate::layout::{BindingKind, BindingLayout};
 use lalo_ir::{Kernel, Literal};
 use std::time::Duration;
@@ -41,18 +41,7 @@ impl Gpu {
         inputs: &Inputs,
         o: &GpuRunOptions,
     ) -> Result<ResidentKernel, GpuError> {
-        check_inputs(k, inputs)?;
-        let wg = o.workgroup_for(k);
-        if wg.0 == 0 || wg.1 == 0 || wg.2 != 1 {
-            return Err(GpuError::Options(format!(
-                "workgroup size {wg:?}: x and y must be at least 1 and z must be 1"
-            )));
-        }
-        self.check_no_loss(k)?;
-        let layout = BindingLayout::of(k);
-        let limits = self.device.limits();
-        let plan = self.dispatch_plan(k, inputs, (wg.0, wg.1), &limits, o)?;
-        let sizes = self.buffer_sizes(k, &layout, inputs, plan.scratch_invocations, &limits)?;
+        let (layout, plan, sizes) = self.plan_run(k, inputs, o)?;
         let pipeline = self.pipeline(k, shader, &layout, o)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let made = self
