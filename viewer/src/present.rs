@@ -176,6 +176,10 @@ impl Presenter {
                 .ok_or_else(|| anyhow!("the kernel has no `{name}` output"))
         };
         let (rgba, overflow) = (output("rgba")?, output("overflow")?);
+        // The image size, written once per kernel: frames write only the camera.
+        let (w, h) = rk.grid();
+        let info: Vec<u8> = [w, h, 0, 0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        gpu.queue().write_buffer(&self.info, 0, &info);
         let present = dev.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("lalo present"),
             layout: &self.present.get_bind_group_layout(0),
@@ -212,8 +216,6 @@ impl Presenter {
     ) -> Result<(wgpu::SubmissionIndex, Option<Capture>)> {
         let dev = gpu.device();
         let (w, h) = bound.size;
-        let info: Vec<u8> = [w, h, 0, 0].iter().flat_map(|v| v.to_le_bytes()).collect();
-        gpu.queue().write_buffer(&self.info, 0, &info);
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("lalo view frame"),
         });
