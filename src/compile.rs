@@ -127,7 +127,7 @@ pub fn run(args: &CompileArgs) -> Result<()> {
         }
         None => (args.scene.clone(), raytrace_module(args)?),
     };
-    let (module, _) = args.approach.apply(source_module)?;
+    let (module, _) = args.approach.apply(source_module, bounds)?;
     let k = source::pick_kernel(&file, &module, args.kernel.as_deref())?;
     let bytes: Vec<u8> = match format {
         Emit::Ir => {

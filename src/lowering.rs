@@ -2,7 +2,7 @@
 
 use crate::choice::{ApproachArg, Choice, VariantArg};
 use anyhow::{bail, Result};
-use lalo_ir::Module;
+use lalo_ir::{BoundsPolicy, Module};
 use lalo_passes::lower::Approach;
 use lalo_passes::manager::{self, PassTiming, Pipeline, RunOptions};
 
@@ -30,21 +30,22 @@ impl ApproachArgs {
         }
     }
 
-    /// The pass pipeline of `lowering`: the lowering, then `simplify` unless `--no-simplify`.
-    pub fn pipeline_of(&self, lowering: Approach) -> Pipeline {
+    /// The pass pipeline of `lowering` under `bounds`: the lowering, then `simplify` unless `--no-simplify`.
+    pub fn pipeline_of(&self, lowering: Approach, bounds: BoundsPolicy) -> Pipeline {
         if self.no_simplify {
-            lowering.lower_pipeline()
+            lowering.lower_pipeline(bounds)
         } else {
-            lowering.pipeline()
+            lowering.pipeline(bounds)
         }
     }
 
-    /// Lowers `module` as the flags say (unchanged when no approach is given).
-    pub fn apply(&self, module: Module) -> Result<(Module, Vec<PassTiming>)> {
+    /// Lowers `module` as the flags say, out-of-range vector accesses as `bounds` says (unchanged when no
+    /// approach is given).
+    pub fn apply(&self, module: Module, bounds: BoundsPolicy) -> Result<(Module, Vec<PassTiming>)> {
         match self.lowering()? {
             None => Ok((module, Vec::new())),
             Some(a) => Ok(manager::run_pipeline(
-                &self.pipeline_of(a),
+                &self.pipeline_of(a, bounds),
                 module,
                 &RunOptions::default(),
                 &mut |_| {},

@@ -332,7 +332,7 @@ fn run_native(
 pub fn run(args: &RunArgs) -> Result<()> {
     let bounds = args.bounds.0;
     let loaded = source::load(&args.file)?;
-    let (module, _) = args.approach.apply(loaded.module.clone())?;
+    let (module, _) = args.approach.apply(loaded.module.clone(), bounds)?;
     let k = source::pick_kernel(&loaded.file, &module, args.kernel.as_deref())?;
     let grid = grid_of(k, args.grid.as_deref())?;
     let inputs = gather_inputs(k, args, grid)?;

@@ -526,3 +526,43 @@ fn a_file_that_is_not_utf8_is_rejected_at_its_first_bad_byte() {
         );
     }
 }
+
+/// `--bounds` reaches the lowering: a one-element vector read and written at the invocation's index gives
+/// the same outputs under every approach as without one, for each policy, on the interpreter and natively.
+#[test]
+fn run_bounds_policy_means_the_same_under_every_approach() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("one.lalo");
+    std::fs::write(
+        &path,
+        "kernel one dims(1) grid(4) {\n  output o: u32;\n  let i = global_id.x;\n  \
+         let v = vec_write(vec_fill<1>(5u), i, 9u);\n  add(mul(vec_index(v, 0u), 100u), vec_index(v, i))\n}\n",
+    )
+    .unwrap();
+    let summary = |args: &[&str]| {
+        let out = lalo().arg("run").arg(&path).args(args).output().unwrap();
+        assert!(out.status.success(), "{args:?}: {}", stderr_of(&out));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    // Invocation 0 writes 9; the others clamp onto it (restrict) or skip the write and read zero.
+    for (bounds, first) in [
+        ("restrict", "[909, 909, 909"),
+        ("read-zero-skip-write", "[909, 500, 500"),
+    ] {
+        let plain = summary(&["--bounds", bounds]);
+        assert!(plain.contains(first), "{bounds}: {plain}");
+        for approach in ["expand-tuples", "global-stack", "vector-locals"] {
+            for backend in ["interp", "native"] {
+                let got = summary(&[
+                    "--bounds",
+                    bounds,
+                    "--approach",
+                    approach,
+                    "--backend",
+                    backend,
+                ]);
+                assert_eq!(got, plain, "{bounds} {approach} {backend}");
+            }
+        }
+    }
+}

@@ -14,6 +14,7 @@
 
 use lalo_ir::text::{parse_module, print_module};
 use lalo_ir::verify::{verify_module, VerifyOptions};
+use lalo_ir::BoundsPolicy;
 use lalo_passes::lower::Approach;
 use lalo_passes::manager::{input_stage, run_pipeline, RunOptions};
 use std::path::{Path, PathBuf};
@@ -113,7 +114,7 @@ fn lower_output(text: &str) -> Result<Vec<Section>, String> {
     let mut out = Vec::new();
     for a in Approach::ALL {
         let run = run_pipeline(
-            &a.pipeline(),
+            &a.pipeline(BoundsPolicy::Restrict),
             module.clone(),
             &RunOptions {
                 verify_each: true,

@@ -8,7 +8,7 @@ use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput, INSTALL_HINT};
 use lalo_backends::inputs::{BufferData, Inputs};
 use lalo_backends::interp::{run_kernel, InterpOptions};
 use lalo_backends::{spirv, wgsl};
-use lalo_ir::{Kernel, Module};
+use lalo_ir::{BoundsPolicy, Kernel, Module};
 use lalo_passes::lower::Approach;
 use lalo_passes::manager::{run_pipeline, RunOptions};
 
@@ -29,11 +29,16 @@ fn lowered(k: &Kernel, a: Approach) -> Kernel {
     let m = Module {
         kernels: vec![k.clone()],
     };
-    run_pipeline(&a.pipeline(), m, &RunOptions::default(), &mut |_| {})
-        .unwrap_or_else(|e| panic!("{} under {a}: {e}", k.name))
-        .0
-        .kernels
-        .remove(0)
+    run_pipeline(
+        &a.pipeline(BoundsPolicy::Restrict),
+        m,
+        &RunOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap_or_else(|e| panic!("{} under {a}: {e}", k.name))
+    .0
+    .kernels
+    .remove(0)
 }
 
 /// A small deterministic generator (SplitMix64), independent of the library's.

@@ -159,7 +159,7 @@ fn differential(g: &Gpu, what: &str, k: &Kernel, inputs: &Inputs) {
 static PIPELINES: LazyLock<Vec<String>> = LazyLock::new(|| {
     Approach::ALL
         .iter()
-        .map(|a| a.pipeline().to_string())
+        .map(|a| a.pipeline(lalo_ir::BoundsPolicy::Restrict).to_string())
         .collect()
 });
 

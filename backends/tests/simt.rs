@@ -201,7 +201,7 @@ fn global_stack_scratch_is_measured_at_its_layout() {
     let m = parse_module(src).unwrap();
     let lowered = |a: Approach| {
         let (m, _) = run_pipeline(
-            &a.pipeline(),
+            &a.pipeline(BoundsPolicy::Restrict),
             m.clone(),
             &RunOptions::default(),
             &mut |_| {},
@@ -252,7 +252,7 @@ fn registers_are_the_most_words_live_at_once() {
     let src = include_str!("../../examples/stack_dfs.lalo");
     let m = parse_module(src).unwrap();
     let (m, _) = run_pipeline(
-        &Approach::VectorLocals.pipeline(),
+        &Approach::VectorLocals.pipeline(BoundsPolicy::Restrict),
         m,
         &RunOptions::default(),
         &mut |_| {},
@@ -316,7 +316,7 @@ fn the_model_is_a_roofline_of_issue_and_memory() {
 
 fn lower(m: &Module, a: Approach) -> Module {
     run_pipeline(
-        &a.pipeline(),
+        &a.pipeline(BoundsPolicy::Restrict),
         m.clone(),
         &RunOptions::default(),
         &mut |_| {},
@@ -392,7 +392,12 @@ fn random_kernels_match_the_interpreter() {
         let k = random_kernel(seed, &cfg);
         let m = Module { kernels: vec![k] };
         let a = Approach::ALL[seed as usize % Approach::ALL.len()];
-        let Ok((m, _)) = run_pipeline(&a.pipeline(), m, &RunOptions::default(), &mut |_| {}) else {
+        let Ok((m, _)) = run_pipeline(
+            &a.pipeline(BoundsPolicy::Restrict),
+            m,
+            &RunOptions::default(),
+            &mut |_| {},
+        ) else {
             continue;
         };
         let k = &m.kernels[0];

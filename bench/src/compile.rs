@@ -29,7 +29,7 @@ use crate::csv::{self, Table};
 use crate::stats::Summary;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::{spirv, wgsl};
-use lalo_ir::{Kernel, Module};
+use lalo_ir::{BoundsPolicy, Kernel, Module};
 use lalo_passes::lower::Approach;
 use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
 use serde::{Deserialize, Serialize};
@@ -393,7 +393,7 @@ pub struct CellSpec {
 /// finished stage to `report` as it ends.
 pub fn run_cell(spec: &CellSpec, report: &mut dyn FnMut(StageEvent)) -> Result<()> {
     let kernel = spec.kernel.build(spec.stack)?;
-    let lower = spec.lowering.lower_pipeline();
+    let lower = spec.lowering.lower_pipeline(BoundsPolicy::Restrict);
     let simplify = parse_pipeline("simplify").map_err(|e| anyhow!("{e}"))?;
     let opts = RunOptions::default();
     for run in 0..=spec.runs {

@@ -17,7 +17,7 @@ use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_backends::interp::{run_kernel, InterpOptions};
 use lalo_backends::{spirv, wgsl};
-use lalo_ir::{Kernel, Module, Scalar};
+use lalo_ir::{BoundsPolicy, Kernel, Module, Scalar};
 use lalo_passes::manager::{run_pipeline, RunOptions};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -227,8 +227,13 @@ fn lower(k: &Kernel, l: Lowering) -> Result<Kernel> {
     let m = Module {
         kernels: vec![k.clone()],
     };
-    let (m, _) = run_pipeline(&l.pipeline(), m, &RunOptions::default(), &mut |_| {})
-        .map_err(|e| anyhow!("{l}: {e}"))?;
+    let (m, _) = run_pipeline(
+        &l.pipeline(BoundsPolicy::Restrict),
+        m,
+        &RunOptions::default(),
+        &mut |_| {},
+    )
+    .map_err(|e| anyhow!("{l}: {e}"))?;
     Ok(m.kernels.into_iter().next().expect("one kernel"))
 }
 

@@ -7,6 +7,7 @@ use lalo_bench::compile::{
 use lalo_bench::csv::Table;
 use lalo_bench::render::{self, Backend, RenderSweep, StackSize};
 use lalo_bench::stats::Summary;
+use lalo_ir::BoundsPolicy;
 use lalo_ir::Expr;
 use lalo_raytrace::pipeline::{self, Shared};
 use std::path::PathBuf;
@@ -102,7 +103,7 @@ fn lowerings_parse_by_approach_and_variant() {
         ["global-stack/interleaved", "vector-locals"]
     );
     assert_eq!(
-        one[0].lower_pipeline().to_string(),
+        one[0].lower_pipeline(BoundsPolicy::Restrict).to_string(),
         "lower-locals(approach=global-stack,layout=interleaved)"
     );
     let e = compile::parse_lowerings("stack-tuples")

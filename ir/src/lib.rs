@@ -43,7 +43,7 @@ impl BoundsPolicy {
     ];
 
     /// The policy's name on the command line.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             BoundsPolicy::Restrict => "restrict",
             BoundsPolicy::ReadZeroSkipWrite => "read-zero-skip-write",

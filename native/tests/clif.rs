@@ -27,7 +27,8 @@ fn snapshots_of_the_examples_with_a_vec() {
             continue;
         }
         for a in Approach::ALL {
-            let lowered = lower(&m, a).unwrap_or_else(|e| panic!("{stem} under {a}: {e}"));
+            let lowered = lower(&m, a, BoundsPolicy::Restrict)
+                .unwrap_or_else(|e| panic!("{stem} under {a}: {e}"));
             for k in &lowered.kernels {
                 let clif = lalo_native::emit_clif(k, BoundsPolicy::Restrict)
                     .unwrap_or_else(|e| panic!("{stem} under {a}: {e}"));
@@ -52,7 +53,9 @@ fn snapshot_of_a_register_vector() {
     );
     let a = Approach::ALL[Approach::ALL.len() - 1];
     assert_eq!(a.family(), "vector-locals");
-    let k = &lower(&m, a).expect("lowered").kernels[0];
+    let k = &lower(&m, a, BoundsPolicy::Restrict)
+        .expect("lowered")
+        .kernels[0];
     let clif = lalo_native::emit_clif(k, BoundsPolicy::Restrict).expect("clif");
     assert!(clif.contains("select"), "{clif}");
     insta::assert_snapshot!("native__lanes__vector-locals", clif);

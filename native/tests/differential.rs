@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{example_modules, label, lower, parse, same_as_interpreter};
+use common::{example_modules, in_range, label, lower, parse, same_as_interpreter};
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::{BoundsPolicy, Literal, Module};
@@ -15,12 +15,16 @@ fn every_example_under_every_lowering_and_policy_matches_the_interpreter() {
     let mut ran = 0;
     for (stem, m) in example_modules() {
         for a in Approach::ALL {
-            let lowered = lower(&m, a).unwrap_or_else(|e| panic!("{stem} under {a}: {e}"));
-            for k in &lowered.kernels {
-                for bounds in BoundsPolicy::ALL {
+            for bounds in BoundsPolicy::ALL {
+                let lowered =
+                    lower(&m, a, bounds).unwrap_or_else(|e| panic!("{stem} under {a}: {e}"));
+                for (k, source) in lowered.kernels.iter().zip(&m.kernels) {
                     let grid = k.grid.default.unwrap_or((64, 1));
                     for seed in 0..2 {
                         let inputs = random_inputs(k, seed, grid);
+                        if bounds == BoundsPolicy::Unchecked && !in_range(source, &inputs) {
+                            continue;
+                        }
                         let what = format!(
                             "examples/{stem}.lalo `{}` under {}, {}, seed {seed}",
                             k.name,
@@ -64,7 +68,8 @@ fn a_thousand_random_kernels_match_the_interpreter() {
         let bounds = BoundsPolicy::ALL[(seed / 7) as usize % BoundsPolicy::ALL.len()];
         seed += 1;
         // global-stack needs a linear program; the others take every kernel.
-        let m = match lower(&Module { kernels: vec![k] }, a) {
+        let source = k.clone();
+        let m = match lower(&Module { kernels: vec![k] }, a, bounds) {
             Ok(m) => m,
             Err(e) => {
                 assert!(a.family() == "global-stack", "seed {} {a}: {e}", seed - 1);
@@ -75,6 +80,10 @@ fn a_thousand_random_kernels_match_the_interpreter() {
         let k = &m.kernels[0];
         let grid = if k.grid.dims == 2 { (7, 5) } else { (33, 1) };
         let inputs = random_inputs(k, seed, grid);
+        if bounds == BoundsPolicy::Unchecked && !in_range(&source, &inputs) {
+            refused += 1;
+            continue;
+        }
         let what = format!(
             "random seed {} under {}, {}",
             seed - 1,
@@ -271,7 +280,12 @@ fn thread_counts_and_repeats_give_the_same_outputs() {
         .into_iter()
         .find(|(s, _)| s == "stack_dfs")
         .expect("stack_dfs");
-    let m = lower(&m, Approach::ALL[Approach::ALL.len() - 1]).expect("lowered");
+    let m = lower(
+        &m,
+        Approach::ALL[Approach::ALL.len() - 1],
+        BoundsPolicy::Restrict,
+    )
+    .expect("lowered");
     let k = &m.kernels[0];
     let inputs = random_inputs(k, 5, (3001, 1));
     let nk = NativeKernel::compile(k, &NativeOptions::default()).expect("compile");

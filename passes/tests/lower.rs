@@ -7,7 +7,7 @@ use lalo_ir::linearity::Linearity;
 use lalo_ir::random::{random_module, RandomConfig};
 use lalo_ir::text::parse_module;
 use lalo_ir::verify::{verify_kernel, Stage, VerifyOptions};
-use lalo_ir::{Expr, ExprId, Kernel, Module, PrimOp};
+use lalo_ir::{BoundsPolicy, Expr, ExprId, Kernel, Module, PrimOp};
 use lalo_passes::lower::{lower_kernel, Approach, Layout, Variant, LOWER_LOCALS};
 use lalo_passes::simplify::{simplify_kernel, SimplifyOptions};
 use lalo_passes::{PassError, PassOptions};
@@ -20,7 +20,7 @@ fn parse(src: &str) -> Module {
 }
 
 fn lower(k: &Kernel, a: Approach) -> Result<Kernel, PassError> {
-    lower_kernel(k, a, &mut Vec::new())
+    lower_kernel(k, a, BoundsPolicy::Restrict, &mut Vec::new())
 }
 
 /// The lowering followed by the simplifier, which must keep both the invariants and the outputs.
@@ -421,7 +421,13 @@ fn global_stack_rejects_a_read_after_a_write() {
     assert_eq!(err.kernel.as_deref(), Some("k"));
     // The other approaches accept it, and vector-locals notes the copy.
     let mut notes = Vec::new();
-    lower_kernel(k, Approach::VectorLocals, &mut notes).unwrap();
+    lower_kernel(
+        k,
+        Approach::VectorLocals,
+        BoundsPolicy::Restrict,
+        &mut notes,
+    )
+    .unwrap();
     assert!(
         notes
             .iter()
@@ -572,16 +578,18 @@ fn the_command_line_pair_chooses_a_lowering_or_says_why_not() {
 fn the_ready_pipeline_is_the_lowering_then_simplify() {
     let a = Approach::GlobalStack(Layout::Interleaved);
     assert_eq!(
-        a.pipeline().to_string(),
+        a.pipeline(BoundsPolicy::Restrict).to_string(),
         "lower-locals(approach=global-stack,layout=interleaved),simplify"
     );
     assert_eq!(
-        Approach::VectorLocals.lower_pipeline().to_string(),
+        Approach::VectorLocals
+            .lower_pipeline(BoundsPolicy::Restrict)
+            .to_string(),
         "lower-locals(approach=vector-locals)"
     );
     for a in Approach::ALL {
         // The text form parses back to the same pipeline.
-        let text = a.pipeline().to_string();
+        let text = a.pipeline(BoundsPolicy::Restrict).to_string();
         let parsed = lalo_passes::parse_pipeline(&text).unwrap();
         assert_eq!(parsed.to_string(), text);
     }

@@ -3,7 +3,7 @@
 
 use lalo_ir::text::{parse_module, print_module};
 use lalo_ir::verify::Stage;
-use lalo_ir::{Expr, Literal, Module};
+use lalo_ir::{BoundsPolicy, Expr, Literal, Module};
 use lalo_passes::manager::{
     format_timings, parse_pipeline, parse_pipeline_with, registry, run_pipeline, PassTiming,
     PipelineError, RunOptions,
@@ -394,7 +394,7 @@ fn every_lowering_then_simplify_keeps_the_stack_example_exact() {
     let inputs = random_inputs(k0, 3, (64, 1));
     let want = run_kernel(k0, &inputs, &InterpOptions::default()).unwrap();
     for approach in Approach::ALL {
-        let p = approach.pipeline();
+        let p = approach.pipeline(BoundsPolicy::Restrict);
         let opts = RunOptions {
             verify_each: true,
             ..RunOptions::default()

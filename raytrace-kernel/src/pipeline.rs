@@ -17,9 +17,9 @@
 //! Bounds checks: every stack access of the kernel is guarded (a push only under `sp < N`, a pop only below
 //! `sp <= N`), so each index is in range by construction and the default policy for the stack is
 //! [`BoundsPolicy::Unchecked`]; [`RenderConfig::bounds`] overrides it. In the interpreter `unchecked` turns
-//! an out-of-range access into an error, so an interpreter run also checks the claim. (The lowerings
-//! `expand-tuples` and `global-stack` clamp indices themselves, as the `restrict` policy; only
-//! `vector-locals` leaves the check to the backend.)
+//! an out-of-range access into an error, so an interpreter run of the unlowered or vector-locals kernel also
+//! checks the claim. `expand-tuples` and `global-stack` compile the policy into the lowered code (no vector is
+//! left for a backend to check); `vector-locals` leaves it to the backend.
 
 use anyhow::{anyhow, bail, ensure, Context, Result};
 use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
@@ -192,6 +192,11 @@ impl RenderConfig {
 }
 
 impl RenderConfig {
+    /// The bounds policy of the stack's accesses: the one given, else `unchecked` (the kernel guards them).
+    pub fn bounds_policy(&self) -> BoundsPolicy {
+        self.bounds.unwrap_or(BoundsPolicy::Unchecked)
+    }
+
     /// The camera a render of `scene` uses: the given one, else the scene's own view, else the framing one.
     pub fn camera_for(&self, scene: &Scene) -> Camera {
         self.camera
@@ -585,7 +590,7 @@ pub fn render_shared(
             let compiled = compile(cfg, &kcfg, progress)?;
             check_scratch(&compiled.kernel, stack, width, height)?;
             let inputs = kernel::view_inputs(&kcfg, bvh, scene, &camera, width, height)?;
-            let bounds = cfg.bounds.unwrap_or(BoundsPolicy::Unchecked);
+            let bounds = cfg.bounds_policy();
             let outputs = match backend {
                 Backend::Interp => run_interp(cfg, &compiled.kernel, &inputs, bounds, progress)?,
                 Backend::Native => run_native(cfg, &compiled.kernel, &inputs, bounds, progress)?,
@@ -785,7 +790,7 @@ pub fn gpu_kernel(
     let compiled = compile(cfg, &config, &mut |_| {})?;
     check_scratch(&compiled.kernel, config.stack, cfg.width, cfg.height)?;
     let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
-    let bounds = cfg.bounds.unwrap_or(BoundsPolicy::Unchecked);
+    let bounds = cfg.bounds_policy();
     let t = Instant::now();
     let shader = emit_shader(cfg.backend, &compiled.kernel, bounds)?;
     let emit = ms_since(t);
@@ -852,9 +857,9 @@ fn compile(
         });
     };
     let pipeline = if cfg.simplify {
-        lowering.pipeline()
+        lowering.pipeline(cfg.bounds_policy())
     } else {
-        lowering.lower_pipeline()
+        lowering.lower_pipeline(cfg.bounds_policy())
     };
     progress(&format!("compiling: {pipeline}"));
     let module = Module { kernels: vec![k] };

@@ -419,7 +419,7 @@ fn every_lowering_gives_the_unlowered_kernels_ids() {
         let want = hit_checksum(&base.ids);
         let before = k.reachable_nodes();
         for lowering in Approach::ALL {
-            let pipeline = lowering.pipeline();
+            let pipeline = lowering.pipeline(BoundsPolicy::Restrict);
             let text = pipeline.to_string();
             let module = Module {
                 kernels: vec![k.clone()],

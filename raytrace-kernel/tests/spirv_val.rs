@@ -51,8 +51,13 @@ fn the_traversal_kernel_passes_spirv_val_under_every_lowering_and_size() {
             let m = Module {
                 kernels: vec![kernel.clone()],
             };
-            let (m, _) = run_pipeline(&a.pipeline(), m, &RunOptions::default(), &mut |_| {})
-                .unwrap_or_else(|e| panic!("N = {n}, {a}: {e}"));
+            let (m, _) = run_pipeline(
+                &a.pipeline(BoundsPolicy::Restrict),
+                m,
+                &RunOptions::default(),
+                &mut |_| {},
+            )
+            .unwrap_or_else(|e| panic!("N = {n}, {a}: {e}"));
             for bounds in [BoundsPolicy::Restrict, BoundsPolicy::Unchecked] {
                 let opts = SpirvOptions {
                     bounds,

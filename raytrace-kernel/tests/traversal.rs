@@ -197,8 +197,13 @@ impl On<'_> {
 fn run(case: &Case, cfg: &KernelConfig, lowering: Approach, on: On) -> KernelFrame {
     let k = traversal_kernel(cfg).unwrap();
     let m = Module { kernels: vec![k] };
-    let (m, _) =
-        run_pipeline(&lowering.pipeline(), m, &RunOptions::default(), &mut |_| {}).unwrap();
+    let (m, _) = run_pipeline(
+        &lowering.pipeline(BoundsPolicy::Restrict),
+        m,
+        &RunOptions::default(),
+        &mut |_| {},
+    )
+    .unwrap();
     let k = &m.kernels[0];
     let inputs = &case.inputs[usize::from(cfg.traversal == Traversal::Stackless)];
     let bounds = BoundsPolicy::Unchecked;

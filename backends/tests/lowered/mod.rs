@@ -54,7 +54,7 @@ pub const LOWERINGS: [Lowering; 6] = [
 fn the_lowerings_are_the_registrys() {
     let registry: Vec<String> = lalo_passes::lower::Approach::ALL
         .iter()
-        .map(|a| a.pipeline().to_string())
+        .map(|a| a.pipeline(lalo_ir::BoundsPolicy::Restrict).to_string())
         .collect();
     let here: Vec<&str> = LOWERINGS.iter().map(|l| l.pipeline).collect();
     assert_eq!(here, registry, "add the new lowering to LOWERINGS");

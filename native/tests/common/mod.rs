@@ -37,16 +37,27 @@ pub fn parse(src: &str) -> Module {
         .unwrap_or_else(|e| panic!("test source does not parse: {}", e.render("<test>", src)))
 }
 
-/// `m` after `a`'s pipeline (the lowering, then simplify).
-pub fn lower(m: &Module, a: Approach) -> Result<Module, String> {
+/// `m` after `a`'s pipeline under `bounds` (the lowering, then simplify).
+pub fn lower(m: &Module, a: Approach, bounds: BoundsPolicy) -> Result<Module, String> {
     run_pipeline(
-        &a.pipeline(),
+        &a.pipeline(bounds),
         m.clone(),
         &RunOptions::default(),
         &mut |_| {},
     )
     .map(|(m, _)| m)
     .map_err(|e| format!("{e:?}"))
+}
+
+/// Whether the unlowered kernel `source` keeps every vector access in range on `inputs` (the interpreter
+/// refuses one under `unchecked`): the lowering of an `unchecked` access means something only then.
+pub fn in_range(source: &Kernel, inputs: &Inputs) -> bool {
+    let opts = InterpOptions {
+        bounds: BoundsPolicy::Unchecked,
+        threads: 1,
+        ..InterpOptions::default()
+    };
+    interp::run_kernel(source, inputs, &opts).is_ok()
 }
 
 /// A label for `a` in test and snapshot names: `expand-tuples-cond-tree`, `vector-locals`, ...

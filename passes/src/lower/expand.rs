@@ -1,20 +1,29 @@
 //! expand-tuples: every `vec<T, N>` becomes a tuple of `N` scalars.
 //!
 //! The tuple replaces the vector in place (also inside tuples and loop states), so projections keep their
-//! indices and only the three vec nodes change. Indexing compares the index with constants; the last position
-//! catches every index `>= N - 1`, which is exactly the `restrict` policy (`min(i, N - 1)`) without a `min`.
+//! indices and only the three vec nodes change. Indexing compares the index with constants. Under `restrict`
+//! (and `unchecked`, where any result will do) the last position catches every index `>= N - 1`: the clamp
+//! `min(i, N - 1)` without a `min`. Under `read-zero-skip-write` the last position is compared like the others
+//! and an index `>= N` reads the element type's zero and leaves every position of a write unchanged.
 
 use super::build::{Atom, Lets, Out};
 use super::Variant;
 use lalo_ir::verify::KernelInfo;
-use lalo_ir::{Expr, ExprId, Kernel, PrimOp, Span, Type};
+use lalo_ir::{BoundsPolicy, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, Span, Type};
 
-/// Lowers every vector of `k` (verified as `info`) to a tuple of scalars.
-pub(crate) fn expand_kernel(k: &Kernel, info: &KernelInfo, variant: Variant) -> Kernel {
+/// Lowers every vector of `k` (verified as `info`) to a tuple of scalars, out-of-range accesses as `bounds`
+/// says.
+pub(crate) fn expand_kernel(
+    k: &Kernel,
+    info: &KernelInfo,
+    variant: Variant,
+    bounds: BoundsPolicy,
+) -> Kernel {
     let mut x = Expander {
         src: k,
         info,
         variant,
+        zero_outside: bounds == BoundsPolicy::ReadZeroSkipWrite,
         out: Out::new(k),
         memo: vec![None; k.exprs.len()],
     };
@@ -28,6 +37,8 @@ struct Expander<'a> {
     src: &'a Kernel,
     info: &'a KernelInfo,
     variant: Variant,
+    /// `read-zero-skip-write`: an index `>= N` reads zero and writes nothing.
+    zero_outside: bool,
     out: Out,
     memo: Vec<Option<ExprId>>,
 }
@@ -42,9 +53,9 @@ impl Expander<'_> {
         new
     }
 
-    fn vec_len(&self, v: ExprId) -> u32 {
+    fn vec_type(&self, v: ExprId) -> (Scalar, u32) {
         match self.info.ty(v) {
-            Type::Vec { len, .. } => *len,
+            Type::Vec { elem, len } => (*elem, *len),
             other => unreachable!("a verified vec operand has a vec type, not {other}"),
         }
     }
@@ -61,20 +72,23 @@ impl Expander<'_> {
                 self.out.wrap(lets, t)
             }
             Expr::VecIndex { vec, index } => {
-                let n = self.vec_len(*vec);
+                let (elem, n) = self.vec_type(*vec);
                 let (v, i) = (self.rw(*vec), self.rw(*index));
                 let mut lets = Lets::default();
                 let v = self.out.atom(v, "vec", span, &mut lets);
                 let i = self.out.atom(i, "index", span, &mut lets);
                 let sel = match self.variant {
-                    Variant::Linear => self.index_linear(v, i, n, span),
-                    Variant::Binary => self.index_binary(v, i, 0, n, span),
-                    Variant::CondTree => self.index_cond_tree(v, i, n, span),
+                    Variant::Linear => self.index_linear(v, i, n, elem, span),
+                    Variant::Binary => {
+                        let sel = self.index_binary(v, i, 0, n, span);
+                        self.zero_unless_inside(sel, i, n, elem, span)
+                    }
+                    Variant::CondTree => self.index_cond_tree(v, i, n, elem, span),
                 };
                 self.out.wrap(lets, sel)
             }
             Expr::VecWrite { vec, index, value } => {
-                let n = self.vec_len(*vec);
+                let (_, n) = self.vec_type(*vec);
                 let (v, i, x) = (self.rw(*vec), self.rw(*index), self.rw(*value));
                 let mut lets = Lets::default();
                 let v = self.out.atom(v, "vec", span, &mut lets);
@@ -105,9 +119,39 @@ impl Expander<'_> {
         self.out.prim(op, vec![i, k], span)
     }
 
-    /// `select(eq(i, 0), v.0, select(eq(i, 1), v.1, ... v.(n-1)))`: `n - 1` selects.
-    fn index_linear(&mut self, v: Atom, i: Atom, n: u32, span: Span) -> ExprId {
-        let mut acc = self.elem(v, n - 1, span);
+    /// The element type's zero.
+    fn zero(&mut self, elem: Scalar, span: Span) -> ExprId {
+        self.out.lit(Literal::zero(elem), span)
+    }
+
+    /// What the last comparison of a chain or tree falls back to: the last element (clamping), or under
+    /// `read-zero-skip-write` the last element where `i == n - 1` and zero beyond.
+    fn last_or_zero(&mut self, v: Atom, i: Atom, n: u32, elem: Scalar, span: Span) -> ExprId {
+        let last = self.elem(v, n - 1, span);
+        self.zero_unless_inside(last, i, n, elem, span)
+    }
+
+    /// `select(lt(i, n), x, 0)` under `read-zero-skip-write`; `x` otherwise.
+    fn zero_unless_inside(
+        &mut self,
+        x: ExprId,
+        i: Atom,
+        n: u32,
+        elem: Scalar,
+        span: Span,
+    ) -> ExprId {
+        if !self.zero_outside {
+            return x;
+        }
+        let inside = self.cmp(PrimOp::Lt, i, n, span);
+        let zero = self.zero(elem, span);
+        self.out.prim(PrimOp::Select, vec![inside, x, zero], span)
+    }
+
+    /// `select(eq(i, 0), v.0, select(eq(i, 1), v.1, ... v.(n-1)))`: `n - 1` selects (one more, for the zero,
+    /// under `read-zero-skip-write`).
+    fn index_linear(&mut self, v: Atom, i: Atom, n: u32, elem: Scalar, span: Span) -> ExprId {
+        let mut acc = self.last_or_zero(v, i, n, elem, span);
         for k in (0..n - 1).rev() {
             let c = self.cmp(PrimOp::Eq, i, k, span);
             let here = self.elem(v, k, span);
@@ -128,9 +172,10 @@ impl Expander<'_> {
         self.out.prim(PrimOp::Select, vec![c, low, high], span)
     }
 
-    /// `if eq(i, 0) { v.0 } else { if eq(i, 1) { v.1 } else { ... v.(n-1) } }`: `n - 1` conditionals.
-    fn index_cond_tree(&mut self, v: Atom, i: Atom, n: u32, span: Span) -> ExprId {
-        let mut acc = self.elem(v, n - 1, span);
+    /// `if eq(i, 0) { v.0 } else { if eq(i, 1) { v.1 } else { ... v.(n-1) } }`: `n - 1` conditionals (the
+    /// innermost arm selects zero beyond the end under `read-zero-skip-write`).
+    fn index_cond_tree(&mut self, v: Atom, i: Atom, n: u32, elem: Scalar, span: Span) -> ExprId {
+        let mut acc = self.last_or_zero(v, i, n, elem, span);
         for k in (0..n - 1).rev() {
             let cond = self.cmp(PrimOp::Eq, i, k, span);
             let then = self.elem(v, k, span);
@@ -146,14 +191,16 @@ impl Expander<'_> {
         acc
     }
 
-    /// `(select(eq(i, 0), x, v.0), ..., select(ge(i, n-1), x, v.(n-1)))`: one select per position.
+    /// `(select(eq(i, 0), x, v.0), ..., select(ge(i, n-1), x, v.(n-1)))`: one select per position (the last
+    /// compared with `eq` under `read-zero-skip-write`, so that an index `>= n` changes nothing).
     fn write_selects(&mut self, v: Atom, i: Atom, x: Atom, n: u32, span: Span) -> ExprId {
         let parts = (0..n)
             .map(|k| {
-                if n == 1 {
+                let clamps_last = k == n - 1 && !self.zero_outside;
+                if n == 1 && clamps_last {
                     return self.out.get(x, span);
                 }
-                let op = if k == n - 1 { PrimOp::Ge } else { PrimOp::Eq };
+                let op = if clamps_last { PrimOp::Ge } else { PrimOp::Eq };
                 let c = self.cmp(op, i, k, span);
                 let new = self.out.get(x, span);
                 let old = self.elem(v, k, span);
@@ -178,9 +225,22 @@ impl Expander<'_> {
     }
 
     /// acc-bvh's nested-tuple write: `if eq(i, 0) { (x, v.1, ...) } else { if eq(i, 1) { (v.0, x, ...) } ...`,
-    /// every branch rebuilding the whole tuple: `n - 1` conditionals, `n` tuples of `n`.
+    /// every branch rebuilding the whole tuple: `n - 1` conditionals, `n` tuples of `n`. Under
+    /// `read-zero-skip-write` one conditional more: `if eq(i, n-1) { (..., x) } else { v }`.
     fn write_cond_tree(&mut self, v: Atom, i: Atom, x: Atom, n: u32, span: Span) -> ExprId {
         let mut acc = self.with(v, x, n - 1, n, span);
+        if self.zero_outside {
+            let cond = self.cmp(PrimOp::Eq, i, n - 1, span);
+            let unchanged = self.out.get(v, span);
+            acc = self.out.add(
+                Expr::Cond {
+                    cond,
+                    then: acc,
+                    els: unchanged,
+                },
+                span,
+            );
+        }
         for k in (0..n - 1).rev() {
             let cond = self.cmp(PrimOp::Eq, i, k, span);
             let then = self.with(v, x, k, n, span);

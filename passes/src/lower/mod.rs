@@ -16,7 +16,11 @@
 //!
 //! Every lowering keeps whatever is not a vector untouched and builds its result in a fresh arena (a rewrite
 //! with a memo table, so a shared node stays shared), giving each new node the span of the node it came from.
-//! Out-of-range indices follow the `restrict` bounds policy (clamp to `N - 1`), the interpreter's default.
+//! Out-of-range indices follow the bounds policy of option `bounds` (the interpreter's, `restrict` by
+//! default): expand-tuples and global-stack compile it into the code they write, since no vector is left for
+//! a backend to check; vector-locals leaves vectors to the backend, whose own policy decides. Under
+//! `unchecked` an out-of-range access is undefined: expand-tuples still lands on the last element (its
+//! selection has no cheaper form), global-stack drops the clamp.
 
 mod build;
 mod expand;
@@ -25,7 +29,7 @@ mod stack;
 use crate::{OptionInfo, Pass, PassError, PassInfo, PassOptions, PassStats, Pipeline};
 use lalo_ir::linearity::Linearity;
 use lalo_ir::verify::{verify_kernel, KernelInfo, Stage, VerifyOptions};
-use lalo_ir::{Expr, Kernel, Module, Span, Type};
+use lalo_ir::{BoundsPolicy, Expr, Kernel, Module, Span, Type};
 use std::collections::BTreeSet;
 use std::fmt;
 use std::str::FromStr;
@@ -52,6 +56,12 @@ pub static LOWER_LOCALS: PassInfo = PassInfo {
             values: &LAYOUT_VALUES,
             default: default_choice("layout"),
             description: "global-stack only: how the invocations' slabs are laid out in the scratch buffer",
+        },
+        OptionInfo {
+            name: "bounds",
+            values: &BOUNDS_VALUES,
+            default: Some("restrict"),
+            description: "expand-tuples and global-stack: the bounds policy compiled into the lowered accesses",
         },
     ],
     create,
@@ -145,6 +155,18 @@ pub const LOWERINGS: &[LoweringInfo] = &[
 const APPROACH_VALUES: [&str; count_families()] = families();
 const VARIANT_VALUES: [&str; count_choices("variant")] = choices("variant");
 const LAYOUT_VALUES: [&str; count_choices("layout")] = choices("layout");
+const BOUNDS_VALUES: [&str; BoundsPolicy::ALL.len()] = {
+    let mut out = [""; BoundsPolicy::ALL.len()];
+    let mut i = 0;
+    while i < out.len() {
+        out[i] = BoundsPolicy::ALL[i].name();
+        i += 1;
+    }
+    out
+};
+
+/// The option of `lower-locals` that applies to every approach.
+const BOUNDS_OPTION: &str = "bounds";
 
 const fn same(a: &str, b: &str) -> bool {
     let (a, b) = (a.as_bytes(), b.as_bytes());
@@ -351,16 +373,31 @@ impl Approach {
         opts
     }
 
-    /// The pipeline of this lowering alone: `lower-locals` with [`Approach::options`].
-    pub fn lower_pipeline(self) -> Pipeline {
+    /// The options of `lower-locals` for this lowering under `bounds` (written only when not `restrict`).
+    pub fn options_with(self, bounds: BoundsPolicy) -> PassOptions {
+        let mut opts = self.options();
+        if bounds != BoundsPolicy::default() {
+            opts.0.insert(BOUNDS_OPTION.into(), bounds.name().into());
+        }
+        opts
+    }
+
+    /// The pipeline of this lowering alone under `bounds`: `lower-locals` with [`Approach::options_with`].
+    pub fn lower_pipeline(self, bounds: BoundsPolicy) -> Pipeline {
         let mut p = Pipeline::new();
-        p.push(Box::new(LowerLocals { approach: self }), self.options());
+        p.push(
+            Box::new(LowerLocals {
+                approach: self,
+                bounds,
+            }),
+            self.options_with(bounds),
+        );
         p
     }
 
-    /// The lowering followed by `simplify` with its defaults, the pipeline every tool runs.
-    pub fn pipeline(self) -> Pipeline {
-        let mut p = self.lower_pipeline();
+    /// The lowering under `bounds` followed by `simplify` with its defaults, the pipeline every tool runs.
+    pub fn pipeline(self, bounds: BoundsPolicy) -> Pipeline {
+        let mut p = self.lower_pipeline(bounds);
         let simplify = (crate::SIMPLIFY.create)(&PassOptions::default())
             .expect("simplify's default options are valid");
         p.push(simplify, PassOptions::default());
@@ -399,7 +436,7 @@ impl Approach {
             .find(|l| l.family == approach)
             .and_then(|l| l.choice.map(|(k, _)| k));
         for (k, v) in &opts.0 {
-            if k == "approach" || Some(k.as_str()) == key {
+            if k == "approach" || k == BOUNDS_OPTION || Some(k.as_str()) == key {
                 continue;
             }
             let wants = LOWERINGS
@@ -437,21 +474,40 @@ impl FromStr for Approach {
     }
 }
 
+/// Reads option `bounds` of `lower-locals` (`restrict` when absent).
+pub fn bounds_from_options(opts: &PassOptions) -> Result<BoundsPolicy, String> {
+    match opts.get(BOUNDS_OPTION) {
+        None => Ok(BoundsPolicy::default()),
+        Some(v) => BoundsPolicy::from_name(v).ok_or_else(|| {
+            format!(
+                "`{BOUNDS_OPTION}={v}` is not one of {}",
+                BOUNDS_VALUES.join(", ")
+            )
+        }),
+    }
+}
+
 fn create(opts: &PassOptions) -> Result<Box<dyn Pass>, PassError> {
-    let approach = Approach::from_options(opts).map_err(|message| PassError {
+    let chosen = Approach::from_options(opts).and_then(|approach| {
+        let bounds = bounds_from_options(opts)?;
+        Ok(LowerLocals { approach, bounds })
+    });
+    let pass = chosen.map_err(|message| PassError {
         pass: LOWER_LOCALS.name.to_string(),
         kernel: None,
         message,
         span: Span::default(),
     })?;
-    Ok(Box::new(LowerLocals { approach }))
+    Ok(Box::new(pass))
 }
 
-/// The `lower-locals` pass with its approach chosen.
+/// The `lower-locals` pass with its approach and bounds policy chosen.
 #[derive(Clone, Copy, Debug)]
 pub struct LowerLocals {
     /// What vectors become.
     pub approach: Approach,
+    /// What an out-of-range vector access does in the lowered code.
+    pub bounds: BoundsPolicy,
 }
 
 impl Pass for LowerLocals {
@@ -463,7 +519,12 @@ impl Pass for LowerLocals {
         let mut stats = PassStats::default();
         let mut kernels = Vec::with_capacity(module.kernels.len());
         for k in module.kernels {
-            kernels.push(lower_kernel(&k, self.approach, &mut stats.notes)?);
+            kernels.push(lower_kernel(
+                &k,
+                self.approach,
+                self.bounds,
+                &mut stats.notes,
+            )?);
         }
         Ok((Module { kernels }, stats))
     }
@@ -485,10 +546,11 @@ fn error(k: &Kernel, message: String, span: Span) -> PassError {
     }
 }
 
-/// Lowers one kernel, appending what the user should know to `notes`.
+/// Lowers one kernel under `bounds`, appending what the user should know to `notes`.
 pub fn lower_kernel(
     k: &Kernel,
     approach: Approach,
+    bounds: BoundsPolicy,
     notes: &mut Vec<String>,
 ) -> Result<Kernel, PassError> {
     if k.scratch.is_some() {
@@ -513,7 +575,7 @@ pub fn lower_kernel(
         )
     })?;
     match approach {
-        Approach::ExpandTuples(variant) => Ok(expand::expand_kernel(k, &info, variant)),
+        Approach::ExpandTuples(variant) => Ok(expand::expand_kernel(k, &info, variant, bounds)),
         Approach::GlobalStack(layout) => {
             let lin = Linearity::analyze(k, &info);
             if let Some(v) = lin.violations.first() {
@@ -523,7 +585,7 @@ pub fn lower_kernel(
                     v.span,
                 ));
             }
-            let out = stack::stack_kernel(k, &info, layout);
+            let out = stack::stack_kernel(k, &info, layout, bounds);
             if let Some(s) = out.scratch {
                 notes.push(format!(
                     "kernel `{}`: global stack of {} u32 per invocation",

@@ -13,17 +13,20 @@
 //! So two live values never share a region except along one chain of in-place writes, and a value that must
 //! survive an iteration is always in a region that nothing inside the loop opens afresh.
 //!
-//! Elements are stored as `u32`: `f32` and `i32` bitcast, `bool` as 0 or 1. An index is clamped to `N - 1`
-//! (the `restrict` policy). Offsets are `tid * P + base + i` (thread-major) or `(base + i) * threads + tid`
+//! Elements are stored as `u32`: `f32` and `i32` bitcast, `bool` as 0 or 1. Under `restrict` an index is
+//! clamped to `N - 1`; under `read-zero-skip-write` the access is clamped too (so it stays in the slab) and an
+//! index `>= N` reads zero, or stores back the word already there (no branch, as the structured form does
+//! for native arrays); under `unchecked` it is used as it is. Offsets are `tid * P + base + i` (thread-major) or `(base + i) * threads + tid`
 //! (interleaved), with `tid = global_id.y * grid_size.x + global_id.x` and `threads = grid_size.x *
 //! grid_size.y`, bound once at the top of the kernel.
 
-use super::build::{Lets, Out};
+use super::build::{Atom, Lets, Out};
 use super::Layout;
 use lalo_ir::linearity::vec_leaves;
 use lalo_ir::verify::KernelInfo;
 use lalo_ir::{
-    Axis, Expr, ExprId, Kernel, PrimOp, Scalar, Scratch, ScratchLayout, Span, Type, VarId,
+    Axis, BoundsPolicy, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, Scratch, ScratchLayout,
+    Span, Type, VarId,
 };
 use std::collections::HashMap;
 
@@ -43,8 +46,14 @@ struct Leaf {
     fresh: bool,
 }
 
-/// Lowers every vector of `k` (verified as `info`, and linear) to scratch-buffer accesses.
-pub(crate) fn stack_kernel(k: &Kernel, info: &KernelInfo, layout: Layout) -> Kernel {
+/// Lowers every vector of `k` (verified as `info`, and linear) to scratch-buffer accesses, out-of-range
+/// indices as `bounds` says.
+pub(crate) fn stack_kernel(
+    k: &Kernel,
+    info: &KernelInfo,
+    layout: Layout,
+    bounds: BoundsPolicy,
+) -> Kernel {
     let parents = k.use_counts();
     let mut out = Out::new(k);
     let tid = out.k.add_var("tid");
@@ -54,6 +63,7 @@ pub(crate) fn stack_kernel(k: &Kernel, info: &KernelInfo, layout: Layout) -> Ker
         src: k,
         info,
         layout,
+        bounds,
         out,
         parents,
         memo: vec![None; k.exprs.len()],
@@ -113,6 +123,7 @@ struct Stacker<'a> {
     src: &'a Kernel,
     info: &'a KernelInfo,
     layout: Layout,
+    bounds: BoundsPolicy,
     out: Out,
     parents: Vec<u32>,
     memo: Vec<Option<(ExprId, Vec<Leaf>)>>,
@@ -295,7 +306,10 @@ impl Stacker<'_> {
                 let (elem, len) = self.vec_type(*vec);
                 let (token, lv) = self.rw(*vec);
                 let index = self.rw(*index).0;
-                let offset = self.dyn_offset(lv[0].region, index, len, span);
+                let mut lets = Lets::default();
+                let i = self.out.atom(index, "index", span, &mut lets);
+                let at = self.out.get(i, span);
+                let offset = self.dyn_offset(lv[0].region, at, len, span);
                 let word = self.out.add(
                     Expr::ScratchLoad {
                         elem: Scalar::U32,
@@ -304,15 +318,45 @@ impl Stacker<'_> {
                     },
                     span,
                 );
-                (self.decode(word, elem, span), Vec::new())
+                let x = self.decode(word, elem, span);
+                let x = match self.inside(i, len, span) {
+                    Some(ok) => {
+                        let zero = self.out.lit(Literal::zero(elem), span);
+                        self.out.prim(PrimOp::Select, vec![ok, x, zero], span)
+                    }
+                    None => x,
+                };
+                (self.out.wrap(lets, x), Vec::new())
             }
             Expr::VecWrite { vec, index, value } => {
                 let (elem, len) = self.vec_type(*vec);
                 let (token, lv) = self.rw(*vec);
                 let index = self.rw(*index).0;
                 let value = self.rw(*value).0;
-                let offset = self.dyn_offset(lv[0].region, index, len, span);
+                let mut lets = Lets::default();
+                let i = self.out.atom(index, "index", span, &mut lets);
+                let at = self.out.get(i, span);
+                let offset = self.dyn_offset(lv[0].region, at, len, span);
                 let value = self.encode(value, elem, span);
+                let (token, offset, value) = match self.inside(i, len, span) {
+                    Some(ok) => {
+                        // A skipped write stores back the word it would have replaced.
+                        let tok = self.out.atom(token, "token", span, &mut lets);
+                        let off = self.out.atom(offset, "offset", span, &mut lets);
+                        let (t, o) = (self.out.get(tok, span), self.out.get(off, span));
+                        let old = self.out.add(
+                            Expr::ScratchLoad {
+                                elem: Scalar::U32,
+                                token: t,
+                                offset: o,
+                            },
+                            span,
+                        );
+                        let value = self.out.prim(PrimOp::Select, vec![ok, value, old], span);
+                        (self.out.get(tok, span), self.out.get(off, span), value)
+                    }
+                    None => (token, offset, value),
+                };
                 let node = self.out.add(
                     Expr::ScratchStore {
                         token,
@@ -322,7 +366,7 @@ impl Stacker<'_> {
                     span,
                 );
                 (
-                    node,
+                    self.out.wrap(lets, node),
                     vec![Leaf {
                         region: lv[0].region,
                         fresh: true,
@@ -395,13 +439,27 @@ impl Stacker<'_> {
         self.offset(pos, span)
     }
 
-    /// The offset of element `min(index, len - 1)` of `region`.
+    /// The offset of element `index` of `region`: `min(index, len - 1)` unless the policy is `unchecked`.
     fn dyn_offset(&mut self, region: RegionId, index: ExprId, len: u32, span: Span) -> ExprId {
-        let last = self.out.u32(len - 1, span);
-        let clamped = self.out.prim(PrimOp::Min, vec![index, last], span);
+        let at = if self.bounds == BoundsPolicy::Unchecked {
+            index
+        } else {
+            let last = self.out.u32(len - 1, span);
+            self.out.prim(PrimOp::Min, vec![index, last], span)
+        };
         let base = self.out.u32(self.regions[region].base, span);
-        let pos = self.out.prim(PrimOp::Add, vec![base, clamped], span);
+        let pos = self.out.prim(PrimOp::Add, vec![base, at], span);
         self.offset(pos, span)
+    }
+
+    /// `lt(i, len)`, the guard of an access under `read-zero-skip-write`; `None` under the other policies.
+    fn inside(&mut self, i: Atom, len: u32, span: Span) -> Option<ExprId> {
+        if self.bounds != BoundsPolicy::ReadZeroSkipWrite {
+            return None;
+        }
+        let i = self.out.get(i, span);
+        let n = self.out.u32(len, span);
+        Some(self.out.prim(PrimOp::Lt, vec![i, n], span))
     }
 
     /// `value` (of source type `ty`, its vec leaves in regions `from`) with every leaf moved to `to`: leaves in
