@@ -115,6 +115,12 @@ named_arg!(
     BoundsPolicy::name
 );
 named_arg!(
+    /// `lalo run --backend`: a target, as the target list names them.
+    TargetArg(&'static str),
+    lalo_targets::names(),
+    |t| t
+);
+named_arg!(
     /// `lalo render --backend`: where a render runs.
     RenderBackendArg(Backend),
     Backend::ALL,

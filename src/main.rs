@@ -42,6 +42,8 @@ enum Command {
     Adapters,
     /// List the registered passes with their options.
     Passes,
+    /// List the targets a kernel runs on (`--backend`), with where each runs.
+    Targets,
     /// Run a pass pipeline over a module and print the result.
     Opt(opt::OptArgs),
     /// Lower a kernel and emit SPIR-V, SPIR-V assembly, WGSL or the lowered IR.
@@ -52,6 +54,18 @@ enum Command {
     Render(render::RenderArgs),
     /// Show the traversal kernel live in a window; keys switch lowering, backend, builder and stack size.
     View(view::ViewArgs),
+}
+
+fn list_targets() -> Result<()> {
+    for t in lalo_targets::TARGETS {
+        let info = t.info();
+        let device = match info.device {
+            lalo_targets::Device::Cpu => "cpu",
+            lalo_targets::Device::Gpu => "gpu",
+        };
+        println!("{:<8} {device}  {}", info.name, info.description);
+    }
+    Ok(())
 }
 
 fn check(files: &[String]) -> Result<()> {
@@ -147,6 +161,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args),
         Command::Adapters => adapters(),
         Command::Passes => opt::list_passes(),
+        Command::Targets => list_targets(),
         Command::Opt(args) => opt::run(args),
         Command::Compile(args) => compile::run(args),
         Command::Render(args) => render::run(args),

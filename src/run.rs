@@ -1,12 +1,13 @@
 //! `lalo run`: run a kernel on given or generated inputs and summarise its outputs.
 
-use crate::choice::{BoundsArg, Choice};
+use crate::choice::{BoundsArg, Choice, TargetArg};
 use crate::lowering::ApproachArgs;
 use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::inputs::{self, BufferData, Inputs};
-use lalo_backends::interp::{self, InterpOptions};
-use lalo_ir::{BoundsPolicy, Kernel, Scalar};
+use lalo_backends::interp::InterpOptions;
+use lalo_ir::{Kernel, Scalar};
+use lalo_targets::{PrepareOptions, RunOptions, Target};
 use std::path::PathBuf;
 
 /// Arguments of `lalo run`.
@@ -35,15 +36,15 @@ pub struct RunArgs {
     /// The lowering of local vectors applied before running.
     #[command(flatten)]
     approach: ApproachArgs,
-    /// Where to run: `interp` (the reference interpreter), `native` (Cranelift-compiled code on the CPU),
-    /// `wgsl` or `spv` (the GPU through wgpu/Vulkan), or
+    /// Where to run, one of the targets (`lalo targets` lists them): `interp` (the reference interpreter),
+    /// `native` (Cranelift-compiled code on the CPU), `wgsl` or `spv` (the GPU through wgpu/Vulkan), or
     /// `simt` (lalo's SIMT model: warps in lockstep; its counters and modelled GPU times go to standard error).
-    #[arg(long, default_value = "interp", value_parser = Choice::<RunBackend>::new("backend"))]
-    backend: RunBackend,
+    #[arg(long, default_value = "interp", value_parser = Choice::<TargetArg>::new("backend"))]
+    backend: TargetArg,
     /// Lanes per warp of the SIMT model (`--backend simt`), 1 to 64.
     #[arg(long, default_value_t = lalo_backends::simt::DEFAULT_WARP_WIDTH)]
     warp_width: u32,
-    /// GPU and native runs: timed repetitions (after one untimed warm-up); the timing goes to standard error.
+    /// Timed repetitions (after one untimed warm-up when more than one); the timing goes to standard error.
     #[arg(long, default_value_t = 1)]
     repeat: u32,
     /// Loop iterations allowed per invocation (interp) or per loop execution (GPU) before the run fails.
@@ -52,21 +53,6 @@ pub struct RunArgs {
     /// Out-of-range vector access: restrict, read-zero-skip-write or unchecked.
     #[arg(long, default_value = "restrict", value_parser = Choice::<BoundsArg>::new("bounds policy"))]
     bounds: BoundsArg,
-}
-
-/// Where `lalo run` runs a kernel.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum RunBackend {
-    /// The reference interpreter.
-    Interp,
-    /// WGSL on the GPU.
-    Wgsl,
-    /// lalo's SPIR-V on the GPU.
-    Spv,
-    /// Native code compiled by Cranelift, on rayon's threads.
-    Native,
-    /// lalo's SIMT model on the CPU.
-    Simt,
 }
 
 /// Parses `W` or `WxH`.
@@ -193,73 +179,57 @@ pub fn summarize(name: &str, data: &BufferData) -> String {
     )
 }
 
-/// Runs `k` on the GPU from WGSL or from our SPIR-V, with loop fuel compiled into the kernel.
-fn run_on_gpu(
+/// Runs `k` on `target` and prints its timing (and the SIMT model's counters) to standard error.
+fn run_on(
+    target: &dyn Target,
     k: &Kernel,
     inputs: &Inputs,
-    backend: RunBackend,
-    bounds: BoundsPolicy,
-    fuel: u64,
-    repeat: u32,
+    args: &RunArgs,
 ) -> Result<Vec<BufferData>> {
-    use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
-    use lalo_backends::{spirv, wgsl};
-    let fuelled = lalo_passes::fuel::add_loop_fuel(k, u32::try_from(fuel).unwrap_or(u32::MAX));
-    let shader = if backend == RunBackend::Wgsl {
-        let opts = wgsl::WgslOptions {
-            bounds,
-            ..Default::default()
-        };
-        ShaderInput::Wgsl(wgsl::emit(&fuelled, &opts)?)
-    } else {
-        let opts = spirv::SpirvOptions {
-            bounds,
-            ..Default::default()
-        };
-        ShaderInput::Spirv(spirv::emit(&fuelled, &opts)?)
+    let opts = PrepareOptions {
+        bounds: args.bounds.0,
+        fuel: Some(args.fuel),
+        warp_width: args.warp_width,
+        adapter: None,
     };
-    let gpu = Gpu::new(None)?;
-    let opts = GpuRunOptions {
-        warmup: u32::from(repeat > 1),
-        repeats: repeat.max(1),
-        ..Default::default()
-    };
-    let run = gpu.run(&fuelled, &shader, inputs, &opts)?;
-    let t = &run.timing;
-    let backend = if backend == RunBackend::Wgsl {
-        "wgsl"
-    } else {
-        "spv"
-    };
+    let prepared = target.prepare(k, &opts).map_err(|e| anyhow!("{e}"))?;
+    let run = prepared
+        .run(
+            inputs,
+            &RunOptions {
+                warmup: u32::from(args.repeat > 1),
+                repeats: args.repeat.max(1),
+                ..RunOptions::default()
+            },
+        )
+        .map_err(|e| anyhow!("{e}"))?;
+    let t = &run.time_ms;
+    let phases: String = run
+        .phases_ms
+        .iter()
+        .map(|(what, ms)| format!(", {what} {ms:.3} ms"))
+        .collect();
     eprintln!(
-        "{} on {} ({}, {}): dispatch {:.3} ms median ({:.3}-{:.3}, {} run{}, {}), upload {:.3} ms, readback {:.3} ms",
-        backend,
-        gpu.adapter().name,
-        gpu.adapter().driver,
-        gpu.adapter().device_type,
-        t.dispatch_ms.median,
-        t.dispatch_ms.min,
-        t.dispatch_ms.max,
-        opts.repeats,
-        if opts.repeats == 1 { "" } else { "s" },
-        t.source.name(),
-        t.upload_ms,
-        t.readback_ms,
+        "{} on {}: compile {:.3} ms, run {:.3} ms median ({:.3}-{:.3}, {} run{}, {}){phases}",
+        target.info().name,
+        run.device,
+        prepared.compile_ms(),
+        t.median,
+        t.min,
+        t.max,
+        run.runs,
+        if run.runs == 1 { "" } else { "s" },
+        run.timing,
     );
-    // The fuel flag is the last output; the kernel's own outputs come first.
-    Ok(run.outputs.into_iter().take(k.outputs.len()).collect())
+    if let Some(simt) = &run.simt {
+        print_simt(simt);
+    }
+    Ok(run.outputs)
 }
 
-/// Runs `k` in the SIMT model and prints its counters, register estimate and modelled times.
-fn run_simt(k: &Kernel, inputs: &Inputs, args: &RunArgs) -> Result<Vec<BufferData>> {
-    use lalo_backends::simt::{self, model, SimtOptions};
-    let opts = SimtOptions {
-        warp_width: args.warp_width,
-        fuel: args.fuel,
-        bounds: args.bounds.0,
-        ..SimtOptions::default()
-    };
-    let run = simt::run_kernel(k, inputs, &opts)?;
+/// The SIMT model's counters, register estimate, occupancy and modelled times, on standard error.
+fn print_simt(run: &lalo_backends::simt::SimtRun) {
+    use lalo_backends::simt::model;
     let c = &run.counters;
     let s = &c.sectors;
     let occ = model::occupancy(&run.registers, &model::STUDY_SM);
@@ -286,46 +256,6 @@ fn run_simt(k: &Kernel, inputs: &Inputs, args: &RunArgs) -> Result<Vec<BufferDat
             p.key, e.ms, e.issue_ms, e.memory_ms
         );
     }
-    Ok(run.outputs)
-}
-
-/// Runs `k` as native code compiled by Cranelift, with loop fuel compiled into the kernel as on the GPU;
-/// the compile and run times go to standard error.
-fn run_native(
-    k: &Kernel,
-    inputs: &Inputs,
-    bounds: BoundsPolicy,
-    fuel: u64,
-    repeat: u32,
-) -> Result<Vec<BufferData>> {
-    use lalo_native::{NativeKernel, NativeOptions, NativeRunOptions};
-    let fuelled = lalo_passes::fuel::add_loop_fuel(k, u32::try_from(fuel).unwrap_or(u32::MAX));
-    let opts = NativeOptions {
-        bounds,
-        ..NativeOptions::default()
-    };
-    let nk = NativeKernel::compile(&fuelled, &opts)?;
-    let run = nk.run(
-        inputs,
-        &NativeRunOptions {
-            threads: 0,
-            warmup: u32::from(repeat > 1),
-            repeats: repeat.max(1),
-        },
-    )?;
-    let s = run.stats();
-    eprintln!(
-        "native (Cranelift, {} rayon threads): compile {:.3} ms, run {:.3} ms median ({:.3}-{:.3}, {} run{})",
-        run.threads,
-        nk.compile_ms(),
-        s.median,
-        s.min,
-        s.max,
-        run.times_ms.len(),
-        if run.times_ms.len() == 1 { "" } else { "s" },
-    );
-    // The fuel flag is the last output; the kernel's own outputs come first.
-    Ok(run.outputs.into_iter().take(k.outputs.len()).collect())
 }
 
 /// Runs `lalo run`.
@@ -337,21 +267,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let grid = grid_of(k, args.grid.as_deref())?;
     let inputs = gather_inputs(k, args, grid)?;
     inputs::check_inputs(k, &inputs).with_context(|| format!("kernel `{}`", k.name))?;
-    let outputs = match args.backend {
-        RunBackend::Interp => {
-            let opts = InterpOptions {
-                fuel: args.fuel,
-                bounds,
-                ..InterpOptions::default()
-            };
-            interp::run_kernel(k, &inputs, &opts).with_context(|| loaded.file.clone())?
-        }
-        RunBackend::Native => run_native(k, &inputs, bounds, args.fuel, args.repeat)
-            .with_context(|| loaded.file.clone())?,
-        RunBackend::Simt => run_simt(k, &inputs, args).with_context(|| loaded.file.clone())?,
-        _ => run_on_gpu(k, &inputs, args.backend, bounds, args.fuel, args.repeat)
-            .with_context(|| loaded.file.clone())?,
-    };
+    let target = lalo_targets::find(args.backend.0).map_err(|e| anyhow!("{e}"))?;
+    let outputs = run_on(target, k, &inputs, args).with_context(|| loaded.file.clone())?;
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create output directory `{}`", dir.display()))?;

@@ -198,7 +198,7 @@ fn run_rejects_unknown_kernel_grid_and_backend() {
         (&["--grid", "4x2"], "1D grid"),
         (
             &["--backend", "cuda"],
-            "unknown backend `cuda`: interp, wgsl, spv",
+            "unknown backend `cuda`: wgsl, spv, interp, native or simt",
         ),
         (
             &["--bounds", "loose"],
@@ -564,5 +564,27 @@ fn run_bounds_policy_means_the_same_under_every_approach() {
                 assert_eq!(got, plain, "{bounds} {approach} {backend}");
             }
         }
+    }
+}
+
+/// `lalo targets` lists the one target list, and `lalo run --backend` takes exactly its names.
+#[test]
+fn targets_lists_every_target_and_run_takes_each_name() {
+    let out = lalo().arg("targets").output().unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let names: Vec<&str> = text
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert_eq!(names, ["wgsl", "spv", "interp", "native", "simt"], "{text}");
+    let out = lalo()
+        .args(["run", &example("collatz.lalo"), "--backend", "cuda-nope"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr_of(&out);
+    for name in &names {
+        assert!(err.contains(name), "the refusal lists `{name}`: {err}");
     }
 }

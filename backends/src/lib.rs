@@ -2,6 +2,7 @@
 //! WGSL (naga) emitters print, a SIMT execution and cost model of it, the binding layout they share, kernel
 //! inputs and outputs, and the GPU runtime (Vulkan through wgpu).
 
+pub mod abi;
 pub mod gpu;
 pub mod inputs;
 pub mod interp;
@@ -9,6 +10,7 @@ pub mod layout;
 pub mod simt;
 pub mod spirv;
 pub mod structured;
+pub mod target;
 pub mod wgsl;
 
 /// The first verifier error, and how many more there are.

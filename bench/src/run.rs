@@ -13,14 +13,13 @@ use crate::compile::{KernelSource, Lowering};
 use crate::csv::{self, Table};
 use crate::stats::Summary;
 use anyhow::{anyhow, bail, Context, Result};
-use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_backends::interp::{run_kernel, InterpOptions};
-use lalo_backends::{spirv, wgsl};
 use lalo_ir::{BoundsPolicy, Kernel, Module, Scalar};
 use lalo_passes::manager::{run_pipeline, RunOptions};
+use lalo_targets::{PrepareOptions, RunOptions as TargetRunOptions, Target, TargetRun};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// ULPs allowed on f32 outputs of a kernel with an f32 `div`, `sqrt` or `fma` (docs/ir.md).
 pub const INEXACT_ULPS: u64 = 4;
@@ -45,44 +44,20 @@ pub const COLUMNS: &[&str] = &[
     "error",
 ];
 
-/// Where a cell runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Backend {
-    /// The reference interpreter.
-    Interp,
-    /// WGSL on the Vulkan adapter.
-    Wgsl,
-    /// SPIR-V on the Vulkan adapter.
-    Spv,
-}
-
-impl Backend {
-    /// The name on the command line and in the CSV.
-    pub fn name(self) -> &'static str {
-        match self {
-            Backend::Interp => "interp",
-            Backend::Wgsl => "wgsl",
-            Backend::Spv => "spv",
-        }
-    }
-}
-
-/// Parses `--backend`: a comma-separated list of `interp`, `wgsl`, `spv`.
-pub fn parse_backends(list: &str) -> Result<Vec<Backend>> {
-    let mut out = Vec::new();
+/// Parses `--backend`: a comma-separated list of target names (`lalo targets`).
+pub fn parse_backends(list: &str) -> Result<Vec<&'static dyn Target>> {
+    let mut out: Vec<&'static dyn Target> = Vec::new();
     for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let b = match item {
-            "interp" => Backend::Interp,
-            "wgsl" => Backend::Wgsl,
-            "spv" => Backend::Spv,
-            _ => bail!("--backend: unknown backend `{item}`; known: interp, wgsl, spv"),
-        };
-        if !out.contains(&b) {
-            out.push(b);
+        let t = lalo_targets::find(item).map_err(|e| anyhow!("--backend: {e}"))?;
+        if !out.iter().any(|o| o.info().name == t.info().name) {
+            out.push(t);
         }
     }
     if out.is_empty() {
-        bail!("--backend: give at least one of interp, wgsl, spv");
+        bail!(
+            "--backend: give at least one of {}",
+            lalo_targets::names().join(", ")
+        );
     }
     Ok(out)
 }
@@ -96,8 +71,8 @@ pub struct RunConfig {
     pub lowerings: Vec<Lowering>,
     /// The sizes `N`.
     pub stacks: Vec<u32>,
-    /// The backends.
-    pub backends: Vec<Backend>,
+    /// The targets.
+    pub backends: Vec<&'static dyn Target>,
     /// Timed runs per cell after one warm-up.
     pub repeat: u32,
     /// The grid; `None` for the kernel's default grid.
@@ -117,9 +92,9 @@ pub struct RunRow {
     pub lowering: Lowering,
     /// The size `N`.
     pub stack: u32,
-    /// The backend.
-    pub backend: Backend,
-    /// The adapter's name (GPU backends only).
+    /// The target's name.
+    pub backend: &'static str,
+    /// What ran it: the adapter with its driver, or the CPU with its threads (once it ran).
     pub adapter: Option<String>,
     /// The grid it ran over.
     pub grid: (u32, u32),
@@ -242,13 +217,6 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
     if cfg.repeat == 0 {
         bail!("--repeat must be at least 1");
     }
-    let needs_gpu = cfg.backends.iter().any(|&b| b != Backend::Interp);
-    let gpu = if needs_gpu {
-        Some(Gpu::new(cfg.adapter.as_deref()).map_err(|e| anyhow!("{e}"))?)
-    } else {
-        None
-    };
-    let adapter = gpu.as_ref().map(|g| g.adapter().name.clone());
     let mut rows = Vec::new();
     for &n in &cfg.stacks {
         let source = cfg.kernel.build(n)?;
@@ -263,12 +231,8 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
                 let mut row = RunRow {
                     lowering: l,
                     stack: n,
-                    backend: b,
-                    adapter: if b == Backend::Interp {
-                        None
-                    } else {
-                        adapter.clone()
-                    },
+                    backend: b.info().name,
+                    adapter: None,
                     grid,
                     time: None,
                     timing: String::new(),
@@ -276,13 +240,20 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
                     error: String::new(),
                 };
                 let measured = lowered.as_ref().map_err(|e| anyhow!("{e}")).and_then(|k| {
-                    let (outputs, time, timing) = run_one(k, b, gpu.as_ref(), &inputs, cfg)?;
-                    Ok((k, outputs, time, timing))
+                    let run = run_one(k, b, &inputs, cfg)?;
+                    Ok((k, run))
                 });
                 match measured {
-                    Ok((k, outputs, time, timing)) => {
-                        row.time = Some(time);
-                        row.timing = timing;
+                    Ok((k, run)) => {
+                        let outputs = run.outputs;
+                        row.adapter = Some(run.device);
+                        row.time = Some(Summary {
+                            median: run.time_ms.median,
+                            min: run.time_ms.min,
+                            max: run.time_ms.max,
+                            runs: run.runs as usize,
+                        });
+                        row.timing = run.timing.to_string();
                         match compare(k, &outputs, &reference, ulps) {
                             Ok(()) => row.matches = Some(true),
                             Err(e) => {
@@ -301,52 +272,23 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
     Ok(rows)
 }
 
-fn run_one(
-    k: &Kernel,
-    b: Backend,
-    gpu: Option<&Gpu>,
-    inputs: &Inputs,
-    cfg: &RunConfig,
-) -> Result<(Vec<BufferData>, Summary, String)> {
-    let shader = match b {
-        Backend::Interp => {
-            let opts = InterpOptions::default();
-            let mut outputs =
-                run_kernel(k, inputs, &opts).map_err(|e| anyhow!("interpreter: {e}"))?;
-            let mut times = Vec::new();
-            for _ in 0..cfg.repeat {
-                let started = Instant::now();
-                outputs = run_kernel(k, inputs, &opts).map_err(|e| anyhow!("interpreter: {e}"))?;
-                times.push(started.elapsed().as_secs_f64() * 1e3);
-            }
-            let s = Summary::of(&times).expect("at least one run");
-            return Ok((outputs, s, "wall".into()));
-        }
-        Backend::Wgsl => {
-            ShaderInput::Wgsl(wgsl::emit(k, &Default::default()).map_err(|e| anyhow!("WGSL: {e}"))?)
-        }
-        Backend::Spv => ShaderInput::Spirv(
-            spirv::emit(k, &Default::default()).map_err(|e| anyhow!("SPIR-V: {e}"))?,
-        ),
+/// Prepares `k` for target `t` and runs it: one warm-up, then `cfg.repeat` timed runs.
+fn run_one(k: &Kernel, t: &dyn Target, inputs: &Inputs, cfg: &RunConfig) -> Result<TargetRun> {
+    let prepare = PrepareOptions {
+        adapter: cfg.adapter.clone(),
+        ..PrepareOptions::default()
     };
-    let gpu = gpu.context("no GPU opened")?;
-    let opts = GpuRunOptions {
+    let prepared = t
+        .prepare(k, &prepare)
+        .map_err(|e| anyhow!("{}: {e}", t.info().name))?;
+    let opts = TargetRunOptions {
         warmup: 1,
         repeats: cfg.repeat,
         timeout: cfg.timeout,
-        ..GpuRunOptions::default()
     };
-    let r = gpu
-        .run(k, &shader, inputs, &opts)
-        .map_err(|e| anyhow!("{}: {e}", b.name()))?;
-    let d = r.timing.dispatch_ms;
-    let s = Summary {
-        median: d.median,
-        min: d.min,
-        max: d.max,
-        runs: cfg.repeat as usize,
-    };
-    Ok((r.outputs, s, r.timing.source.name().to_string()))
+    prepared
+        .run(inputs, &opts)
+        .map_err(|e| anyhow!("{}: {e}", t.info().name))
 }
 
 /// The CSV table of a sweep, in [`COLUMNS`] order.
@@ -358,7 +300,7 @@ pub fn table(kernel: &KernelSource, rows: &[RunRow]) -> Table {
             r.lowering.family().to_string(),
             r.lowering.variant().unwrap_or("-").to_string(),
             r.stack.to_string(),
-            r.backend.name().to_string(),
+            r.backend.to_string(),
             r.adapter.clone().unwrap_or_default(),
             r.grid.0.to_string(),
             r.grid.1.to_string(),
@@ -389,7 +331,7 @@ pub fn format_rows(rows: &[RunRow]) -> String {
             "{:<26} {:>4} {:>6} {:>24}  {}{}\n",
             r.lowering.to_string(),
             r.stack,
-            r.backend.name(),
+            r.backend,
             t,
             r.status(),
             if r.error.is_empty() {
@@ -573,7 +515,7 @@ pub struct RunArgs {
     /// Lowerings: `all`, an approach (all its variants) or APPROACH/VARIANT, comma-separated.
     #[arg(long, default_value = "all")]
     pub approach: String,
-    /// Backends: interp, wgsl, spv, comma-separated.
+    /// Targets (`lalo targets`), comma-separated: e.g. interp, wgsl, spv, native, simt.
     #[arg(long, default_value = "wgsl,spv")]
     pub backend: String,
     /// Timed runs per cell after one warm-up.
@@ -637,7 +579,7 @@ pub fn run_main(a: &RunArgs) -> Result<()> {
             "{} N={} {}: {t} {}",
             r.lowering,
             r.stack,
-            r.backend.name(),
+            r.backend,
             r.status()
         );
     })?;

@@ -3,7 +3,7 @@
 
 use lalo_backends::inputs::BufferData;
 use lalo_bench::compile::{substitute_size, KernelSource, LOWERINGS};
-use lalo_bench::run::{compare, sweep, table, Backend, RunConfig, COLUMNS};
+use lalo_bench::run::{compare, sweep, table, RunConfig, COLUMNS};
 use std::time::Duration;
 
 fn example(name: &str) -> String {
@@ -34,7 +34,7 @@ fn an_interpreter_sweep_checks_every_lowering_against_the_reference() {
         kernel: kernel.clone(),
         lowerings: LOWERINGS.to_vec(),
         stacks: vec![2, 8],
-        backends: vec![Backend::Interp],
+        backends: vec![&lalo_targets::INTERP],
         repeat: 1,
         grid: Some((128, 1)),
         seed: 5,

@@ -45,6 +45,15 @@ impl Literal {
         }
     }
 
+    /// The 32-bit word a kernel reads for it from a parameter or buffer (`bool` as 0 or 1).
+    pub fn word(self) -> u32 {
+        match self {
+            Literal::Bool(b) => u32::from(b),
+            Literal::I32(v) => v as u32,
+            Literal::U32(v) | Literal::F32(v) => v,
+        }
+    }
+
     /// The zero (or `false`) of a scalar type.
     pub fn zero(s: Scalar) -> Literal {
         match s {

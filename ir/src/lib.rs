@@ -2,6 +2,7 @@
 //! format (printer and parser), the verifier, the linearity analysis, structural equality, random well-typed
 //! modules and the SplitMix64 they draw from, and stack room for deep recursive walks.
 
+pub mod abi;
 pub mod arena;
 pub mod builder;
 pub mod eq;

@@ -39,19 +39,8 @@ pub enum NativeError {
     #[error("{0}")]
     Options(String),
     /// An invocation stopped a loop at the limit of `add-loop-fuel`.
-    #[error(
-        "loop fuel exhausted at invocation ({}, {}) of kernel `{kernel}` ({count} invocations)",
-        invocation.0,
-        invocation.1
-    )]
-    LoopFuelExhausted {
-        /// The kernel.
-        kernel: String,
-        /// The first flagged invocation in linear order, `(x, y)`.
-        invocation: (u32, u32),
-        /// How many invocations were flagged.
-        count: u64,
-    },
+    #[error(transparent)]
+    LoopFuelExhausted(#[from] lalo_backends::abi::FuelExhausted),
 }
 
 /// How to compile a kernel.

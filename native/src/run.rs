@@ -9,10 +9,11 @@
 
 use crate::codegen::CtxLayout;
 use crate::{NativeError, NativeKernel};
-use lalo_backends::gpu::{Stats, FUEL_OUTPUT};
+use lalo_backends::abi::check_fuel;
+use lalo_backends::gpu::Stats;
 use lalo_backends::inputs::{check_inputs, BufferData, Inputs};
 use lalo_backends::layout::PARAMS_HEADER_WORDS;
-use lalo_ir::{Literal, Scalar};
+
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -80,7 +81,7 @@ impl Ctx {
 impl NativeKernel {
     /// Runs the kernel over `inputs.grid` and returns its outputs.
     ///
-    /// A kernel with a `u32` output named [`FUEL_OUTPUT`] (see `add-loop-fuel`) fails with
+    /// A kernel with a `u32` output named [`FUEL_OUTPUT`](lalo_backends::abi::FUEL_OUTPUT) (see `add-loop-fuel`) fails with
     /// [`NativeError::LoopFuelExhausted`] when any invocation set it.
     pub fn run(&self, inputs: &Inputs, o: &NativeRunOptions) -> Result<NativeRun, NativeError> {
         let k = &self.kernel;
@@ -97,7 +98,7 @@ impl NativeKernel {
         }
         let mut uniform = vec![width, height, 0, 0, 0];
         debug_assert_eq!(uniform.len() as u32, PARAMS_HEADER_WORDS);
-        uniform.extend(inputs.params.iter().map(|&p| literal_word(p)));
+        uniform.extend(inputs.params.iter().map(|p| p.word()));
         let mut outputs: Vec<Vec<u32>> = k.outputs.iter().map(|_| vec![0u32; total]).collect();
         let mut scratch = vec![0u32; scratch_words as usize];
 
@@ -199,37 +200,6 @@ fn pieces(width: u32, height: u32, threads: usize) -> Vec<(u32, u32, u32)> {
         }
     }
     out
-}
-
-/// A parameter as the 32-bit word the kernel reads (`bool` as 0 or 1).
-fn literal_word(l: Literal) -> u32 {
-    match l {
-        Literal::Bool(b) => u32::from(b),
-        Literal::I32(v) => v as u32,
-        Literal::U32(v) => v,
-        Literal::F32(bits) => bits,
-    }
-}
-
-/// Fails when the fuel output of `add-loop-fuel` flags an invocation.
-fn check_fuel(k: &lalo_ir::Kernel, outputs: &[BufferData], width: u32) -> Result<(), NativeError> {
-    let Some(i) = k
-        .outputs
-        .iter()
-        .position(|o| o.name == FUEL_OUTPUT && o.elem == Scalar::U32)
-    else {
-        return Ok(());
-    };
-    let words = &outputs[i].words;
-    let Some(first) = words.iter().position(|&w| w != 0) else {
-        return Ok(());
-    };
-    let width = width.max(1) as usize;
-    Err(NativeError::LoopFuelExhausted {
-        kernel: k.name.clone(),
-        invocation: ((first % width) as u32, (first / width) as u32),
-        count: words.iter().filter(|&&w| w != 0).count() as u64,
-    })
 }
 
 #[cfg(test)]

@@ -14,8 +14,7 @@ use crate::{OptionInfo, Pass, PassError, PassInfo, PassOptions, PassStats};
 use lalo_ir::{Expr, ExprId, Kernel, Literal, Module, Output, PrimOp, Scalar, Span, VarId};
 use std::collections::HashMap;
 
-/// The output added by the pass: 1 where a loop of the invocation stopped at the limit, else 0.
-pub const FUEL_OUTPUT: &str = "fuel_exhausted";
+pub use lalo_ir::abi::FUEL_OUTPUT;
 
 /// The limit used when the pipeline gives none (the interpreter's default fuel).
 pub const DEFAULT_LIMIT: u32 = 16_777_216;

@@ -4,7 +4,7 @@
 use super::{ms, Gpu, GpuError, GpuRunOptions, Tile};
 use crate::inputs::Inputs;
 use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS};
-use lalo_ir::{Kernel, Literal};
+use lalo_ir::Kernel;
 use std::time::Instant;
 
 /// The buffers of one run, uploaded.
@@ -155,19 +155,9 @@ pub(super) fn params_words(layout: &BindingLayout, inputs: &Inputs, tile: &Tile)
         tile.scratch_base,
     ];
     debug_assert_eq!(words.len() as u32, PARAMS_HEADER_WORDS);
-    words.extend(inputs.params.iter().map(|&p| literal_word(p)));
+    words.extend(inputs.params.iter().map(|p| p.word()));
     words.resize(layout.params_bytes as usize / 4, 0);
     words
-}
-
-/// A parameter as the 32-bit word the shader reads (`bool` as 0 or 1).
-fn literal_word(l: Literal) -> u32 {
-    match l {
-        Literal::Bool(b) => u32::from(b),
-        Literal::I32(v) => v as u32,
-        Literal::U32(v) => v,
-        Literal::F32(bits) => bits,
-    }
 }
 
 /// Words as little-endian bytes, as buffers hold them.
@@ -194,7 +184,7 @@ mod tests {
         let layout = BindingLayout::of(&k);
         let inputs = Inputs {
             grid: (7, 3),
-            params: vec![Literal::Bool(true), Literal::f32(-0.0)],
+            params: vec![lalo_ir::Literal::Bool(true), lalo_ir::Literal::f32(-0.0)],
             buffers: vec![],
         };
         let tile = Tile {

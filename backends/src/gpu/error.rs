@@ -123,15 +123,8 @@ pub enum GpuError {
         what: &'static str,
     },
     /// An invocation of a fuelled kernel stopped a loop at its iteration limit.
-    #[error("loop fuel exhausted at invocation ({}, {}) of kernel `{kernel}` ({count} invocations flagged)", .invocation.0, .invocation.1)]
-    LoopFuelExhausted {
-        /// The kernel.
-        kernel: String,
-        /// The first flagged invocation in linear order, `(x, y)`.
-        invocation: (u32, u32),
-        /// How many invocations were flagged.
-        count: u64,
-    },
+    #[error(transparent)]
+    LoopFuelExhausted(#[from] crate::abi::FuelExhausted),
 }
 
 fn env_note(yes: &bool) -> &'static str {

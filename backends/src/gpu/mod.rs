@@ -39,18 +39,17 @@ pub use error::{GpuError, INSTALL_HINT};
 pub use resident::ResidentKernel;
 pub use tiles::{plan as plan_tiles, Tile};
 
+use crate::abi::check_fuel;
 use crate::inputs::{check_inputs, BufferData, Inputs};
 use crate::layout::BindingLayout;
 use lalo_ir::Kernel;
-use readback::check_fuel;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// The environment variable that selects an adapter by a substring of its name.
 pub const ADAPTER_ENV: &str = "LALO_ADAPTER";
 
-/// The output that `add-loop-fuel` adds: 1 where an invocation stopped a loop at its iteration limit.
-pub const FUEL_OUTPUT: &str = "fuel_exhausted";
+pub use crate::abi::FUEL_OUTPUT;
 
 /// A shader for one kernel, as a backend emitted it.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -179,7 +178,7 @@ impl Gpu {
             });
         }
         let (outputs, timing) = result?;
-        check_fuel(k, &outputs, inputs.grid)?;
+        check_fuel(k, &outputs, inputs.grid.0)?;
         Ok(GpuRun {
             outputs,
             timing,

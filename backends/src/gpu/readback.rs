@@ -1,9 +1,9 @@
 //! Readback: copying the outputs to mappable buffers, mapping them, and the loop-fuel check on the result.
 
-use super::{ms, Gpu, GpuError, GpuRunOptions, FUEL_OUTPUT};
+use super::{ms, Gpu, GpuError, GpuRunOptions};
 use crate::inputs::{BufferData, Inputs};
 use crate::layout::{BindingKind, BindingLayout};
-use lalo_ir::{Kernel, Scalar};
+use lalo_ir::Kernel;
 use std::time::{Duration, Instant};
 
 impl Gpu {
@@ -92,29 +92,4 @@ impl Gpu {
         buf.unmap();
         Ok(bytes)
     }
-}
-
-/// Fails with [`GpuError::LoopFuelExhausted`] if the kernel's fuel output flags any invocation.
-pub(super) fn check_fuel(
-    k: &Kernel,
-    outputs: &[BufferData],
-    grid: (u32, u32),
-) -> Result<(), GpuError> {
-    let Some(i) = k
-        .outputs
-        .iter()
-        .position(|o| o.name == FUEL_OUTPUT && o.elem == Scalar::U32)
-    else {
-        return Ok(());
-    };
-    let words = &outputs[i].words;
-    let Some(first) = words.iter().position(|&w| w != 0) else {
-        return Ok(());
-    };
-    let width = grid.0.max(1) as usize;
-    Err(GpuError::LoopFuelExhausted {
-        kernel: k.name.clone(),
-        invocation: ((first % width) as u32, (first / width) as u32),
-        count: words.iter().filter(|&&w| w != 0).count() as u64,
-    })
 }

@@ -115,7 +115,7 @@ pub(super) fn run(
     let mut uniforms = vec![0u32; PARAMS_HEADER_WORDS as usize];
     uniforms[0] = inputs.grid.0;
     uniforms[1] = inputs.grid.1;
-    uniforms.extend(inputs.params.iter().map(|&l| literal_word(l)));
+    uniforms.extend(inputs.params.iter().map(|l| l.word()));
     let (wx, wy, _) = workgroup_for((0, 0, 0), k.grid.dims);
     let groups = (inputs.grid.0.div_ceil(wx), inputs.grid.1.div_ceil(wy));
     let plan = Plan {
@@ -213,7 +213,7 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
     for (v, d) in p.f.values.iter().enumerate() {
         if let Inst::Const(l) = d.inst {
             let base = p.voff[v] * w;
-            warp.vals[base..base + w].fill(literal_word(l));
+            warp.vals[base..base + w].fill(Literal::word(l));
         }
     }
     let (wx, wy) = p.workgroup;
@@ -240,15 +240,6 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
         }
     }
     Ok((warp.c, warp.writes))
-}
-
-/// The 32-bit word of a literal (bools as 0 and 1).
-fn literal_word(l: Literal) -> u32 {
-    match l {
-        Literal::Bool(b) => u32::from(b),
-        Literal::I32(x) => x as u32,
-        Literal::U32(x) | Literal::F32(x) => x,
-    }
 }
 
 /// The lanes of `mask`, lowest first.

@@ -1,0 +1,65 @@
+//! Every target in one list, as lowerings are in `LOWERINGS`: the command line, `lalo bench`, the render
+//! pipeline and the viewer choose from [`TARGETS`] and print its names. A target is one file here behind
+//! [`Target`]; adding one touches its file and one entry of the list.
+
+mod interp;
+mod native;
+mod simt;
+mod vulkan;
+
+pub use lalo_backends::target::{
+    Device, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo, TargetRun,
+};
+
+pub use interp::INTERP;
+pub use native::NATIVE;
+pub use simt::SIMT;
+pub use vulkan::{SPV, WGSL};
+
+/// Every target, in the order of `--help` and of tables.
+pub static TARGETS: &[&dyn Target] = &[&WGSL, &SPV, &INTERP, &NATIVE, &SIMT];
+
+/// The target called `name`.
+pub fn by_name(name: &str) -> Option<&'static dyn Target> {
+    TARGETS.iter().copied().find(|t| t.info().name == name)
+}
+
+/// The names of every target, in order.
+pub fn names() -> Vec<&'static str> {
+    TARGETS.iter().map(|t| t.info().name).collect()
+}
+
+/// The target called `name`, or an error that lists the known ones.
+pub fn find(name: &str) -> Result<&'static dyn Target, TargetError> {
+    by_name(name)
+        .ok_or_else(|| format!("unknown target `{name}`; known: {}", names().join(", ")).into())
+}
+
+/// `k` with loop fuel compiled in when `fuel` is given (compiled targets: no per-invocation budget to
+/// count, so every loop is bounded and the runtime checks the flag the pass adds).
+fn fuelled(k: &lalo_ir::Kernel, fuel: Option<u64>) -> lalo_ir::Kernel {
+    match fuel {
+        Some(n) => lalo_passes::fuel::add_loop_fuel(k, u32::try_from(n).unwrap_or(u32::MAX)),
+        None => k.clone(),
+    }
+}
+
+/// Wall-clock runs of `f`: `warmup` untimed, then `repeats` (at least one) timed; the last result and the
+/// times in milliseconds.
+fn timed<T, E>(
+    warmup: u32,
+    repeats: u32,
+    mut f: impl FnMut() -> Result<T, E>,
+) -> Result<(T, Vec<f64>), E> {
+    for _ in 0..warmup {
+        f()?;
+    }
+    let mut times = Vec::new();
+    let mut last = None;
+    for _ in 0..repeats.max(1) {
+        let t = std::time::Instant::now();
+        last = Some(f()?);
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok((last.expect("at least one run"), times))
+}
