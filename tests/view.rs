@@ -135,15 +135,26 @@ fn the_presented_frame_is_lalo_renders_image() {
     let r = json(&rep);
     let frames = r["frames"].as_array().unwrap();
     assert_eq!(frames.len(), 3);
-    // Only the camera goes up and only the readout comes down, every frame; the scene went up once.
+    // The bytes are counted where the viewer queues a write or maps a buffer. Only the camera goes up,
+    // every frame: one uniform block (5 header words, 12 camera floats and the projection flag: 72 bytes, padded to 16) for the one
+    // dispatch tile at this size. Only the readout comes down: two 8-byte timestamps and the 4-byte
+    // overflow count (the count alone without timestamp queries). The scene went up once.
+    let down = match r["timing"].as_str() {
+        Some("timestamp") => 20,
+        _ => 4,
+    };
     for f in frames {
-        assert!(f["camera_bytes_up"].as_u64().unwrap() <= 256, "{f}");
-        assert_eq!(f["readout_bytes_down"], 20);
+        assert_eq!(f["camera_bytes_up"], 80, "{f}");
+        assert_eq!(f["readout_bytes_down"], down, "{f}");
         assert_eq!(f["overflow_pixels"], 0);
     }
+    assert_eq!(r["bytes_up_per_frame"], 80);
+    assert_eq!(r["bytes_down_per_frame"], down);
     assert!(frames[0]["upload_bytes"].as_u64().unwrap() > 10_000);
     assert_eq!(frames[1]["upload_bytes"], 0);
-    assert_eq!(frames[2]["screenshot_bytes_down"], 96 * 72 * 4);
+    assert_eq!(frames[2]["upload_bytes"], 0);
+    // The screenshot maps the copied texture: 96 RGBA8 pixels a row, each row padded to 256 bytes.
+    assert_eq!(frames[2]["screenshot_bytes_down"], 512 * 72);
     assert_eq!(frames[1]["screenshot_bytes_down"], 0);
     assert_eq!(r["adapter"], report["adapter"]);
 }

@@ -1,7 +1,7 @@
 //! The window, its event loop, the live controls and the frame loop of `lalo view`.
 
 use crate::orbit::Orbit;
-use crate::present::{self, Bound, Presenter, READBACK_BYTES};
+use crate::present::{self, Bound, Presenter, Traffic};
 use crate::report::{median, FrameRecord, ViewReport};
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::gpu::{self, Gpu, GpuRunOptions, ResidentKernel};
@@ -318,7 +318,7 @@ impl App {
     }
 
     /// Builds, lowers, emits and uploads the kernel of `setup` at the surface's size; the compile
-    /// milliseconds and the bytes uploaded.
+    /// milliseconds and the bytes written to the device (the kernel's buffers and the present pass's size).
     fn prepare(&mut self, setup: Setup) -> Result<(f64, u64)> {
         let live = self.live.as_ref().expect("window open");
         let (w, h) = (live.config.width, live.config.height);
@@ -352,11 +352,14 @@ impl App {
             .gpu
             .resident(&gk.kernel, &gk.shader, &gk.inputs, &opts)
             .map_err(|e| anyhow!("{e}"))?;
-        let bound = live.presenter.bind(&live.gpu, &rk)?;
-        let upload: u64 = gk.inputs.buffers.iter().map(|b| 4 * b.len() as u64).sum();
+        let mut t = Traffic {
+            up: rk.uploaded_bytes(),
+            down: 0,
+        };
+        let bound = live.presenter.bind(&live.gpu, &rk, &mut t)?;
         live.kernel = Some((gk, rk, bound));
         live.setup = setup;
-        Ok((compile_ms, upload))
+        Ok((compile_ms, t.up))
     }
 
     /// What `key` changes.
@@ -460,9 +463,14 @@ impl App {
         let (gk, rk, bound) = live.kernel.as_mut().expect("prepared above");
         let (w, h) = rk.grid();
         let params = kernel::camera_params_at(&camera, w, h, gk.origin);
-        let camera_bytes_up = rk
-            .set_params(&live.gpu, &params)
-            .map_err(|e| anyhow!("{e}"))?;
+        // Every write and readback of the frame after a rebuild is counted here, where it happens.
+        let mut frame = Traffic {
+            // Counted by the runtime at each uniform block it writes.
+            up: rk
+                .set_params(&live.gpu, &params)
+                .map_err(|e| anyhow!("{e}"))?,
+            down: 0,
+        };
         let texture = match live.surface.get_current_texture() {
             wgpu::CurrentSurfaceTexture::Success(t)
             | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
@@ -500,11 +508,12 @@ impl App {
         live.window.pre_present_notify();
         live.gpu.queue().present(texture);
         let timeout = self.opts.render.timeout;
-        let stats = live.presenter.stats(&live.gpu, index, timeout)?;
-        let mut screenshot_bytes_down = 0;
+        let stats = live
+            .presenter
+            .stats(&live.gpu, index, timeout, &mut frame)?;
+        let mut shot = Traffic::default();
         if let Some(cap) = capture {
-            let ((cw, ch), rgba) = cap.read(&live.gpu, timeout)?;
-            screenshot_bytes_down = rgba.len() as u64;
+            let ((cw, ch), rgba) = cap.read(&live.gpu, timeout, &mut shot)?;
             for path in &shot_paths {
                 write_png(path, cw, ch, &rgba)?;
             }
@@ -524,7 +533,7 @@ impl App {
         self.last_start = Some(start);
         let per_ms = stats.kernel_ms.unwrap_or(frame_ms);
         let s = live.setup;
-        let record = FrameRecord {
+        let mut record = FrameRecord {
             frame: self.frame,
             lowering: s.lowering.to_string(),
             backend: s.backend.name(),
@@ -539,10 +548,10 @@ impl App {
             frame_ms,
             mrays_per_s: f64::from(w) * f64::from(h) / (per_ms * 1e3),
             overflow_pixels: stats.overflow_pixels,
-            camera_bytes_up,
-            readout_bytes_down: READBACK_BYTES,
+            camera_bytes_up: frame.up,
+            readout_bytes_down: frame.down,
             upload_bytes,
-            screenshot_bytes_down,
+            screenshot_bytes_down: shot.down,
             screenshot,
         };
         live.window
@@ -551,6 +560,14 @@ impl App {
             self.shoot_next = false;
             let json = png.with_extension("json");
             let ids = kernel::decode(&rk.read_outputs(&live.gpu).map_err(|e| anyhow!("{e}"))?)?.ids;
+            // The runtime maps each output buffer whole.
+            let outputs = &rk.kernel().outputs;
+            let read: u64 = outputs
+                .iter()
+                .filter_map(|o| rk.output(&o.name))
+                .map(|b| b.size())
+                .sum();
+            record.screenshot_bytes_down += read;
             let shot = serde_json::json!({
                 "scene": self.scene.name,
                 "triangles": self.scene.triangles.len(),
@@ -591,8 +608,19 @@ impl App {
             },
             kernel_ms_median: median(steady.iter().filter_map(|f| f.kernel_ms).collect()),
             frame_ms_median: median(steady.iter().skip(1).map(|f| f.frame_ms).collect()),
-            bytes_up_per_frame: self.frames.first().map_or(0, |f| f.camera_bytes_up),
-            bytes_down_per_frame: READBACK_BYTES,
+            // The most any frame moved for the camera and readout (a rebuild's uploads are apart).
+            bytes_up_per_frame: self
+                .frames
+                .iter()
+                .map(|f| f.camera_bytes_up)
+                .max()
+                .unwrap_or(0),
+            bytes_down_per_frame: self
+                .frames
+                .iter()
+                .map(|f| f.readout_bytes_down)
+                .max()
+                .unwrap_or(0),
             frames: self.frames.clone(),
         };
         if let Some(path) = &self.opts.report {

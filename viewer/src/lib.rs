@@ -3,7 +3,8 @@
 //! Every frame the kernel (kept on the device by [`lalo_backends::gpu::ResidentKernel`]) writes its pixels
 //! into its `rgba` storage buffer, and a render pass draws that buffer onto the window's surface texture
 //! ([`present`]): the image never crosses to the host. The host writes the camera (the kernel's uniform
-//! block) and reads back 20 bytes (two GPU timestamps and the overflow count), both counted in the report.
+//! block) and reads back 20 bytes (two GPU timestamps and the overflow count), both counted where the buffers
+//! are written and mapped, and recorded in the report.
 //!
 //! Keys switch the lowering, backend, builder, traversal and stack size without restarting (the kernel is
 //! recompiled and uploaded again, the compile time shown); the mouse and keys move the camera ([`orbit`]).

@@ -5,6 +5,7 @@
 //! Nothing of the image goes through the host: the fragment shader reads the kernel's output buffer and
 //! writes the surface texture. Per frame the host writes the camera (the kernel's uniform block) and reads
 //! 16 bytes of timestamps and the 4-byte overflow count; a screenshot reads the surface texture itself.
+//! Every byte the viewer moves goes through [`write`] or [`map_read`], which count it into a [`Traffic`].
 
 use anyhow::{anyhow, bail, Result};
 use lalo_backends::gpu::{Gpu, ResidentKernel};
@@ -55,8 +56,24 @@ fn main(@builtin(global_invocation_id) g: vec3<u32>, @builtin(num_workgroups) n:
 /// Workgroups of the count pass along x at most (the adapter's per-dimension limit is at least 65,535).
 const COUNT_GROUPS_X: u32 = 65_535;
 
-/// Bytes read back every frame: two timestamps and the overflow count.
-pub const READBACK_BYTES: u64 = 20;
+/// Where the frame's copies land in the readback buffer: the two timestamps, then the overflow count.
+const TIMESTAMPS_AT: u64 = 0;
+const COUNT_AT: u64 = 16;
+
+/// Bytes moved between host and device, counted where they are queued or mapped, not derived from sizes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Traffic {
+    /// Host to device: the bytes of every `write_buffer`.
+    pub up: u64,
+    /// Device to host: the bytes of every mapped range read.
+    pub down: u64,
+}
+
+/// Queues `data` for `buf` at `offset`, counting it.
+pub fn write(gpu: &Gpu, t: &mut Traffic, buf: &wgpu::Buffer, offset: u64, data: &[u8]) {
+    gpu.queue().write_buffer(buf, offset, data);
+    t.up += data.len() as u64;
+}
 
 /// The present and count pipelines and the small buffers every frame uses.
 pub struct Presenter {
@@ -155,7 +172,11 @@ impl Presenter {
             let resolve = buffer("lalo view timestamps", 16, U::QUERY_RESOLVE | U::COPY_SRC);
             (set, resolve)
         });
-        let readback = buffer("lalo view readback", 32, U::MAP_READ | U::COPY_DST);
+        let readback = buffer(
+            "lalo view readback",
+            COUNT_AT + 4,
+            U::MAP_READ | U::COPY_DST,
+        );
         Presenter {
             format,
             present,
@@ -168,8 +189,8 @@ impl Presenter {
         }
     }
 
-    /// Binds the `rgba` and `overflow` outputs of `rk`.
-    pub fn bind(&self, gpu: &Gpu, rk: &ResidentKernel) -> Result<Bound> {
+    /// Binds the `rgba` and `overflow` outputs of `rk`; the image size it writes is counted in `t`.
+    pub fn bind(&self, gpu: &Gpu, rk: &ResidentKernel, t: &mut Traffic) -> Result<Bound> {
         let dev = gpu.device();
         let output = |name| {
             rk.output(name)
@@ -179,7 +200,7 @@ impl Presenter {
         // The image size, written once per kernel: frames write only the camera.
         let (w, h) = rk.grid();
         let info: Vec<u8> = [w, h, 0, 0].iter().flat_map(|v| v.to_le_bytes()).collect();
-        gpu.queue().write_buffer(&self.info, 0, &info);
+        write(gpu, t, &self.info, 0, &info);
         let present = dev.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("lalo present"),
             layout: &self.present.get_bind_group_layout(0),
@@ -267,29 +288,38 @@ impl Presenter {
         }
         if let Some((set, resolve)) = &self.queries {
             enc.resolve_query_set(set, 0..2, resolve, 0);
-            enc.copy_buffer_to_buffer(resolve, 0, &self.readback, 0, 16);
+            enc.copy_buffer_to_buffer(resolve, 0, &self.readback, TIMESTAMPS_AT, 16);
         }
-        enc.copy_buffer_to_buffer(&self.counter, 0, &self.readback, 16, 4);
+        enc.copy_buffer_to_buffer(&self.counter, 0, &self.readback, COUNT_AT, 4);
         let capture = capture.then(|| Capture::encode(dev, &mut enc, target, self.format));
         let index = gpu.queue().submit([enc.finish()]);
         Ok((index, capture))
     }
 
-    /// Waits for the frame's submission and reads its timestamps and overflow count.
+    /// Waits for the frame's submission and reads its timestamps and overflow count: only the bytes the
+    /// frame copied (20 with timestamps, else the 4 of the count), counted in `t`.
     pub fn stats(
         &self,
         gpu: &Gpu,
         index: wgpu::SubmissionIndex,
         timeout: Duration,
+        t: &mut Traffic,
     ) -> Result<FrameStats> {
         wait(gpu, index, timeout)?;
-        let b = map_read(gpu, &self.readback, timeout)?;
-        let word = |i: usize| u64::from_le_bytes(b[i..i + 8].try_into().unwrap_or_default());
-        let kernel_ms = self
-            .queries
-            .as_ref()
-            .map(|_| word(8).saturating_sub(word(0)) as f64 * self.period_ns / 1e6);
-        let overflow_pixels = u32::from_le_bytes(b[16..20].try_into().unwrap_or_default());
+        let from = if self.queries.is_some() {
+            TIMESTAMPS_AT
+        } else {
+            COUNT_AT
+        };
+        let b = map_read(gpu, &self.readback, from..COUNT_AT + 4, timeout, t)?;
+        let at = |i: u64| (i - from) as usize;
+        let word = |i: u64| u64::from_le_bytes(b[at(i)..at(i) + 8].try_into().unwrap_or_default());
+        let kernel_ms = self.queries.as_ref().map(|_| {
+            word(TIMESTAMPS_AT + 8).saturating_sub(word(TIMESTAMPS_AT)) as f64 * self.period_ns
+                / 1e6
+        });
+        let c = at(COUNT_AT);
+        let overflow_pixels = u32::from_le_bytes(b[c..c + 4].try_into().unwrap_or_default());
         Ok(FrameStats {
             kernel_ms,
             overflow_pixels,
@@ -345,9 +375,15 @@ impl Capture {
         }
     }
 
-    /// The captured texture as RGBA8 rows (top row first), once its submission is done.
-    pub fn read(self, gpu: &Gpu, timeout: Duration) -> Result<((u32, u32), Vec<u8>)> {
-        let b = map_read(gpu, &self.buffer, timeout)?;
+    /// The captured texture as RGBA8 rows (top row first), once its submission is done; the bytes mapped
+    /// (rows padded to the copy alignment) are counted in `t`.
+    pub fn read(
+        self,
+        gpu: &Gpu,
+        timeout: Duration,
+        t: &mut Traffic,
+    ) -> Result<((u32, u32), Vec<u8>)> {
+        let b = map_read(gpu, &self.buffer, .., timeout, t)?;
         let (w, h) = self.size;
         let mut out = Vec::with_capacity(4 * w as usize * h as usize);
         for row in b.chunks_exact(self.padded_row as usize).take(h as usize) {
@@ -387,10 +423,16 @@ fn wait(gpu: &Gpu, index: wgpu::SubmissionIndex, timeout: Duration) -> Result<()
         .map_err(|e| anyhow!("waiting for a frame: {e}"))
 }
 
-/// Maps a buffer whose copies were submitted and returns its bytes.
-fn map_read(gpu: &Gpu, buf: &wgpu::Buffer, timeout: Duration) -> Result<Vec<u8>> {
+/// Maps `range` of a buffer whose copies were submitted and returns its bytes, counting them.
+pub fn map_read<R: std::ops::RangeBounds<u64> + Clone>(
+    gpu: &Gpu,
+    buf: &wgpu::Buffer,
+    range: R,
+    timeout: Duration,
+    t: &mut Traffic,
+) -> Result<Vec<u8>> {
     let (tx, rx) = std::sync::mpsc::channel();
-    buf.map_async(wgpu::MapMode::Read, .., move |r| {
+    buf.map_async(wgpu::MapMode::Read, range.clone(), move |r| {
         let _ = tx.send(r);
     });
     gpu.device()
@@ -403,10 +445,11 @@ fn map_read(gpu: &Gpu, buf: &wgpu::Buffer, timeout: Duration) -> Result<Vec<u8>>
         .map_err(|_| anyhow!("a readback never completed"))?
         .map_err(|e| anyhow!("mapping a buffer failed: {e}"))?;
     let bytes = buf
-        .get_mapped_range(..)
+        .get_mapped_range(range)
         .map_err(|e| anyhow!("reading a mapped buffer: {e}"))?
         .to_vec();
     buf.unmap();
+    t.down += bytes.len() as u64;
     Ok(bytes)
 }
 
@@ -424,6 +467,29 @@ mod tests {
             )
             .validate(&m)
             .unwrap();
+        }
+    }
+
+    /// A write or map outside [`write`] and [`map_read`] would move bytes the report does not count.
+    #[test]
+    fn every_transfer_of_the_viewer_is_counted() {
+        let sources = [
+            include_str!("app.rs"),
+            include_str!("lib.rs"),
+            include_str!("orbit.rs"),
+            include_str!("present.rs"),
+            include_str!("report.rs"),
+        ];
+        // Spelled in pieces so that this test does not count itself.
+        for (call, counted) in [
+            (concat!(".write_", "buffer("), 1),
+            (concat!(".map_", "async("), 1),
+            (concat!(".get_mapped_", "range("), 1),
+            (concat!("create_buffer_", "init("), 0),
+            (concat!("mapped_at_creation: ", "true"), 0),
+        ] {
+            let n: usize = sources.iter().map(|s| s.matches(call).count()).sum();
+            assert_eq!(n, counted, "`{call}`");
         }
     }
 

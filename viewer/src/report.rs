@@ -35,13 +35,13 @@ pub struct FrameRecord {
     pub mrays_per_s: f64,
     /// Pixels whose traversal overflowed the stack.
     pub overflow_pixels: u32,
-    /// Bytes written from host to device this frame for the camera (uniform blocks).
+    /// Bytes written from host to device this frame for the camera (uniform blocks), counted at each write.
     pub camera_bytes_up: u64,
-    /// Bytes read back to the host this frame for the readout (timestamps, overflow count).
+    /// Bytes mapped and read by the host this frame for the readout (timestamps, overflow count).
     pub readout_bytes_down: u64,
-    /// Bytes uploaded when this frame rebuilt the kernel's buffers (scene, BVH), else 0.
+    /// Bytes written when this frame rebuilt the kernel (uniform blocks, scene, BVH, the image size), else 0.
     pub upload_bytes: u64,
-    /// Bytes read back for a screenshot of this frame, else 0.
+    /// Bytes mapped for a screenshot of this frame (padded rows; the outputs too for the `p` key), else 0.
     pub screenshot_bytes_down: u64,
     /// Where the screenshot of this frame was written.
     pub screenshot: Option<String>,
@@ -66,9 +66,10 @@ pub struct ViewReport {
     pub kernel_ms_median: Option<f64>,
     /// Median frame milliseconds over frames that did not recompile.
     pub frame_ms_median: Option<f64>,
-    /// Host-to-device bytes per frame for the camera (the image itself stays on the device).
+    /// Host-to-device bytes per frame for the camera (the image itself stays on the device): the most
+    /// any frame wrote.
     pub bytes_up_per_frame: u64,
-    /// Device-to-host bytes per frame for the readout.
+    /// Device-to-host bytes per frame for the readout: the most any frame read.
     pub bytes_down_per_frame: u64,
     /// Every frame.
     pub frames: Vec<FrameRecord>,

@@ -19,6 +19,8 @@ pub(super) struct Uploaded {
     pub buffers: Vec<wgpu::Buffer>,
     /// Host time to create and fill them.
     pub upload_ms: f64,
+    /// Bytes queued for the device: the uniform blocks and the non-empty inputs, as written.
+    pub bytes: u64,
 }
 
 impl Gpu {
@@ -102,10 +104,12 @@ impl Gpu {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
+        let mut bytes = 0;
         for (i, t) in tiles.iter().enumerate() {
-            let words = params_words(layout, inputs, t);
+            let block = words_bytes(&params_words(layout, inputs, t));
             self.queue
-                .write_buffer(&uniform, i as u64 * params_stride, &words_bytes(&words));
+                .write_buffer(&uniform, i as u64 * params_stride, &block);
+            bytes += block.len() as u64;
         }
         let buffers: Vec<wgpu::Buffer> = layout
             .bindings
@@ -126,7 +130,9 @@ impl Gpu {
                 if let BindingKind::Input(i) = b.kind {
                     let data = &inputs.buffers[i as usize];
                     if !data.is_empty() {
-                        self.queue.write_buffer(&buf, 0, &words_bytes(&data.words));
+                        let data = words_bytes(&data.words);
+                        self.queue.write_buffer(&buf, 0, &data);
+                        bytes += data.len() as u64;
                     }
                 }
                 buf
@@ -141,6 +147,7 @@ impl Gpu {
             params_bytes,
             buffers,
             upload_ms,
+            bytes,
         })
     }
 }

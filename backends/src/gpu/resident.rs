@@ -86,6 +86,11 @@ impl ResidentKernel {
         &self.kernel
     }
 
+    /// Bytes written to the device when it was made (uniform blocks and inputs), counted at each write.
+    pub fn uploaded_bytes(&self) -> u64 {
+        self.up.bytes
+    }
+
     /// Replaces the kernel's parameters (in declaration order) for the next dispatches: every tile's
     /// uniform block is written again. The bytes queued for the device.
     pub fn set_params(&mut self, gpu: &Gpu, params: &[Literal]) -> Result<u64, GpuError> {
