@@ -91,7 +91,7 @@ pub enum GpuError {
     Shader {
         /// The kernel.
         kernel: String,
-        /// `wgsl`, `spir-v header`, `spir-v (naga)`, `shader module` or `pipeline`.
+        /// `wgsl`, `wgsl (spir-v for the driver)`, `spir-v header`, `spir-v (naga)`, `shader module` or `pipeline`.
         stage: &'static str,
         /// What the compiler or validator said.
         message: String,

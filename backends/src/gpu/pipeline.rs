@@ -135,12 +135,16 @@ impl Gpu {
         }
         let depth = match shader {
             ShaderInput::Spirv(words) => nesting::spirv_selection_depth(words),
-            // A module naga cannot parse is wgpu's to report, with its message.
-            ShaderInput::Wgsl(text) => lalo_ir::stack::on_large_stack(|| {
-                naga::front::wgsl::parse_str(text)
-                    .map(|m| nesting::naga_selection_depth(&m))
+            // The SPIR-V wgpu will write for the driver; a module naga refuses is wgpu's to report.
+            ShaderInput::Wgsl(text) => {
+                lalo_ir::stack::on_large_stack(|| nesting::wgsl_selection_depth(text))
+                    .map_err(|message| GpuError::Shader {
+                        kernel: k.name.clone(),
+                        stage: "wgsl (spir-v for the driver)",
+                        message,
+                    })?
                     .unwrap_or(0)
-            }),
+            }
         };
         if depth > nesting::LLVMPIPE_MAX_NESTING {
             return Err(GpuError::NestingTooDeep {
