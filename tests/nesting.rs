@@ -82,7 +82,11 @@ fn guarded(dir: &Path, args: &[&str], backend: &str, shallow: &Path, deep: (&Pat
     assert!(!want.is_empty(), "interpreter: {err}");
     let (ok, err, got) = run(file, args, backend, dir);
     if llvmpipe {
-        assert!(!ok, "{what}: llvmpipe ran a shader nested {depth} deep");
+        let same = if got == want { "match" } else { "differ from" };
+        assert!(
+            !ok,
+            "{what}: llvmpipe ran a shader nested {depth} deep; its outputs {same} the interpreter's"
+        );
         for says in refusal(depth) {
             assert!(err.contains(&says), "{what}: `{says}` not in: {err}");
         }
