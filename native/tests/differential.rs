@@ -102,7 +102,35 @@ fn a_thousand_random_kernels_match_the_interpreter() {
     );
 }
 
-/// Random lowered-stage kernels: raw scratch loads and stores and memory tokens.
+/// Why a random lowered-stage kernel did not run: the structured builder's or the interpreter's refusal.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Skip {
+    /// A store consumed the token a later access is ordered by (tokens are linear).
+    TokenConsumed,
+    /// A loop body consumes a token made outside the loop.
+    TokenFromOutsideLoop,
+    /// A scratch access at an offset outside the scratch buffer (the kernel's promise, broken).
+    ScratchOutOfRange,
+}
+
+/// The kind of a refusal that random generation may cause, or a panic naming any other: a verifier error,
+/// an unsupported construct other than token misuse, or an interpreter failure other than a scratch
+/// offset out of range would be a bug in the generator, the builder or the interpreter.
+fn skip_kind(seed: u64, refusal: &str, e: &dyn std::fmt::Display) -> Skip {
+    let text = e.to_string();
+    let kind = if text.contains("its token was consumed by a store emitted before it") {
+        Some(Skip::TokenConsumed)
+    } else if text.contains("consumes a token made outside the enclosing loop") {
+        Some(Skip::TokenFromOutsideLoop)
+    } else {
+        None
+    };
+    kind.unwrap_or_else(|| panic!("random scratch seed {seed}: unexpected {refusal}: {text}"))
+}
+
+/// Random lowered-stage kernels: raw scratch loads and stores and memory tokens. Random tokens are often
+/// used non-linearly and random offsets often fall outside the scratch buffer, so many kernels are refused;
+/// each refusal must be one of those kinds, and at least the measured share must run.
 #[test]
 fn random_scratch_kernels_match_the_interpreter() {
     let cfg = RandomConfig {
@@ -110,10 +138,19 @@ fn random_scratch_kernels_match_the_interpreter() {
         lowered: true,
         ..RandomConfig::default()
     };
+    const SEEDS: u64 = 200;
     let mut ran = 0;
-    for seed in 0..200 {
+    let mut skipped = std::collections::BTreeMap::<Skip, u32>::new();
+    for seed in 0..SEEDS {
         let k = random_kernel(seed, &cfg);
-        if lalo_backends::structured::build(&k, BoundsPolicy::Restrict).is_err() {
+        if let Err(e) = lalo_backends::structured::build(&k, BoundsPolicy::Restrict) {
+            let kind = match &e {
+                lalo_backends::structured::BuildError::Unsupported { .. } => {
+                    skip_kind(seed, "build error", &e)
+                }
+                _ => panic!("random scratch seed {seed}: unexpected build error: {e}"),
+            };
+            *skipped.entry(kind).or_default() += 1;
             continue;
         }
         let grid = if k.grid.dims == 2 { (5, 3) } else { (17, 1) };
@@ -127,13 +164,26 @@ fn random_scratch_kernels_match_the_interpreter() {
                 ..Default::default()
             },
         );
-        let Ok(want) = want else { continue };
+        let want = match want {
+            Ok(w) => w,
+            Err(lalo_backends::interp::InterpError::ScratchOutOfRange { .. }) => {
+                *skipped.entry(Skip::ScratchOutOfRange).or_default() += 1;
+                continue;
+            }
+            Err(e) => panic!("random scratch seed {seed}: unexpected interpreter error: {e}"),
+        };
         let got = lalo_native::run_kernel(&k, &inputs, BoundsPolicy::Restrict)
             .unwrap_or_else(|e| panic!("random scratch seed {seed}: {e}"));
         common::assert_bits(&format!("random scratch seed {seed}"), &k, &got, &want);
         ran += 1;
     }
-    assert!(ran >= 20, "only {ran} scratch kernels ran");
+    eprintln!("{ran} of {SEEDS} random scratch kernels ran; skipped: {skipped:?}");
+    // Measured: 158 of 200 run (3 token consumed, 1 token from outside a loop, 38 scratch out of range).
+    // A builder or interpreter that starts refusing what it ran before falls below three quarters.
+    assert!(
+        ran >= SEEDS * 3 / 4,
+        "only {ran} of {SEEDS} random scratch kernels ran; skipped: {skipped:?}"
+    );
 }
 
 /// f32 division, square root and fma (fused: one rounding) on values that tell them apart from their
