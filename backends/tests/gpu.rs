@@ -72,24 +72,20 @@ fn float_matches(got: u32, want: u32, ulps: u32) -> bool {
 }
 
 /// Panics with the first differing element if `got` does not match `want`: bit for bit (NaN for NaN)
-/// with `ulps == 0`; else floats within `ulps`, and other outputs exact wherever the floats are exact.
+/// with `ulps == 0`; else f32 outputs within `ulps`, and integer outputs exact except those whose value may
+/// come from an inexact f32 operation ([`from_inexact`]: e.g. a flag set by comparing a quotient), which
+/// may differ wherever that operation rounds differently. An integer output computed without one must
+/// match even in an invocation whose float outputs are inexact.
 fn assert_same(what: &str, k: &Kernel, got: &[BufferData], want: &[BufferData], ulps: u32) {
     assert_eq!(got.len(), want.len(), "{what}: number of outputs");
     let n = want.first().map_or(0, BufferData::len);
-    // Invocations whose float outputs are not bit-identical: their other outputs may follow the rounding.
-    let inexact = |i: usize| {
-        ulps > 0
-            && got
-                .iter()
-                .zip(want)
-                .any(|(g, w)| w.elem == lalo_ir::Scalar::F32 && g.words[i] != w.words[i])
-    };
-    for ((g, w), o) in got.iter().zip(want).zip(&k.outputs) {
+    let excused = from_inexact(k);
+    for (((g, w), o), &excused) in got.iter().zip(want).zip(&k.outputs).zip(&excused) {
         assert_eq!(g.elem, w.elem, "{what}: type of output `{}`", o.name);
         assert_eq!(g.len(), n, "{what}: length of output `{}`", o.name);
         let ok = |i: usize| match w.elem {
             lalo_ir::Scalar::F32 => float_matches(g.words[i], w.words[i], ulps),
-            _ => g.words[i] == w.words[i] || inexact(i),
+            _ => g.words[i] == w.words[i] || (ulps > 0 && excused),
         };
         if let Some(i) = (0..n).find(|&i| !ok(i)) {
             panic!(
@@ -102,6 +98,270 @@ fn assert_same(what: &str, k: &Kernel, got: &[BufferData], want: &[BufferData], 
             );
         }
     }
+}
+
+/// Whether a value may depend on an inexact f32 operation, by component of a tuple (a vector is one).
+#[derive(Clone, Debug, PartialEq)]
+enum Taint {
+    Leaf(bool),
+    Tuple(Vec<Taint>),
+}
+
+impl Taint {
+    fn any(&self) -> bool {
+        match self {
+            Taint::Leaf(b) => *b,
+            Taint::Tuple(v) => v.iter().any(Taint::any),
+        }
+    }
+
+    /// Every component also tainted by `b` (a value chosen under a tainted condition).
+    fn or(self, b: bool) -> Taint {
+        match self {
+            Taint::Leaf(x) => Taint::Leaf(x || b),
+            Taint::Tuple(v) => Taint::Tuple(v.into_iter().map(|t| t.or(b)).collect()),
+        }
+    }
+
+    fn join(&self, o: &Taint) -> Taint {
+        match (self, o) {
+            (Taint::Tuple(a), Taint::Tuple(b)) if a.len() == b.len() => {
+                Taint::Tuple(a.iter().zip(b).map(|(x, y)| x.join(y)).collect())
+            }
+            _ => Taint::Leaf(self.any() || o.any()),
+        }
+    }
+}
+
+/// For each output of `k`, whether its value may depend on an f32 `div`, `sqrt` or `fma` (the operations
+/// of [`allowed_ulps`]): data flow through every operand, tuple components kept apart, control flow through
+/// `if` and `while` conditions (everything they choose or iterate), and scratch memory through the tokens
+/// and, once any store is tainted, through every load.
+fn from_inexact(k: &Kernel) -> Vec<bool> {
+    let info = lalo_ir::verify::verify_kernel(
+        k,
+        &lalo_ir::verify::VerifyOptions {
+            stage: lalo_ir::verify::Stage::Lowered,
+        },
+    )
+    .expect("lowered kernel verifies");
+    struct Walk<'a> {
+        k: &'a Kernel,
+        info: &'a lalo_ir::verify::KernelInfo,
+        vars: std::collections::HashMap<lalo_ir::VarId, Taint>,
+        /// Whether a tainted value, or one at a tainted offset, was stored.
+        memory: bool,
+        /// What the loads of this walk assume of memory.
+        loads: bool,
+    }
+    impl Walk<'_> {
+        fn eval(&mut self, e: lalo_ir::ExprId) -> Taint {
+            lalo_ir::stack::with_room(|| self.step(e))
+        }
+
+        fn step(&mut self, e: lalo_ir::ExprId) -> Taint {
+            use lalo_ir::Expr as E;
+            let leaf = |b| Taint::Leaf(b);
+            match self.k.expr(e) {
+                E::Const(_) | E::Param(_) | E::GlobalId(_) | E::GridSize(_) | E::TokenStart => {
+                    leaf(false)
+                }
+                E::Var(v) => self.vars.get(v).cloned().unwrap_or(Taint::Leaf(false)),
+                E::Let { var, value, body } => {
+                    let t = self.eval(*value);
+                    let before = self.vars.insert(*var, t);
+                    let r = self.eval(*body);
+                    self.restore(*var, before);
+                    r
+                }
+                E::Tuple(xs) => Taint::Tuple(xs.iter().map(|&x| self.eval(x)).collect()),
+                E::Proj { tuple, index } => match self.eval(*tuple) {
+                    Taint::Tuple(mut v) if (*index as usize) < v.len() => {
+                        v.swap_remove(*index as usize)
+                    }
+                    t => leaf(t.any()),
+                },
+                E::Prim { op, args } => {
+                    let inexact = matches!(
+                        op,
+                        lalo_ir::PrimOp::Div | lalo_ir::PrimOp::Sqrt | lalo_ir::PrimOp::Fma
+                    ) && self.info.get(e) == Some(&lalo_ir::Type::F32);
+                    let from_args = args.iter().fold(false, |b, &a| self.eval(a).any() || b);
+                    leaf(inexact || from_args)
+                }
+                E::Cast { arg, .. } | E::Bitcast { arg, .. } => leaf(self.eval(*arg).any()),
+                E::Cond { cond, then, els } => {
+                    let c = self.eval(*cond).any();
+                    let t = self.eval(*then);
+                    t.join(&self.eval(*els)).or(c)
+                }
+                E::While {
+                    state,
+                    init,
+                    cond,
+                    body,
+                } => {
+                    let mut s = self.eval(*init);
+                    let before = self.vars.get(state).cloned();
+                    // Taints only grow, so this reaches a fixed point.
+                    loop {
+                        self.vars.insert(*state, s.clone());
+                        let c = self.eval(*cond).any();
+                        let next = s.join(&self.eval(*body)).or(c);
+                        if next == s {
+                            break;
+                        }
+                        s = next;
+                    }
+                    self.restore(*state, before);
+                    s
+                }
+                E::Load { index, .. } => leaf(self.eval(*index).any()),
+                E::VecFill { value, .. } => leaf(self.eval(*value).any()),
+                E::VecIndex { vec, index } => {
+                    let v = self.eval(*vec).any();
+                    leaf(self.eval(*index).any() || v)
+                }
+                E::VecWrite { vec, index, value } => {
+                    let v = self.eval(*vec).any();
+                    let i = self.eval(*index).any();
+                    leaf(self.eval(*value).any() || v || i)
+                }
+                E::ScratchLoad { token, offset, .. } => {
+                    let t = self.eval(*token).any();
+                    leaf(self.eval(*offset).any() || t || self.loads)
+                }
+                E::ScratchStore {
+                    token,
+                    offset,
+                    value,
+                } => {
+                    let t = self.eval(*token).any();
+                    let stored = self.eval(*offset).any() || self.eval(*value).any();
+                    self.memory |= stored;
+                    leaf(t || stored)
+                }
+            }
+        }
+
+        fn restore(&mut self, v: lalo_ir::VarId, before: Option<Taint>) {
+            match before {
+                Some(t) => self.vars.insert(v, t),
+                None => self.vars.remove(&v),
+            };
+        }
+    }
+    let mut walk = Walk {
+        k,
+        info: &info,
+        vars: Default::default(),
+        memory: false,
+        loads: false,
+    };
+    let mut body = walk.eval(k.body);
+    if walk.memory {
+        // A tainted store may be read by any load, even one evaluated before it (in a loop).
+        walk.loads = true;
+        body = walk.eval(k.body);
+    }
+    match (body, k.outputs.len()) {
+        (Taint::Tuple(v), n) if n != 1 && v.len() == n => v.iter().map(Taint::any).collect(),
+        (t, n) => vec![t.any(); n],
+    }
+}
+
+/// The examples' kernels whose outputs are computed with and without an inexact f32 operation, source and
+/// every lowering: `image`'s `bright` compares the quotient it filters with, `tuples`' `code` and `score`
+/// never see `ratio`'s division.
+#[test]
+fn only_outputs_computed_from_an_inexact_float_are_excused() {
+    for (src, kernel, want) in [
+        (
+            include_str!("../../examples/image.lalo"),
+            "filter",
+            vec![true, true],
+        ),
+        (
+            include_str!("../../examples/tuples.lalo"),
+            "classify",
+            vec![false, false, true],
+        ),
+        (
+            include_str!("../../examples/tuples.lalo"),
+            "swaps",
+            vec![false],
+        ),
+        (
+            include_str!("../../examples/knn.lalo"),
+            "knn",
+            vec![false, false, false],
+        ),
+    ] {
+        let m = parse_module(src).unwrap();
+        let mut lowered = vec![m.clone()];
+        lowered.extend(PIPELINES.iter().map(|p| lower(&m, p).unwrap()));
+        for (i, m) in lowered.iter().enumerate() {
+            let k = m.kernels.iter().find(|k| k.name == kernel).unwrap();
+            assert_eq!(from_inexact(k), want, "{kernel}, lowering {i}");
+        }
+    }
+}
+
+/// `tuples`' `classify` with `ratio` one ULP off, as the GPU may round its division, and `code` off too.
+fn classify_with_an_inexact_ratio() -> (Kernel, Vec<BufferData>, Vec<BufferData>) {
+    let m = lower(
+        &parse_module(include_str!("../../examples/tuples.lalo")).unwrap(),
+        &PIPELINES[0],
+    )
+    .unwrap();
+    let k = m
+        .kernels
+        .into_iter()
+        .find(|k| k.name == "classify")
+        .unwrap();
+    let want = run_kernel(
+        &k,
+        &random_inputs(&k, 3, (64, 1)),
+        &InterpOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        k.outputs
+            .iter()
+            .map(|o| o.name.as_str())
+            .collect::<Vec<_>>(),
+        ["code", "score", "ratio"]
+    );
+    let mut got = want.clone();
+    got[2].words[5] += 1;
+    (k, got, want)
+}
+
+#[test]
+fn an_inexact_float_output_within_its_ulps_matches() {
+    let (k, got, want) = classify_with_an_inexact_ratio();
+    assert_same("classify", &k, &got, &want, INEXACT_ULPS);
+}
+
+#[test]
+#[should_panic(expected = "output `code` differs at element 5")]
+fn an_integer_output_not_computed_from_the_inexact_float_must_match() {
+    let (k, mut got, want) = classify_with_an_inexact_ratio();
+    got[0].words[5] ^= 1;
+    assert_same("classify", &k, &got, &want, INEXACT_ULPS);
+}
+
+#[test]
+fn an_integer_output_computed_from_an_inexact_float_may_differ() {
+    let m = parse_module(include_str!("../../examples/image.lalo")).unwrap();
+    let k = &m.kernels[0];
+    let inputs = random_inputs(k, 3, (8, 2));
+    let want = run_kernel(k, &inputs, &InterpOptions::default()).unwrap();
+    let mut got = want.clone();
+    // `bright` compares the filtered value with 0.5: one ULP there can flip it.
+    got[0].words[3] += 1;
+    got[1].words[3] ^= 1;
+    assert_same("filter", k, &got, &want, INEXACT_ULPS);
 }
 
 /// ULPs allowed for a kernel: 0, or `INEXACT_ULPS` if it uses an f32 `div`, `sqrt` or `fma`, which Vulkan
@@ -723,7 +983,7 @@ fn random_kernels_match_the_interpreter_under_every_lowering() {
     });
 }
 
-/// Like [`assert_same`], but integer outputs are compared exactly even where a float output is inexact.
+/// Like [`assert_same`], but integer outputs are compared exactly even where computed from an inexact float.
 fn assert_close(what: &str, k: &Kernel, got: &[BufferData], want: &[BufferData], ulps: u32) {
     assert_same(what, k, got, want, ulps);
     for ((g, w), o) in got.iter().zip(want).zip(&k.outputs) {
