@@ -186,7 +186,11 @@ fn from_inexact(k: &Kernel) -> Vec<bool> {
                         op,
                         lalo_ir::PrimOp::Div | lalo_ir::PrimOp::Sqrt | lalo_ir::PrimOp::Fma
                     ) && self.info.get(e) == Some(&lalo_ir::Type::F32);
-                    let from_args = args.iter().fold(false, |b, &a| self.eval(a).any() || b);
+                    // Every operand is walked: one may hold a store.
+                    let mut from_args = false;
+                    for &a in args {
+                        from_args |= self.eval(a).any();
+                    }
                     leaf(inexact || from_args)
                 }
                 E::Cast { arg, .. } | E::Bitcast { arg, .. } => leaf(self.eval(*arg).any()),
@@ -237,7 +241,8 @@ fn from_inexact(k: &Kernel) -> Vec<bool> {
                     value,
                 } => {
                     let t = self.eval(*token).any();
-                    let stored = self.eval(*offset).any() || self.eval(*value).any();
+                    let at = self.eval(*offset).any();
+                    let stored = self.eval(*value).any() || at;
                     self.memory |= stored;
                     leaf(t || stored)
                 }
