@@ -301,6 +301,8 @@ fn only_outputs_computed_from_an_inexact_float_are_excused() {
             "knn",
             vec![false, false, false],
         ),
+        // A quotient kept in a vector (scratch memory under global-stack) and compared later.
+        (THROUGH_A_VECTOR, "kept", vec![true, false]),
     ] {
         let m = parse_module(src).unwrap();
         let mut lowered = vec![m.clone()];
@@ -309,8 +311,22 @@ fn only_outputs_computed_from_an_inexact_float_are_excused() {
             let k = m.kernels.iter().find(|k| k.name == kernel).unwrap();
             assert_eq!(from_inexact(k), want, "{kernel}, lowering {i}");
         }
+        let scratch = lowered
+            .iter()
+            .flat_map(|m| &m.kernels)
+            .any(|k| k.scratch.is_some());
+        assert_eq!(scratch, kernel == "kept" || kernel == "knn", "{kernel}");
     }
 }
+
+const THROUGH_A_VECTOR: &str = "kernel kept dims(1) grid(8) {
+  input a: [f32; 8];
+  output big: u32;
+  output id: u32;
+  let x = global_id.x;
+  let v = vec_write(vec_fill<4>(0.0), rem(x, 4u), div(a[x], 3.0));
+  (select(gt(vec_index(v, rem(add(x, 4u), 4u)), 0.5), 1u, 0u), mul(x, 3u))
+}";
 
 /// `tuples`' `classify` with `ratio` one ULP off, as the GPU may round its division, and `code` off too.
 fn classify_with_an_inexact_ratio() -> (Kernel, Vec<BufferData>, Vec<BufferData>) {
