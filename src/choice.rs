@@ -123,7 +123,7 @@ named_arg!(
 named_arg!(
     /// `lalo render --backend`: where a render runs.
     RenderBackendArg(Backend),
-    Backend::ALL,
+    lalo_bench::render::render_backends(),
     Backend::name
 );
 

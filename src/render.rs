@@ -219,7 +219,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             eprintln!("[{:6.1} s] {step}", started.elapsed().as_secs_f64());
         }
     };
-    let out = pipeline::render_with(&cfg, None, &mut progress)?;
+    let out = pipeline::render_with(&cfg, &mut progress)?;
     out.write_png(&args.out)?;
     let r = &out.report;
     if let Some(path) = &args.report {

@@ -32,6 +32,8 @@ pub struct TargetInfo {
     /// Whether it computes a fused multiply-add exactly rounded where the kernel asks for one (kernels may
     /// then use it for exact edge functions instead of an error-free split).
     pub fused_fma: bool,
+    /// Whether it runs the IR without compiling it, so that a warm-up run measures nothing.
+    pub interpreted: bool,
 }
 
 /// How a kernel is prepared.
@@ -122,6 +124,16 @@ pub trait Target: Sync {
 
     /// Makes `k` ready to run (emitting, compiling, opening a device as needed).
     fn prepare(&self, k: &Kernel, opts: &PrepareOptions) -> Result<Box<dyn Prepared>, TargetError>;
+
+    /// The shader a GPU target hands its driver for `k`, written without opening a device (for callers
+    /// that keep the kernel on a device of their own); `None` for targets without one.
+    fn shader(
+        &self,
+        _k: &Kernel,
+        _opts: &PrepareOptions,
+    ) -> Option<Result<ShaderInput, TargetError>> {
+        None
+    }
 }
 
 impl std::fmt::Debug for dyn Target {

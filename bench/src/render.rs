@@ -18,8 +18,8 @@ use crate::compile::Lowering;
 use crate::csv::{self, Table};
 use crate::peers;
 use crate::stats::Summary;
-use anyhow::{anyhow, bail, Context, Result};
-use lalo_backends::gpu::Gpu;
+use anyhow::{bail, Context, Result};
+use lalo_backends::target::Device;
 use lalo_raytrace::bvh::{self, Builder, SahParams};
 use lalo_raytrace::pipeline::{self, Report, RobustChoice, Shared};
 use lalo_raytrace::reference::{self, Accel, Frame};
@@ -157,16 +157,35 @@ pub fn parse_stack_choices(list: &str) -> Result<Vec<StackSize>> {
     Ok(out)
 }
 
-/// Parses `wgsl,spv,interp,simt,native` (the kernel backends; the f64 reference is the peer `lalo-ref`).
+/// Every place a render runs, in the order of `--help`: each target of the target list, then the f64
+/// reference renderer.
+pub fn render_backends() -> Vec<Backend> {
+    lalo_targets::TARGETS
+        .iter()
+        .map(|&t| Backend::Kernel(t))
+        .chain([Backend::CpuRef])
+        .collect()
+}
+
+/// The render backend called `name`: a target's name or `cpu-ref`.
+pub fn render_backend(name: &str) -> Option<Backend> {
+    render_backends().into_iter().find(|b| b.name() == name)
+}
+
+/// Parses a comma-separated list of targets (the kernel backends; the f64 reference is the peer
+/// `lalo-ref`).
 pub fn parse_backends(list: &str) -> Result<Vec<Backend>> {
     let mut out = Vec::new();
     for item in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let b = match Backend::from_name(item) {
+        let b = match render_backend(item) {
             Some(Backend::CpuRef) => bail!(
                 "--backend: `cpu-ref` runs no kernel; the f64 reference is the peer `lalo-ref` (--peers)"
             ),
             Some(b) => b,
-            None => bail!("--backend: unknown backend `{item}`; known: wgsl, spv, interp, simt, native"),
+            None => bail!(
+                "--backend: unknown backend `{item}`; known: {}",
+                lalo_targets::names().join(", ")
+            ),
         };
         if !out.contains(&b) {
             out.push(b);
@@ -557,12 +576,6 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
         .iter()
         .map(|name| builder(name, cfg.leaf))
         .collect::<Result<Vec<_>>>()?;
-    let gpu = if cfg.backends.iter().any(|b| b.is_gpu()) {
-        progress.step("opening the Vulkan adapter");
-        Some(Gpu::new(cfg.adapter.as_deref()).map_err(|e| anyhow!("{e}"))?)
-    } else {
-        None
-    };
     let (w, h) = cfg.size;
     let mut rows = Vec::new();
     for spec in &cfg.scenes {
@@ -615,7 +628,6 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                                 lowering,
                                 (traversal, stack, robust),
                                 backend,
-                                gpu.as_ref(),
                                 progress,
                             );
                             progress.row(&row);
@@ -644,7 +656,6 @@ fn configuration(
     lowering: &Lowering,
     (traversal, stack, robust): (Traversal, u32, &Robust),
     backend: Backend,
-    gpu: Option<&Gpu>,
     progress: &mut dyn Progress,
 ) -> Row {
     let what = format!(
@@ -679,13 +690,16 @@ fn configuration(
         bvh: Some(&prep.bvh),
         reference: Some(&prep.reference),
     };
-    let outcome = pipeline::render_shared(&render, prep.scene, shared, gpu, &mut |step| {
+    let outcome = pipeline::render_shared(&render, prep.scene, shared, &mut |step| {
         progress.step(&format!("{what}: {step}"))
     });
     match outcome {
         Ok(o) => {
-            let threads = matches!(backend, Backend::Interp | Backend::Native)
-                .then(rayon::current_num_threads);
+            // Every CPU target runs on rayon's pool.
+            let cpu = backend
+                .target()
+                .is_some_and(|t| t.info().device == Device::Cpu);
+            let threads = cpu.then(rayon::current_num_threads);
             Row {
                 robust_choice: robust.label.clone(),
                 ..Row::from_report(&o.report, prep.bvh.stack_bound(), cfg.repeat, threads)

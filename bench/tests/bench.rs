@@ -279,7 +279,7 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
         stacks,
         traversals: vec![render::Traversal::Stack],
         lowerings: compile::parse_lowerings("vector-locals").unwrap(),
-        backends: vec![Backend::Interp],
+        backends: vec![Backend::Kernel(&lalo_targets::INTERP)],
         builders: vec!["median".into()],
         leaf: 2,
         peers: false,
@@ -292,7 +292,12 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
 
 /// The `lalo render` configuration of one row of [`tiny_sweep`].
 fn tiny_render(stack: StackSize) -> pipeline::RenderConfig {
-    let mut cfg = pipeline::RenderConfig::new("builtin:cornell", Backend::Interp, 12, 9);
+    let mut cfg = pipeline::RenderConfig::new(
+        "builtin:cornell",
+        Backend::Kernel(&lalo_targets::INTERP),
+        12,
+        9,
+    );
     cfg.builder = Some(render::builder("median", 2).unwrap());
     cfg.stack = stack;
     cfg.lowering = Some(lalo_passes::lower::Approach::VectorLocals);
@@ -462,15 +467,9 @@ fn a_shared_reference_frame_must_have_the_render_size() {
         bvh: Some(&bvh),
         reference: Some(&frame),
     };
-    let e = pipeline::render_shared(
-        &tiny_render(StackSize::Auto),
-        &scene,
-        shared,
-        None,
-        &mut |_| {},
-    )
-    .unwrap_err()
-    .to_string();
+    let e = pipeline::render_shared(&tiny_render(StackSize::Auto), &scene, shared, &mut |_| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("6x9") && e.contains("12x9"), "{e}");
 }
 

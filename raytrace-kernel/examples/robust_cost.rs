@@ -5,7 +5,6 @@
 //! `builtin:far-sheet`, `builtin:tiny-on-ground` and `builtin:ortho-cube`; `paper/robust/regenerate` measures the
 //! same with `lalo bench render` and writes `paper/robust.md`.
 
-use lalo_backends::gpu::Gpu;
 use lalo_passes::lower::Approach;
 use lalo_raytrace::bvh::{self, Builder};
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, Shared};
@@ -13,7 +12,6 @@ use lalo_raytrace::robust::{Feature, RobustChoice, Robustness};
 use lalo_raytrace::{reference, Accel, Camera, Scene};
 
 fn row(
-    gpu: &Gpu,
     scene: &Scene,
     camera: Camera,
     size: (u32, u32),
@@ -30,13 +28,13 @@ fn row(
             reference: true,
             repeat,
             robustness: *choice,
-            ..RenderConfig::new("", Backend::Wgsl, size.0, size.1)
+            ..RenderConfig::new("", Backend::Kernel(&lalo_targets::WGSL), size.0, size.1)
         };
         let shared = Shared {
             bvh: Some(&bvh),
             reference: Some(&refr),
         };
-        let o = pipeline::render_shared(&cfg, scene, shared, Some(gpu), &mut |_| {}).unwrap();
+        let o = pipeline::render_shared(&cfg, scene, shared, &mut |_| {}).unwrap();
         let r = &o.report;
         let c = r.reference.unwrap();
         let on: Vec<&str> = r
@@ -60,14 +58,15 @@ fn row(
 }
 
 fn main() {
-    let gpu = Gpu::new(None).unwrap();
-    println!("adapter: {}", gpu.adapter().name);
+    println!(
+        "adapter: {}",
+        lalo_backends::gpu::Gpu::new(None).unwrap().adapter().name
+    );
     println!("| scene | robust | ms median (min-max) | checksum | id mismatch | holes | included |\n|---|---|---|---|---|---|---|");
     let (study, _) = Scene::load("builtin:study").unwrap();
     let cam = Camera::framing(&study.bounds);
     let today = RobustChoice::Set(Robustness::default());
     row(
-        &gpu,
         &study,
         cam,
         (640, 480),
@@ -107,6 +106,6 @@ fn main() {
         } else {
             (200, 150)
         };
-        row(&gpu, scene, *camera, size, 5, &choices);
+        row(scene, *camera, size, 5, &choices);
     }
 }

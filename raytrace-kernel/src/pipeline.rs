@@ -22,11 +22,10 @@
 //! left for a backend to check); `vector-locals` leaves it to the backend.
 
 use anyhow::{anyhow, bail, ensure, Context, Result};
-use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
-use lalo_backends::inputs::BufferData;
-use lalo_backends::interp::{self, InterpOptions};
-use lalo_backends::simt::{self, model, SimtOptions};
-use lalo_backends::{spirv, wgsl};
+use lalo_backends::gpu::ShaderInput;
+use lalo_backends::inputs::Inputs;
+use lalo_backends::simt::{self, model};
+use lalo_backends::target::{Device, PrepareOptions, RunOptions as TargetRunOptions, Target};
 use lalo_ir::{BoundsPolicy, Kernel, Module, Scalar};
 use lalo_passes::lower::Approach;
 use lalo_passes::manager::{run_pipeline, RunOptions};
@@ -43,54 +42,54 @@ use crate::reference::{self, Accel, Frame};
 use crate::robust::{self, Decisions};
 use crate::scene::{LoadOptions, Scene};
 
-/// Where a render runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Where a render runs: the traversal kernel on a target of the target list (handed in by the caller,
+/// which chooses from `lalo-targets`), or the f64 reference renderer.
+#[derive(Clone, Copy)]
 pub enum Backend {
-    /// The kernel as WGSL, compiled by wgpu for the adapter.
-    Wgsl,
-    /// The kernel as lalo's SPIR-V, handed to the driver unmodified.
-    Spv,
-    /// The kernel in lalo's reference interpreter on the CPU.
-    Interp,
+    /// The traversal kernel on this target.
+    Kernel(&'static dyn Target),
     /// The f64 CPU reference renderer (no kernel).
     CpuRef,
-    /// The kernel compiled to native code by Cranelift, run on rayon's threads.
-    Native,
-    /// The kernel in lalo's SIMT model on the CPU: warps in lockstep, with GPU cost counters.
-    Simt,
 }
 
 impl Backend {
-    /// Every backend, in the order of the command line's help.
-    pub const ALL: [Backend; 6] = [
-        Backend::Wgsl,
-        Backend::Spv,
-        Backend::Interp,
-        Backend::CpuRef,
-        Backend::Native,
-        Backend::Simt,
-    ];
+    /// The reference renderer's name on the command line and in reports.
+    pub const CPU_REF: &'static str = "cpu-ref";
 
-    /// The name on the command line and in the report.
+    /// The name on the command line and in the report: the target's, or `cpu-ref`.
     pub fn name(self) -> &'static str {
         match self {
-            Backend::Wgsl => "wgsl",
-            Backend::Spv => "spv",
-            Backend::Interp => "interp",
-            Backend::CpuRef => "cpu-ref",
-            Backend::Native => "native",
-            Backend::Simt => "simt",
+            Backend::Kernel(t) => t.info().name,
+            Backend::CpuRef => Backend::CPU_REF,
         }
     }
 
-    /// The backend called `name`.
-    pub fn from_name(name: &str) -> Option<Backend> {
-        Backend::ALL.into_iter().find(|b| b.name() == name)
+    /// The target the kernel runs on (`None` for the reference renderer).
+    pub fn target(self) -> Option<&'static dyn Target> {
+        match self {
+            Backend::Kernel(t) => Some(t),
+            Backend::CpuRef => None,
+        }
     }
 
     /// Whether it runs on a GPU.
     pub fn is_gpu(self) -> bool {
-        matches!(self, Backend::Wgsl | Backend::Spv)
+        self.target()
+            .is_some_and(|t| t.info().device == Device::Gpu)
+    }
+}
+
+impl PartialEq for Backend {
+    fn eq(&self, other: &Backend) -> bool {
+        self.name() == other.name()
+    }
+}
+
+impl Eq for Backend {}
+
+impl std::fmt::Debug for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -441,19 +440,15 @@ impl RenderOutcome {
 
 /// Loads `cfg.scene` and renders it (see [`render_scene`]).
 pub fn render(cfg: &RenderConfig) -> Result<RenderOutcome> {
-    render_with(cfg, None, &mut |_| {})
+    render_with(cfg, &mut |_| {})
 }
 
-/// As [`render`], on an opened GPU if given, reporting each step to `progress`.
-pub fn render_with(
-    cfg: &RenderConfig,
-    gpu: Option<&Gpu>,
-    progress: &mut dyn FnMut(&str),
-) -> Result<RenderOutcome> {
+/// As [`render`], reporting each step to `progress`.
+pub fn render_with(cfg: &RenderConfig, progress: &mut dyn FnMut(&str)) -> Result<RenderOutcome> {
     progress(&format!("loading {}", cfg.scene));
     let (scene, load) = Scene::load_with(&cfg.scene, &cfg.load)?;
     progress(&format!("loaded: {load}"));
-    render_scene(cfg, &scene, gpu, progress)
+    render_scene(cfg, &scene, progress)
 }
 
 /// The kernel after the pass pipeline, with what the report says about it.
@@ -490,15 +485,14 @@ pub struct Shared<'a> {
     pub reference: Option<&'a Frame>,
 }
 
-/// Renders the loaded `scene` as `cfg` says (`cfg.scene` is not read), on `gpu` if given and needed
-/// (else the adapter of `cfg.adapter` is opened), reporting each step to `progress`.
+/// Renders the loaded `scene` as `cfg` says (`cfg.scene` is not read), reporting each step to `progress`.
+/// A GPU target opens the adapter of `cfg.adapter` once per process.
 pub fn render_scene(
     cfg: &RenderConfig,
     scene: &Scene,
-    gpu: Option<&Gpu>,
     progress: &mut dyn FnMut(&str),
 ) -> Result<RenderOutcome> {
-    render_shared(cfg, scene, Shared::default(), gpu, progress)
+    render_shared(cfg, scene, Shared::default(), progress)
 }
 
 /// As [`render_scene`], with the BVH and reference frame of `shared` where given.
@@ -506,7 +500,6 @@ pub fn render_shared(
     cfg: &RenderConfig,
     scene: &Scene,
     shared: Shared,
-    gpu: Option<&Gpu>,
     progress: &mut dyn FnMut(&str),
 ) -> Result<RenderOutcome> {
     let (width, height) = (cfg.width, cfg.height);
@@ -582,7 +575,7 @@ pub fn render_shared(
                 bvh.map(Bvh::stack_bound),
             )
         }
-        backend => {
+        Backend::Kernel(target) => {
             let bvh = bvh.expect("checked above: kernel backends have a BVH");
             let (kcfg, why) = kernel_config(cfg, scene, bvh, &camera)?;
             decisions = why;
@@ -590,13 +583,7 @@ pub fn render_shared(
             let compiled = compile(cfg, &kcfg, progress)?;
             check_scratch(&compiled.kernel, stack, width, height)?;
             let inputs = kernel::view_inputs(&kcfg, bvh, scene, &camera, width, height)?;
-            let bounds = cfg.bounds_policy();
-            let outputs = match backend {
-                Backend::Interp => run_interp(cfg, &compiled.kernel, &inputs, bounds, progress)?,
-                Backend::Native => run_native(cfg, &compiled.kernel, &inputs, bounds, progress)?,
-                Backend::Simt => run_simt(cfg, &compiled.kernel, &inputs, bounds, progress)?,
-                _ => run_gpu(cfg, &compiled.kernel, &inputs, bounds, gpu, progress)?,
-            };
+            let outputs = run_on(target, cfg, &compiled.kernel, &inputs, progress)?;
             (outputs, Some(compiled), Some(stack))
         }
     };
@@ -743,7 +730,7 @@ fn kernel_config(
         rebase: r.rebase,
         exact_edges: r.exact_edges,
         plane_distance: r.plane_distance,
-        fused_fma: cfg.backend == Backend::Interp,
+        fused_fma: cfg.backend.target().is_some_and(|t| t.info().fused_fma),
     };
     Ok((kcfg, why))
 }
@@ -790,9 +777,12 @@ pub fn gpu_kernel(
     let compiled = compile(cfg, &config, &mut |_| {})?;
     check_scratch(&compiled.kernel, config.stack, cfg.width, cfg.height)?;
     let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
-    let bounds = cfg.bounds_policy();
+    let target = cfg.backend.target().expect("checked above: a GPU target");
     let t = Instant::now();
-    let shader = emit_shader(cfg.backend, &compiled.kernel, bounds)?;
+    let shader = target
+        .shader(&compiled.kernel, &prepare_options(cfg))
+        .expect("a GPU target writes a shader")
+        .map_err(|e| anyhow!("{}: {e}", target.info().name))?;
     let emit = ms_since(t);
     Ok(GpuKernel {
         kernel: compiled.kernel,
@@ -812,26 +802,6 @@ pub fn gpu_kernel(
             simplify: compiled.simplify_ms,
             emit: Some(emit),
         },
-    })
-}
-
-/// The kernel as WGSL (`Backend::Wgsl`) or lalo's SPIR-V (otherwise).
-fn emit_shader(backend: Backend, k: &Kernel, bounds: BoundsPolicy) -> Result<ShaderInput> {
-    Ok(match backend {
-        Backend::Wgsl => {
-            let opts = wgsl::WgslOptions {
-                bounds,
-                ..Default::default()
-            };
-            ShaderInput::Wgsl(wgsl::emit(k, &opts).map_err(|e| anyhow!("WGSL: {e}"))?)
-        }
-        _ => {
-            let opts = spirv::SpirvOptions {
-                bounds,
-                ..Default::default()
-            };
-            ShaderInput::Spirv(spirv::emit(k, &opts).map_err(|e| anyhow!("SPIR-V: {e}"))?)
-        }
     })
 }
 
@@ -963,166 +933,55 @@ fn run_reference(
     })
 }
 
-fn run_interp(
-    cfg: &RenderConfig,
-    k: &Kernel,
-    inputs: &lalo_backends::inputs::Inputs,
-    bounds: BoundsPolicy,
-    progress: &mut dyn FnMut(&str),
-) -> Result<Ran> {
-    let opts = InterpOptions {
-        bounds,
-        ..InterpOptions::default()
-    };
-    let mut times = Vec::with_capacity(cfg.repeat as usize);
-    let mut outputs = Vec::new();
-    for run in 1..=cfg.repeat {
-        progress(&format!(
-            "rendering in the interpreter, run {run} of {}",
-            cfg.repeat
-        ));
-        let t = Instant::now();
-        outputs = interp::run_kernel(k, inputs, &opts).map_err(|e| anyhow!("interpreter: {e}"))?;
-        times.push(ms_since(t));
-    }
-    let adapter = format!(
-        "cpu (lalo interpreter, {} rayon threads)",
-        rayon::current_num_threads()
-    );
-    Ok(from_frame(
-        kernel::decode(&outputs)?,
-        stats(&times),
-        None,
-        adapter,
-    ))
-}
-
-fn run_simt(
-    cfg: &RenderConfig,
-    k: &Kernel,
-    inputs: &lalo_backends::inputs::Inputs,
-    bounds: BoundsPolicy,
-    progress: &mut dyn FnMut(&str),
-) -> Result<Ran> {
-    let opts = SimtOptions {
+/// How the render's kernel is prepared on its target.
+fn prepare_options(cfg: &RenderConfig) -> PrepareOptions {
+    PrepareOptions {
+        bounds: cfg.bounds_policy(),
+        fuel: None,
         warp_width: cfg.warp_width,
-        bounds,
-        ..SimtOptions::default()
-    };
-    let mut times = Vec::with_capacity(cfg.repeat as usize);
-    let mut last = None;
-    for run in 1..=cfg.repeat {
-        progress(&format!(
-            "rendering in the SIMT model (warps of {}), run {run} of {}",
-            cfg.warp_width, cfg.repeat
-        ));
-        let t = Instant::now();
-        last = Some(simt::run_kernel(k, inputs, &opts).map_err(|e| anyhow!("SIMT model: {e}"))?);
-        times.push(ms_since(t));
+        adapter: cfg.adapter.clone(),
     }
-    let run = last.expect("repeat >= 1");
-    let rays = f64::from(cfg.width) * f64::from(cfg.height);
-    let report = SimtReport::new(&run, k, rays);
-    let adapter = format!(
-        "cpu (lalo SIMT model, warps of {}, {} rayon threads)",
-        cfg.warp_width,
-        rayon::current_num_threads()
-    );
-    let mut ran = from_frame(kernel::decode(&run.outputs)?, stats(&times), None, adapter);
-    ran.simt = Some(report);
-    Ok(ran)
 }
 
-fn run_gpu(
+/// Prepares the kernel on `target` (its emit or compile time is the report's `compile_ms.emit`) and runs
+/// it: `cfg.repeat` timed runs, after one untimed warm-up where the target compiles (an interpreter's
+/// warm-up would measure nothing).
+fn run_on(
+    target: &dyn Target,
     cfg: &RenderConfig,
     k: &Kernel,
-    inputs: &lalo_backends::inputs::Inputs,
-    bounds: BoundsPolicy,
-    gpu: Option<&Gpu>,
+    inputs: &Inputs,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Ran> {
-    progress(&format!("emitting {}", cfg.backend.name()));
-    let t = Instant::now();
-    let shader = emit_shader(cfg.backend, k, bounds)?;
-    let emit_ms = ms_since(t);
-    let opened;
-    let gpu = match gpu {
-        Some(g) => g,
-        None => {
-            progress("opening the Vulkan adapter");
-            opened = Gpu::new(cfg.adapter.as_deref()).map_err(|e| anyhow!("{e}"))?;
-            &opened
-        }
-    };
-    let a = gpu.adapter();
-    let adapter = format!("{} ({}, {})", a.name, a.driver_info, a.device_type);
+    let name = target.info().name;
+    progress(&format!("preparing the kernel for {name}"));
+    let prepared = target
+        .prepare(k, &prepare_options(cfg))
+        .map_err(|e| anyhow!("{name}: {e}"))?;
+    let warmup = u32::from(!target.info().interpreted);
     progress(&format!(
-        "rendering on {} with {}: 1 warm-up and {} timed run{}",
-        a.name,
-        cfg.backend.name(),
+        "rendering on {name}: {warmup} warm-up and {} timed run{}",
         cfg.repeat,
         if cfg.repeat == 1 { "" } else { "s" }
     ));
-    let opts = GpuRunOptions {
-        warmup: 1,
+    let opts = TargetRunOptions {
+        warmup,
         repeats: cfg.repeat,
         timeout: cfg.timeout,
-        ..GpuRunOptions::default()
     };
-    let run = gpu
-        .run(k, &shader, inputs, &opts)
-        .map_err(|e| anyhow!("{e}"))?;
-    let d = run.timing.dispatch_ms;
-    let outputs: Vec<BufferData> = run.outputs;
-    Ok(from_frame(
-        kernel::decode(&outputs)?,
-        (d.median, d.min, d.max),
-        Some(emit_ms),
-        adapter,
-    ))
-}
-
-/// Compiles the kernel with Cranelift (`compile_ms.emit`) and runs it on rayon's threads: one untimed
-/// warm-up, then `repeat` timed runs by wall clock.
-fn run_native(
-    cfg: &RenderConfig,
-    k: &Kernel,
-    inputs: &lalo_backends::inputs::Inputs,
-    bounds: BoundsPolicy,
-    progress: &mut dyn FnMut(&str),
-) -> Result<Ran> {
-    use lalo_native::{NativeKernel, NativeOptions, NativeRunOptions};
-    progress("compiling the kernel with Cranelift");
-    let opts = NativeOptions {
-        bounds,
-        ..NativeOptions::default()
-    };
-    let nk = NativeKernel::compile(k, &opts).map_err(|e| anyhow!("native: {e}"))?;
-    let threads = rayon::current_num_threads();
-    progress(&format!(
-        "rendering natively on {threads} rayon threads: 1 warm-up and {} timed run{}",
-        cfg.repeat,
-        if cfg.repeat == 1 { "" } else { "s" }
-    ));
-    let run = nk
-        .run(
-            inputs,
-            &NativeRunOptions {
-                threads: 0,
-                warmup: 1,
-                repeats: cfg.repeat,
-            },
-        )
-        .map_err(|e| anyhow!("native: {e}"))?;
-    let s = run.stats();
-    let adapter = format!(
-        "cpu (lalo native, Cranelift, {} rayon threads)",
-        run.threads
-    );
-    Ok(from_frame(
+    let run = prepared
+        .run(inputs, &opts)
+        .map_err(|e| anyhow!("{name}: {e}"))?;
+    let t = run.time_ms;
+    let mut ran = from_frame(
         kernel::decode(&run.outputs)?,
-        (s.median, s.min, s.max),
-        Some(nk.compile_ms()),
-        adapter,
-    ))
+        (t.median, t.min, t.max),
+        (!target.info().interpreted).then(|| prepared.compile_ms()),
+        run.device,
+    );
+    if let Some(simt) = &run.simt {
+        let rays = f64::from(cfg.width) * f64::from(cfg.height);
+        ran.simt = Some(SimtReport::new(simt, k, rays));
+    }
+    Ok(ran)
 }

@@ -31,14 +31,14 @@ fn study_checksums_agree_with_the_interpreter_and_the_gpu_under_every_lowering()
             lowering: Some(a),
             ..RenderConfig::new("builtin:study", backend, SIZE.0, SIZE.1)
         };
-        pipeline::render_shared(&cfg, &scene, shared, gpu.as_ref(), &mut |_| {})
+        pipeline::render_shared(&cfg, &scene, shared, &mut |_| {})
             .unwrap_or_else(|e| panic!("{a} on {backend:?}: {e:#}"))
     };
     let mut checksums = Vec::new();
     for a in Approach::ALL {
-        let native = render(a, Backend::Native);
+        let native = render(a, Backend::Kernel(&lalo_targets::NATIVE));
         assert!(native.report.adapter.contains("native"));
-        let interp = render(a, Backend::Interp);
+        let interp = render(a, Backend::Kernel(&lalo_targets::INTERP));
         assert_eq!(
             native.ids, interp.ids,
             "{a}: triangle ids, native vs interpreter"
@@ -52,7 +52,7 @@ fn study_checksums_agree_with_the_interpreter_and_the_gpu_under_every_lowering()
             "{a}: colours, native vs interpreter"
         );
         if gpu.is_some() {
-            let spv = render(a, Backend::Spv);
+            let spv = render(a, Backend::Kernel(&lalo_targets::SPV));
             assert_eq!(
                 native.report.hit_checksum, spv.report.hit_checksum,
                 "{a}: native vs SPIR-V on the GPU"

@@ -154,7 +154,7 @@ fn view() -> Camera {
     .unwrap()
 }
 
-fn render_tie(backend: Backend, r: Robustness, gpu: Option<&Gpu>) -> u32 {
+fn render_tie(backend: Backend, r: Robustness, _gpu: Option<&Gpu>) -> u32 {
     let scene = rounded_tie_scene();
     let cfg = RenderConfig {
         builder: Some(Builder::Median { leaf_size: 2 }),
@@ -163,7 +163,7 @@ fn render_tie(backend: Backend, r: Robustness, gpu: Option<&Gpu>) -> u32 {
         robustness: RobustChoice::Set(r),
         ..RenderConfig::new("", backend, 1, 1)
     };
-    pipeline::render_scene(&cfg, &scene, gpu, &mut |_| {})
+    pipeline::render_scene(&cfg, &scene, &mut |_| {})
         .unwrap()
         .ids[0]
 }
@@ -183,7 +183,7 @@ fn exact_edges_decide_a_rounded_tie_on_every_backend() {
     );
     let exact = Robustness::default().with(Feature::ExactEdges, true);
     let plain = Robustness::default();
-    let mut backends = vec![(Backend::Interp, None)];
+    let mut backends = vec![(Backend::Kernel(&lalo_targets::INTERP), None)];
     let gpu = if std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1") {
         eprintln!("LALO_SKIP_GPU_TESTS=1: the interpreter only (Dekker's form on WGSL and SPIR-V untested)");
         None
@@ -193,7 +193,10 @@ fn exact_edges_decide_a_rounded_tie_on_every_backend() {
         }))
     };
     if gpu.is_some() {
-        backends.extend([(Backend::Wgsl, gpu.as_ref()), (Backend::Spv, gpu.as_ref())]);
+        backends.extend([
+            (Backend::Kernel(&lalo_targets::WGSL), gpu.as_ref()),
+            (Backend::Kernel(&lalo_targets::SPV), gpu.as_ref()),
+        ]);
     }
     for (backend, gpu) in backends {
         assert_eq!(

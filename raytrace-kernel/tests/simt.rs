@@ -15,15 +15,15 @@ fn render(backend: Backend, lowering: Approach, stack: u32) -> pipeline::RenderO
         lowering: Some(lowering),
         ..RenderConfig::new("", backend, W, H)
     };
-    pipeline::render_scene(&cfg, &scene, None, &mut |_| {})
+    pipeline::render_scene(&cfg, &scene, &mut |_| {})
         .unwrap_or_else(|e| panic!("{lowering} on {backend:?}: {e:#}"))
 }
 
 #[test]
 fn every_lowering_renders_the_interpreters_frame_with_deterministic_counters() {
     for a in Approach::ALL {
-        let want = render(Backend::Interp, a, 8);
-        let got = render(Backend::Simt, a, 8);
+        let want = render(Backend::Kernel(&lalo_targets::INTERP), a, 8);
+        let got = render(Backend::Kernel(&lalo_targets::SIMT), a, 8);
         assert_eq!(got.ids, want.ids, "{a}");
         assert_eq!(got.rgba, want.rgba, "{a}");
         assert_eq!(got.overflow, want.overflow, "{a}");
@@ -32,7 +32,9 @@ fn every_lowering_renders_the_interpreters_frame_with_deterministic_counters() {
         let s = got.report.simt.clone().expect("a simt report");
         assert_eq!(
             Some(s.clone()),
-            render(Backend::Simt, a, 8).report.simt,
+            render(Backend::Kernel(&lalo_targets::SIMT), a, 8)
+                .report
+                .simt,
             "{a}: counters differ between two runs"
         );
         assert_eq!(s.warps, u64::from(W.div_ceil(8) * H.div_ceil(8) * 2));
@@ -63,10 +65,14 @@ fn every_lowering_renders_the_interpreters_frame_with_deterministic_counters() {
 #[test]
 fn a_short_stack_in_registers_moves_no_local_memory() {
     // vec<u32, 4> is a register vector: dynamically indexed, but a select chain, not memory.
-    let s = render(Backend::Simt, Approach::VectorLocals, 4)
-        .report
-        .simt
-        .unwrap();
+    let s = render(
+        Backend::Kernel(&lalo_targets::SIMT),
+        Approach::VectorLocals,
+        4,
+    )
+    .report
+    .simt
+    .unwrap();
     assert_eq!(s.sectors_per_ray.local, 0.0);
     assert_eq!(s.local_words, 0);
 }

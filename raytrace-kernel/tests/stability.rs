@@ -562,7 +562,7 @@ fn render_with(
     backend: Backend,
     lowering: Approach,
     robust: RobustChoice,
-    gpu: Option<&Gpu>,
+    _gpu: Option<&Gpu>,
 ) -> RenderOutcome {
     let cfg = RenderConfig {
         builder: Some(BUILDER),
@@ -573,7 +573,7 @@ fn render_with(
         robustness: robust,
         ..RenderConfig::new("", backend, size_of(case).0, size_of(case).1)
     };
-    pipeline::render_scene(&cfg, &case.scene, gpu, &mut |_| {})
+    pipeline::render_scene(&cfg, &case.scene, &mut |_| {})
         .unwrap_or_else(|e| panic!("{}: {backend:?}: {e:#}", case.name))
 }
 
@@ -692,9 +692,12 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
 fn stiff_and_extreme_cases_match_the_f64_reference() {
     let gpu = gpu();
     let cases = cases();
-    let mut backends = vec![Backend::Interp];
+    let mut backends = vec![Backend::Kernel(&lalo_targets::INTERP)];
     if gpu.is_some() {
-        backends.extend([Backend::Wgsl, Backend::Spv]);
+        backends.extend([
+            Backend::Kernel(&lalo_targets::WGSL),
+            Backend::Kernel(&lalo_targets::SPV),
+        ]);
     }
     let mut table = vec![
         "| case | backend | hits | mismatch | fraction | ties | holes | worst depth | auto included |\n\
@@ -786,9 +789,12 @@ fn stiff_and_extreme_cases_match_the_f64_reference() {
 fn a_subset_holds_under_every_lowering_and_backend() {
     let gpu = gpu();
     let backends: Vec<Backend> = if gpu.is_some() {
-        vec![Backend::Wgsl, Backend::Spv]
+        vec![
+            Backend::Kernel(&lalo_targets::WGSL),
+            Backend::Kernel(&lalo_targets::SPV),
+        ]
     } else {
-        vec![Backend::Interp]
+        vec![Backend::Kernel(&lalo_targets::INTERP)]
     };
     let all = cases();
     let subset: Vec<&Case> = all
@@ -824,9 +830,9 @@ fn a_subset_holds_under_every_lowering_and_backend() {
 fn the_suite_fails_with_the_features_off() {
     let gpu = gpu();
     let backend = if gpu.is_some() {
-        Backend::Wgsl
+        Backend::Kernel(&lalo_targets::WGSL)
     } else {
-        Backend::Interp
+        Backend::Kernel(&lalo_targets::INTERP)
     };
     let all = cases();
     let find = |prefix: &str| all.iter().find(|c| c.name.starts_with(prefix)).unwrap();
@@ -952,9 +958,9 @@ fn overflowing_pixels_are_counted_and_marked_magenta() {
         stack: StackSize::Fixed(2),
         lowering: Some(Approach::GlobalStack(Layout::ThreadMajor)),
         camera: Some(cam("eye=24,19,30;target=-1.2,0,-2.4;fov=40")),
-        ..RenderConfig::new("", Backend::Interp, W, H)
+        ..RenderConfig::new("", Backend::Kernel(&lalo_targets::INTERP), W, H)
     };
-    let out = pipeline::render_scene(&cfg, &scene, None, &mut |_| {}).unwrap();
+    let out = pipeline::render_scene(&cfg, &scene, &mut |_| {}).unwrap();
     let marked = out
         .rgba
         .chunks_exact(4)
@@ -968,7 +974,7 @@ fn overflowing_pixels_are_counted_and_marked_magenta() {
         stack: StackSize::Auto,
         ..cfg
     };
-    let out = pipeline::render_scene(&auto, &scene, None, &mut |_| {}).unwrap();
+    let out = pipeline::render_scene(&auto, &scene, &mut |_| {}).unwrap();
     assert_eq!(out.report.overflow_pixels, 0);
 }
 

@@ -365,9 +365,9 @@ fn the_render_pipeline_reports_traversal_and_counters() {
             stack,
             lowering: Some(Approach::VectorLocals),
             reference: true,
-            ..RenderConfig::new("", Backend::Interp, 16, 12)
+            ..RenderConfig::new("", Backend::Kernel(&lalo_targets::INTERP), 16, 12)
         };
-        let o = pipeline::render_scene(&cfg, &scene, None, &mut |_| {}).unwrap();
+        let o = pipeline::render_scene(&cfg, &scene, &mut |_| {}).unwrap();
         reports.push(o.report);
     }
     let bound = median(&scene).stack_bound();
@@ -400,7 +400,7 @@ fn the_render_pipeline_reports_traversal_and_counters() {
         lowering: None,
         ..RenderConfig::new("", Backend::CpuRef, 8, 6)
     };
-    let r = pipeline::render_scene(&cpu, &scene, None, &mut |_| {})
+    let r = pipeline::render_scene(&cpu, &scene, &mut |_| {})
         .unwrap()
         .report;
     assert_eq!((r.traversal, r.nodes_visited_per_ray), (None, None));
@@ -412,7 +412,7 @@ fn the_render_pipeline_reports_traversal_and_counters() {
 #[test]
 #[ignore = "a measurement, not a check"]
 fn table_of_traversals_on_the_study_scene() {
-    let Some(gpu) = gpu_or_skip() else { return };
+    let Some(_gpu) = gpu_or_skip() else { return };
     let scene = builtin::scene("study").unwrap().0;
     let bvh = median(&scene);
     let camera = Camera::parse("eye=60,48,75;target=-3,0,-6;fov=40").unwrap();
@@ -429,7 +429,10 @@ fn table_of_traversals_on_the_study_scene() {
         "expand-tuples/cond-tree".parse().unwrap(),
         "global-stack/thread-major".parse().unwrap(),
     ] {
-        for &backend in &[Backend::Wgsl, Backend::Spv] {
+        for &backend in &[
+            Backend::Kernel(&lalo_targets::WGSL),
+            Backend::Kernel(&lalo_targets::SPV),
+        ] {
             for &(traversal, n) in &rows {
                 let cfg = RenderConfig {
                     builder: Some(bvh.builder),
@@ -445,7 +448,7 @@ fn table_of_traversals_on_the_study_scene() {
                     bvh: Some(&bvh),
                     reference: Some(&reference),
                 };
-                let r = pipeline::render_shared(&cfg, &scene, shared, Some(&gpu), &mut |_| {})
+                let r = pipeline::render_shared(&cfg, &scene, shared, &mut |_| {})
                     .unwrap()
                     .report;
                 eprintln!(

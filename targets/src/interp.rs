@@ -16,6 +16,7 @@ static INFO: TargetInfo = TargetInfo {
     description: "lalo's reference interpreter (the oracle), on rayon's threads",
     device: lalo_backends::target::Device::Cpu,
     fused_fma: true,
+    interpreted: true,
 };
 
 /// The reference interpreter as a target.

@@ -15,6 +15,7 @@ static INFO: TargetInfo = TargetInfo {
     description: "native code compiled by Cranelift, on rayon's threads",
     device: lalo_backends::target::Device::Cpu,
     fused_fma: false,
+    interpreted: false,
 };
 
 /// Cranelift-compiled native code as a target.

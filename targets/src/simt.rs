@@ -16,6 +16,7 @@ static INFO: TargetInfo = TargetInfo {
     description: "lalo's SIMT model: warps in lockstep with GPU cost counters and modelled times",
     device: lalo_backends::target::Device::Cpu,
     fused_fma: false,
+    interpreted: true,
 };
 
 /// The SIMT model as a target.

@@ -19,6 +19,7 @@ pub static WGSL: Vulkan = Vulkan {
         description: "WGSL (naga), compiled by wgpu for the Vulkan adapter",
         device: Device::Gpu,
         fused_fma: false,
+        interpreted: false,
     },
     spirv: false,
 };
@@ -30,6 +31,7 @@ pub static SPV: Vulkan = Vulkan {
         description: "lalo's SPIR-V (rspirv), handed to the Vulkan driver unmodified",
         device: Device::Gpu,
         fused_fma: false,
+        interpreted: false,
     },
     spirv: true,
 };
@@ -72,19 +74,7 @@ impl Target for Vulkan {
     fn prepare(&self, k: &Kernel, o: &PrepareOptions) -> Result<Box<dyn Prepared>, TargetError> {
         let fuelled = fuelled(k, o.fuel);
         let t = Instant::now();
-        let shader = if !self.spirv {
-            let opts = wgsl::WgslOptions {
-                bounds: o.bounds,
-                ..Default::default()
-            };
-            ShaderInput::Wgsl(wgsl::emit(&fuelled, &opts).map_err(|e| format!("WGSL: {e}"))?)
-        } else {
-            let opts = spirv::SpirvOptions {
-                bounds: o.bounds,
-                ..Default::default()
-            };
-            ShaderInput::Spirv(spirv::emit(&fuelled, &opts).map_err(|e| format!("SPIR-V: {e}"))?)
-        };
+        let shader = self.emit(&fuelled, o)?;
         let emit_ms = t.elapsed().as_secs_f64() * 1e3;
         Ok(Box::new(Ready {
             gpu: gpu(o.adapter.as_deref())?,
@@ -93,6 +83,29 @@ impl Target for Vulkan {
             shader,
             emit_ms,
         }))
+    }
+
+    fn shader(&self, k: &Kernel, o: &PrepareOptions) -> Option<Result<ShaderInput, TargetError>> {
+        Some(self.emit(&fuelled(k, o.fuel), o))
+    }
+}
+
+impl Vulkan {
+    /// `k` as this target's shader.
+    fn emit(&self, k: &Kernel, o: &PrepareOptions) -> Result<ShaderInput, TargetError> {
+        Ok(if self.spirv {
+            let opts = spirv::SpirvOptions {
+                bounds: o.bounds,
+                ..Default::default()
+            };
+            ShaderInput::Spirv(spirv::emit(k, &opts).map_err(|e| format!("SPIR-V: {e}"))?)
+        } else {
+            let opts = wgsl::WgslOptions {
+                bounds: o.bounds,
+                ..Default::default()
+            };
+            ShaderInput::Wgsl(wgsl::emit(k, &opts).map_err(|e| format!("WGSL: {e}"))?)
+        })
     }
 }
 

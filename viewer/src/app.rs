@@ -377,10 +377,14 @@ impl App {
                 s.lowering = lowerings[(at + lowerings.len() - 1) % lowerings.len()]
             }
             Key::Backend => {
-                s.backend = match s.backend {
-                    Backend::Wgsl => Backend::Spv,
-                    _ => Backend::Wgsl,
-                }
+                // The next GPU target of the target list.
+                let gpus: Vec<Backend> = lalo_targets::TARGETS
+                    .iter()
+                    .filter(|t| t.info().device == lalo_targets::Device::Gpu)
+                    .map(|&t| Backend::Kernel(t))
+                    .collect();
+                let i = gpus.iter().position(|&b| b == s.backend).unwrap_or(0);
+                s.backend = gpus[(i + 1) % gpus.len()];
             }
             Key::Builder => s.builder = (s.builder + 1) % self.opts.builders.len(),
             Key::Traversal => {
