@@ -41,6 +41,11 @@ pub const NAMES: &[(&str, &str)] = &[
          (parameters `:radius=1e-3`, `:ground=1e4`)",
     ),
     (
+        "tilted-ground",
+        "stress: a 1e-3 sphere of 1,280 triangles sunk into a 1e5-wide ground of 2 tilted by 25 degrees, \
+         seen from 5e-4 away (parameters `:radius=1e-3`, `:ground=5e4`, `:tilt=25`)",
+    ),
+    (
         "ortho-cube",
         "stress: a unit cube of 12 triangles, orthographic view along -z (rays in coordinate planes)",
     ),
@@ -51,6 +56,10 @@ pub const NAMES: &[(&str, &str)] = &[
 const STRESS: &[(&str, &[(&str, f64)])] = &[
     ("far-sheet", &[("offset", 2.3e4), ("size", 0.15)]),
     ("tiny-on-ground", &[("radius", 1e-3), ("ground", 1e4)]),
+    (
+        "tilted-ground",
+        &[("radius", 1e-3), ("ground", 5e4), ("tilt", 25.0)],
+    ),
     ("ortho-cube", &[]),
 ];
 
@@ -64,8 +73,11 @@ pub fn scene(name: &str) -> Result<(Scene, LoadReport)> {
             let parsed = item
                 .split_once('=')
                 .and_then(|(k, v)| Some((k.trim(), v.trim().parse::<f64>().ok()?)));
-            let Some((key, value)) = parsed.filter(|(_, v)| v.is_finite() && *v > 0.0) else {
-                bail!("{full}: `{item}` is not KEY=VALUE with a positive number");
+            // Angles may be 0 (`tilt=0` is the untilted control); sizes must be positive.
+            let ok =
+                |(k, v): &(&str, f64)| v.is_finite() && (*v > 0.0 || (*k == "tilt" && *v == 0.0));
+            let Some((key, value)) = parsed.filter(ok) else {
+                bail!("{full}: `{item}` is not KEY=VALUE with a positive number (tilt: 0 or more)");
             };
             let Some(p) = params.iter_mut().find(|(k, _)| *k == key) else {
                 let keys: Vec<&str> = defaults.iter().map(|(k, _)| *k).collect();
@@ -84,6 +96,7 @@ pub fn scene(name: &str) -> Result<(Scene, LoadReport)> {
         let ((positions, triangles), view) = match base {
             "far-sheet" => far_sheet(get("offset"), get("size")),
             "tiny-on-ground" => tiny_on_ground(get("radius"), get("ground")),
+            "tilted-ground" => tilted_ground(get("radius"), get("ground"), get("tilt")),
             _ => ortho_cube(),
         };
         let (mut scene, report) = Scene::from_mesh(full, positions, triangles)?;
@@ -175,6 +188,35 @@ fn tiny_on_ground(radius: f64, ground: f64) -> (RawMesh, Result<Camera>) {
         DVec3::new(2.0, 0.3, 2.0) * r,
         DVec3::new(0.0, 1.0, 0.0) * r,
         DVec3::Y,
+        Projection::Pinhole { fov_deg: 60.0 },
+    );
+    ((p, t), cam)
+}
+
+/// An icosphere of radius `radius` (1,280 triangles) sunk to 0.8 of its radius into a square ground
+/// `2 ground` wide, the whole turned by `tilt` degrees about an axis that is no coordinate axis, seen from
+/// about half a radius off the sphere towards the circle where the two meet: a huge triangle in no
+/// coordinate plane, nearer than its size, crossing a tiny one at near-equal depths.
+fn tilted_ground(radius: f64, ground: f64, tilt: f64) -> (RawMesh, Result<Camera>) {
+    let turn =
+        glam::DQuat::from_axis_angle(DVec3::new(1.0, 0.35, -0.6).normalize(), tilt.to_radians());
+    let r = radius;
+    let (sphere, mut t) = icosphere(3);
+    let mut p: Vec<[f64; 3]> = sphere
+        .iter()
+        .map(|v| [r * v[0], r * (0.8 + v[1]), r * v[2]])
+        .collect();
+    let (g, b) = (ground, p.len() as u32);
+    p.extend([[-g, 0.0, -g], [-g, 0.0, g], [g, 0.0, g], [g, 0.0, -g]]);
+    t.extend([[b, b + 1, b + 2], [b, b + 2, b + 3]]);
+    let p = p
+        .iter()
+        .map(|v| (turn * DVec3::from(*v)).to_array())
+        .collect();
+    let cam = Camera::new(
+        turn * (DVec3::new(0.9, 0.35, 1.3) * r),
+        turn * (DVec3::new(0.34, 0.0, 0.49) * r),
+        turn * DVec3::Y,
         Projection::Pinhole { fov_deg: 60.0 },
     );
     ((p, t), cam)
