@@ -68,6 +68,16 @@ p("Scenes: `builtin:study` (the study's scene, default view); `builtin:far-sheet
   "`rebase`); `builtin:tiny-on-ground` (a 1e-3 sphere on a 2e4-wide ground seen from a few radii: a huge "
   "triangle near the eye, the case for `plane-distance`); `builtin:ortho-cube` (a unit cube seen "
   "orthographically along -z: rays in coordinate planes through its edges, the case for `exact-edges`).\n")
+p("Not in these data: `builtin:tilted-ground` (a 1e-3 sphere sunk into a 1e5-wide ground tilted 25 degrees, "
+  "seen from 5e-4 away), the class `plane-distance` alone did not hold. The kernel's plane is the f64 "
+  "triangle's unit normal rounded to f32 with an offset, and rounding the normal turns the plane by up to "
+  "`u` about the point the offset is taken at. The host took it at a vertex, 7e4 from the eye, which moved "
+  "the ground near the eye by 6.9e-4, twice the eye's distance from it: the sphere's hidden part showed "
+  "along the line where the two meet, and other tilts lost the ground altogether. An untilted ground's "
+  "normal is exact, which is why `tiny-on-ground` never showed it. The host now takes the offset at the "
+  "f64 plane's point nearest the eye, where the turn costs about `u t` at a hit at distance `t`; the kernel "
+  "is unchanged. [`robust/tilted-ground-trace.md`](robust/tilted-ground-trace.md) replays one ray step by "
+  "step before and after, and `raytrace-kernel/tests/tilted_ground.rs` holds the class's cases.\n")
 if failed:
     p(f"{len(failed)} configurations failed: "
       + "; ".join(f"{r['scene']} {r['robust_choice']} {r['backend']}: {r['error']}" for r in failed) + ".\n")

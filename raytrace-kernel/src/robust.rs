@@ -33,7 +33,11 @@
 //!   this form), against the distance `D` from the eye to the triangle's bounding box. Included when some
 //!   triangle has `8 u R > 2^-12 D`: then its distance can be wrong by more than the kernel's cull pad, and
 //!   surfaces that close in depth can swap. The sheared vertices' errors, `u R` as well, move such a
-//!   triangle's edges near the eye by `u R` too, which the edge moments it brings avoid.
+//!   triangle's edges near the eye by `u R` too, which the edge moments it brings avoid. Its own plane is
+//!   rounded too: the f32 normal turns it by up to `u` about the point its offset is taken at, which the
+//!   host makes the f64 plane's point nearest the eye, so the plane is off by at most about `2 u t` at a
+//!   hit at distance `t` however large the triangle (taken at a vertex it was off by `u R`, which put a
+//!   tilted 1e5 ground behind a 1e-3 object seen from 5e-4; an untilted ground's normal is exact).
 //!
 //! `exact-edges` and `plane-distance` refine the watertight test and are left out without it. With
 //! `plane-distance` the edge functions come from the host's f64 edge moments instead of the sheared

@@ -4,7 +4,8 @@
 //! Each case is a 1e-3 mesh sunk into a 1e5-wide ground of two triangles in no coordinate plane, seen
 //! from about 5e-4 away with `--robust auto`, and is compared with the f64 reference: at most 0.1% of the
 //! ids may differ, none of them a hole, each of them a tie between the halves of the ground quad on its
-//! diagonal; depths where the ids agree within [`DEPTH_REL`]. The untilted control must match exactly.
+//! diagonal; depths where the ids agree within [`DEPTH_K`] `u / |n . d|` of the reference's, relative.
+//! The untilted control must match exactly.
 //! Every case runs in the interpreter and, unless `LALO_SKIP_GPU_TESTS=1`, as WGSL and SPIR-V on the
 //! Vulkan adapter (lavapipe in CI).
 //!
@@ -23,8 +24,12 @@ use lalo_raytrace::{builtin, Accel, Camera, Projection, Ray, Scene};
 const W: u32 = 41;
 const H: u32 = 31;
 const BUILDER: Builder = Builder::Median { leaf_size: 8 };
-/// Largest relative depth difference from the reference where the ids agree.
-const DEPTH_REL: f64 = 1e-6;
+/// Largest depth difference from the reference where the ids agree, relative to the distance and in
+/// units of `u / |n . d|` (`n` the triangle's unit normal, `d` the ray's direction): f32 rounding of the
+/// ray's direction (a few `u` radians), of `n . d` and of the normal (which turns the plane about the
+/// eye's foot, at most `2 t` from the hit point) each move a hit by up to about `2 u t / |n . d|`; the
+/// offset and the division add `u` each.
+const DEPTH_K: f64 = 8.0;
 /// A hit point within this fraction of the ray's distance from an edge counts as on that edge.
 const EDGE_REL: f64 = 1e-5;
 /// f32's unit roundoff.
@@ -182,6 +187,7 @@ struct Verdict {
     mismatch: usize,
     ties: usize,
     holes: usize,
+    /// The largest depth difference where the ids agree, relative, in units of `u / |n . d|`.
     worst_depth: f64,
     rmse_rel: f64,
 }
@@ -200,7 +206,10 @@ fn judge(case: &Case, want: &Frame, out: &RenderOutcome) -> Verdict {
         if r == k {
             if r != MISS {
                 let rel = (out.depth[i] - want.depth[i]).abs() / want.depth[i];
-                v.worst_depth = v.worst_depth.max(rel);
+                let [a, b, c] = case.scene.triangle_f64(r).map(DVec3::from);
+                let n = (b - a).cross(c - a).normalize();
+                let ray = case.camera.ray(i as u32 % W, i as u32 / W, W, H);
+                v.worst_depth = v.worst_depth.max(rel * n.dot(ray.dir).abs() / U);
             }
             continue;
         }
@@ -231,9 +240,9 @@ fn failures(case: &Case, out: &RenderOutcome, v: &Verdict) -> Vec<String> {
     if v.holes > 0 {
         f.push(format!("{} holes", v.holes));
     }
-    if v.worst_depth > DEPTH_REL {
+    if v.worst_depth > DEPTH_K {
         f.push(format!(
-            "a depth off by {:.2e} relative (more than {DEPTH_REL:e})",
+            "a depth off by {:.2} u / |n . d| relative (more than {DEPTH_K})",
             v.worst_depth
         ));
     }
@@ -250,11 +259,10 @@ fn failures(case: &Case, out: &RenderOutcome, v: &Verdict) -> Vec<String> {
 }
 
 #[test]
-#[ignore = "fails until the host takes each plane's offset at the eye's foot (the next commit)"]
 fn small_objects_on_tilted_grounds_match_the_f64_reference() {
     let gpu = gpu();
     let mut table = vec![
-        "| case | backend | ground px | object px | mismatch | ties | holes | worst depth | depth RMSE / distance |"
+        "| case | backend | ground px | object px | mismatch | ties | holes | worst depth (u / \\|n . d\\|) | depth RMSE / distance |"
             .to_string(),
         "|---|---|---|---|---|---|---|---|---|".to_string(),
     ];
@@ -269,7 +277,7 @@ fn small_objects_on_tilted_grounds_match_the_f64_reference() {
             let out = render(&case, backend, gpu.as_ref());
             let v = judge(&case, &want, &out);
             table.push(format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {:.1e} | {:.1e} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.1e} |",
                 case.name,
                 backend.name(),
                 out.ids
@@ -336,7 +344,6 @@ fn kernel_inputs(case: &Case) -> (KernelConfig, Vec<f32>, Vec<usize>) {
 /// turns the plane about the point its offset is taken at; taken at a vertex 7e4 away, a turn of
 /// `u` moved it by more than the eye's distance.
 #[test]
-#[ignore = "fails until the host takes each plane's offset at the eye's foot (the next commit)"]
 fn the_f32_ground_plane_is_exact_at_the_eye() {
     for case in tilted() {
         let (cfg, planes, slot) = kernel_inputs(&case);

@@ -168,8 +168,12 @@ pub fn traversal_inputs(
 /// Rebase: each vertex is `p - eye` computed in f64 and rounded to the nearest f32, and every box is the
 /// union of its triangles' rounded vertices, built bottom-up, so it contains what the kernel tests exactly.
 /// Planes ([`PLANE_WORDS`] per triangle slot): the unit normal of the f64 triangle rounded to f32, the
-/// offset `n . (a - origin)` in f64 with that rounded normal, and the moments `(p - origin) x (q - origin)`
-/// of its edges in f64, each rounded to f32; `origin` is the eye when rebased (else 0).
+/// offset in f64 with that rounded normal at the f64 plane's point nearest the eye, and the moments
+/// `(p - origin) x (q - origin)` of its edges in f64, each rounded to f32; `origin` is the eye when rebased
+/// (else 0). Rounding the normal turns the plane about the point its offset is taken at, by up to `u`
+/// radians: taken at the eye's foot, the f32 plane is off by `u |p - foot| <= 2 u t` at a hit point `p` at
+/// distance `t`, where taken at a vertex it was off by `u` times that vertex's distance (1e5 away, more
+/// than the whole view's depth). The planes therefore depend on the eye, rebased or not.
 pub fn view_inputs(
     cfg: &KernelConfig,
     bvh: &Bvh,
@@ -193,9 +197,9 @@ pub fn view_inputs(
         inputs.params = camera_params_at(camera, width, height, origin);
     }
     if cfg.plane_distance && cfg.watertight {
-        inputs
-            .buffers
-            .push(BufferData::from_f32(&planes(bvh, scene, origin)));
+        inputs.buffers.push(BufferData::from_f32(&planes(
+            bvh, scene, origin, camera.eye,
+        )));
     }
     Ok(inputs)
 }
@@ -243,15 +247,27 @@ fn rebased(bvh: &Bvh, scene: &Scene, origin: DVec3) -> (Vec<u32>, Vec<f32>) {
     (words, tris)
 }
 
-/// The `planes` input (see [`view_inputs`]).
-fn planes(bvh: &Bvh, scene: &Scene, origin: DVec3) -> Vec<f32> {
+/// The `planes` input for a view from `eye` (see [`view_inputs`]).
+fn planes(bvh: &Bvh, scene: &Scene, origin: DVec3, eye: DVec3) -> Vec<f32> {
     let mut out = Vec::with_capacity(PLANE_WORDS * bvh.triangle_ids.len());
     for &id in &bvh.triangle_ids {
         let [a, b, c] = scene.triangle_f64(id).map(DVec3::from);
         let n = (b - a).cross(c - a).normalize_or_zero();
         let nf = n.to_array().map(|c| c as f32);
         let n32 = DVec3::from(nf.map(f64::from));
-        let offset = n32.dot(a - origin);
+        // The f64 plane's signed distance from the eye, from the vertex nearest it (the shortest lever
+        // for the f64 normal's own rounding); its point nearest the eye is `eye + dist n`, and the
+        // offset there is `n32 . (eye - origin) + dist (n32 . n)`, whose first term is exactly 0 when
+        // rebased (`eye + dist n - eye` would round at the eye's magnitude instead).
+        let near = [b, c].into_iter().fold(a, |best, p| {
+            if p.distance_squared(eye) < best.distance_squared(eye) {
+                p
+            } else {
+                best
+            }
+        });
+        let dist = n.dot(near - eye);
+        let offset = n32.dot(eye - origin) + dist * n32.dot(n);
         out.extend(nf);
         out.push(offset as f32);
         // `p x q` is exactly `-(q x p)` in f64 (each component is `fl(fl(x y) - fl(z w))`), so the two

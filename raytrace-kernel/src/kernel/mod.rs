@@ -89,7 +89,10 @@
 //! - Plane distance (`plane_distance`): `t = (offset - n . origin) / (n . d)` from each triangle's unit
 //!   normal and offset, precomputed in f64 relative to the rebase origin ([`PLANE_WORDS`] per slot),
 //!   instead of `t = (u z_a + v z_b + w z_c) / det`, whose rounding grows with the vertices' distance from
-//!   the eye and swamps the distance of a huge triangle seen from close by. pbrt-v3's error bound on the
+//!   the eye and swamps the distance of a huge triangle seen from close by. The offset is taken at the f64
+//!   plane's point nearest the eye: rounding the normal to f32 turns the plane about the point the offset
+//!   is taken at, and taken at a vertex of a tilted 1e5 ground, 7e4 away, that turn moved the plane near
+//!   the eye by twice the eye's distance (`view_inputs`). pbrt-v3's error bound on the
 //!   barycentric `t` only says how far off it may be; it cannot make it right, and the measured error on
 //!   the stress scenes decides for the plane. The edge functions come from the planes too: each is
 //!   `d . m + (q - p) . (origin x d)` with `m = (p - o) x (q - o)` the edge's moment (Plücker coordinates)
