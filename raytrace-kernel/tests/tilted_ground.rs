@@ -28,7 +28,9 @@ const BUILDER: Builder = Builder::Median { leaf_size: 8 };
 /// units of `u / |n . d|` (`n` the triangle's unit normal, `d` the ray's direction): f32 rounding of the
 /// ray's direction (a few `u` radians), of `n . d` and of the normal (which turns the plane about the
 /// eye's foot, at most `2 t` from the hit point) each move a hit by up to about `2 u t / |n . d|`; the
-/// offset and the division add `u` each.
+/// offset and the division add `u` each. The reference is no sharper than about half a `u` here: its f64
+/// barycentric distance rounds at the ground's 7e4 extent, a few `2^-53 x 7e4 ~ 1e-11`, against distances
+/// of 1e-3. Measured: at most 3.5 on every case and backend.
 const DEPTH_K: f64 = 8.0;
 /// A hit point within this fraction of the ray's distance from an edge counts as on that edge.
 const EDGE_REL: f64 = 1e-5;
@@ -146,11 +148,20 @@ fn backends(gpu: &Option<Gpu>) -> Vec<Backend> {
 }
 
 fn render(case: &Case, backend: Backend, gpu: Option<&Gpu>) -> RenderOutcome {
+    render_with(case, backend, gpu, RobustChoice::Auto)
+}
+
+fn render_with(
+    case: &Case,
+    backend: Backend,
+    gpu: Option<&Gpu>,
+    robustness: RobustChoice,
+) -> RenderOutcome {
     let cfg = RenderConfig {
         builder: Some(BUILDER),
         camera: Some(case.camera),
         reference: true,
-        robustness: RobustChoice::Auto,
+        robustness,
         ..RenderConfig::new("", backend, W, H)
     };
     pipeline::render_scene(&cfg, &case.scene, gpu, &mut |_| {})
@@ -225,7 +236,7 @@ fn judge(case: &Case, want: &Frame, out: &RenderOutcome) -> Verdict {
 }
 
 /// The suite's rules for one render.
-fn failures(case: &Case, out: &RenderOutcome, v: &Verdict) -> Vec<String> {
+fn failures(out: &RenderOutcome, v: &Verdict) -> Vec<String> {
     let n = out.ids.len();
     let mut f = Vec::new();
     if v.mismatch * 1000 > n {
@@ -254,7 +265,6 @@ fn failures(case: &Case, out: &RenderOutcome, v: &Verdict) -> Vec<String> {
     if out.report.overflow_pixels != 0 {
         f.push("overflow with --stack auto".into());
     }
-    let _ = case;
     f
 }
 
@@ -311,7 +321,7 @@ fn small_objects_on_tilted_grounds_match_the_f64_reference() {
                     v.mismatch
                 ));
             }
-            for f in failures(&case, &out, &v) {
+            for f in failures(&out, &v) {
                 all.push(format!("{} on {}: {f}", case.name, backend.name()));
             }
         }
@@ -411,7 +421,9 @@ fn trace() {
     let want = reference_frame(&case);
     let sphere_id = 730u32;
     let ground = case.scene.triangles.len() as u32 - 2;
-    let (cfg, planes, slot) = kernel_inputs(&case);
+    let (_, planes, slot) = kernel_inputs(&case);
+    // The triangles alone are rendered with the whole scene's features.
+    let (chosen, _) = robust::resolve(RobustChoice::Auto, &case.scene, &case.camera, W, H);
     let eye = case.camera.eye;
     let ray = case.camera.ray(x, y, W, H);
     // The kernel's ray: `forward + sx right + sy up`, one rounding per operation, then normalised.
@@ -486,7 +498,7 @@ fn trace() {
             n.dot(ray.dir)
         ));
         let alone = only(&case, &[id]);
-        let out = render(&alone, Backend::Interp, None);
+        let out = render_with(&alone, Backend::Interp, None, RobustChoice::Set(chosen));
         let k = out.depth[px];
         md.push(format!(
             "| t = offset / `n . d` | {id} | {t64:.9e} | {t32:.9e} (interpreter, triangle alone: {k:.9e}, {}) |",
@@ -497,7 +509,6 @@ fn trace() {
             }
         ));
         kernel_t.push((id, k));
-        let _ = cfg;
     }
     let out = render(&case, Backend::Interp, None);
     md.push(format!(
