@@ -6,8 +6,8 @@
 //! ids may differ, none of them a hole, each of them a tie between the halves of the ground quad on its
 //! diagonal; depths where the ids agree within [`DEPTH_K`] `u / |n . d|` of the reference's, relative.
 //! The untilted control must match exactly.
-//! Every case runs in the interpreter and, unless `LALO_SKIP_GPU_TESTS=1`, as WGSL and SPIR-V on the
-//! Vulkan adapter (lavapipe in CI).
+//! Every case runs in the interpreter, as native code and, unless `LALO_SKIP_GPU_TESTS=1`, as WGSL and
+//! SPIR-V on the Vulkan adapter (lavapipe in CI).
 //!
 //! `cargo test --test tilted_ground -- --ignored --nocapture trace` prints the step-by-step replay of one
 //! ray that `paper/robust/tilted-ground-trace.md` records.
@@ -139,8 +139,9 @@ fn gpu() -> Option<Gpu> {
     }))
 }
 
+/// The interpreter, native code (Cranelift) and, with a GPU, WGSL and SPIR-V.
 fn backends(gpu: &Option<Gpu>) -> Vec<Backend> {
-    let mut v = vec![Backend::Interp];
+    let mut v = vec![Backend::Interp, Backend::Native];
     if gpu.is_some() {
         v.extend([Backend::Wgsl, Backend::Spv]);
     }
@@ -518,4 +519,27 @@ fn trace() {
         want.depth[px]
     ));
     println!("{}", md.join("\n"));
+}
+
+/// The builtin's parameters: `tilt=0` is the untilted control (its ground exactly in y = 0, so its f32
+/// normal is exact), a negative tilt or a size of 0 is refused.
+#[test]
+fn the_builtin_takes_its_parameters() {
+    let (scene, _) = builtin::scene("tilted-ground").unwrap();
+    assert_eq!(scene.triangles.len(), 1_282);
+    assert!(scene.view.is_some());
+    let (flat, _) = builtin::scene("tilted-ground:tilt=0:ground=1e3").unwrap();
+    let ground = flat.triangles.len() as u32 - 2;
+    for id in [ground, ground + 1] {
+        assert!(flat.triangle_f64(id).iter().all(|v| v[1] == 0.0));
+        assert!(flat.triangle_f64(id).iter().all(|v| v[0].abs() == 1e3));
+    }
+    let ys: Vec<f64> = scene.triangle_f64(ground).iter().map(|v| v[1]).collect();
+    assert!(ys.iter().any(|&y| y.abs() > 1e4), "tilted: {ys:?}");
+    for bad in ["tilt=-1", "radius=0", "ground=-5", "height=2"] {
+        assert!(
+            builtin::scene(&format!("tilted-ground:{bad}")).is_err(),
+            "{bad}"
+        );
+    }
 }
