@@ -128,36 +128,38 @@ fn tilted() -> Vec<Case> {
     ]
 }
 
-/// The GPU, unless `LALO_SKIP_GPU_TESTS=1`.
-fn gpu() -> Option<Gpu> {
+/// Whether the GPU half runs: a Vulkan adapter opens, unless `LALO_SKIP_GPU_TESTS=1`.
+fn gpu() -> bool {
     if std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1") {
         eprintln!("LALO_SKIP_GPU_TESTS=1: interpreter only");
-        return None;
+        return false;
     }
-    Some(Gpu::new(None).unwrap_or_else(|e| {
+    Gpu::new(None).unwrap_or_else(|e| {
         panic!("no Vulkan adapter for the GPU half of the test ({e}); set LALO_SKIP_GPU_TESTS=1 to skip it")
-    }))
+    });
+    true
 }
 
 /// The interpreter, native code (Cranelift) and, with a GPU, WGSL and SPIR-V.
-fn backends(gpu: &Option<Gpu>) -> Vec<Backend> {
-    let mut v = vec![Backend::Interp, Backend::Native];
-    if gpu.is_some() {
-        v.extend([Backend::Wgsl, Backend::Spv]);
+fn backends(gpu: bool) -> Vec<Backend> {
+    let mut v = vec![
+        Backend::Kernel(&lalo_targets::INTERP),
+        Backend::Kernel(&lalo_targets::NATIVE),
+    ];
+    if gpu {
+        v.extend([
+            Backend::Kernel(&lalo_targets::WGSL),
+            Backend::Kernel(&lalo_targets::SPV),
+        ]);
     }
     v
 }
 
-fn render(case: &Case, backend: Backend, gpu: Option<&Gpu>) -> RenderOutcome {
-    render_with(case, backend, gpu, RobustChoice::Auto)
+fn render(case: &Case, backend: Backend) -> RenderOutcome {
+    render_with(case, backend, RobustChoice::Auto)
 }
 
-fn render_with(
-    case: &Case,
-    backend: Backend,
-    gpu: Option<&Gpu>,
-    robustness: RobustChoice,
-) -> RenderOutcome {
+fn render_with(case: &Case, backend: Backend, robustness: RobustChoice) -> RenderOutcome {
     let cfg = RenderConfig {
         builder: Some(BUILDER),
         camera: Some(case.camera),
@@ -165,7 +167,7 @@ fn render_with(
         robustness,
         ..RenderConfig::new("", backend, W, H)
     };
-    pipeline::render_scene(&cfg, &case.scene, gpu, &mut |_| {})
+    pipeline::render_scene(&cfg, &case.scene, &mut |_| {})
         .unwrap_or_else(|e| panic!("{}: {backend:?}: {e:#}", case.name))
 }
 
@@ -284,8 +286,8 @@ fn small_objects_on_tilted_grounds_match_the_f64_reference() {
     for (case, exact) in cases.chain([(control, true)]) {
         let want = reference_frame(&case);
         let ground = case.scene.triangles.len() as u32 - 2;
-        for backend in backends(&gpu) {
-            let out = render(&case, backend, gpu.as_ref());
+        for backend in backends(gpu) {
+            let out = render(&case, backend);
             let v = judge(&case, &want, &out);
             table.push(format!(
                 "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.1e} |",
@@ -499,7 +501,11 @@ fn trace() {
             n.dot(ray.dir)
         ));
         let alone = only(&case, &[id]);
-        let out = render_with(&alone, Backend::Interp, None, RobustChoice::Set(chosen));
+        let out = render_with(
+            &alone,
+            Backend::Kernel(&lalo_targets::INTERP),
+            RobustChoice::Set(chosen),
+        );
         let k = out.depth[px];
         md.push(format!(
             "| t = offset / `n . d` | {id} | {t64:.9e} | {t32:.9e} (interpreter, triangle alone: {k:.9e}, {}) |",
@@ -511,7 +517,7 @@ fn trace() {
         ));
         kernel_t.push((id, k));
     }
-    let out = render(&case, Backend::Interp, None);
+    let out = render(&case, Backend::Kernel(&lalo_targets::INTERP));
     md.push(format!(
         "\nt comparison: the kernel's ground at {:.9e} against sphere triangle {} at {:.9e}; the whole \
          scene's kernel returns triangle {} at {:.9e}, the reference triangle {} at {:.9e}.",
