@@ -75,7 +75,8 @@ fn guarded(dir: &Path, args: &[&str], backend: &str, shallow: &Path, deep: (&Pat
         got == want,
         "{what}: the shallow kernel differs from the interpreter"
     );
-    let llvmpipe = err.contains("(llvmpipe, ");
+    // The run names its adapter: `wgsl on llvmpipe (LLVM ...) (Mesa ..., Cpu): ...`.
+    let llvmpipe = err.contains(" on llvmpipe ");
 
     let (file, depth) = deep;
     let (_, err, want) = run(file, args, "interp", dir);
