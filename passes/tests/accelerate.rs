@@ -7,7 +7,9 @@ use lalo_ir::random::{random_module, RandomConfig};
 use lalo_ir::text::{parse_module, print_module};
 use lalo_ir::verify::{verify_module, Stage, VerifyOptions};
 use lalo_ir::{Kernel, Module};
-use lalo_passes::accelerate::{simplify_kernel, ModelOptions, Sharing, Substitution, Uses, Work};
+use lalo_passes::accelerate::{
+    simplify_kernel, ModelOptions, Sharing, Stop, Substitution, Uses, Work,
+};
 use lalo_passes::{parse_pipeline, run_pipeline, RunOptions};
 
 /// Accelerate's pipeline and each ablation.
@@ -41,6 +43,13 @@ fn configurations() -> Vec<(&'static str, ModelOptions)> {
             "cse",
             ModelOptions {
                 sharing: Sharing::Cse,
+                ..a
+            },
+        ),
+        (
+            "stop-neither",
+            ModelOptions {
+                stop: Stop::Neither,
                 ..a
             },
         ),
@@ -171,7 +180,7 @@ fn work(m: &Module, opts: &ModelOptions) -> Work {
 fn splitting_and_per_let_substitution_are_what_costs() {
     let m = lower(example("stack_dfs"), "cond-tree");
     let a = work(&m, &ModelOptions::ACCELERATE);
-    assert!(a.fixpoint && a.iterations < 25, "{a}");
+    assert!(a.settled && a.iterations < 25, "{a}");
     assert!(a.splits > 0 && a.inlines > 0, "{a}");
     let batched = work(
         &m,
@@ -203,7 +212,8 @@ fn splitting_and_per_let_substitution_are_what_costs() {
 fn the_model_passes_run_in_pipelines() {
     let text = "lower-locals(approach=expand-tuples,variant=cond-tree),share(mode=accelerate),\
                 split-tuple-lets,shrink(mode=accelerate),shrink(mode=batched,uses=cached),expand-sharing,\
-                accelerate-simplify(sharing=cse,split=off,substitution=batched,uses=cached,max-iterations=3)";
+                accelerate-simplify(sharing=cse,split=off,substitution=batched,uses=cached,max-iterations=3),\
+                accelerate-simplify(stop=neither)";
     let p = parse_pipeline(text).unwrap();
     let m0 = example("stack_dfs");
     let (m1, _) = run_pipeline(&p, m0.clone(), &RunOptions::default(), &mut |_| {}).unwrap();
@@ -215,6 +225,7 @@ fn the_model_passes_run_in_pipelines() {
         "shrink(mode=fast)",
         "accelerate-simplify(split=maybe)",
         "accelerate-simplify(max-iterations=0)",
+        "accelerate-simplify(stop=both)",
     ] {
         assert!(parse_pipeline(bad).is_err(), "{bad}");
     }

@@ -13,7 +13,7 @@
 //! | `expand-sharing` | `-fno-exp-sharing` | the DAG unfolded into a tree: every use its own copy |
 //! | `split-tuple-lets` | `Simplify.cvtLet` | a `let` of a tuple term becomes one `let` per scalar |
 //! | `shrink(mode=accelerate)` | `Shrink.shrinkE` with `Substitution.inline` | inlines variable and single-use `let`s, one whole-body rebuild each |
-//! | `accelerate-simplify` | `Simplify.simplifyFun` | sharing, then simplify and shrink alternately until neither changes anything, at most 25 times |
+//! | `accelerate-simplify` | `Simplify.simplifyFun` | sharing, one simplify, then shrink and simplify alternately until either reports no change, at most 25 rounds |
 //!
 //! Each pass but `lower-pile` and `expand-sharing` reads its input with sharing recovered (`share(mode=accelerate)`),
 //! and writes a tree. Every rule is exact, so the model is a correct simplifier, only a slow one: what it
@@ -25,6 +25,8 @@ pub mod pile;
 mod rules;
 mod shrink;
 mod term;
+#[cfg(test)]
+mod tests;
 
 pub use convert::Sharing;
 pub use shrink::{Substitution, Uses};
@@ -41,6 +43,16 @@ pub const MAX_ITERATIONS: u32 = 25;
 /// Largest term the model builds before giving up (the no-sharing mode grows exponentially).
 pub const DEFAULT_NODE_LIMIT: u64 = 50_000_000;
 
+/// When the simplify-and-shrink loop stops.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stop {
+    /// As soon as either pass reports no change (Simplify.hs, `iterate` and NOTE [Simplifier iterations]).
+    Either,
+    /// Only after a round of simplify and shrink in which neither changed anything: a fixpoint (the ablation
+    /// of Accelerate's rule).
+    Neither,
+}
+
 /// The model's configuration: Accelerate's, or Accelerate's with one ingredient changed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct ModelOptions {
@@ -52,6 +64,8 @@ pub struct ModelOptions {
     pub substitution: Substitution,
     /// How uses are counted.
     pub uses: Uses,
+    /// When the simplify-and-shrink loop stops.
+    pub stop: Stop,
     /// Most simplify-and-shrink rounds.
     pub max_iterations: u32,
     /// Largest term built.
@@ -65,6 +79,7 @@ impl ModelOptions {
         split: true,
         substitution: Substitution::PerLet,
         uses: Uses::Recount,
+        stop: Stop::Either,
         max_iterations: MAX_ITERATIONS,
         node_limit: DEFAULT_NODE_LIMIT,
     };
@@ -87,10 +102,10 @@ pub struct Work {
     pub splits: u64,
     /// `let`s that sharing recovery introduced.
     pub shared_lets: u64,
-    /// Simplify-and-shrink rounds run.
+    /// Rounds run: shrink passes (each followed by a simplify pass unless the loop stopped there).
     pub iterations: u32,
-    /// Whether the last round changed nothing.
-    pub fixpoint: bool,
+    /// Whether the loop stopped because a pass changed nothing, not at the limit.
+    pub settled: bool,
     /// Term size after sharing recovery.
     pub size_in: u64,
     /// Term size at the end.
@@ -104,7 +119,11 @@ impl fmt::Display for Work {
             "{} round{}{}, {} inlines, {} nodes rebuilt, {} splits, {} shared lets, size {} -> {}",
             self.iterations,
             if self.iterations == 1 { "" } else { "s" },
-            if self.fixpoint { " to a fixpoint" } else { "" },
+            if self.settled {
+                " until a pass changed nothing"
+            } else {
+                ""
+            },
             self.inlines,
             self.rebuilds,
             self.splits,
@@ -164,26 +183,56 @@ fn read(pass: &str, k: &Kernel, sharing: Sharing, limit: u64) -> Result<(T, u64)
 /// Simplifies `k` as Accelerate 1.3's `simplifyFun` would, configured by `opts`.
 pub fn simplify_kernel(k: &Kernel, opts: &ModelOptions) -> Result<(Kernel, Work), PassError> {
     deep(|| {
-        let (mut t, shared_lets) =
-            read(ACCELERATE_SIMPLIFY.name, k, opts.sharing, opts.node_limit)?;
+        let (t, shared_lets) = read(ACCELERATE_SIMPLIFY.name, k, opts.sharing, opts.node_limit)?;
         let mut w = Work {
             shared_lets,
             size_in: t.size(),
             ..Work::default()
         };
-        while w.iterations < opts.max_iterations {
-            w.iterations += 1;
-            let (simplified, t1) = rules::simplify_once(t, opts.split, &mut w);
-            let (shrunk, t2) = shrink::shrink(t1, opts.substitution, opts.uses, &mut w);
-            t = t2;
-            if !simplified && !shrunk {
-                w.fixpoint = true;
-                break;
-            }
-        }
+        let t = iterate(t, opts, &mut w);
         w.size_out = t.size();
         Ok((convert::to_kernel(k, &t), w))
     })
+}
+
+/// Simplify and shrink `t` as `opts` says, counting into `w` (`Simplify.iterate`).
+fn iterate(mut t: T, opts: &ModelOptions, w: &mut Work) -> T {
+    match opts.stop {
+        Stop::Either => {
+            // Simplify.hs, `iterate`: one simplify pass, then shrink and simplify alternately, stopping as
+            // soon as either reports no change (`fix`: `not shrunk` returns the shrunk term, `not
+            // simplified` the simplified one), at most `lIMIT` rounds.
+            t = rules::simplify_once(t, opts.split, w).1;
+            while w.iterations < opts.max_iterations {
+                w.iterations += 1;
+                let (shrunk, t1) = shrink::shrink(t, opts.substitution, opts.uses, w);
+                t = t1;
+                if !shrunk {
+                    w.settled = true;
+                    break;
+                }
+                let (simplified, t2) = rules::simplify_once(t, opts.split, w);
+                t = t2;
+                if !simplified {
+                    w.settled = true;
+                    break;
+                }
+            }
+        }
+        Stop::Neither => {
+            while w.iterations < opts.max_iterations {
+                w.iterations += 1;
+                let (simplified, t1) = rules::simplify_once(t, opts.split, w);
+                let (shrunk, t2) = shrink::shrink(t1, opts.substitution, opts.uses, w);
+                t = t2;
+                if !simplified && !shrunk {
+                    w.settled = true;
+                    break;
+                }
+            }
+        }
+    }
+    t
 }
 
 /// One model pass over every kernel of a module: read, `f`, write.
@@ -343,7 +392,7 @@ pub static SHRINK: PassInfo = PassInfo {
 pub static ACCELERATE_SIMPLIFY: PassInfo = PassInfo {
     name: "accelerate-simplify",
     description:
-        "the model of Accelerate 1.3's simplifyFun: sharing, then simplify and shrink to a fixpoint",
+        "the model of Accelerate 1.3's simplifyFun: sharing, then simplify and shrink until one changes nothing",
     options: &[
         OptionInfo {
             name: "sharing",
@@ -370,6 +419,12 @@ pub static ACCELERATE_SIMPLIFY: PassInfo = PassInfo {
             description: "walk the body per let to count uses, or count once per pass",
         },
         OptionInfo {
+            name: "stop",
+            values: &["either", "neither"],
+            default: Some("either"),
+            description: "stop when either pass changes nothing (Accelerate), or only when neither does",
+        },
+        OptionInfo {
             name: "max-iterations",
             values: &[],
             default: Some("25"),
@@ -390,6 +445,9 @@ pub static ACCELERATE_SIMPLIFY: PassInfo = PassInfo {
         }
         if choice(p, opts, "uses")? == Some("cached") {
             o.uses = Uses::Cached;
+        }
+        if choice(p, opts, "stop")? == Some("neither") {
+            o.stop = Stop::Neither;
         }
         if let Some(v) = choice(p, opts, "max-iterations")? {
             o.max_iterations = match v.parse::<u32>() {

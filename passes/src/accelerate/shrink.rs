@@ -4,9 +4,10 @@
 //! body as it was, and the result shrunk again; any other `let` has its value and body shrunk first, then the
 //! uses of each of its variables counted by walking the body (`usesOfExp`), and it is inlined when the value
 //! is `cheap` (variables, constants and tuples of them) or no variable is used more than once (`lIMIT = 1`,
-//! which also removes unused `let`s), and the result shrunk again. Inlining rebuilds the whole body
-//! (`Substitution.inline`, via `rebuildE`), and re-weakens the value once per scalar binder it is carried
-//! under (`shiftE`).
+//! which also removes unused `let`s), and the result shrunk again. Every inlining rebuilds the whole body;
+//! a variable-to-variable `let` goes through `Substitution.inline` (`rebuildE`), which re-weakens the value
+//! once per scalar binder it is carried under (`shiftE`), any other through `Substitution.inlineVars`, which
+//! weakens the value once per occurrence (`weakenE`).
 //!
 //! The ablations change one ingredient each: [`Substitution::Batched`] inlines every `let` of a pass in one
 //! rebuild, carrying the values in an environment and re-indexing each once where it lands; [`Uses::Cached`]
@@ -15,7 +16,7 @@
 //! Where the model departs from Accelerate: a value holding a loop or a scratch effect is never inlined or
 //! removed (a loop's fuel is observable in lalo), and a value that is not `cheap` is not moved into a loop.
 
-use super::term::{count_uses, match_leaves, shift, substitute, Counter, Lhs, T};
+use super::term::{count_uses, match_leaves, shift, substitute, Carry, Counter, Lhs, T};
 use super::Work;
 
 /// How inlined values are substituted.
@@ -220,7 +221,7 @@ impl PerLet<'_> {
                     cache.uses[target] = (cache.uses[target] + n).saturating_sub(1);
                     cache.in_loop[target] |= lp;
                 }
-                let b = substitute(&body, 1, &[Some(*v)], self.c);
+                let b = substitute(&body, 1, &[Some(*v)], Carry::PerBinder, self.c);
                 drop(body);
                 self.shrink(b)
             }
@@ -244,7 +245,7 @@ impl PerLet<'_> {
                                 }
                             }
                         }
-                        let b = substitute(&body, lhs.width(), &vals, self.c);
+                        let b = substitute(&body, lhs.width(), &vals, Carry::Once, self.c);
                         drop(body);
                         self.shrink(b)
                     }

@@ -138,10 +138,15 @@ impl T {
 }
 
 /// `t` with every index `>= cutoff` raised by `d` (Accelerate's `weakenE`), counting the nodes built.
+/// `weakenE` is a `rebuildE` too, so a variable under `j` binders of `t` passes `j` layers of `shiftE`
+/// (`i` if it is bound `i < j` binders out), each a node built.
 pub(crate) fn shift(t: &T, d: u32, cutoff: u32, c: &mut Counter) -> T {
     c.rebuilds += 1;
     match t {
-        T::V(i) => T::V(if *i >= cutoff { i + d } else { *i }),
+        T::V(i) => {
+            let i = layers(*i, (*i).min(cutoff), c);
+            T::V(if i >= cutoff { i + d } else { i })
+        }
         T::C(l) => T::C(*l),
         T::Let(l, a, b) => T::Let(
             l.clone(),
@@ -171,21 +176,33 @@ pub(crate) fn shift(t: &T, d: u32, cutoff: u32, c: &mut Counter) -> T {
     }
 }
 
-/// Removes the `w` binders of a `let` around `body`: leaf `j` (first leaf `0`) becomes `vals[j]`, a term
-/// in the `let`'s own scope (Accelerate's `inline` / `inlineVars`, built on `rebuildE`). A leaf without a
-/// value must not occur. The value is re-weakened once per scalar binder crossed, as Accelerate's `shiftE`
-/// does: inserted under `k` binders, it is rebuilt `k` times.
-pub(crate) fn substitute(body: &T, w: u32, vals: &[Option<T>], c: &mut Counter) -> T {
-    subst_at(body, 0, w, vals, c)
+/// How a substituted value is carried under the binders between its `let` and a use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Carry {
+    /// Re-weakened once per scalar binder crossed: `Substitution.inline` (`rebuildE` with `subTop`, each
+    /// binder a layer of `shiftE`), which `Shrink.shrinkE` uses for a `let` of one variable bound to a variable.
+    PerBinder,
+    /// Weakened once where it lands, by all the binders crossed together: `Substitution.inlineVars`
+    /// (`weakenE` of the value per occurrence), which `shrinkE` uses for every other inlined `let`.
+    Once,
 }
 
-fn subst_at(t: &T, k: u32, w: u32, vals: &[Option<T>], c: &mut Counter) -> T {
+/// Removes the `w` binders of a `let` around `body`: leaf `j` (first leaf `0`) becomes `vals[j]`, a term
+/// in the `let`'s own scope. A leaf without a value must not occur. The whole body is rebuilt, a variable
+/// bound inside it looked up through one layer per binder between, and a value inserted under `k` binders
+/// is rebuilt `k` times ([`Carry::PerBinder`]) or once, shifted by `k` ([`Carry::Once`]).
+pub(crate) fn substitute(body: &T, w: u32, vals: &[Option<T>], carry: Carry, c: &mut Counter) -> T {
+    subst_at(body, 0, w, vals, carry, c)
+}
+
+fn subst_at(t: &T, k: u32, w: u32, vals: &[Option<T>], carry: Carry, c: &mut Counter) -> T {
     c.rebuilds += 1;
     match t {
         T::V(i) => {
-            // `rebuildE` under `k` binders looks a variable up through `k` layers of `shiftE`: one bound
-            // `i < k` binders out is rebuilt once per layer it passes (`i`), any other is weakened once per
-            // layer (`k`), a substituted value as a whole.
+            // Under `k` binders a variable is looked up through `k` layers (`shiftE` in `rebuildE`, the
+            // strengthening after each binder in `inlineVars`): one bound `i < k` binders out is rebuilt once
+            // per layer it passes (`i`), any other is weakened once per layer (`k`); a substituted value is
+            // carried as `carry` says.
             let i = *i;
             if i < k {
                 T::V(layers(i, i, c))
@@ -194,11 +211,17 @@ fn subst_at(t: &T, k: u32, w: u32, vals: &[Option<T>], c: &mut Counter) -> T {
                 let v = vals[leaf]
                     .as_ref()
                     .expect("a substituted let's unused leaf does not occur");
-                let mut v = v.clone();
-                for _ in 0..k {
-                    v = shift(&v, 1, 0, c);
+                match carry {
+                    Carry::PerBinder => {
+                        let mut v = v.clone();
+                        for _ in 0..k {
+                            v = shift(&v, 1, 0, c);
+                        }
+                        v
+                    }
+                    Carry::Once if k > 0 => shift(v, k, 0, c),
+                    Carry::Once => v.clone(),
                 }
-                v
             } else {
                 T::V(layers(i - w - k, k, c) + k)
             }
@@ -206,28 +229,34 @@ fn subst_at(t: &T, k: u32, w: u32, vals: &[Option<T>], c: &mut Counter) -> T {
         T::C(l) => T::C(*l),
         T::Let(l, a, b) => T::Let(
             l.clone(),
-            Box::new(subst_at(a, k, w, vals, c)),
-            Box::new(subst_at(b, k + l.width(), w, vals, c)),
+            Box::new(subst_at(a, k, w, vals, carry, c)),
+            Box::new(subst_at(b, k + l.width(), w, vals, carry, c)),
         ),
-        T::Tup(xs) => T::Tup(xs.iter().map(|x| subst_at(x, k, w, vals, c)).collect()),
-        T::Proj(a, i) => T::Proj(Box::new(subst_at(a, k, w, vals, c)), *i),
+        T::Tup(xs) => T::Tup(
+            xs.iter()
+                .map(|x| subst_at(x, k, w, vals, carry, c))
+                .collect(),
+        ),
+        T::Proj(a, i) => T::Proj(Box::new(subst_at(a, k, w, vals, carry, c)), *i),
         T::Cond(a, b, e) => T::Cond(
-            Box::new(subst_at(a, k, w, vals, c)),
-            Box::new(subst_at(b, k, w, vals, c)),
-            Box::new(subst_at(e, k, w, vals, c)),
+            Box::new(subst_at(a, k, w, vals, carry, c)),
+            Box::new(subst_at(b, k, w, vals, carry, c)),
+            Box::new(subst_at(e, k, w, vals, carry, c)),
         ),
         T::While(l, a, b, e) => {
             let lw = l.width();
             T::While(
                 l.clone(),
-                Box::new(subst_at(a, k, w, vals, c)),
-                Box::new(subst_at(b, k + lw, w, vals, c)),
-                Box::new(subst_at(e, k + lw, w, vals, c)),
+                Box::new(subst_at(a, k, w, vals, carry, c)),
+                Box::new(subst_at(b, k + lw, w, vals, carry, c)),
+                Box::new(subst_at(e, k + lw, w, vals, carry, c)),
             )
         }
         T::Op(e, xs) => T::Op(
             e.clone(),
-            xs.iter().map(|x| subst_at(x, k, w, vals, c)).collect(),
+            xs.iter()
+                .map(|x| subst_at(x, k, w, vals, carry, c))
+                .collect(),
         ),
     }
 }
