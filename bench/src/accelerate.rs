@@ -20,7 +20,7 @@ use crate::compile::KernelSource;
 use crate::csv::Table;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_ir::{Kernel, Module};
-use lalo_passes::accelerate::{self, ModelOptions, Sharing, Substitution, Uses};
+use lalo_passes::accelerate::{self, ModelOptions, Sharing, Stop, Substitution, Uses};
 use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, BufReader, Write};
@@ -39,6 +39,7 @@ pub const SIMPLIFIERS: &[&str] = &[
     "accelerate-batched",
     "accelerate-cached-uses",
     "accelerate-cse",
+    "accelerate-stop-neither",
 ];
 
 /// The model's configuration for a simplifier name; `None` for `lalo`.
@@ -62,6 +63,10 @@ pub fn model_options(name: &str) -> Result<Option<ModelOptions>> {
         },
         "accelerate-cse" => ModelOptions {
             sharing: Sharing::Cse,
+            ..a
+        },
+        "accelerate-stop-neither" => ModelOptions {
+            stop: Stop::Neither,
             ..a
         },
         other => bail!(
@@ -124,7 +129,7 @@ pub fn build(kernel: &KernelSource, element: Element, n: u32) -> Result<Kernel> 
     Ok(m.kernels.into_iter().next().expect("one kernel"))
 }
 
-/// One run of a cell, as the child reports it.
+/// One run of a cell, as the child reports it. A count that was not measured is `None` (an empty CSV cell).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunEvent {
     /// 0 is the warm-up.
@@ -132,15 +137,15 @@ pub struct RunEvent {
     /// Simplifier time.
     pub ms: f64,
     /// Lets inlined.
-    pub inlines: u64,
+    pub inlines: Option<u64>,
     /// Nodes rebuilt by substitution (the model only).
     pub rebuilds: Option<u64>,
     /// Term size before (after sharing recovery, for the model) and after.
-    pub size_in: u64,
+    pub size_in: Option<u64>,
     /// Term size after.
-    pub size_out: u64,
+    pub size_out: Option<u64>,
     /// Simplify-and-shrink rounds.
-    pub iterations: u32,
+    pub iterations: Option<u32>,
 }
 
 /// Runs a cell here, reporting each run.
@@ -162,11 +167,11 @@ pub fn run_cell(
                 RunEvent {
                     run,
                     ms: t.elapsed().as_secs_f64() * 1e3,
-                    inlines: w.inlines,
+                    inlines: Some(w.inlines),
                     rebuilds: Some(w.rebuilds),
-                    size_in: w.size_in,
-                    size_out: w.size_out,
-                    iterations: w.iterations,
+                    size_in: Some(w.size_in),
+                    size_out: Some(w.size_out),
+                    iterations: Some(w.iterations),
                 }
             }
             None => {
@@ -178,11 +183,11 @@ pub fn run_cell(
                 RunEvent {
                     run,
                     ms,
-                    inlines: r.counts.inline,
+                    inlines: Some(r.counts.inline),
                     rebuilds: None,
-                    size_in: k.reachable_nodes() as u64,
-                    size_out: out.reachable_nodes() as u64,
-                    iterations: r.iterations,
+                    size_in: Some(k.reachable_nodes() as u64),
+                    size_out: Some(out.reachable_nodes() as u64),
+                    iterations: Some(r.iterations),
                 }
             }
         };
@@ -453,9 +458,32 @@ pub fn acc_simplify(n: u32, budget: Duration) -> Option<Result<(f64, u64)>> {
             .next()
             .and_then(|w| w.trim_end_matches('s').parse().ok())
             .ok_or_else(|| anyhow!("no time in acc-simplify output: {text}"))?;
-        let size: u64 = words.nth(1).and_then(|w| w.parse().ok()).unwrap_or(0);
+        let size: u64 = words
+            .nth(1)
+            .and_then(|w| w.parse().ok())
+            .ok_or_else(|| anyhow!("no size in acc-simplify output: {text}"))?;
         Ok((secs, size))
     })())
+}
+
+/// The cell of one `acc-simplify` run: its time and the simplified term's size, the only things it prints
+/// (its inlines, rebuilds, input size and rounds are not measured, so they stay empty).
+pub fn acc_simplify_cell(n: u32, secs: f64, size: u64) -> Cell {
+    Cell {
+        simplifier: "acc-simplify".into(),
+        stack: n,
+        status: "ok".into(),
+        error: String::new(),
+        runs: vec![RunEvent {
+            run: 1,
+            ms: secs * 1e3,
+            inlines: None,
+            rebuilds: None,
+            size_in: None,
+            size_out: Some(size),
+            iterations: None,
+        }],
+    }
 }
 
 /// The columns of the CSV, in order.
@@ -484,6 +512,7 @@ pub fn table(kernel: &KernelSource, element: Element, cells: &[Cell]) -> Table {
         let ms = c.ms();
         let f = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.3}"));
         let first = c.runs.first();
+        let count = |x: Option<u64>| x.map_or(String::new(), |v| v.to_string());
         t.push(vec![
             kernel.name(),
             element.name().into(),
@@ -493,13 +522,11 @@ pub fn table(kernel: &KernelSource, element: Element, cells: &[Cell]) -> Table {
             f(ms.map(|m| m.1)),
             f(ms.map(|m| m.2)),
             c.runs.len().to_string(),
-            first.map_or(String::new(), |r| r.inlines.to_string()),
-            first
-                .and_then(|r| r.rebuilds)
-                .map_or(String::new(), |r| r.to_string()),
-            first.map_or(String::new(), |r| r.size_in.to_string()),
-            first.map_or(String::new(), |r| r.size_out.to_string()),
-            first.map_or(String::new(), |r| r.iterations.to_string()),
+            count(first.and_then(|r| r.inlines)),
+            count(first.and_then(|r| r.rebuilds)),
+            count(first.and_then(|r| r.size_in)),
+            count(first.and_then(|r| r.size_out)),
+            count(first.and_then(|r| r.iterations).map(u64::from)),
             c.status.clone(),
             c.error.clone(),
         ]);
@@ -513,6 +540,7 @@ pub fn format(cells: &[Cell], growth: &[Growth]) -> String {
         "{:<24} {:>3} {:>12} {:>10} {:>14} {:>9} {:>9} {}\n",
         "simplifier", "N", "median ms", "inlines", "rebuilds", "size in", "size out", "status"
     );
+    let dash = |x: Option<u64>| x.map_or("-".into(), |v: u64| v.to_string());
     for c in cells {
         let r = c.runs.first();
         s += &format!(
@@ -520,11 +548,10 @@ pub fn format(cells: &[Cell], growth: &[Growth]) -> String {
             c.simplifier,
             c.stack,
             c.ms().map_or("-".into(), |m| format!("{:.3}", m.0)),
-            r.map_or("-".into(), |r| r.inlines.to_string()),
-            r.and_then(|r| r.rebuilds)
-                .map_or("-".into(), |r| r.to_string()),
-            r.map_or("-".into(), |r| r.size_in.to_string()),
-            r.map_or("-".into(), |r| r.size_out.to_string()),
+            dash(r.and_then(|r| r.inlines)),
+            dash(r.and_then(|r| r.rebuilds)),
+            dash(r.and_then(|r| r.size_in)),
+            dash(r.and_then(|r| r.size_out)),
             c.status
         );
     }
@@ -600,21 +627,7 @@ pub fn run_sweep(a: &crate::cli::CompileArgs, cell_prefix: &[&str]) -> Result<()
                         "acc-simplify (Accelerate 1.3) N={n}: simplifyFun {secs:.3} s, size {size}; \
                          model / Accelerate time ratio {ratio}"
                     );
-                    cells.push(Cell {
-                        simplifier: "acc-simplify".into(),
-                        stack: n,
-                        status: "ok".into(),
-                        error: String::new(),
-                        runs: vec![RunEvent {
-                            run: 1,
-                            ms: secs * 1e3,
-                            inlines: 0,
-                            rebuilds: None,
-                            size_in: 0,
-                            size_out: size,
-                            iterations: 0,
-                        }],
-                    });
+                    cells.push(acc_simplify_cell(n, secs, size));
                 }
                 Err(e) => {
                     println!("acc-simplify N={n}: {e}");

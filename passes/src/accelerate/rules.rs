@@ -9,8 +9,9 @@
 //!   (known- and redundant-branch elimination);
 //! - an operation, cast or bitcast of constants is folded with lalo's exact folding.
 //!
-//! Not modelled: `localCSE` (Accelerate's look-up of a `let`'s value among the values in scope), and
-//! Accelerate's algebraic identities beyond constant folding; the profile puts neither in the time.
+//! `localCSE` is commented out in 1.3's Simplify.hs (dead code), so there is nothing of it to model. Not
+//! modelled: Accelerate's algebraic identities beyond constant folding; and `cvtLet` dropping a `let` whose
+//! pattern shrink made a wildcard (the model's shrink removes a dead `let` itself, see `shrink.rs`).
 
 use super::term::{shift, Counter, Lhs, T};
 use super::Work;

@@ -14,7 +14,13 @@
 //! counts every binder's uses in one walk per pass and keeps the counts up to date as `let`s are inlined.
 //!
 //! Where the model departs from Accelerate: a value holding a loop or a scratch effect is never inlined or
-//! removed (a loop's fuel is observable in lalo), and a value that is not `cheap` is not moved into a loop.
+//! removed (a loop's fuel is observable in lalo), and a value that is not `cheap` is not moved into a loop. A
+//! dead `let` is removed here, where `shrinkE` gives it a wildcard pattern (`shrinkLhs`, strengthening the
+//! body: the same one rebuild) and the next simplify pass drops it. Uses are counted per scalar variable, where
+//! `usesOfExp` counts uses of the whole pattern (its tuple of variables) and makes a tuple `let` whose
+//! variables are used on their own `Impossible` to inline; so the model inlines a tuple term of cheap or
+//! single-use values leaf by leaf, and keeps a tuple-typed `let` of a value that is not a tuple term, which
+//! Accelerate inlines whole when it is used once as a whole.
 
 use super::term::{count_uses, match_leaves, shift, substitute, Carry, Counter, Lhs, T};
 use super::Work;
