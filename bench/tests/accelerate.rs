@@ -106,6 +106,7 @@ fn tie(ref_t: f64, t: f32) -> bool {
 fn the_node_record_stack_finds_the_f64_references_hits() {
     let node = build(&KernelSource::Raytrace, Element::Node, 9).unwrap();
     let (mut compared, mut hits, mut ties) = (0, 0, 0);
+    let mut worst = 0f64;
     for seed in 0..3 {
         let (frame, i) = scene_and_inputs(seed);
         let out = run(&node, &i);
@@ -121,7 +122,7 @@ fn the_node_record_stack_finds_the_f64_references_hits() {
                 if ref_id != MISS {
                     // The plain slab and Möller-Trumbore tests in f32 against the f64 watertight ones.
                     let rel = (f64::from(t) - frame.depth[p]).abs() / frame.depth[p];
-                    assert!(rel <= 1e-5, "seed {seed} pixel {p}: depth off by {rel:e}");
+                    worst = worst.max(rel);
                 }
             } else {
                 assert!(
@@ -134,7 +135,9 @@ fn the_node_record_stack_finds_the_f64_references_hits() {
         }
     }
     assert_eq!(compared, 3 * (W * H) as usize);
-    eprintln!("{compared} pixels compared, {hits} hits, {ties} ties");
+    eprintln!("{compared} pixels compared, {hits} hits, {ties} ties, worst relative depth error {worst:e}");
+    // Measured: 1.44e-7 (f32 rounding of the distance); about ten times that is the bound.
+    assert!(worst <= 1.5e-6, "relative depth error {worst:e}");
     assert!(hits * 2 >= compared, "only {hits} of {compared} pixels hit");
     assert!(ties * 20 <= compared, "{ties} ties in {compared} pixels");
 }
