@@ -4,18 +4,25 @@
 //! body as it was, and the result shrunk again; any other `let` has its value and body shrunk first, then the
 //! uses of each of its variables counted by walking the body (`usesOfExp`), and it is inlined when the value
 //! is `cheap` (variables, constants and tuples of them) or no variable is used more than once (`lIMIT = 1`,
-//! which also removes unused `let`s), and the result shrunk again. Inlining rebuilds the whole body
-//! (`Substitution.inline`, via `rebuildE`), and re-weakens the value once per scalar binder it is carried
-//! under (`shiftE`).
+//! which also removes unused `let`s), and the result shrunk again. Every inlining rebuilds the whole body;
+//! a variable-to-variable `let` goes through `Substitution.inline` (`rebuildE`), which re-weakens the value
+//! once per scalar binder it is carried under (`shiftE`), any other through `Substitution.inlineVars`, which
+//! weakens the value once per occurrence (`weakenE`).
 //!
 //! The ablations change one ingredient each: [`Substitution::Batched`] inlines every `let` of a pass in one
 //! rebuild, carrying the values in an environment and re-indexing each once where it lands; [`Uses::Cached`]
 //! counts every binder's uses in one walk per pass and keeps the counts up to date as `let`s are inlined.
 //!
 //! Where the model departs from Accelerate: a value holding a loop or a scratch effect is never inlined or
-//! removed (a loop's fuel is observable in lalo), and a value that is not `cheap` is not moved into a loop.
+//! removed (a loop's fuel is observable in lalo), and a value that is not `cheap` is not moved into a loop. A
+//! dead `let` is removed here, where `shrinkE` gives it a wildcard pattern (`shrinkLhs`, strengthening the
+//! body: the same one rebuild) and the next simplify pass drops it. Uses are counted per scalar variable, where
+//! `usesOfExp` counts uses of the whole pattern (its tuple of variables) and makes a tuple `let` whose
+//! variables are used on their own `Impossible` to inline; so the model inlines a tuple term of cheap or
+//! single-use values leaf by leaf, and keeps a tuple-typed `let` of a value that is not a tuple term, which
+//! Accelerate inlines whole when it is used once as a whole.
 
-use super::term::{count_uses, match_leaves, shift, substitute, Counter, Lhs, T};
+use super::term::{count_uses, match_leaves, shift, substitute, Carry, Counter, Lhs, T};
 use super::Work;
 
 /// How inlined values are substituted.
@@ -220,7 +227,7 @@ impl PerLet<'_> {
                     cache.uses[target] = (cache.uses[target] + n).saturating_sub(1);
                     cache.in_loop[target] |= lp;
                 }
-                let b = substitute(&body, 1, &[Some(*v)], self.c);
+                let b = substitute(&body, 1, &[Some(*v)], Carry::PerBinder, self.c);
                 drop(body);
                 self.shrink(b)
             }
@@ -244,7 +251,7 @@ impl PerLet<'_> {
                                 }
                             }
                         }
-                        let b = substitute(&body, lhs.width(), &vals, self.c);
+                        let b = substitute(&body, lhs.width(), &vals, Carry::Once, self.c);
                         drop(body);
                         self.shrink(b)
                     }
