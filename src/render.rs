@@ -34,9 +34,9 @@ pub struct RenderArgs {
     /// The lowering of the traversal stack (default for the kernel backends: vector-locals).
     #[command(flatten)]
     approach: ApproachArgs,
-    /// Where to render: the kernel as WGSL or as lalo's SPIR-V on the best Vulkan adapter, the kernel in
-    /// lalo's interpreter, the f64 CPU reference renderer, or the kernel in lalo's SIMT model (counters and
-    /// modelled GPU times in the report's `simt`).
+    /// Where to render: the kernel on a target of `lalo targets` (WGSL or lalo's SPIR-V on the best Vulkan
+    /// adapter, the interpreter, native code, or the SIMT model with its counters and modelled GPU times in
+    /// the report's `simt`), or `cpu-ref`, the f64 CPU reference renderer.
     #[arg(long, default_value = "wgsl", value_parser = Choice::<RenderBackendArg>::new("backend"))]
     backend: RenderBackendArg,
     /// The BVH builder.

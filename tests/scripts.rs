@@ -1,0 +1,72 @@
+//! The scripts find the lalo binary where cargo puts it (`scripts/lalo-binary`), so they work with a
+//! `CARGO_TARGET_DIR` set, as it often is in a Rust user's shell.
+
+use std::process::Command;
+
+/// Sources `scripts/lalo-binary` with `LALO_NO_BUILD=1` and `CARGO_TARGET_DIR=target_dir`: its exit status,
+/// standard output (the `lalo` it chose) and standard error.
+fn chosen(target_dir: &std::path::Path) -> (bool, String, String) {
+    let out = Command::new("bash")
+        .args([
+            "-c",
+            "source scripts/lalo-binary && echo \"$lalo\" && echo \"${bench[*]}\"",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("CARGO_TARGET_DIR", target_dir)
+        .env("LALO_NO_BUILD", "1")
+        .env_remove("LALO")
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn the_scripts_find_the_binary_in_cargo_target_dir() {
+    let dir = tempfile::tempdir().unwrap();
+    let want = dir.path().join("release").join("lalo");
+    // Not built there yet: a clear error naming the path and the command that builds it.
+    let (ok, _, err) = chosen(dir.path());
+    assert!(!ok, "no binary, yet it succeeded");
+    assert!(err.contains(&want.display().to_string()), "{err}");
+    assert!(err.contains("cargo build --release --bin lalo"), "{err}");
+    // Built there: that binary, and `lalo bench` through it.
+    std::fs::create_dir_all(want.parent().unwrap()).unwrap();
+    std::fs::write(&want, "#!/bin/sh\n").unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&want, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let (ok, out, err) = chosen(dir.path());
+    assert!(ok, "{err}");
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines[0], want.display().to_string());
+    assert_eq!(lines[1], format!("{} bench", want.display()));
+}
+
+/// Every script that runs lalo goes through `scripts/lalo-binary` rather than a fixed `target/release`.
+#[test]
+fn no_script_names_a_fixed_target_directory() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scripts = [
+        "scripts/run-main",
+        "scripts/device-study",
+        "paper/regenerate",
+        "paper/accelerate",
+        "paper/simt-study",
+        "paper/native-study",
+        "paper/beyond/regenerate",
+        "paper/robust/regenerate",
+        "paper/traversal/regenerate",
+        "paper/view/regenerate",
+    ];
+    for s in scripts {
+        let text = std::fs::read_to_string(root.join(s)).unwrap();
+        assert!(!text.contains("target/release"), "{s} names target/release");
+        assert!(
+            text.contains("source scripts/lalo-binary"),
+            "{s} does not use scripts/lalo-binary"
+        );
+    }
+}
