@@ -1,7 +1,9 @@
 //! The robustness features' code: a kernel built without a feature holds none of its code (its constants,
-//! inputs and bindings are absent from the IR text and from the WGSL), and with it does; and on the Vulkan
-//! adapter (lavapipe in CI) Dekker's two-product decides an edge function whose two products round to
-//! the same f32 exactly, as WGSL and as SPIR-V. `LALO_SKIP_GPU_TESTS=1` skips the GPU half.
+//! inputs and bindings are absent from the IR text and from the WGSL), and with it does; Dekker's
+//! two-product decides an edge function whose two products round to the same f32 exactly natively
+//! (Cranelift, which must not fuse its multiply and subtract), in the SIMT model and, on the Vulkan adapter
+//! (lavapipe in CI), as WGSL and as SPIR-V; and what `--robust auto` includes and leaves out on the study's
+//! scene and the stress scenes. `LALO_SKIP_GPU_TESTS=1` skips the GPU half.
 
 use glam::DVec3;
 use lalo_backends::gpu::Gpu;
@@ -11,8 +13,8 @@ use lalo_raytrace::bvh::Builder;
 use lalo_raytrace::kernel::{traversal_kernel, KernelConfig, IZE_PAD, MIN_DIR};
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, RobustChoice, StackSize};
 use lalo_raytrace::reference::MISS;
-use lalo_raytrace::robust::{Feature, Robustness};
-use lalo_raytrace::{Accel, Camera, Projection, Scene};
+use lalo_raytrace::robust::{resolve, Feature, Robustness};
+use lalo_raytrace::{builtin, Accel, Camera, Projection, Scene};
 
 /// The kernel's IR text and WGSL for the features of `r`.
 fn texts(r: Robustness) -> (String, String) {
@@ -168,9 +170,10 @@ fn render_tie(backend: Backend, r: Robustness, gpu: Option<&Gpu>) -> u32 {
         .ids[0]
 }
 
-/// Dekker's two-product (WGSL, SPIR-V) and Kahan's fma form (the interpreter) give the exact sign of an
-/// edge function whose f32 value is 0; without exact edges the ray hits both triangles and the tie goes to
-/// the smaller id, which is the wrong one.
+/// Dekker's two-product (native, SIMT, WGSL, SPIR-V) and Kahan's fma form (the interpreter) give the
+/// exact sign of an edge function whose f32 value is 0; without exact edges the ray hits both triangles and
+/// the tie goes to the smaller id, which is the wrong one. Native code computes Dekker's error terms right
+/// only if Cranelift keeps each product and difference a separately rounded operation.
 #[test]
 fn exact_edges_decide_a_rounded_tie_on_every_backend() {
     let scene = rounded_tie_scene();
@@ -183,7 +186,11 @@ fn exact_edges_decide_a_rounded_tie_on_every_backend() {
     );
     let exact = Robustness::default().with(Feature::ExactEdges, true);
     let plain = Robustness::default();
-    let mut backends = vec![(Backend::Interp, None)];
+    let mut backends = vec![
+        (Backend::Interp, None),
+        (Backend::Native, None),
+        (Backend::Simt, None),
+    ];
     let gpu = if std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1") {
         eprintln!("LALO_SKIP_GPU_TESTS=1: the interpreter only (Dekker's form on WGSL and SPIR-V untested)");
         None
@@ -210,5 +217,54 @@ fn exact_edges_decide_a_rounded_tie_on_every_backend() {
             "{}: without exact edges the f32 tie takes the smaller id",
             backend.name()
         );
+    }
+}
+
+/// What `--robust auto` includes (every other feature is left out) on `builtin:study` and the stress
+/// scenes, each in its own view at the sizes of the robustness study (`paper/data/robust.csv`'s `auto`
+/// rows): an analysis that includes more than a scene needs (auto = full) or less fails here.
+#[test]
+fn auto_includes_and_leaves_out_per_scene() {
+    use Feature::*;
+    let base = [SafeInverse, Ize, Watertight];
+    let table: [(&str, u32, u32, Vec<Feature>); 5] = [
+        ("study", 160, 120, base.to_vec()),
+        ("study", 640, 480, base.to_vec()),
+        ("far-sheet", 200, 150, [&base[..], &[Rebase]].concat()),
+        (
+            "tiny-on-ground",
+            200,
+            150,
+            [&base[..], &[Rebase, PlaneDistance]].concat(),
+        ),
+        ("ortho-cube", 200, 150, [&base[..], &[ExactEdges]].concat()),
+    ];
+    let mut scenes: Vec<(&str, Scene)> = Vec::new();
+    for (name, w, h, want) in table {
+        if !scenes.iter().any(|(n, _)| *n == name) {
+            scenes.push((name, builtin::scene(name).unwrap().0));
+        }
+        let scene = &scenes.iter().find(|(n, _)| *n == name).unwrap().1;
+        let camera = RenderConfig::new("", Backend::Interp, w, h).camera_for(scene);
+        let (chosen, decisions) = resolve(RobustChoice::Auto, scene, &camera, w, h);
+        let included: Vec<Feature> = Feature::ALL
+            .into_iter()
+            .filter(|&f| chosen.has(f))
+            .collect();
+        assert_eq!(included, want, "builtin:{name} at {w}x{h}: {decisions:?}");
+        for f in Feature::ALL {
+            let status = if want.contains(&f) {
+                "included"
+            } else {
+                "left_out"
+            };
+            assert_eq!(
+                decisions[f.name()].status,
+                status,
+                "builtin:{name} at {w}x{h}: {} ({})",
+                f.name(),
+                decisions[f.name()].reason
+            );
+        }
     }
 }

@@ -1,17 +1,23 @@
 //! The numerical-stability suite: stiff and extreme cases, each rendered by the f32 kernel with
 //! `--robust auto` through the shared pipeline and compared with the f64 reference.
 //!
-//! Every case must have at most 0.1% of its pixels' ids differ from the reference, no holes, depths within
-//! [`DEPTH_REL`] of the reference where the ids agree, and (cases marked `exact_ties`, where rays pass
-//! exactly through shared edges) no difference at all. The only excuse is a pair of coplanar triangles
-//! that share an edge with the ray's hit point on that edge, within [`EDGE_REL`] of the ray's distance;
-//! such pixels still count towards the 0.1%.
+//! Every case must have no holes, depths within [`DEPTH_REL`] of the reference where the ids agree (a
+//! case may state its own bound, with the reason), and no id differ from the reference but a tie:
+//! - on what two triangles share: the two triangles share an edge or a vertex and the reference's hit
+//!   point lies on it, within [`EDGE_REL`] of the ray's distance, so both ids are right;
+//! - a graze: the nearer answer's hit point lies on an edge of its triangle within [`GRAZE_REL`], closer
+//!   than f32's rounding of the ray, so hitting it and passing it are both right.
 //!
-//! Every case runs in the interpreter and, unless `LALO_SKIP_GPU_TESTS=1`, as WGSL and SPIR-V on the
-//! Vulkan adapter (lavapipe in CI; the test fails when there is none); a subset runs under every lowering
-//! on both. Another test shows that the suite fails on its own cases with a feature left out of `auto`'s
-//! choice.
-//! `cargo test --test stability -- --nocapture` prints the table of cases and figures.
+//! Ties are counted: at most 0.1% of the pixels; none at all in cases whose rays pass exactly through
+//! shared edges of f32-exact geometry ([`Ties::Exact`]); at most the measured count in cases aimed at
+//! shared edges the kernel cannot resolve as the reference does ([`Ties::AtMost`]).
+//!
+//! Every case runs in the interpreter, natively (Cranelift: exact edges by Dekker's two-product), in the
+//! SIMT model and, unless `LALO_SKIP_GPU_TESTS=1`, as WGSL and SPIR-V on the Vulkan adapter (lavapipe in
+//! CI; the test fails when there is none); a subset runs under every lowering on the GPU backends. Another
+//! test shows that the suite fails on its own cases with a feature left out of `auto`'s choice.
+//! `cargo test --test stability -- --nocapture` prints the table of cases and figures; the table as
+//! measured is `tests/data/stability.md`.
 //!
 //! Ties are only asked of geometry the kernel can hold: a case whose pixel centres fall exactly on shared
 //! edges (the orthographic slivers, the cube) has f32-exact vertices and pixel centres, because a vertex f32
@@ -35,10 +41,14 @@ const W: u32 = 41;
 const BUILDER: Builder = Builder::Median { leaf_size: 8 };
 const H: u32 = 31;
 
-/// Largest relative depth difference from the reference where the ids agree.
-const DEPTH_REL: f64 = 1e-4;
+/// Largest relative depth difference from the reference where the ids agree: the worst measured over the
+/// cases but one is 1.3e-6 (`tests/data/stability.md`), a few f32 roundings of the distance.
+const DEPTH_REL: f64 = 1e-5;
 /// A hit point within this fraction of the ray's distance from an edge counts as on that edge.
 const EDGE_REL: f64 = 1e-5;
+/// A ray that passes an edge within this fraction of its distance grazes it: f32's rounding of the ray
+/// alone (2^-24 of each component) moves it by more, so whether it hits is not the kernel's to decide.
+const GRAZE_REL: f64 = 6e-8;
 
 /// A mesh from f64 positions (kept in f64, as a loader does).
 fn mesh(name: &str, positions: &[[f64; 3]], triangles: Vec<[u32; 3]>) -> Scene {
@@ -88,9 +98,9 @@ fn sphere(level: u32) -> Scene {
 }
 
 /// A unit square made of `n` slivers fanned from one corner, and a disc of `n` slivers around its centre:
-/// both closed, so a ray through their inside must hit.
-fn slivers(n: u32) -> Scene {
-    let mut p = vec![[0.0, 0.0, 0.0]];
+/// both closed, so a ray through their inside must hit. `f32_exact` rounds the vertices to f32.
+fn slivers(n: u32, f32_exact: bool) -> Scene {
+    let mut p: Vec<[f64; 3]> = vec![[0.0, 0.0, 0.0]];
     let mut t = Vec::new();
     // The fan: corner (0, 0); far ends from (0, 1) along the top edge to (1, 1), then down the right edge
     // to (1, 0), so the fan covers the square.
@@ -118,7 +128,9 @@ fn slivers(n: u32) -> Scene {
     // Every vertex held exactly in f32, so a tie in this geometry is a tie for the kernel too: a vertex
     // f32 cannot hold moves its edges by ~3e-8, far more than the 1e-16 that decides a centre on an edge
     // (f64's sin(pi) alone tilts the disc's edges by one ulp of 0.5).
-    let p: Vec<[f64; 3]> = p.iter().map(|v| v.map(|c| f64::from(c as f32))).collect();
+    if f32_exact {
+        p = p.iter().map(|v| v.map(|c| f64::from(c as f32))).collect();
+    }
     mesh(&format!("{n} slivers"), &p, t)
 }
 
@@ -195,30 +207,57 @@ fn camera_mapped(c: &Camera, s: f64, f: impl Fn(DVec3) -> DVec3) -> Camera {
     Camera::new(f(c.eye), f(c.target), c.up, projection).unwrap()
 }
 
-/// Whether the triangles `a` and `b` lie in one plane and share an edge (two vertex positions), and the
-/// reference's hit point lies on that edge: the two halves of a quad, where a ray on the diagonal may take
-/// either without changing the image.
+/// Whether the triangles `a` and `b` share an edge or a vertex (positions) and the reference's hit point
+/// lies on what they share, within [`EDGE_REL`] of the ray's distance: the point is on both triangles,
+/// so either id is a right answer (the halves of a quad on their diagonal, a fan's triangles at their
+/// common corner, the triangles around a vertex of a bumpy sheet).
 fn shared_edge_tie(scene: &Scene, ray: lalo_raytrace::Ray, a: u32, b: u32, t: f64) -> bool {
     let va = scene.triangle_f64(a).map(DVec3::from);
     let vb = scene.triangle_f64(b).map(DVec3::from);
     let shared: Vec<DVec3> = va.iter().filter(|p| vb.contains(p)).copied().collect();
-    if shared.len() < 2 {
-        return false;
-    }
-    let n = (va[1] - va[0]).cross(va[2] - va[0]).normalize();
-    let size = (va[1] - va[0]).length().max((va[2] - va[0]).length());
-    if vb.iter().any(|x| n.dot(*x - va[0]).abs() > 1e-9 * size) {
-        return false;
-    }
     let p = ray.origin + ray.dir * t;
-    let e = shared[1] - shared[0];
-    let s = ((p - shared[0]).dot(e) / e.length_squared()).clamp(0.0, 1.0);
-    let d = (shared[0] + e * s - p).length();
-    d <= EDGE_REL * (p - ray.origin).length()
+    // The nearest point of the shared vertex, or of the shared edge.
+    let near = match shared[..] {
+        [v] => v,
+        [u, v] => {
+            let e = v - u;
+            u + e * ((p - u).dot(e) / e.length_squared()).clamp(0.0, 1.0)
+        }
+        _ => return false,
+    };
+    (near - p).length() <= EDGE_REL * (p - ray.origin).length()
+}
+
+/// The distance of the point at `t` along `ray` from the nearest edge of triangle `id`, over the ray's
+/// distance to it.
+fn edge_distance(scene: &Scene, ray: lalo_raytrace::Ray, id: u32, t: f64) -> f64 {
+    let v = scene.triangle_f64(id).map(DVec3::from);
+    let p = ray.origin + ray.dir * t;
+    (0..3)
+        .map(|k| {
+            let (u, w) = (v[k], v[(k + 1) % 3]);
+            let e = w - u;
+            let near = u + e * ((p - u).dot(e) / e.length_squared()).clamp(0.0, 1.0);
+            (near - p).length()
+        })
+        .fold(f64::INFINITY, f64::min)
+        / (p - ray.origin).length()
 }
 
 fn cam(spec: &str) -> Camera {
     Camera::parse(spec).unwrap()
+}
+
+/// What a case asks of rays whose hit point lies on what two triangles share (see [`shared_edge_tie`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Ties {
+    /// Rays are not aimed at shared edges: a tie is excused, and counts towards the 0.1%.
+    Excused,
+    /// Rays pass exactly through shared edges and vertices of f32-exact geometry: every id must match.
+    Exact,
+    /// Rays are aimed at shared edges and vertices: every mismatch must be a tie, and at most this many
+    /// (measured; the 0.1% bound does not apply).
+    AtMost(usize),
 }
 
 /// One case of the suite.
@@ -228,8 +267,10 @@ struct Case {
     camera: Camera,
     /// Whether every pixel must hit (a closed surface fills the view).
     all_hit: bool,
-    /// Rays pass exactly through shared edges and vertices: every id must match (ties included).
-    exact_ties: bool,
+    /// What the case asks of rays on what two triangles share.
+    ties: Ties,
+    /// Largest relative depth difference from the reference where the ids agree.
+    depth_rel: f64,
     /// The index of an earlier case whose ids this one must reproduce exactly.
     same_ids_as: Option<usize>,
 }
@@ -241,7 +282,8 @@ impl Case {
             scene,
             camera,
             all_hit: false,
-            exact_ties: false,
+            ties: Ties::Excused,
+            depth_rel: DEPTH_REL,
             same_ids_as: None,
         }
     }
@@ -254,10 +296,15 @@ impl Case {
     }
 
     fn exact_ties(self) -> Case {
-        Case {
-            exact_ties: true,
-            ..self
-        }
+        self.ties(Ties::Exact)
+    }
+
+    fn ties(self, ties: Ties) -> Case {
+        Case { ties, ..self }
+    }
+
+    fn depth_rel(self, depth_rel: f64) -> Case {
+        Case { depth_rel, ..self }
     }
 
     fn same_ids_as(self, i: usize) -> Case {
@@ -517,17 +564,39 @@ fn cases() -> Vec<Case> {
         stiff(),
         cam("eye=0.003,0.0005,0.004;target=0,0.0008,0;fov=70"),
     ));
-    v.push(Case::new(
-        "slivers (fan and disc of 2048)",
-        slivers(2048),
-        // Height 31/8 over 31 rows: pixel centres on the 1/8 grid, exact in f32, many exactly on fan edges.
-        cam("ortho;eye=1.75,0.5,3;target=1.75,0.5,0;height=3.875"),
-    ));
-    v.push(Case::new(
-        "slivers, pinhole, oblique",
-        slivers(2000),
-        cam("eye=2.5,-1.5,2;target=1.75,0.5,0;fov=50"),
-    ));
+    // Height 31/8 over 31 rows: pixel centres on the 1/8 grid, exact in f32, many exactly on fan edges;
+    // one, the disc's centre (3, 0.5), on the vertex its 2048 triangles share, where the kernel's f32
+    // distances to the vertex differ by triangle and the nearest is another of them than the reference's.
+    v.push(
+        Case::new(
+            "slivers (fan and disc of 2048)",
+            slivers(2048, true),
+            cam("ortho;eye=1.75,0.5,3;target=1.75,0.5,0;height=3.875"),
+        )
+        .ties(Ties::AtMost(1)),
+    );
+    // The suite's first sliver case, vertices as f64 computes them: 7 pixel centres lie within 1e-16 of a
+    // shared edge (2 on a fan edge in real arithmetic, 5 on disc edges that f64's sin and cos tilt by one
+    // ulp of 0.5 while the kernel's f32 vertices do not), below what the kernel can resolve. Each must be a
+    // tie; they are 0.55% of the pixels, so the 0.1% bound is not asked of this case.
+    v.push(
+        Case::new(
+            "slivers (fan and disc of 2000, f64 vertices)",
+            slivers(2000, false),
+            cam("ortho;eye=1.75,0.5,3;target=1.75,0.5,0;height=2.8"),
+        )
+        .ties(Ties::AtMost(7)),
+    );
+    // Measured 9.8e-6 relative depth: auto leaves plane distance out here, and the barycentric sum over
+    // a triangle 2000 times longer than wide loses more than over a fat one (1.5e-7 with plane distance).
+    v.push(
+        Case::new(
+            "slivers, pinhole, oblique",
+            slivers(2000, true),
+            cam("eye=2.5,-1.5,2;target=1.75,0.5,0;fov=50"),
+        )
+        .depth_rel(5e-5),
+    );
     let (degenerate, _) = degenerate();
     v.push(Case::new(
         "degenerate and needles",
@@ -598,17 +667,29 @@ fn reference(case: &Case) -> Frame {
 /// The image size of a case: 32 x 32 where ties must be exact (pixel centres then exact in f32 and
 /// f64 alike), else `W` x `H`.
 fn size_of(case: &Case) -> (u32, u32) {
-    if case.exact_ties {
+    if case.ties == Ties::Exact {
         (32, 32)
     } else {
         (W, H)
     }
 }
 
+/// A triangle id or `miss`, for messages.
+fn id_name(id: u32) -> String {
+    if id == MISS {
+        "miss".into()
+    } else {
+        format!("triangle {id}")
+    }
+}
+
 /// What the comparison of a render with the reference found.
 struct Verdict {
     mismatch: usize,
+    /// Mismatches on what two triangles share ([`shared_edge_tie`]).
     excused: usize,
+    /// Mismatches where the nearer answer's hit point is on its triangle's edge (within [`GRAZE_REL`]).
+    grazes: usize,
     holes: usize,
     depth_off: usize,
     worst_depth: f64,
@@ -620,22 +701,53 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
     let n = out.ids.len();
     let (mut mismatch, mut excused, mut holes, mut depth_off) = (0, 0, 0, 0);
     let mut worst_depth = 0.0f64;
+    let mut not_ties = Vec::new();
+    let mut grazes = 0;
     for i in 0..n {
         let (r, k) = (reference.ids[i], out.ids[i]);
         if r == k {
             if r != MISS {
                 let rel = (out.depth[i] - reference.depth[i]).abs() / reference.depth[i];
                 worst_depth = worst_depth.max(rel);
-                depth_off += usize::from(rel > DEPTH_REL);
+                depth_off += usize::from(rel > case.depth_rel);
             }
             continue;
         }
         mismatch += 1;
         holes += usize::from(r != MISS && k == MISS);
         let (w, h) = size_of(case);
-        let ray = case.camera.ray(i as u32 % w, i as u32 / w, w, h);
+        let (x, y) = (i as u32 % w, i as u32 / w);
+        let ray = case.camera.ray(x, y, w, h);
+        // The nearer answer's triangle and distance: a graze when its hit point is on its edge.
+        let (front, t) = if out.depth[i] < reference.depth[i] {
+            (k, out.depth[i])
+        } else {
+            (r, reference.depth[i])
+        };
         if r != MISS && k != MISS && shared_edge_tie(&case.scene, ray, r, k, reference.depth[i]) {
             excused += 1;
+        } else if edge_distance(&case.scene, ray, front, t) <= GRAZE_REL {
+            grazes += 1;
+        } else {
+            let edge = |id: u32, t: f64| {
+                if id == MISS {
+                    String::new()
+                } else {
+                    format!(
+                        " ({:.1e} from an edge)",
+                        edge_distance(&case.scene, ray, id, t)
+                    )
+                }
+            };
+            not_ties.push(format!(
+                "({x}, {y}): {} at {:e}{}, reference {} at {:e}{}",
+                id_name(k),
+                out.depth[i],
+                edge(k, out.depth[i]),
+                id_name(r),
+                reference.depth[i],
+                edge(r, reference.depth[i])
+            ));
         }
     }
     let mut failures = Vec::new();
@@ -651,24 +763,35 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
     {
         failures.push("a hit without a finite distance".into());
     }
-    if mismatch * 1000 > n {
-        failures.push(format!("{mismatch} of {n} ids differ (more than 0.1%)"));
+    match case.ties {
+        Ties::AtMost(most) if excused + grazes > most => failures.push(format!(
+            "{excused} ties on shared edges and {grazes} grazes, more than the {most} measured"
+        )),
+        Ties::AtMost(_) => {}
+        _ if mismatch * 1000 > n => {
+            failures.push(format!("{mismatch} of {n} ids differ (more than 0.1%)"))
+        }
+        _ => {}
     }
-    if mismatch > excused {
-        // Anything but a tie between the halves of a quad on their diagonal is at most 0.1% too, and
-        // then only as rounding near a silhouette; the count above bounds it.
+    if !not_ties.is_empty() {
+        failures.push(format!(
+            "{} ids differ that are no tie: {}",
+            not_ties.len(),
+            not_ties.join("; ")
+        ));
     }
     if holes > 0 {
         failures.push(format!("{holes} holes"));
     }
-    if case.exact_ties && mismatch > 0 {
+    if case.ties == Ties::Exact && mismatch > 0 {
         failures.push(format!(
-            "{mismatch} ids differ where the answer is exact ({excused} ties)"
+            "{mismatch} ids differ where the answer is exact ({excused} ties, {grazes} grazes)"
         ));
     }
     if depth_off > 0 {
         failures.push(format!(
-            "{depth_off} depths off by more than {DEPTH_REL:e} relative (worst {worst_depth:.2e})"
+            "{depth_off} depths off by more than {:e} relative (worst {worst_depth:.2e})",
+            case.depth_rel
         ));
     }
     let hits = out.ids.iter().filter(|&&i| i != MISS).count();
@@ -681,6 +804,7 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
     Verdict {
         mismatch,
         excused,
+        grazes,
         holes,
         depth_off,
         worst_depth,
@@ -692,13 +816,13 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
 fn stiff_and_extreme_cases_match_the_f64_reference() {
     let gpu = gpu();
     let cases = cases();
-    let mut backends = vec![Backend::Interp];
+    let mut backends = vec![Backend::Interp, Backend::Native, Backend::Simt];
     if gpu.is_some() {
         backends.extend([Backend::Wgsl, Backend::Spv]);
     }
     let mut table = vec![
-        "| case | backend | hits | mismatch | fraction | ties | holes | worst depth | auto included |\n\
-         |---|---|---|---|---|---|---|---|---|"
+        "| case | backend | hits | mismatch | fraction | ties | grazes | holes | worst depth | auto included |\n\
+         |---|---|---|---|---|---|---|---|---|---|"
             .to_string(),
     ];
     let mut ids: Vec<Vec<Vec<u32>>> = Vec::new();
@@ -747,13 +871,14 @@ fn stiff_and_extreme_cases_match_the_f64_reference() {
                 .map(|(f, _)| *f)
                 .collect();
             table.push(format!(
-                "| {} | {} | {} | {} | {:.4}% | {} | {} | {:.1e} | {} |",
+                "| {} | {} | {} | {} | {:.4}% | {} | {} | {} | {:.1e} | {} |",
                 case.name,
                 backend.name(),
                 out.ids.iter().filter(|&&i| i != MISS).count(),
                 v.mismatch,
                 100.0 * v.mismatch as f64 / out.ids.len() as f64,
                 v.excused,
+                v.grazes,
                 v.holes,
                 v.worst_depth,
                 included.join(" ")
@@ -823,11 +948,15 @@ fn a_subset_holds_under_every_lowering_and_backend() {
 #[test]
 fn the_suite_fails_with_the_features_off() {
     let gpu = gpu();
-    let backend = if gpu.is_some() {
-        Backend::Wgsl
-    } else {
-        Backend::Interp
-    };
+    // Natively too: the features' code is the same IR, but each executor compiles it its own way.
+    let backends = [
+        if gpu.is_some() {
+            Backend::Wgsl
+        } else {
+            Backend::Interp
+        },
+        Backend::Native,
+    ];
     let all = cases();
     let find = |prefix: &str| all.iter().find(|c| c.name.starts_with(prefix)).unwrap();
     for (prefix, feature) in [
@@ -837,46 +966,43 @@ fn the_suite_fails_with_the_features_off() {
     ] {
         let case = find(prefix);
         let reference = reference(case);
-        let auto = render_with(
-            case,
-            backend,
-            Approach::VectorLocals,
-            RobustChoice::Auto,
-            gpu.as_ref(),
-        );
-        assert_eq!(
-            auto.report.robust[feature.name()],
-            "included",
-            "{}: auto should include {}",
-            case.name,
-            feature.name()
-        );
-        assert!(
-            judge(case, &reference, &auto).failures.is_empty(),
-            "{}",
-            case.name
-        );
-        let (w, h) = size_of(case);
-        let (chosen, _) =
-            lalo_raytrace::robust::resolve(RobustChoice::Auto, &case.scene, &case.camera, w, h);
-        let off = RobustChoice::Set(chosen.with(feature, false));
-        let out = render_with(case, backend, Approach::VectorLocals, off, gpu.as_ref());
-        let v = judge(case, &reference, &out);
-        eprintln!(
-            "{} without {}: {} mismatches, {} holes, {} depths off: {:?}",
-            case.name,
-            feature.name(),
-            v.mismatch,
-            v.holes,
-            v.depth_off,
-            v.failures
-        );
-        assert!(
-            !v.failures.is_empty(),
-            "{}: the suite should fail without {}",
-            case.name,
-            feature.name()
-        );
+        for backend in backends {
+            let what = format!("{} on {}", case.name, backend.name());
+            let auto = render_with(
+                case,
+                backend,
+                Approach::VectorLocals,
+                RobustChoice::Auto,
+                gpu.as_ref(),
+            );
+            assert_eq!(
+                auto.report.robust[feature.name()],
+                "included",
+                "{what}: auto should include {}",
+                feature.name()
+            );
+            let v = judge(case, &reference, &auto);
+            assert!(v.failures.is_empty(), "{what}: {:?}", v.failures);
+            let (w, h) = size_of(case);
+            let (chosen, _) =
+                lalo_raytrace::robust::resolve(RobustChoice::Auto, &case.scene, &case.camera, w, h);
+            let off = RobustChoice::Set(chosen.with(feature, false));
+            let out = render_with(case, backend, Approach::VectorLocals, off, gpu.as_ref());
+            let v = judge(case, &reference, &out);
+            eprintln!(
+                "{what} without {}: {} mismatches, {} holes, {} depths off: {:?}",
+                feature.name(),
+                v.mismatch,
+                v.holes,
+                v.depth_off,
+                v.failures
+            );
+            assert!(
+                !v.failures.is_empty(),
+                "{what}: the suite should fail without {}",
+                feature.name()
+            );
+        }
     }
 }
 
