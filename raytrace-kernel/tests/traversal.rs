@@ -244,6 +244,11 @@ fn run(case: &Case, cfg: &KernelConfig, lowering: Approach, on: On) -> KernelFra
 /// sizes of [`sizes`] and `stackless`, each with the same ids (so the same hit checksum), no
 /// overflow, and no pixel off the f64 reference.
 fn every_size_matches_the_full_stack(case: &Case, executors: &[On]) {
+    every_size_in(case, executors, &sizes(case.bvh.stack_bound()));
+}
+
+/// As [`every_size_matches_the_full_stack`], with the short stack at each of `sizes`.
+fn every_size_in(case: &Case, executors: &[On], sizes: &[u32]) {
     let bound = case.bvh.stack_bound();
     let name = &case.scene.name;
     assert!(bound >= 2, "{name}: a bound of {bound} tests little");
@@ -252,9 +257,9 @@ fn every_size_matches_the_full_stack(case: &Case, executors: &[On]) {
         for lowering in Approach::ALL {
             let full = run(case, &KernelConfig::new(bound), lowering, on);
             let checksum = hit_checksum(&full.ids);
-            let mut configs: Vec<KernelConfig> = sizes(bound)
-                .into_iter()
-                .map(|n| config(Traversal::ShortStack, n))
+            let mut configs: Vec<KernelConfig> = sizes
+                .iter()
+                .map(|&n| config(Traversal::ShortStack, n))
                 .collect();
             configs.push(config(Traversal::Stackless, 0));
             let mut restarts = Vec::new();
@@ -341,6 +346,18 @@ fn study_every_size_every_lowering_on_the_gpu() {
 fn mesh_every_size_every_lowering_on_the_gpu() {
     let Some(gpu) = gpu_or_skip() else { return };
     every_size_matches_the_full_stack(&case(MESH, GPU_SIZE), &[On::Wgsl(&gpu), On::Spv(&gpu)]);
+}
+
+/// A few rays of the study's view: small enough to run the short stack at every N in CI.
+const TINY_SIZE: (u32, u32) = (6, 4);
+
+/// The short stack at every N from 1 to the bound, under every lowering, on a few of the study's rays.
+#[test]
+fn every_n_every_lowering_on_a_few_rays_in_the_interpreter() {
+    let case = case("study", TINY_SIZE);
+    let bound = case.bvh.stack_bound();
+    let every: Vec<u32> = (1..=bound).collect();
+    every_size_in(&case, &[On::Interp], &every);
 }
 
 #[test]
