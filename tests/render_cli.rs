@@ -230,8 +230,11 @@ fn gpu_report_has_compile_times_and_the_reference_comparison() {
     );
     assert!(mismatch * 1000 <= u64::from(w * h), "{mismatch} ids differ");
     assert_eq!(reference["holes"], 0);
-    // f32 against f64 distances along rays of length ~40: far below a thousandth.
-    assert!(f(&reference["depth_rmse"]) < 1e-3);
+    // f32 against f64 distances along rays of length ~40: measured 5.1e-6 on lavapipe (~1.3e-7 of the
+    // distance, a couple of f32 roundings); 2e-5 (4x) leaves room for another adapter's rounding.
+    let rmse = f(&reference["depth_rmse"]);
+    eprintln!("depth RMSE against the f64 reference: {rmse:e}");
+    assert!(rmse < 2e-5, "depth RMSE {rmse:e} (5.1e-6 measured)");
 }
 
 #[test]

@@ -287,12 +287,14 @@ fn interpreter_matches_the_f64_reference_on_builtin_scenes() {
             }
         }
     }
-    // Measured: 16 of 27,648 (0.058%), all in the axis-aligned orthographic view of cornell, on the diagonal
-    // edge shared by the back wall's two triangles: the f64 ray origin is 1e-16 off the edge, the f32 one
-    // exactly on it, where both triangles hit and the tie goes to the smaller id. Both answers are right.
-    // The accuracy target is at most 0.1% of the pixels (27); this allows 24.
-    assert!(mismatch <= 24, "{mismatch} of {pixels} pixels differ");
-    assert!(mismatch * 1000 <= pixels);
+    // Measured (this test's own lines on stderr, `-- --nocapture`): 16 of 27,648 (0.058%), all in the
+    // axis-aligned orthographic view of cornell, on the diagonal edge shared by the back wall's two
+    // triangles: the f64 ray origin is 1e-16 off the edge, the f32 one exactly on it, where both triangles
+    // hit and the tie goes to the smaller id. Both answers are right; one more is a change.
+    assert!(
+        mismatch <= 16,
+        "{mismatch} of {pixels} pixels differ (16 measured)"
+    );
 }
 
 #[test]

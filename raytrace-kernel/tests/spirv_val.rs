@@ -1,6 +1,7 @@
-//! The traversal kernel under every lowering passes `spirv-val --target-env vulkan1.1` (run for real), at
-//! N = 1, 4, the exact stack bound of a BVH and 64, with bounds checks on (`restrict`, the default) and off
-//! (`unchecked`, what `lalo render` compiles at `--stack auto`).
+//! The traversal kernel under every lowering passes `spirv-val --target-env vulkan1.1` (run for real): the
+//! stack, short-stack and stackless walks, each with every set of robustness features that changes the
+//! kernel's code, at the exact stack bound of a BVH and (stack, short stack) at N = 1, 4 and 64, with bounds
+//! checks on (`restrict`, the default) and off (`unchecked`, what `lalo render` compiles at `--stack auto`).
 
 use lalo_backends::spirv::{emit, SpirvOptions};
 use lalo_ir::{BoundsPolicy, Module};
@@ -8,7 +9,8 @@ use lalo_passes::lower::Approach;
 use lalo_passes::manager::{run_pipeline, RunOptions};
 use lalo_raytrace::builtin;
 use lalo_raytrace::bvh::{self, Builder};
-use lalo_raytrace::kernel::{traversal_kernel, KernelConfig};
+use lalo_raytrace::kernel::{traversal_kernel, KernelConfig, Traversal};
+use lalo_raytrace::robust::{Feature, Robustness};
 use std::process::Command;
 
 fn spirv_val(words: &[u32], what: &str) {
@@ -35,6 +37,47 @@ fn spirv_val(words: &[u32], what: &str) {
     );
 }
 
+/// The kernel configurations the tests build: every traversal with each set of robustness features that
+/// changes the kernel's code (none, the original three, with exact edges, all with plane distance), at the
+/// exact stack bound; and the stack and the short stack at N = 1, 4 and 64 besides.
+fn configs(bound: u32) -> Vec<KernelConfig> {
+    let features = [
+        Robustness::MINIMAL,
+        Robustness::default(),
+        Robustness::default().with(Feature::ExactEdges, true),
+        Robustness::FULL,
+    ];
+    let mut v = Vec::new();
+    for traversal in Traversal::ALL {
+        for r in features {
+            v.push(KernelConfig {
+                traversal,
+                stack: if traversal == Traversal::Stackless {
+                    0
+                } else {
+                    bound
+                },
+                robust_inverse: r.robust_inverse,
+                ize_padding: r.ize_padding,
+                watertight: r.watertight,
+                rebase: r.rebase,
+                exact_edges: r.exact_edges,
+                plane_distance: r.plane_distance,
+                ..KernelConfig::new(bound)
+            });
+        }
+        if traversal != Traversal::Stackless {
+            for n in [1, 4, 64] {
+                v.push(KernelConfig {
+                    traversal,
+                    ..KernelConfig::new(n)
+                });
+            }
+        }
+    }
+    v
+}
+
 #[test]
 fn the_traversal_kernel_passes_spirv_val_under_every_lowering_and_size() {
     let scene = builtin::scene("small").unwrap().0;
@@ -44,9 +87,10 @@ fn the_traversal_kernel_passes_spirv_val_under_every_lowering_and_size() {
         bound > 4 && bound < 64,
         "the bound of builtin:small is {bound}"
     );
+    let configs = configs(bound);
     let mut modules = 0;
-    for n in [1, 4, bound, 64] {
-        let kernel = traversal_kernel(&KernelConfig::new(n)).unwrap();
+    for cfg in &configs {
+        let kernel = traversal_kernel(cfg).unwrap();
         for a in Approach::ALL {
             let m = Module {
                 kernels: vec![kernel.clone()],
@@ -57,18 +101,20 @@ fn the_traversal_kernel_passes_spirv_val_under_every_lowering_and_size() {
                 &RunOptions::default(),
                 &mut |_| {},
             )
-            .unwrap_or_else(|e| panic!("N = {n}, {a}: {e}"));
+            .unwrap_or_else(|e| panic!("{cfg:?}, {a}: {e}"));
             for bounds in [BoundsPolicy::Restrict, BoundsPolicy::Unchecked] {
                 let opts = SpirvOptions {
                     bounds,
                     ..SpirvOptions::default()
                 };
-                let what = format!("N = {n}, {a}, {}", bounds.name());
+                let what = format!("{cfg:?}, {a}, {}", bounds.name());
                 let words = emit(&m.kernels[0], &opts).unwrap_or_else(|e| panic!("{what}: {e}"));
                 spirv_val(&words, &what);
                 modules += 1;
             }
         }
     }
-    assert_eq!(modules, 4 * Approach::ALL.len() * 2);
+    // 3 traversals x 4 feature sets, and 2 x 3 more sizes.
+    assert_eq!(configs.len(), 18);
+    assert_eq!(modules, configs.len() * Approach::ALL.len() * 2);
 }
