@@ -6,7 +6,8 @@
 //! - on what two triangles share: the two triangles share an edge or a vertex and the reference's hit
 //!   point lies on it, within [`EDGE_REL`] of the ray's distance, so both ids are right;
 //! - a graze: the nearer answer's hit point lies on an edge of its triangle within [`GRAZE_REL`], closer
-//!   than f32's rounding of the ray, so hitting it and passing it are both right.
+//!   than f32's rounding of the ray, and the other answer is a miss or a point of its own triangle behind
+//!   it, so hitting the edge and passing it are both right.
 //!
 //! Ties are counted: at most 0.1% of the pixels; none at all in cases whose rays pass exactly through
 //! shared edges of f32-exact geometry ([`Ties::Exact`]); at most the measured count in cases aimed at
@@ -242,6 +243,23 @@ fn edge_distance(scene: &Scene, ray: lalo_raytrace::Ray, id: u32, t: f64) -> f64
         })
         .fold(f64::INFINITY, f64::min)
         / (p - ray.origin).length()
+}
+
+/// The distance of the point at `t` along `ray` from triangle `id`, over the ray's distance to it.
+fn triangle_distance(scene: &Scene, ray: lalo_raytrace::Ray, id: u32, t: f64) -> f64 {
+    let [a, b, c] = scene.triangle_f64(id).map(DVec3::from);
+    let p = ray.origin + ray.dir * t;
+    let n = (b - a).cross(c - a).normalize();
+    let q = p - n * n.dot(p - a);
+    // Inside when q is on the inner side of every edge.
+    let inside = [(a, b), (b, c), (c, a)]
+        .iter()
+        .all(|&(u, v)| (v - u).cross(q - u).dot(n) >= 0.0);
+    if inside {
+        n.dot(p - a).abs() / (p - ray.origin).length()
+    } else {
+        edge_distance(scene, ray, id, t)
+    }
 }
 
 fn cam(spec: &str) -> Camera {
@@ -718,15 +736,19 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
         let (w, h) = size_of(case);
         let (x, y) = (i as u32 % w, i as u32 / w);
         let ray = case.camera.ray(x, y, w, h);
-        // The nearer answer's triangle and distance: a graze when its hit point is on its edge.
-        let (front, t) = if out.depth[i] < reference.depth[i] {
-            (k, out.depth[i])
-        } else {
-            (r, reference.depth[i])
-        };
-        if r != MISS && k != MISS && shared_edge_tie(&case.scene, ray, r, k, reference.depth[i]) {
+        // A graze: the nearer answer's hit point is on its triangle's edge, and the other answer is a miss
+        // or a point of its own triangle clearly behind (what the ray meets once past that edge).
+        let (kt, rt) = ((k, out.depth[i]), (r, reference.depth[i]));
+        let (near, far) = if kt.1 < rt.1 { (kt, rt) } else { (rt, kt) };
+        let graze = edge_distance(&case.scene, ray, near.0, near.1) <= GRAZE_REL
+            && (far.0 == MISS
+                || far.1 > near.1 * (1.0 + case.depth_rel)
+                    && triangle_distance(&case.scene, ray, far.0, far.1) <= EDGE_REL);
+        // A tie on what two triangles share, at the same distance.
+        let same_point = (kt.1 - rt.1).abs() <= case.depth_rel * rt.1;
+        if r != MISS && k != MISS && same_point && shared_edge_tie(&case.scene, ray, r, k, rt.1) {
             excused += 1;
-        } else if edge_distance(&case.scene, ray, front, t) <= GRAZE_REL {
+        } else if graze {
             grazes += 1;
         } else {
             let edge = |id: u32, t: f64| {
