@@ -287,13 +287,12 @@ fn interpreter_matches_the_f64_reference_on_builtin_scenes() {
             }
         }
     }
-    // Measured (this test's own lines on stderr, `-- --nocapture`): 16 of 27,648 (0.058%), all in the
-    // axis-aligned orthographic view of cornell, on the diagonal edge shared by the back wall's two
-    // triangles: the f64 ray origin is 1e-16 off the edge, the f32 one exactly on it, where both triangles
-    // hit and the tie goes to the smaller id. Both answers are right; one more is a change.
-    assert!(
-        mismatch <= 16,
-        "{mismatch} of {pixels} pixels differ (16 measured)"
+    // Measured (this test's own lines on stderr, `-- --nocapture`): 0 of 27,648. The 16 once allowed for
+    // here, on the diagonal shared by cornell's back wall in the orthographic view (an f64 ray origin 1e-16
+    // off the edge, the f32 one on it), no longer occur; any mismatch now is a change.
+    assert_eq!(
+        mismatch, 0,
+        "{mismatch} of {pixels} pixels differ (0 measured)"
     );
 }
 
