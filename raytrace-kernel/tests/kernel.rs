@@ -287,12 +287,13 @@ fn interpreter_matches_the_f64_reference_on_builtin_scenes() {
             }
         }
     }
-    // Measured: 16 of 27,648 (0.058%), all in the axis-aligned orthographic view of cornell, on the diagonal
-    // edge shared by the back wall's two triangles: the f64 ray origin is 1e-16 off the edge, the f32 one
-    // exactly on it, where both triangles hit and the tie goes to the smaller id. Both answers are right.
-    // The accuracy target is at most 0.1% of the pixels (27); this allows 24.
-    assert!(mismatch <= 24, "{mismatch} of {pixels} pixels differ");
-    assert!(mismatch * 1000 <= pixels);
+    // Measured (this test's own lines on stderr, `-- --nocapture`): 0 of 27,648. The 16 once allowed for
+    // here, on the diagonal shared by cornell's back wall in the orthographic view (an f64 ray origin 1e-16
+    // off the edge, the f32 one on it), no longer occur; any mismatch now is a change.
+    assert_eq!(
+        mismatch, 0,
+        "{mismatch} of {pixels} pixels differ (0 measured)"
+    );
 }
 
 #[test]
