@@ -45,6 +45,34 @@ pub struct Binding {
     pub elem: Scalar,
 }
 
+/// How a kernel becomes a shader, for every shader printer (WGSL and SPIR-V take the same options).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShaderOptions {
+    /// What an out-of-range `vec_index` / `vec_write` does.
+    pub bounds: lalo_ir::BoundsPolicy,
+    /// The workgroup size; [`ShaderOptions::AUTO_WORKGROUP`] (the default) picks one per kernel.
+    pub workgroup: (u32, u32, u32),
+}
+
+impl ShaderOptions {
+    /// The `workgroup` value that means "(8, 8, 1) for a 2D kernel, (64, 1, 1) for a 1D kernel".
+    pub const AUTO_WORKGROUP: (u32, u32, u32) = (0, 0, 0);
+
+    /// The workgroup size used for `k`: the one given, or the default for its dimensionality.
+    pub fn workgroup_for(&self, k: &lalo_ir::Kernel) -> (u32, u32, u32) {
+        workgroup_for(self.workgroup, k.grid.dims)
+    }
+}
+
+impl Default for ShaderOptions {
+    fn default() -> Self {
+        ShaderOptions {
+            bounds: lalo_ir::BoundsPolicy::Restrict,
+            workgroup: Self::AUTO_WORKGROUP,
+        }
+    }
+}
+
 /// The workgroup size asked for, or, for `(0, 0, 0)`, the default for a kernel of `dims` dimensions:
 /// 8x8 for a 2D grid, 64 for a 1D one (both within every limit the backends check).
 pub fn workgroup_for(asked: (u32, u32, u32), dims: u8) -> (u32, u32, u32) {

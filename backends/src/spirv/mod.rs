@@ -15,35 +15,10 @@ pub use emit::MAX_ID_BOUND;
 
 use crate::structured::BuildError;
 use lalo_ir::verify::VerifyError;
-use lalo_ir::{BoundsPolicy, Kernel, Span};
+use lalo_ir::{Kernel, Span};
 
-/// Options of the SPIR-V backend.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct SpirvOptions {
-    /// How out-of-range `vec_index` / `vec_write` behave.
-    pub bounds: BoundsPolicy,
-    /// The workgroup size (`LocalSize`); [`SpirvOptions::AUTO_WORKGROUP`] picks one per kernel.
-    pub workgroup: (u32, u32, u32),
-}
-
-impl SpirvOptions {
-    /// The `workgroup` value that means "(8, 8, 1) for a 2D kernel, (64, 1, 1) for a 1D kernel".
-    pub const AUTO_WORKGROUP: (u32, u32, u32) = (0, 0, 0);
-
-    /// The workgroup size used for `k`.
-    pub fn workgroup_for(&self, k: &Kernel) -> (u32, u32, u32) {
-        crate::layout::workgroup_for(self.workgroup, k.grid.dims)
-    }
-}
-
-impl Default for SpirvOptions {
-    fn default() -> Self {
-        SpirvOptions {
-            bounds: BoundsPolicy::Restrict,
-            workgroup: Self::AUTO_WORKGROUP,
-        }
-    }
-}
+/// The SPIR-V printer's options: the shader options every printer takes.
+pub type SpirvOptions = crate::layout::ShaderOptions;
 
 /// Why a kernel could not be compiled to SPIR-V.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -11,7 +11,7 @@ mod emit;
 use crate::layout::BindingLayout;
 use crate::structured::{self, BuildError};
 use lalo_ir::verify::VerifyError;
-use lalo_ir::{BoundsPolicy, Kernel, Span};
+use lalo_ir::{Kernel, Span};
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 
 /// WGSL's limit on the bytes of function-space variables of one function.
@@ -20,30 +20,8 @@ pub const MAX_FUNCTION_SPACE_BYTES: u32 = 8192;
 /// WGSL's (and wgpu's default) limit on the invocations of one workgroup.
 pub const MAX_WORKGROUP_INVOCATIONS: u32 = 256;
 
-/// How to emit a kernel.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct WgslOptions {
-    /// What an out-of-range `vec_index` / `vec_write` does.
-    pub bounds: BoundsPolicy,
-    /// The workgroup size; `(0, 0, 0)` (the default) picks `(8, 8, 1)` for 2D kernels and `(64, 1, 1)` for 1D.
-    pub workgroup: (u32, u32, u32),
-}
-
-impl Default for WgslOptions {
-    fn default() -> Self {
-        WgslOptions {
-            bounds: BoundsPolicy::Restrict,
-            workgroup: (0, 0, 0),
-        }
-    }
-}
-
-impl WgslOptions {
-    /// The workgroup size used for `k`: the one given, or the default for its dimensionality.
-    pub fn workgroup_for(&self, k: &Kernel) -> (u32, u32, u32) {
-        crate::layout::workgroup_for(self.workgroup, k.grid.dims)
-    }
-}
+/// The WGSL printer's options: the shader options every printer takes.
+pub type WgslOptions = crate::layout::ShaderOptions;
 
 /// Why a kernel could not be emitted as WGSL.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
