@@ -7,6 +7,7 @@ mod in_memory;
 mod lowered;
 
 use lalo_backends::spirv::{disassemble, emit, SpirvError, SpirvOptions};
+use lalo_backends::structured::BuildError;
 use lalo_ir::{
     BoundsPolicy, Expr, ExprId, Grid, Kernel, Literal, Module, Output, PrimOp, Scalar, Type, VarId,
 };
@@ -294,7 +295,9 @@ fn random_modules_under_every_lowering_pass_spirv_val_and_naga() {
         match emit(k, &options(bounds)) {
             Ok(words) => jobs.push((what, words)),
             // A constant index out of range breaks the promise of `unchecked`: refused, never emitted.
-            Err(SpirvError::ConstIndexOutOfRange { .. }) if bounds == BoundsPolicy::Unchecked => {
+            Err(SpirvError::Build(BuildError::ConstIndexOutOfRange { .. }))
+                if bounds == BoundsPolicy::Unchecked =>
+            {
                 broken_promises += 1
             }
             Err(e) => panic!("{what}: {e}"),
@@ -621,7 +624,7 @@ fn read_zero_skip_write_selects_and_unchecked_does_not_clamp() {
 fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
     let src = "kernel bad dims(1) {\n  output o: u32;\n  add(1u, 2.0)\n}";
     let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
-    let SpirvError::Verify { errors } = &e else {
+    let SpirvError::Build(BuildError::Verify { errors }) = &e else {
         panic!("expected the verifier's error, got {e:?}");
     };
     assert_eq!(errors.len(), 1, "{errors:?}");
@@ -632,7 +635,7 @@ fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
     // The body's type against the outputs, and a count of further errors.
     let src = "kernel bad dims(1) {\n  output o: u32;\n  let x = add(1u, 2.0);\n  let y = sub(true, 1i);\n  1.5\n}";
     let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
-    let SpirvError::Verify { errors } = &e else {
+    let SpirvError::Build(BuildError::Verify { errors }) = &e else {
         panic!("expected the verifier's error, got {e:?}");
     };
     assert!(errors.len() >= 2, "{errors:?}");
@@ -652,10 +655,10 @@ fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
     assert!(
         matches!(
             e,
-            SpirvError::Unsupported {
-                construct: "scratch_load",
+            SpirvError::Build(BuildError::Unsupported {
+                what: "scratch_load",
                 ..
-            }
+            })
         ),
         "{e:?}"
     );
@@ -669,10 +672,10 @@ fn a_loop_must_not_consume_a_token_made_outside_it() {
     assert!(
         matches!(
             e,
-            SpirvError::Unsupported {
-                construct: "scratch_store",
+            SpirvError::Build(BuildError::Unsupported {
+                what: "scratch_store",
                 ..
-            }
+            })
         ),
         "{e:?}"
     );
@@ -695,10 +698,10 @@ kernel stale dims(1) {
 }";
     match emit(&parse_one(src), &SpirvOptions::default()) {
         Err(
-            e @ SpirvError::Unsupported {
-                construct: "scratch_load",
+            e @ SpirvError::Build(BuildError::Unsupported {
+                what: "scratch_load",
                 ..
-            },
+            }),
         ) => {
             assert!(e.to_string().starts_with("7:7: scratch_load:"), "{e}")
         }

@@ -5,6 +5,7 @@
 mod in_memory;
 mod lowered;
 
+use lalo_backends::structured::BuildError;
 use lalo_backends::wgsl::{emit, emit_module, WgslError, WgslOptions, MAX_FUNCTION_SPACE_BYTES};
 use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::text::parse_module;
@@ -220,7 +221,9 @@ fn random_modules_under_every_lowering_validate() {
                 n += 1;
             }
             // A constant index out of range breaks the promise of `unchecked`: refused, never emitted.
-            Err(WgslError::ConstIndexOutOfRange { .. }) if b == BoundsPolicy::Unchecked => {
+            Err(WgslError::Build(BuildError::ConstIndexOutOfRange { .. }))
+                if b == BoundsPolicy::Unchecked =>
+            {
                 broken_promises += 1
             }
             Err(e) => panic!("seed {seed} under {} ({}): {e}", l.label, b.name()),
@@ -259,9 +262,11 @@ fn random_kernels_validate() {
                     n += 1;
                 }
                 // Random lowered code may fork a token; that is refused with an error, never miscompiled.
-                Err(WgslError::Unsupported { why, .. }) if lowered && why.contains("token") => {}
+                Err(WgslError::Build(BuildError::Unsupported { why, .. }))
+                    if lowered && why.contains("token") => {}
                 // A constant out-of-range index under `unchecked` is a promise broken statically.
-                Err(WgslError::ConstIndexOutOfRange { .. }) if b == BoundsPolicy::Unchecked => {}
+                Err(WgslError::Build(BuildError::ConstIndexOutOfRange { .. }))
+                    if b == BoundsPolicy::Unchecked => {}
                 Err(e) => panic!("seed {seed}, {cfg:?}: {e}"),
             }
         }
@@ -431,7 +436,7 @@ fn a_stack_read_after_its_push_is_copied() {
 fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
     let k = one("kernel bad dims(1) {\n  output o: u32;\n  add(1u, 2.0)\n}");
     let e = emit(&k, &WgslOptions::default()).unwrap_err();
-    let WgslError::Verify { errors } = &e else {
+    let WgslError::Build(BuildError::Verify { errors }) = &e else {
         panic!("expected the verifier's error, got {e:?}");
     };
     assert_eq!(errors.len(), 1, "{errors:?}");
@@ -451,10 +456,10 @@ fn a_loop_must_not_consume_a_token_made_outside_it() {
     assert!(
         matches!(
             e,
-            WgslError::Unsupported {
+            WgslError::Build(BuildError::Unsupported {
                 what: "scratch_store",
                 ..
-            }
+            })
         ),
         "{e:?}"
     );
@@ -507,11 +512,11 @@ fn unchecked_constant_out_of_range_index_is_an_error_with_a_span() {
     assert!(
         matches!(
             err,
-            WgslError::ConstIndexOutOfRange {
+            WgslError::Build(BuildError::ConstIndexOutOfRange {
                 index: 9,
                 len: 4,
                 ..
-            }
+            })
         ),
         "{err}"
     );

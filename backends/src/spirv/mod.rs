@@ -14,8 +14,7 @@ mod emit;
 pub use emit::MAX_ID_BOUND;
 
 use crate::structured::BuildError;
-use lalo_ir::verify::VerifyError;
-use lalo_ir::{Kernel, Span};
+use lalo_ir::Kernel;
 
 /// The SPIR-V printer's options: the shader options every printer takes.
 pub type SpirvOptions = crate::layout::ShaderOptions;
@@ -23,34 +22,10 @@ pub type SpirvOptions = crate::layout::ShaderOptions;
 /// Why a kernel could not be compiled to SPIR-V.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SpirvError {
-    /// The verifier rejects the kernel (at stage `Lowered`): a type mismatch, an unbound variable, ...
-    #[error("{}", crate::verify_message(errors))]
-    Verify {
-        /// The verifier's errors, in source order; never empty.
-        errors: Vec<VerifyError>,
-    },
-    /// A well-typed construct this backend does not compile.
-    #[error("{span}: {construct}: not supported by the SPIR-V backend: {message}")]
-    Unsupported {
-        /// The construct at fault.
-        construct: &'static str,
-        /// Where it is.
-        span: Span,
-        /// Why it is not supported.
-        message: String,
-    },
-    /// A constant vector index out of range under the `unchecked` policy, which promises none.
-    #[error("{span}: {construct} at constant index {index} is out of range for vec<_, {len}> under the unchecked bounds policy")]
-    ConstIndexOutOfRange {
-        /// `vec_index` or `vec_write`.
-        construct: &'static str,
-        /// The index.
-        index: u32,
-        /// The vector's length.
-        len: u32,
-        /// Where.
-        span: Span,
-    },
+    /// The structured form could not be built: the kernel does not verify, a construct cannot be put in
+    /// statement order, or a constant index breaks the `unchecked` promise.
+    #[error(transparent)]
+    Build(#[from] BuildError),
     /// A target limit would be exceeded.
     #[error("kernel `{kernel}`: {limit} would be {value}, above the limit of {max}")]
     Limit {
@@ -63,30 +38,6 @@ pub enum SpirvError {
         /// The largest value allowed.
         max: u64,
     },
-}
-
-impl From<BuildError> for SpirvError {
-    fn from(e: BuildError) -> Self {
-        match e {
-            BuildError::Verify { errors } => SpirvError::Verify { errors },
-            BuildError::Unsupported { what, why, span } => SpirvError::Unsupported {
-                construct: what,
-                span,
-                message: why,
-            },
-            BuildError::ConstIndexOutOfRange {
-                what,
-                index,
-                len,
-                span,
-            } => SpirvError::ConstIndexOutOfRange {
-                construct: what,
-                index,
-                len,
-                span,
-            },
-        }
-    }
 }
 
 /// Compiles `k` (a lowered kernel, verified here first) to the words of a SPIR-V 1.3 module.

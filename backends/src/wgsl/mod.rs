@@ -10,8 +10,7 @@ mod emit;
 
 use crate::layout::BindingLayout;
 use crate::structured::{self, BuildError};
-use lalo_ir::verify::VerifyError;
-use lalo_ir::{Kernel, Span};
+use lalo_ir::Kernel;
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 
 /// WGSL's limit on the bytes of function-space variables of one function.
@@ -26,34 +25,10 @@ pub type WgslOptions = crate::layout::ShaderOptions;
 /// Why a kernel could not be emitted as WGSL.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum WgslError {
-    /// The verifier rejects the kernel (at stage `Lowered`): a type mismatch, an unbound variable, ...
-    #[error("{}", crate::verify_message(errors))]
-    Verify {
-        /// The verifier's errors, in source order; never empty.
-        errors: Vec<VerifyError>,
-    },
-    /// A construct this backend cannot emit.
-    #[error("{span}: {what} is not supported by the WGSL backend: {why}")]
-    Unsupported {
-        /// The construct.
-        what: &'static str,
-        /// Why not.
-        why: String,
-        /// Where.
-        span: Span,
-    },
-    /// A constant vector index out of range under the `unchecked` policy, which promises none.
-    #[error("{span}: {what} at constant index {index} is out of range for vec<_, {len}> under the unchecked bounds policy")]
-    ConstIndexOutOfRange {
-        /// `vec_index` or `vec_write`.
-        what: &'static str,
-        /// The index.
-        index: u32,
-        /// The vector's length.
-        len: u32,
-        /// Where.
-        span: Span,
-    },
+    /// The structured form could not be built: the kernel does not verify, a construct cannot be put in
+    /// statement order, or a constant index breaks the `unchecked` promise.
+    #[error(transparent)]
+    Build(#[from] BuildError),
     /// The kernel needs more function-space memory than WGSL allows.
     #[error("kernel `{kernel}`: {bytes} bytes of function-space variables exceed WGSL's limit of {limit} bytes per function")]
     FunctionSpaceLimit {
@@ -159,28 +134,6 @@ fn emit_validated(
             message: error_chain(&e),
         })?;
     Ok((module, info))
-}
-
-impl From<BuildError> for WgslError {
-    fn from(e: BuildError) -> Self {
-        match e {
-            BuildError::Verify { errors } => WgslError::Verify { errors },
-            BuildError::Unsupported { what, why, span } => {
-                WgslError::Unsupported { what, why, span }
-            }
-            BuildError::ConstIndexOutOfRange {
-                what,
-                index,
-                len,
-                span,
-            } => WgslError::ConstIndexOutOfRange {
-                what,
-                index,
-                len,
-                span,
-            },
-        }
-    }
 }
 
 fn check_workgroup(k: &Kernel, (x, y, z): (u32, u32, u32)) -> Result<(), WgslError> {
