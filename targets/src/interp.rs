@@ -1,9 +1,9 @@
 //! The reference interpreter: the oracle every other target is tested against.
 
 use crate::{
-    timed, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo, TargetRun,
+    timed, wall_run, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo,
+    TargetRun,
 };
-use lalo_backends::gpu::Stats;
 use lalo_backends::inputs::Inputs;
 use lalo_backends::interp::{self, InterpOptions};
 use lalo_ir::Kernel;
@@ -55,17 +55,10 @@ impl Prepared for Ready {
             interp::run_kernel(&self.kernel, inputs, &self.opts)
                 .map_err(|e| format!("interpreter: {e}"))
         })?;
-        Ok(TargetRun {
-            outputs,
-            time_ms: Stats::of(&times),
-            runs: times.len() as u32,
-            timing: "wall",
-            device: format!(
-                "cpu (lalo interpreter, {} rayon threads)",
-                rayon::current_num_threads()
-            ),
-            phases_ms: Vec::new(),
-            simt: None,
-        })
+        let device = format!(
+            "cpu (lalo interpreter, {} rayon threads)",
+            rayon::current_num_threads()
+        );
+        Ok(wall_run(outputs, &times, device, None))
     }
 }

@@ -44,6 +44,24 @@ fn fuelled(k: &lalo_ir::Kernel, fuel: Option<u64>) -> lalo_ir::Kernel {
     }
 }
 
+/// The run of a CPU target timed by [`timed`]: `outputs` after `times`, on `device`.
+fn wall_run(
+    outputs: Vec<lalo_backends::inputs::BufferData>,
+    times: &[f64],
+    device: String,
+    simt: Option<lalo_backends::simt::SimtRun>,
+) -> TargetRun {
+    TargetRun {
+        outputs,
+        time_ms: lalo_backends::gpu::Stats::of(times),
+        runs: times.len() as u32,
+        timing: "wall",
+        device,
+        phases_ms: Vec::new(),
+        simt,
+    }
+}
+
 /// Wall-clock runs of `f`: `warmup` untimed, then `repeats` (at least one) timed; the last result and the
 /// times in milliseconds.
 fn timed<T, E>(

@@ -1,9 +1,9 @@
 //! The SIMT model: the structured form run in warps in lockstep, counting what a GPU would do.
 
 use crate::{
-    timed, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo, TargetRun,
+    timed, wall_run, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo,
+    TargetRun,
 };
-use lalo_backends::gpu::Stats;
 use lalo_backends::inputs::Inputs;
 use lalo_backends::simt::{self, SimtOptions};
 use lalo_ir::Kernel;
@@ -56,18 +56,11 @@ impl Prepared for Ready {
             simt::run_kernel(&self.kernel, inputs, &self.opts)
                 .map_err(|e| format!("SIMT model: {e}"))
         })?;
-        Ok(TargetRun {
-            outputs: run.outputs.clone(),
-            time_ms: Stats::of(&times),
-            runs: times.len() as u32,
-            timing: "wall",
-            device: format!(
-                "cpu (lalo SIMT model, warps of {}, {} rayon threads)",
-                self.opts.warp_width,
-                rayon::current_num_threads()
-            ),
-            phases_ms: Vec::new(),
-            simt: Some(run),
-        })
+        let device = format!(
+            "cpu (lalo SIMT model, warps of {}, {} rayon threads)",
+            self.opts.warp_width,
+            rayon::current_num_threads()
+        );
+        Ok(wall_run(run.outputs.clone(), &times, device, Some(run)))
     }
 }
