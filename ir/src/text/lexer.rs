@@ -77,6 +77,24 @@ fn is_ident_char(c: char) -> bool {
 }
 
 impl<'s> Lexer<'s> {
+    /// A word: identifier characters, with single inner hyphens between letters as in the keyword
+    /// `thread-major` (the text has no infix minus, so `a-b` cannot mean anything else).
+    fn word(&mut self) -> &'s str {
+        let start = self.pos;
+        loop {
+            self.eat_while(is_ident_char);
+            let rest = &self.src[self.pos..];
+            let mut cs = rest.chars();
+            let joined =
+                cs.next() == Some('-') && cs.next().is_some_and(|c| c.is_ascii_alphabetic());
+            if !joined || !self.src[..self.pos].ends_with(|c: char| c.is_ascii_alphabetic()) {
+                break;
+            }
+            self.bump();
+        }
+        &self.src[start..self.pos]
+    }
+
     fn peek(&self) -> Option<char> {
         self.src[self.pos..].chars().next()
     }
@@ -139,7 +157,7 @@ impl<'s> Lexer<'s> {
                     Err(_) => TokenKind::Error(format!("tuple index `{digits}` is too large")),
                 }
             }
-            Some(c) if is_ident_start(c) => TokenKind::Word(self.eat_while(is_ident_char)),
+            Some(c) if is_ident_start(c) => TokenKind::Word(self.word()),
             Some(c) if c.is_ascii_digit() => self.number(start),
             Some('-') => {
                 let rest = &self.src[self.pos + 1..];

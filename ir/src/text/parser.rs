@@ -140,6 +140,10 @@ impl<'s> Parser<'s> {
     /// An identifier (not a keyword): its text and span.
     fn ident(&mut self, what: &str) -> PResult<(&'s str, Span)> {
         match self.tok().kind {
+            TokenKind::Word(w) if w.contains('-') => Err(ParseError::new(
+                format!("expected {what}, found `{w}`: names are written with `_`, not `-`"),
+                self.tok().span,
+            )),
             TokenKind::Word(w) if !is_reserved(w) => {
                 let span = self.bump().span;
                 Ok((w, span))
@@ -313,11 +317,11 @@ impl<'s> Parser<'s> {
                     let (per_invocation, _) = self.uint("the scratch elements per invocation")?;
                     self.expect_punct(']', "after the scratch size")?;
                     let layout = match self.tok().kind {
-                        TokenKind::Word("thread_major") => ScratchLayout::ThreadMajor,
+                        TokenKind::Word("thread-major") => ScratchLayout::ThreadMajor,
                         TokenKind::Word("interleaved") => ScratchLayout::Interleaved,
                         TokenKind::Word(w) => {
                             return Err(ParseError::new(
-                                format!("unknown scratch layout `{w}`; the layouts are `thread_major` (the default) and `interleaved`"),
+                                format!("unknown scratch layout `{w}`; the layouts are `thread-major` (the default) and `interleaved`"),
                                 self.tok().span,
                             ))
                         }

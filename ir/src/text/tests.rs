@@ -302,13 +302,13 @@ fn scratch_layouts_parse_print_and_default_to_thread_major() {
     };
     // Text written before layouts existed reads as thread-major.
     assert_eq!(scratch_of(&src("")).layout, ThreadMajor);
-    assert_eq!(scratch_of(&src(" thread_major")).layout, ThreadMajor);
+    assert_eq!(scratch_of(&src(" thread-major")).layout, ThreadMajor);
     let s = scratch_of(&src(" interleaved"));
     assert_eq!((s.layout, s.per_invocation), (Interleaved, 16));
     // The default stays unwritten; interleaved is written and reads back the same.
     for (written, printed) in [
         ("", ""),
-        (" thread_major", ""),
+        (" thread-major", ""),
         (" interleaved", " interleaved"),
     ] {
         let m = parse_module(&src(written)).expect("parses");
@@ -327,7 +327,7 @@ fn an_unknown_scratch_layout_is_named_with_its_position() {
     assert_eq!(
         module_error("kernel t dims(1) {\n  output o: u32;\n  scratch: [u32; 4] tiled;\n  1u\n}"),
         err(
-            "unknown scratch layout `tiled`; the layouts are `thread_major` (the default) and `interleaved`",
+            "unknown scratch layout `tiled`; the layouts are `thread-major` (the default) and `interleaved`",
             3,
             21
         )
@@ -339,5 +339,23 @@ fn an_unknown_scratch_layout_is_named_with_its_position() {
             3,
             21
         )
+    );
+}
+
+#[test]
+fn layouts_are_spelled_with_hyphens_and_names_with_underscores() {
+    // The layout keyword is `thread-major`, as in pass options and the CLI; the old spelling is unknown.
+    assert_eq!(
+        module_error("kernel t dims(1) {\n  output o: u32;\n  scratch: [u32; 4] thread_major;\n  1u\n}"),
+        err(
+            "unknown scratch layout `thread_major`; the layouts are `thread-major` (the default) and `interleaved`",
+            3,
+            21
+        )
+    );
+    // A hyphen joins letters into one word, which is never a name.
+    assert_eq!(
+        module_error("kernel t dims(1) {\n  output o: u32;\n  let a-b = 1u;\n  a\n}"),
+        err("expected a variable name after `let`, found `a-b`: names are written with `_`, not `-`", 3, 7)
     );
 }
