@@ -53,7 +53,7 @@ pub fn random_module(seed: u64, cfg: &RandomConfig) -> Module {
 
 /// One random well-typed kernel named `random`.
 pub fn random_kernel(seed: u64, cfg: &RandomConfig) -> Kernel {
-    let mut g = Gen {
+    let mut g = Generator {
         rng: SplitMix64::new(seed ^ 0x6c61_6c6f_5f69_7221),
         cfg,
         k: Kernel::default(),
@@ -165,7 +165,8 @@ const F32_EDGES: &[u32] = &[
 const I32_EDGES: &[i32] = &[0, 1, -1, 2, -7, 31, i32::MIN, i32::MAX, i32::MIN + 1];
 const U32_EDGES: &[u32] = &[0, 1, 2, 3, 31, 32, u32::MAX, u32::MAX - 1, 0x8000_0000];
 
-struct Gen<'c> {
+/// The state of one random kernel being generated: its nodes, the scope and the size budget.
+struct Generator<'c> {
     rng: SplitMix64,
     cfg: &'c RandomConfig,
     k: Kernel,
@@ -177,7 +178,7 @@ struct Gen<'c> {
     limit: usize,
 }
 
-impl Gen<'_> {
+impl Generator<'_> {
     /// A new variable with one of the few [`NAMES`].
     fn fresh_var(&mut self) -> VarId {
         let name = self.rng.pick(NAMES);

@@ -191,7 +191,7 @@ pub(crate) fn print(
 
     let mut snapshots = HashSet::new();
     find_snapshots(f, &f.body, &mut snapshots);
-    let mut g = Gen {
+    let mut g = Translator {
         f,
         b,
         vals,
@@ -273,7 +273,8 @@ fn writes(s: &Stmt, l: LocalId) -> bool {
     }
 }
 
-struct Gen<'f, 'b> {
+/// Translates one structured function into Cranelift IR, value by value.
+struct Translator<'f, 'b> {
     f: &'f Function,
     b: FunctionBuilder<'b>,
     vals: Vec<Option<Repr>>,
@@ -291,7 +292,7 @@ struct Gen<'f, 'b> {
     snapshots: HashSet<ValueId>,
 }
 
-impl Gen<'_, '_> {
+impl Translator<'_, '_> {
     fn s(&self, v: ValueId) -> Value {
         match &self.vals[v.index()] {
             Some(Repr::Scalar(x)) => *x,

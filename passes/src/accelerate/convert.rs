@@ -7,7 +7,7 @@
 //! [`Sharing::Cse`] first merges equal nodes, so equal terms built apart are shared as well;
 //! [`Sharing::None`] unfolds the DAG into a tree (`-fno-exp-sharing`).
 
-use super::term::{Lhs, T};
+use super::term::{Lhs, Term};
 use lalo_ir::verify::KernelInfo;
 use lalo_ir::{Expr, ExprId, Kernel, Type, VarId};
 use std::collections::HashMap;
@@ -39,7 +39,7 @@ pub(crate) fn to_term(
     info: &KernelInfo,
     sharing: Sharing,
     cap: u64,
-) -> Result<(T, u64), ConvError> {
+) -> Result<(Term, u64), ConvError> {
     let merged;
     let (k, info) = if sharing == Sharing::Cse {
         merged = hash_cons(k);
@@ -254,7 +254,7 @@ impl Reader<'_> {
         }
     }
 
-    fn use_of(&self, level: u32, lhs: &Lhs) -> T {
+    fn use_of(&self, level: u32, lhs: &Lhs) -> Term {
         lhs.vars(self.depth - level - lhs.width())
     }
 
@@ -278,7 +278,7 @@ impl Reader<'_> {
         }
     }
 
-    fn conv(&mut self, e: ExprId) -> Result<T, ConvError> {
+    fn conv(&mut self, e: ExprId) -> Result<Term, ConvError> {
         if let Some((level, lhs)) = &self.bound[e.index()] {
             return Ok(self.use_of(*level, lhs));
         }
@@ -311,19 +311,19 @@ impl Reader<'_> {
         self.unbind_to(mark);
         let mut body = body?;
         for (lhs, value) in lets.into_iter().rev() {
-            body = T::Let(lhs, Box::new(value), Box::new(body));
+            body = Term::Let(lhs, Box::new(value), Box::new(body));
         }
         Ok(body)
     }
 
-    fn node(&mut self, e: ExprId) -> Result<T, ConvError> {
+    fn node(&mut self, e: ExprId) -> Result<Term, ConvError> {
         self.nodes += 1;
         if self.nodes > self.cap {
             return Err(ConvError::TooBig(self.cap));
         }
         let k = self.k;
         Ok(match k.expr(e) {
-            Expr::Const(l) => T::C(*l),
+            Expr::Const(l) => Term::C(*l),
             Expr::Var(v) => match self.vars[v.index()].last() {
                 Some((level, lhs)) => self.use_of(*level, lhs),
                 None => return Err(ConvError::Unbound),
@@ -335,7 +335,7 @@ impl Reader<'_> {
                 self.bind(Bound::Var(*var), lhs.clone());
                 let body = self.conv(*body);
                 self.unbind_to(mark);
-                T::Let(lhs, Box::new(value), Box::new(body?))
+                Term::Let(lhs, Box::new(value), Box::new(body?))
             }
             Expr::While {
                 state,
@@ -351,13 +351,15 @@ impl Reader<'_> {
                 let b = c.and_then(|c| Ok((c, self.conv(*body)?)));
                 self.unbind_to(mark);
                 let (c, b) = b?;
-                T::While(lhs, Box::new(init_t), Box::new(c), Box::new(b))
+                Term::While(lhs, Box::new(init_t), Box::new(c), Box::new(b))
             }
-            Expr::Tuple(xs) => T::Tup(xs.iter().map(|x| self.conv(*x)).collect::<Result<_, _>>()?),
+            Expr::Tuple(xs) => {
+                Term::Tup(xs.iter().map(|x| self.conv(*x)).collect::<Result<_, _>>()?)
+            }
             // A projection of a tuple of variables (a tuple variable's use) is its component, as
             // Accelerate's conversion of a pattern match on a variable gives the component's variables.
             Expr::Proj { tuple, index } => match self.conv(*tuple)? {
-                T::Tup(mut xs)
+                Term::Tup(mut xs)
                     if (*index as usize) < xs.len()
                         && xs
                             .iter()
@@ -366,9 +368,9 @@ impl Reader<'_> {
                 {
                     xs.swap_remove(*index as usize)
                 }
-                t => T::Proj(Box::new(t), *index),
+                t => Term::Proj(Box::new(t), *index),
             },
-            Expr::Cond { cond, then, els } => T::Cond(
+            Expr::Cond { cond, then, els } => Term::Cond(
                 Box::new(self.conv(*cond)?),
                 Box::new(self.conv(*then)?),
                 Box::new(self.conv(*els)?),
@@ -387,7 +389,7 @@ impl Reader<'_> {
                 if let Some(e) = err {
                     return Err(e);
                 }
-                T::Op(Box::new(other.clone()), xs)
+                Term::Op(Box::new(other.clone()), xs)
             }
         })
     }
@@ -402,7 +404,7 @@ fn e_value(k: &Kernel, e: ExprId) -> ExprId {
 
 /// Writes a term back as a kernel with `src`'s declarations: a tree, one variable per binder, a use of a
 /// scalar binder as its variable's projection path.
-pub(crate) fn to_kernel(src: &Kernel, t: &T) -> Kernel {
+pub(crate) fn to_kernel(src: &Kernel, t: &Term) -> Kernel {
     let mut k = Kernel::new(src.name.clone(), src.grid);
     k.params = src.params.clone();
     k.inputs = src.inputs.clone();
@@ -446,9 +448,9 @@ impl Writer {
         self.env.truncate(n);
     }
 
-    fn out(&mut self, t: &T) -> ExprId {
+    fn out(&mut self, t: &Term) -> ExprId {
         match t {
-            T::V(i) => {
+            Term::V(i) => {
                 let (var, path) = self.env[self.env.len() - 1 - *i as usize].clone();
                 let mut e = self.k.add(Expr::Var(var));
                 for index in path {
@@ -456,32 +458,32 @@ impl Writer {
                 }
                 e
             }
-            T::C(l) => self.k.add(Expr::Const(*l)),
-            T::Let(l, a, b) => {
+            Term::C(l) => self.k.add(Expr::Const(*l)),
+            Term::Let(l, a, b) => {
                 let value = self.out(a);
                 let var = self.bind(l);
                 let body = self.out(b);
                 self.unbind(l);
                 self.k.add(Expr::Let { var, value, body })
             }
-            T::Tup(xs) => {
+            Term::Tup(xs) => {
                 let xs = xs.iter().map(|x| self.out(x)).collect();
                 self.k.add(Expr::Tuple(xs))
             }
-            T::Proj(a, index) => {
+            Term::Proj(a, index) => {
                 let tuple = self.out(a);
                 self.k.add(Expr::Proj {
                     tuple,
                     index: *index,
                 })
             }
-            T::Cond(a, b, c) => {
+            Term::Cond(a, b, c) => {
                 let cond = self.out(a);
                 let then = self.out(b);
                 let els = self.out(c);
                 self.k.add(Expr::Cond { cond, then, els })
             }
-            T::While(l, a, b, c) => {
+            Term::While(l, a, b, c) => {
                 let init = self.out(a);
                 let state = self.bind(l);
                 let cond = self.out(b);
@@ -494,7 +496,7 @@ impl Writer {
                     body,
                 })
             }
-            T::Op(e, xs) => {
+            Term::Op(e, xs) => {
                 let ids: Vec<ExprId> = xs.iter().map(|x| self.out(x)).collect();
                 let mut it = ids.into_iter();
                 let node = e.map_children(|_| it.next().expect("one operand per child"));

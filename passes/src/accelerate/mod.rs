@@ -35,7 +35,7 @@ use crate::{OptionInfo, Pass, PassError, PassInfo, PassOptions, PassStats};
 use lalo_ir::verify::{verify_kernel, Stage, VerifyOptions};
 use lalo_ir::{Kernel, Module};
 use std::fmt;
-use term::T;
+use term::Term;
 
 /// The iteration limit of Accelerate's simplifier (`lIMIT` in Simplify.hs).
 pub const MAX_ITERATIONS: u32 = 25;
@@ -156,7 +156,7 @@ fn error(pass: &str, k: &Kernel, message: String) -> PassError {
 }
 
 /// Reads `k` as a term, with `sharing`.
-fn read(pass: &str, k: &Kernel, sharing: Sharing, limit: u64) -> Result<(T, u64), PassError> {
+fn read(pass: &str, k: &Kernel, sharing: Sharing, limit: u64) -> Result<(Term, u64), PassError> {
     let info = verify_kernel(
         k,
         &VerifyOptions {
@@ -196,7 +196,7 @@ pub fn simplify_kernel(k: &Kernel, opts: &ModelOptions) -> Result<(Kernel, Work)
 }
 
 /// Simplify and shrink `t` as `opts` says, counting into `w` (`Simplify.iterate`).
-fn iterate(mut t: T, opts: &ModelOptions, w: &mut Work) -> T {
+fn iterate(mut t: Term, opts: &ModelOptions, w: &mut Work) -> Term {
     match opts.stop {
         Stop::Either => {
             // Simplify.hs, `iterate`: one simplify pass, then shrink and simplify alternately, stopping as
@@ -240,7 +240,7 @@ fn map_module(
     pass: &'static PassInfo,
     module: Module,
     sharing: Sharing,
-    f: impl Fn(T, &mut Work) -> T + Sync,
+    f: impl Fn(Term, &mut Work) -> Term + Sync,
 ) -> Result<(Module, PassStats), PassError> {
     let mut stats = PassStats::default();
     let mut kernels = Vec::new();

@@ -13,13 +13,13 @@
 //! modelled: Accelerate's algebraic identities beyond constant folding; and `cvtLet` dropping a `let` whose
 //! pattern shrink made a wildcard (the model's shrink removes a dead `let` itself, see `shrink.rs`).
 
-use super::term::{shift, Counter, Lhs, T};
+use super::term::{shift, Counter, Lhs, Term};
 use super::Work;
 use crate::simplify::fold::{fold_bitcast, fold_cast, fold_prim};
 use lalo_ir::{Expr, Literal};
 
 /// One simplify pass over `t`; returns whether a rule fired.
-pub(crate) fn simplify_once(t: T, split: bool, work: &mut Work) -> (bool, T) {
+pub(crate) fn simplify_once(t: Term, split: bool, work: &mut Work) -> (bool, Term) {
     let mut r = Rules {
         split,
         fired: false,
@@ -32,33 +32,35 @@ pub(crate) fn simplify_once(t: T, split: bool, work: &mut Work) -> (bool, T) {
 }
 
 /// Only `split-tuple-lets`: every `let` of a tuple pattern bound to a tuple term split per scalar.
-pub(crate) fn split_only(t: T, work: &mut Work) -> T {
+pub(crate) fn split_only(t: Term, work: &mut Work) -> Term {
     let mut c = Counter::default();
     let t = split_all(t, &mut c, work);
     work.rebuilds += c.rebuilds;
     t
 }
 
-fn split_all(t: T, c: &mut Counter, work: &mut Work) -> T {
-    let mut go = |x: T| split_all(x, c, work);
+fn split_all(t: Term, c: &mut Counter, work: &mut Work) -> Term {
+    let mut go = |x: Term| split_all(x, c, work);
     match t {
-        T::Let(l, v, b) => {
+        Term::Let(l, v, b) => {
             let (v, b) = (go(*v), go(*b));
             split_let(l, v, b, c, work)
         }
-        T::V(_) | T::C(_) => t,
-        T::Tup(xs) => T::Tup(xs.into_iter().map(go).collect()),
-        T::Op(e, xs) => T::Op(e, xs.into_iter().map(go).collect()),
-        T::Proj(a, i) => T::Proj(Box::new(go(*a)), i),
-        T::Cond(a, b, e) => T::Cond(Box::new(go(*a)), Box::new(go(*b)), Box::new(go(*e))),
-        T::While(l, a, b, e) => T::While(l, Box::new(go(*a)), Box::new(go(*b)), Box::new(go(*e))),
+        Term::V(_) | Term::C(_) => t,
+        Term::Tup(xs) => Term::Tup(xs.into_iter().map(go).collect()),
+        Term::Op(e, xs) => Term::Op(e, xs.into_iter().map(go).collect()),
+        Term::Proj(a, i) => Term::Proj(Box::new(go(*a)), i),
+        Term::Cond(a, b, e) => Term::Cond(Box::new(go(*a)), Box::new(go(*b)), Box::new(go(*e))),
+        Term::While(l, a, b, e) => {
+            Term::While(l, Box::new(go(*a)), Box::new(go(*b)), Box::new(go(*e)))
+        }
     }
 }
 
 /// `let (l0, l1, ...) = (v0, v1, ...) in body` as `let l0 = v0 in let l1 = v1' in ... body`, recursively.
-fn split_let(l: Lhs, v: T, body: T, c: &mut Counter, work: &mut Work) -> T {
+fn split_let(l: Lhs, v: Term, body: Term, c: &mut Counter, work: &mut Work) -> Term {
     match (l, v) {
-        (Lhs::Tup(ls), T::Tup(vs)) if ls.len() == vs.len() => {
+        (Lhs::Tup(ls), Term::Tup(vs)) if ls.len() == vs.len() => {
             work.splits += 1;
             let mut offsets = Vec::with_capacity(ls.len());
             let mut off = 0;
@@ -73,7 +75,7 @@ fn split_let(l: Lhs, v: T, body: T, c: &mut Counter, work: &mut Work) -> T {
             }
             b
         }
-        (l, v) => T::Let(l, Box::new(v), Box::new(body)),
+        (l, v) => Term::Let(l, Box::new(v), Box::new(body)),
     }
 }
 
@@ -85,23 +87,23 @@ struct Rules<'a> {
 }
 
 impl Rules<'_> {
-    fn simp(&mut self, t: T) -> T {
+    fn simp(&mut self, t: Term) -> Term {
         match t {
-            T::V(_) | T::C(_) => t,
-            T::Let(l, v, b) => {
+            Term::V(_) | Term::C(_) => t,
+            Term::Let(l, v, b) => {
                 let (v, b) = (self.simp(*v), self.simp(*b));
                 if self.split
-                    && matches!((&l, &v), (Lhs::Tup(ls), T::Tup(vs)) if ls.len() == vs.len())
+                    && matches!((&l, &v), (Lhs::Tup(ls), Term::Tup(vs)) if ls.len() == vs.len())
                 {
                     self.fired = true;
                     split_let(l, v, b, &mut self.c, self.work)
                 } else {
-                    T::Let(l, Box::new(v), Box::new(b))
+                    Term::Let(l, Box::new(v), Box::new(b))
                 }
             }
-            T::Tup(xs) => T::Tup(xs.into_iter().map(|x| self.simp(x)).collect()),
-            T::Proj(a, i) => match self.simp(*a) {
-                T::Tup(mut xs)
+            Term::Tup(xs) => Term::Tup(xs.into_iter().map(|x| self.simp(x)).collect()),
+            Term::Proj(a, i) => match self.simp(*a) {
+                Term::Tup(mut xs)
                     if (i as usize) < xs.len()
                         && xs
                             .iter()
@@ -111,11 +113,11 @@ impl Rules<'_> {
                     self.fired = true;
                     xs.swap_remove(i as usize)
                 }
-                a => T::Proj(Box::new(a), i),
+                a => Term::Proj(Box::new(a), i),
             },
-            T::Cond(a, b, e) => {
+            Term::Cond(a, b, e) => {
                 let a = self.simp(*a);
-                if let T::C(Literal::Bool(k)) = a {
+                if let Term::C(Literal::Bool(k)) = a {
                     self.fired = true;
                     return self.simp(if k { *b } else { *e });
                 }
@@ -124,18 +126,18 @@ impl Rules<'_> {
                     self.fired = true;
                     return b;
                 }
-                T::Cond(Box::new(a), Box::new(b), Box::new(e))
+                Term::Cond(Box::new(a), Box::new(b), Box::new(e))
             }
-            T::While(l, a, b, e) => {
+            Term::While(l, a, b, e) => {
                 let (a, b, e) = (self.simp(*a), self.simp(*b), self.simp(*e));
-                T::While(l, Box::new(a), Box::new(b), Box::new(e))
+                Term::While(l, Box::new(a), Box::new(b), Box::new(e))
             }
-            T::Op(e, xs) => {
-                let xs: Vec<T> = xs.into_iter().map(|x| self.simp(x)).collect();
+            Term::Op(e, xs) => {
+                let xs: Vec<Term> = xs.into_iter().map(|x| self.simp(x)).collect();
                 let lits: Option<Vec<Literal>> = xs
                     .iter()
                     .map(|x| match x {
-                        T::C(l) => Some(*l),
+                        Term::C(l) => Some(*l),
                         _ => None,
                     })
                     .collect();
@@ -152,9 +154,9 @@ impl Rules<'_> {
                 match folded {
                     Some(l) => {
                         self.fired = true;
-                        T::C(l)
+                        Term::C(l)
                     }
-                    None => T::Op(e, xs),
+                    None => Term::Op(e, xs),
                 }
             }
         }

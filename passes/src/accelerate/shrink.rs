@@ -22,7 +22,7 @@
 //! single-use values leaf by leaf, and keeps a tuple-typed `let` of a value that is not a tuple term, which
 //! Accelerate inlines whole when it is used once as a whole.
 
-use super::term::{count_uses, match_leaves, shift, substitute, Carry, Counter, Lhs, T};
+use super::term::{count_uses, match_leaves, shift, substitute, Carry, Counter, Lhs, Term};
 use super::Work;
 
 /// How inlined values are substituted.
@@ -44,7 +44,7 @@ pub enum Uses {
 }
 
 /// One shrink pass over `t`; returns whether anything was inlined.
-pub(crate) fn shrink(t: T, sub: Substitution, uses: Uses, work: &mut Work) -> (bool, T) {
+pub(crate) fn shrink(t: Term, sub: Substitution, uses: Uses, work: &mut Work) -> (bool, Term) {
     let before = work.inlines;
     let mut c = Counter::default();
     let t = match sub {
@@ -78,11 +78,11 @@ struct UseCache {
 }
 
 impl UseCache {
-    fn of(t: &T) -> UseCache {
+    fn of(t: &Term) -> UseCache {
         let mut max = 0;
         t.walk(&mut |t| {
             let mut ids = Vec::new();
-            if let T::Let(l, ..) | T::While(l, ..) = t {
+            if let Term::Let(l, ..) | Term::While(l, ..) = t {
                 l.ids(&mut ids)
             }
             max = ids.into_iter().fold(max, |m, i| m.max(i + 1));
@@ -96,30 +96,30 @@ impl UseCache {
     }
 
     /// `env`: per scalar binder in scope, outermost first, its id and the loop depth it was bound at.
-    fn count(&mut self, t: &T, env: &mut Vec<(u32, u32)>, loops: u32) {
+    fn count(&mut self, t: &Term, env: &mut Vec<(u32, u32)>, loops: u32) {
         match t {
-            T::V(i) => {
+            Term::V(i) => {
                 let (id, at) = env[env.len() - 1 - *i as usize];
                 self.uses[id as usize] += 1;
                 self.in_loop[id as usize] |= loops > at;
             }
-            T::C(_) => {}
-            T::Let(l, a, b) => {
+            Term::C(_) => {}
+            Term::Let(l, a, b) => {
                 self.count(a, env, loops);
                 let n = push_ids(env, l, loops);
                 self.count(b, env, loops);
                 env.truncate(n);
             }
-            T::While(l, a, b, e) => {
+            Term::While(l, a, b, e) => {
                 self.count(a, env, loops);
                 let n = push_ids(env, l, loops);
                 self.count(b, env, loops + 1);
                 self.count(e, env, loops + 1);
                 env.truncate(n);
             }
-            T::Tup(xs) | T::Op(_, xs) => xs.iter().for_each(|x| self.count(x, env, loops)),
-            T::Proj(a, _) => self.count(a, env, loops),
-            T::Cond(a, b, e) => {
+            Term::Tup(xs) | Term::Op(_, xs) => xs.iter().for_each(|x| self.count(x, env, loops)),
+            Term::Proj(a, _) => self.count(a, env, loops),
+            Term::Cond(a, b, e) => {
                 self.count(a, env, loops);
                 self.count(b, env, loops);
                 self.count(e, env, loops)
@@ -136,7 +136,7 @@ impl UseCache {
 
     /// Accounts for `value` (its free variables named by `ids`, innermost last) now occurring `n` times
     /// instead of once, possibly inside a loop.
-    fn moved(&mut self, value: &T, ids: &[u32], n: u32, in_loop: bool) {
+    fn moved(&mut self, value: &Term, ids: &[u32], n: u32, in_loop: bool) {
         let mut free = Vec::new();
         free_vars(value, 0, &mut free);
         for i in free {
@@ -156,22 +156,22 @@ fn push_ids(env: &mut Vec<(u32, u32)>, l: &Lhs, loops: u32) -> usize {
 }
 
 /// The free variables of `t` (indices relative to `t`'s scope), one entry per occurrence.
-fn free_vars(t: &T, k: u32, out: &mut Vec<u32>) {
+fn free_vars(t: &Term, k: u32, out: &mut Vec<u32>) {
     match t {
-        T::V(i) if *i >= k => out.push(i - k),
-        T::V(_) | T::C(_) => {}
-        T::Let(l, a, b) => {
+        Term::V(i) if *i >= k => out.push(i - k),
+        Term::V(_) | Term::C(_) => {}
+        Term::Let(l, a, b) => {
             free_vars(a, k, out);
             free_vars(b, k + l.width(), out)
         }
-        T::While(l, a, b, e) => {
+        Term::While(l, a, b, e) => {
             free_vars(a, k, out);
             free_vars(b, k + l.width(), out);
             free_vars(e, k + l.width(), out)
         }
-        T::Tup(xs) | T::Op(_, xs) => xs.iter().for_each(|x| free_vars(x, k, out)),
-        T::Proj(a, _) => free_vars(a, k, out),
-        T::Cond(a, b, e) => {
+        Term::Tup(xs) | Term::Op(_, xs) => xs.iter().for_each(|x| free_vars(x, k, out)),
+        Term::Proj(a, _) => free_vars(a, k, out),
+        Term::Cond(a, b, e) => {
             free_vars(a, k, out);
             free_vars(b, k, out);
             free_vars(e, k, out)
@@ -181,7 +181,7 @@ fn free_vars(t: &T, k: u32, out: &mut Vec<u32>) {
 
 /// Whether `value`, bound by `lhs` and used `uses` times (`in_loop`: some use inside a loop), is inlined,
 /// and with which value per leaf.
-fn decide(lhs: &Lhs, value: &T, uses: &[u32], in_loop: bool) -> Option<Vec<Option<T>>> {
+fn decide(lhs: &Lhs, value: &Term, uses: &[u32], in_loop: bool) -> Option<Vec<Option<Term>>> {
     let dead = uses.iter().all(|&u| u == 0);
     let ok =
         value.cheap() || (uses.iter().all(|&u| u <= 1) && (dead || !in_loop) && !value.pinned());
@@ -207,7 +207,7 @@ struct PerLet<'a> {
 }
 
 impl PerLet<'_> {
-    fn under(&mut self, l: &Lhs, t: T) -> T {
+    fn under(&mut self, l: &Lhs, t: Term) -> Term {
         let n = self.env.len();
         l.ids(&mut self.env);
         let t = self.shrink(t);
@@ -215,12 +215,12 @@ impl PerLet<'_> {
         t
     }
 
-    fn shrink(&mut self, t: T) -> T {
+    fn shrink(&mut self, t: Term) -> Term {
         match t {
-            T::Let(Lhs::One(id), v, body) if matches!(*v, T::V(_)) => {
+            Term::Let(Lhs::One(id), v, body) if matches!(*v, Term::V(_)) => {
                 // Shrink.hs, `Let (LeftHandSideSingle _) bnd@Evar{} body`: inline into the unshrunk body.
                 self.work.inlines += 1;
-                if let (Some(cache), T::V(j)) = (&mut self.cache, &*v) {
+                if let (Some(cache), Term::V(j)) = (&mut self.cache, &*v) {
                     let n = cache.uses[id as usize];
                     let lp = cache.in_loop[id as usize];
                     let target = self.env[self.env.len() - 1 - *j as usize] as usize;
@@ -231,7 +231,7 @@ impl PerLet<'_> {
                 drop(body);
                 self.shrink(b)
             }
-            T::Let(lhs, v, body) => {
+            Term::Let(lhs, v, body) => {
                 let v = self.shrink(*v);
                 let body = self.under(&lhs, *body);
                 let (uses, in_loop) = match &self.cache {
@@ -255,23 +255,23 @@ impl PerLet<'_> {
                         drop(body);
                         self.shrink(b)
                     }
-                    None => T::Let(lhs, Box::new(v), Box::new(body)),
+                    None => Term::Let(lhs, Box::new(v), Box::new(body)),
                 }
             }
-            T::V(_) | T::C(_) => t,
-            T::Tup(xs) => T::Tup(xs.into_iter().map(|x| self.shrink(x)).collect()),
-            T::Op(e, xs) => T::Op(e, xs.into_iter().map(|x| self.shrink(x)).collect()),
-            T::Proj(a, i) => T::Proj(Box::new(self.shrink(*a)), i),
-            T::Cond(a, b, e) => T::Cond(
+            Term::V(_) | Term::C(_) => t,
+            Term::Tup(xs) => Term::Tup(xs.into_iter().map(|x| self.shrink(x)).collect()),
+            Term::Op(e, xs) => Term::Op(e, xs.into_iter().map(|x| self.shrink(x)).collect()),
+            Term::Proj(a, i) => Term::Proj(Box::new(self.shrink(*a)), i),
+            Term::Cond(a, b, e) => Term::Cond(
                 Box::new(self.shrink(*a)),
                 Box::new(self.shrink(*b)),
                 Box::new(self.shrink(*e)),
             ),
-            T::While(l, a, b, e) => {
+            Term::While(l, a, b, e) => {
                 let a = self.shrink(*a);
                 let b = self.under(&l, *b);
                 let e = self.under(&l, *e);
-                T::While(l, Box::new(a), Box::new(b), Box::new(e))
+                Term::While(l, Box::new(a), Box::new(b), Box::new(e))
             }
         }
     }
@@ -282,7 +282,7 @@ enum Ent {
     /// Kept, at this output level.
     Keep(u32),
     /// Replaced by a value built at this output depth.
-    Sub(Option<T>, u32),
+    Sub(Option<Term>, u32),
 }
 
 struct Batched<'a> {
@@ -305,11 +305,11 @@ impl Batched<'_> {
         self.env.truncate(n);
     }
 
-    fn shrink(&mut self, t: &T, depth: u32) -> T {
+    fn shrink(&mut self, t: &Term, depth: u32) -> Term {
         self.c.rebuilds += 1;
         match t {
-            T::V(i) => match &self.env[self.env.len() - 1 - *i as usize] {
-                Ent::Keep(level) => T::V(depth - 1 - level),
+            Term::V(i) => match &self.env[self.env.len() - 1 - *i as usize] {
+                Ent::Keep(level) => Term::V(depth - 1 - level),
                 Ent::Sub(v, at) => {
                     let v = v.as_ref().expect("an unused leaf does not occur");
                     if depth > *at {
@@ -319,15 +319,15 @@ impl Batched<'_> {
                     }
                 }
             },
-            T::C(l) => T::C(*l),
-            T::Let(lhs, a, b) => {
+            Term::C(l) => Term::C(*l),
+            Term::Let(lhs, a, b) => {
                 let v = self.shrink(a, depth);
                 let (uses, in_loop) = match &self.cache {
                     None => count_uses(b, lhs.width()),
                     Some(c) => c.get(lhs),
                 };
                 let vals = match (lhs, &v) {
-                    (Lhs::One(_), T::V(_)) => Some(vec![Some(v.clone())]),
+                    (Lhs::One(_), Term::V(_)) => Some(vec![Some(v.clone())]),
                     _ => decide(lhs, &v, &uses, in_loop),
                 };
                 match vals {
@@ -345,28 +345,28 @@ impl Batched<'_> {
                         let n = self.keep(lhs, depth);
                         let body = self.shrink(b, depth + lhs.width());
                         self.pop(n);
-                        T::Let(lhs.clone(), Box::new(v), Box::new(body))
+                        Term::Let(lhs.clone(), Box::new(v), Box::new(body))
                     }
                 }
             }
-            T::Tup(xs) => T::Tup(xs.iter().map(|x| self.shrink(x, depth)).collect()),
-            T::Op(e, xs) => T::Op(
+            Term::Tup(xs) => Term::Tup(xs.iter().map(|x| self.shrink(x, depth)).collect()),
+            Term::Op(e, xs) => Term::Op(
                 e.clone(),
                 xs.iter().map(|x| self.shrink(x, depth)).collect(),
             ),
-            T::Proj(a, i) => T::Proj(Box::new(self.shrink(a, depth)), *i),
-            T::Cond(a, b, e) => T::Cond(
+            Term::Proj(a, i) => Term::Proj(Box::new(self.shrink(a, depth)), *i),
+            Term::Cond(a, b, e) => Term::Cond(
                 Box::new(self.shrink(a, depth)),
                 Box::new(self.shrink(b, depth)),
                 Box::new(self.shrink(e, depth)),
             ),
-            T::While(l, a, b, e) => {
+            Term::While(l, a, b, e) => {
                 let a = self.shrink(a, depth);
                 let n = self.keep(l, depth);
                 let b = self.shrink(b, depth + l.width());
                 let e = self.shrink(e, depth + l.width());
                 self.pop(n);
-                T::While(l.clone(), Box::new(a), Box::new(b), Box::new(e))
+                Term::While(l.clone(), Box::new(a), Box::new(b), Box::new(e))
             }
         }
     }

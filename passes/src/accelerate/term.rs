@@ -34,43 +34,43 @@ impl Lhs {
     }
 
     /// The use of the whole pattern from `k` binders further in: a tuple of its variables.
-    pub fn vars(&self, k: u32) -> T {
+    pub fn vars(&self, k: u32) -> Term {
         let w = self.width();
         let mut next = 0;
         self.vars_at(k, w, &mut next)
     }
 
-    fn vars_at(&self, k: u32, w: u32, next: &mut u32) -> T {
+    fn vars_at(&self, k: u32, w: u32, next: &mut u32) -> Term {
         match self {
             Lhs::One(_) => {
                 let leaf = *next;
                 *next += 1;
-                T::V(k + w - 1 - leaf)
+                Term::V(k + w - 1 - leaf)
             }
-            Lhs::Tup(ls) => T::Tup(ls.iter().map(|l| l.vars_at(k, w, next)).collect()),
+            Lhs::Tup(ls) => Term::Tup(ls.iter().map(|l| l.vars_at(k, w, next)).collect()),
         }
     }
 }
 
 /// A term. `Op` is any other node of lalo's IR, kept as a template whose children are `Op`'s operands.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) enum T {
+pub(crate) enum Term {
     /// A scalar variable, by de Bruijn index.
     V(u32),
     /// A constant.
     C(Literal),
     /// `let lhs = value in body`.
-    Let(Lhs, Box<T>, Box<T>),
+    Let(Lhs, Box<Term>, Box<Term>),
     /// A tuple.
-    Tup(Vec<T>),
+    Tup(Vec<Term>),
     /// A component of a tuple.
-    Proj(Box<T>, u32),
+    Proj(Box<Term>, u32),
     /// A conditional.
-    Cond(Box<T>, Box<T>, Box<T>),
+    Cond(Box<Term>, Box<Term>, Box<Term>),
     /// `while` with its state pattern, bound in the condition and the body: init, cond, body.
-    While(Lhs, Box<T>, Box<T>, Box<T>),
+    While(Lhs, Box<Term>, Box<Term>, Box<Term>),
     /// Any other node: the lalo node (its operands ignored) and the operands.
-    Op(Box<Expr>, Vec<T>),
+    Op(Box<Expr>, Vec<Term>),
 }
 
 /// How many nodes re-indexing and substitution built: Accelerate's work in `Substitution.hs`.
@@ -80,7 +80,7 @@ pub(crate) struct Counter {
     pub rebuilds: u64,
 }
 
-impl T {
+impl Term {
     /// Number of nodes.
     pub fn size(&self) -> u64 {
         let mut n = 0;
@@ -89,17 +89,17 @@ impl T {
     }
 
     /// Visits every node, parents first.
-    pub fn walk(&self, f: &mut impl FnMut(&T)) {
+    pub fn walk(&self, f: &mut impl FnMut(&Term)) {
         f(self);
         match self {
-            T::V(_) | T::C(_) => {}
-            T::Let(_, a, b) => {
+            Term::V(_) | Term::C(_) => {}
+            Term::Let(_, a, b) => {
                 a.walk(f);
                 b.walk(f)
             }
-            T::Tup(xs) | T::Op(_, xs) => xs.iter().for_each(|x| x.walk(f)),
-            T::Proj(a, _) => a.walk(f),
-            T::Cond(a, b, c) | T::While(_, a, b, c) => {
+            Term::Tup(xs) | Term::Op(_, xs) => xs.iter().for_each(|x| x.walk(f)),
+            Term::Proj(a, _) => a.walk(f),
+            Term::Cond(a, b, c) | Term::While(_, a, b, c) => {
                 a.walk(f);
                 b.walk(f);
                 c.walk(f)
@@ -112,10 +112,10 @@ impl T {
     pub fn pinned(&self) -> bool {
         let mut p = false;
         self.walk(&mut |t| {
-            if let T::While(..) = t {
+            if let Term::While(..) = t {
                 p = true
             }
-            if let T::Op(e, _) = t {
+            if let Term::Op(e, _) = t {
                 if matches!(
                     **e,
                     Expr::TokenStart | Expr::ScratchLoad { .. } | Expr::ScratchStore { .. }
@@ -130,8 +130,8 @@ impl T {
     /// Accelerate's `cheap` (Shrink.hs): variables, constants and tuples of them are inlined at any count.
     pub fn cheap(&self) -> bool {
         match self {
-            T::V(_) | T::C(_) => true,
-            T::Tup(xs) => xs.iter().all(T::cheap),
+            Term::V(_) | Term::C(_) => true,
+            Term::Tup(xs) => xs.iter().all(Term::cheap),
             _ => false,
         }
     }
@@ -140,36 +140,36 @@ impl T {
 /// `t` with every index `>= cutoff` raised by `d` (Accelerate's `weakenE`), counting the nodes built.
 /// `weakenE` is a `rebuildE` too, so a variable under `j` binders of `t` passes `j` layers of `shiftE`
 /// (`i` if it is bound `i < j` binders out), each a node built.
-pub(crate) fn shift(t: &T, d: u32, cutoff: u32, c: &mut Counter) -> T {
+pub(crate) fn shift(t: &Term, d: u32, cutoff: u32, c: &mut Counter) -> Term {
     c.rebuilds += 1;
     match t {
-        T::V(i) => {
+        Term::V(i) => {
             let i = layers(*i, (*i).min(cutoff), c);
-            T::V(if i >= cutoff { i + d } else { i })
+            Term::V(if i >= cutoff { i + d } else { i })
         }
-        T::C(l) => T::C(*l),
-        T::Let(l, a, b) => T::Let(
+        Term::C(l) => Term::C(*l),
+        Term::Let(l, a, b) => Term::Let(
             l.clone(),
             Box::new(shift(a, d, cutoff, c)),
             Box::new(shift(b, d, cutoff + l.width(), c)),
         ),
-        T::Tup(xs) => T::Tup(xs.iter().map(|x| shift(x, d, cutoff, c)).collect()),
-        T::Proj(a, i) => T::Proj(Box::new(shift(a, d, cutoff, c)), *i),
-        T::Cond(a, b, e) => T::Cond(
+        Term::Tup(xs) => Term::Tup(xs.iter().map(|x| shift(x, d, cutoff, c)).collect()),
+        Term::Proj(a, i) => Term::Proj(Box::new(shift(a, d, cutoff, c)), *i),
+        Term::Cond(a, b, e) => Term::Cond(
             Box::new(shift(a, d, cutoff, c)),
             Box::new(shift(b, d, cutoff, c)),
             Box::new(shift(e, d, cutoff, c)),
         ),
-        T::While(l, a, b, e) => {
+        Term::While(l, a, b, e) => {
             let w = l.width();
-            T::While(
+            Term::While(
                 l.clone(),
                 Box::new(shift(a, d, cutoff, c)),
                 Box::new(shift(b, d, cutoff + w, c)),
                 Box::new(shift(e, d, cutoff + w, c)),
             )
         }
-        T::Op(e, xs) => T::Op(
+        Term::Op(e, xs) => Term::Op(
             e.clone(),
             xs.iter().map(|x| shift(x, d, cutoff, c)).collect(),
         ),
@@ -191,21 +191,34 @@ pub(crate) enum Carry {
 /// in the `let`'s own scope. A leaf without a value must not occur. The whole body is rebuilt, a variable
 /// bound inside it looked up through one layer per binder between, and a value inserted under `k` binders
 /// is rebuilt `k` times ([`Carry::PerBinder`]) or once, shifted by `k` ([`Carry::Once`]).
-pub(crate) fn substitute(body: &T, w: u32, vals: &[Option<T>], carry: Carry, c: &mut Counter) -> T {
+pub(crate) fn substitute(
+    body: &Term,
+    w: u32,
+    vals: &[Option<Term>],
+    carry: Carry,
+    c: &mut Counter,
+) -> Term {
     subst_at(body, 0, w, vals, carry, c)
 }
 
-fn subst_at(t: &T, k: u32, w: u32, vals: &[Option<T>], carry: Carry, c: &mut Counter) -> T {
+fn subst_at(
+    t: &Term,
+    k: u32,
+    w: u32,
+    vals: &[Option<Term>],
+    carry: Carry,
+    c: &mut Counter,
+) -> Term {
     c.rebuilds += 1;
     match t {
-        T::V(i) => {
+        Term::V(i) => {
             // Under `k` binders a variable is looked up through `k` layers (`shiftE` in `rebuildE`, the
             // strengthening after each binder in `inlineVars`): one bound `i < k` binders out is rebuilt once
             // per layer it passes (`i`), any other is weakened once per layer (`k`); a substituted value is
             // carried as `carry` says.
             let i = *i;
             if i < k {
-                T::V(layers(i, i, c))
+                Term::V(layers(i, i, c))
             } else if i < k + w {
                 let leaf = (w - 1 - (i - k)) as usize;
                 let v = vals[leaf]
@@ -223,36 +236,36 @@ fn subst_at(t: &T, k: u32, w: u32, vals: &[Option<T>], carry: Carry, c: &mut Cou
                     Carry::Once => v.clone(),
                 }
             } else {
-                T::V(layers(i - w - k, k, c) + k)
+                Term::V(layers(i - w - k, k, c) + k)
             }
         }
-        T::C(l) => T::C(*l),
-        T::Let(l, a, b) => T::Let(
+        Term::C(l) => Term::C(*l),
+        Term::Let(l, a, b) => Term::Let(
             l.clone(),
             Box::new(subst_at(a, k, w, vals, carry, c)),
             Box::new(subst_at(b, k + l.width(), w, vals, carry, c)),
         ),
-        T::Tup(xs) => T::Tup(
+        Term::Tup(xs) => Term::Tup(
             xs.iter()
                 .map(|x| subst_at(x, k, w, vals, carry, c))
                 .collect(),
         ),
-        T::Proj(a, i) => T::Proj(Box::new(subst_at(a, k, w, vals, carry, c)), *i),
-        T::Cond(a, b, e) => T::Cond(
+        Term::Proj(a, i) => Term::Proj(Box::new(subst_at(a, k, w, vals, carry, c)), *i),
+        Term::Cond(a, b, e) => Term::Cond(
             Box::new(subst_at(a, k, w, vals, carry, c)),
             Box::new(subst_at(b, k, w, vals, carry, c)),
             Box::new(subst_at(e, k, w, vals, carry, c)),
         ),
-        T::While(l, a, b, e) => {
+        Term::While(l, a, b, e) => {
             let lw = l.width();
-            T::While(
+            Term::While(
                 l.clone(),
                 Box::new(subst_at(a, k, w, vals, carry, c)),
                 Box::new(subst_at(b, k + lw, w, vals, carry, c)),
                 Box::new(subst_at(e, k + lw, w, vals, carry, c)),
             )
         }
-        T::Op(e, xs) => T::Op(
+        Term::Op(e, xs) => Term::Op(
             e.clone(),
             xs.iter()
                 .map(|x| subst_at(x, k, w, vals, carry, c))
@@ -263,47 +276,49 @@ fn subst_at(t: &T, k: u32, w: u32, vals: &[Option<T>], carry: Carry, c: &mut Cou
 
 /// `base` after `n` weakenings of a variable, each a node built (allocated, as Haskell allocates it).
 fn layers(base: u32, n: u32, c: &mut Counter) -> u32 {
-    let mut v = Box::new(T::V(base));
+    let mut v = Box::new(Term::V(base));
     for _ in 0..n {
         c.rebuilds += 1;
         v = std::hint::black_box(Box::new(*v));
     }
     match *v {
-        T::V(x) => x,
+        Term::V(x) => x,
         _ => unreachable!("a variable stays a variable"),
     }
 }
 
 /// Uses of each leaf of a `w`-wide binder in `body` (first leaf first), and whether any use lies inside a
 /// loop of `body` (Accelerate's `usesOfExp`, one walk of the body per `let`).
-pub(crate) fn count_uses(body: &T, w: u32) -> (Vec<u32>, bool) {
+pub(crate) fn count_uses(body: &Term, w: u32) -> (Vec<u32>, bool) {
     let mut uses = vec![0; w as usize];
     let mut in_loop = false;
     count_at(body, 0, w, false, &mut uses, &mut in_loop);
     (uses, in_loop)
 }
 
-fn count_at(t: &T, k: u32, w: u32, lp: bool, uses: &mut [u32], in_loop: &mut bool) {
+fn count_at(t: &Term, k: u32, w: u32, lp: bool, uses: &mut [u32], in_loop: &mut bool) {
     match t {
-        T::V(i) => {
+        Term::V(i) => {
             if *i >= k && *i < k + w {
                 uses[(w - 1 - (i - k)) as usize] += 1;
                 *in_loop |= lp;
             }
         }
-        T::C(_) => {}
-        T::Let(l, a, b) => {
+        Term::C(_) => {}
+        Term::Let(l, a, b) => {
             count_at(a, k, w, lp, uses, in_loop);
             count_at(b, k + l.width(), w, lp, uses, in_loop)
         }
-        T::Tup(xs) | T::Op(_, xs) => xs.iter().for_each(|x| count_at(x, k, w, lp, uses, in_loop)),
-        T::Proj(a, _) => count_at(a, k, w, lp, uses, in_loop),
-        T::Cond(a, b, e) => {
+        Term::Tup(xs) | Term::Op(_, xs) => {
+            xs.iter().for_each(|x| count_at(x, k, w, lp, uses, in_loop))
+        }
+        Term::Proj(a, _) => count_at(a, k, w, lp, uses, in_loop),
+        Term::Cond(a, b, e) => {
             count_at(a, k, w, lp, uses, in_loop);
             count_at(b, k, w, lp, uses, in_loop);
             count_at(e, k, w, lp, uses, in_loop)
         }
-        T::While(l, a, b, e) => {
+        Term::While(l, a, b, e) => {
             count_at(a, k, w, lp, uses, in_loop);
             count_at(b, k + l.width(), w, true, uses, in_loop);
             count_at(e, k + l.width(), w, true, uses, in_loop)
@@ -313,13 +328,13 @@ fn count_at(t: &T, k: u32, w: u32, lp: bool, uses: &mut [u32], in_loop: &mut boo
 
 /// The leaves of `v` matched against the pattern `l`, first leaf first, if `v` is a tuple term of the
 /// pattern's shape down to its leaves.
-pub(crate) fn match_leaves(l: &Lhs, v: &T, out: &mut Vec<Option<T>>) -> bool {
+pub(crate) fn match_leaves(l: &Lhs, v: &Term, out: &mut Vec<Option<Term>>) -> bool {
     match (l, v) {
         (Lhs::One(_), v) => {
             out.push(Some(v.clone()));
             true
         }
-        (Lhs::Tup(ls), T::Tup(vs)) if ls.len() == vs.len() => {
+        (Lhs::Tup(ls), Term::Tup(vs)) if ls.len() == vs.len() => {
             ls.iter().zip(vs).all(|(l, v)| match_leaves(l, v, out))
         }
         _ => false,

@@ -1,19 +1,19 @@
 //! The model's counters on terms small enough to count by hand: every figure below is derived in the
 //! comment beside it from the rules of `term.rs`, `shrink.rs` and `Simplify.iterate`, not read off a run.
 
-use super::term::{shift, Counter, Lhs, T};
+use super::term::{shift, Counter, Lhs, Term};
 use super::{iterate, ModelOptions, Stop, Work};
 use lalo_ir::{Expr, Literal, PrimOp};
 
-fn op(op: PrimOp, xs: Vec<T>) -> T {
-    T::Op(Box::new(Expr::Prim { op, args: vec![] }), xs)
+fn op(op: PrimOp, xs: Vec<Term>) -> Term {
+    Term::Op(Box::new(Expr::Prim { op, args: vec![] }), xs)
 }
 
-fn c(x: u32) -> T {
-    T::C(Literal::U32(x))
+fn c(x: u32) -> Term {
+    Term::C(Literal::U32(x))
 }
 
-fn run(t: T, stop: Stop) -> (T, Work) {
+fn run(t: Term, stop: Stop) -> (Term, Work) {
     let opts = ModelOptions {
         stop,
         ..ModelOptions::ACCELERATE
@@ -26,21 +26,21 @@ fn run(t: T, stop: Stop) -> (T, Work) {
 /// `let x = f in (x, x)`, `f` free (index 0): a variable-to-variable let.
 #[test]
 fn a_variable_let_is_one_inline_and_a_rebuild_of_its_body() {
-    let t = T::Let(
+    let t = Term::Let(
         Lhs::One(1),
-        Box::new(T::V(0)),
-        Box::new(T::Tup(vec![T::V(0), T::V(0)])),
+        Box::new(Term::V(0)),
+        Box::new(Term::Tup(vec![Term::V(0), Term::V(0)])),
     );
     // Simplify fires nothing. Shrink inlines the let (1 inline) by rebuilding its body: the tuple and its two
     // variables, each the substituted `f` under no binder (3 nodes). Accelerate's loop then stops at the
     // simplify pass that changes nothing: 1 round.
     let (out, w) = run(t.clone(), Stop::Either);
-    assert_eq!(out, T::Tup(vec![T::V(0), T::V(0)]));
+    assert_eq!(out, Term::Tup(vec![Term::V(0), Term::V(0)]));
     assert_eq!((w.inlines, w.rebuilds, w.iterations), (1, 3, 1), "{w}");
     assert!(w.settled);
     // Stopping only when neither pass changes anything takes a second round that changes nothing.
     let (out, w) = run(t, Stop::Neither);
-    assert_eq!(out, T::Tup(vec![T::V(0), T::V(0)]));
+    assert_eq!(out, Term::Tup(vec![Term::V(0), Term::V(0)]));
     assert_eq!((w.inlines, w.rebuilds, w.iterations), (1, 3, 2), "{w}");
 }
 
@@ -49,16 +49,22 @@ fn a_variable_let_is_one_inline_and_a_rebuild_of_its_body() {
 #[test]
 fn a_single_use_let_is_weakened_once_where_it_lands() {
     let add = PrimOp::Add;
-    let t = T::Let(
+    let t = Term::Let(
         Lhs::One(1),
-        Box::new(op(PrimOp::Mul, vec![T::V(0), c(2)])),
-        Box::new(T::Let(
+        Box::new(op(PrimOp::Mul, vec![Term::V(0), c(2)])),
+        Box::new(Term::Let(
             Lhs::One(2),
-            Box::new(op(add, vec![T::V(1), c(1)])),
-            Box::new(T::Let(
+            Box::new(op(add, vec![Term::V(1), c(1)])),
+            Box::new(Term::Let(
                 Lhs::One(3),
-                Box::new(op(add, vec![T::V(2), c(3)])),
-                Box::new(T::Tup(vec![T::V(2), T::V(1), T::V(1), T::V(0), T::V(0)])),
+                Box::new(op(add, vec![Term::V(2), c(3)])),
+                Box::new(Term::Tup(vec![
+                    Term::V(2),
+                    Term::V(1),
+                    Term::V(1),
+                    Term::V(0),
+                    Term::V(0),
+                ])),
             )),
         )),
     );
@@ -69,18 +75,18 @@ fn a_single_use_let_is_weakened_once_where_it_lands() {
     //   `c` twice (bound 1 out: visit and 1 layer): 4; `d` twice (bound 0 out): 2.
     //   1 + 3 + 1 + 4 + 1 + 4 + 4 + 2 = 20 (weakening `f * 2` once per binder crossed would be 23).
     let (out, w) = run(t, Stop::Either);
-    let expect = T::Let(
+    let expect = Term::Let(
         Lhs::One(2),
-        Box::new(op(add, vec![T::V(0), c(1)])),
-        Box::new(T::Let(
+        Box::new(op(add, vec![Term::V(0), c(1)])),
+        Box::new(Term::Let(
             Lhs::One(3),
-            Box::new(op(add, vec![T::V(1), c(3)])),
-            Box::new(T::Tup(vec![
-                op(PrimOp::Mul, vec![T::V(2), c(2)]),
-                T::V(1),
-                T::V(1),
-                T::V(0),
-                T::V(0),
+            Box::new(op(add, vec![Term::V(1), c(3)])),
+            Box::new(Term::Tup(vec![
+                op(PrimOp::Mul, vec![Term::V(2), c(2)]),
+                Term::V(1),
+                Term::V(1),
+                Term::V(0),
+                Term::V(0),
             ])),
         )),
     );
@@ -93,10 +99,10 @@ fn a_single_use_let_is_weakened_once_where_it_lands() {
 /// under the inner binder passes a layer of `shiftE` unless it is that binder.
 #[test]
 fn weakening_passes_a_layer_per_binder() {
-    let t = T::Let(
+    let t = Term::Let(
         Lhs::One(1),
-        Box::new(T::V(0)),
-        Box::new(T::Tup(vec![T::V(0), T::V(1), T::V(2)])),
+        Box::new(Term::V(0)),
+        Box::new(Term::Tup(vec![Term::V(0), Term::V(1), Term::V(2)])),
     );
     let mut k = Counter::default();
     let out = shift(&t, 1, 0, &mut k);
@@ -105,10 +111,10 @@ fn weakening_passes_a_layer_per_binder() {
     assert_eq!(k.rebuilds, 8);
     assert_eq!(
         out,
-        T::Let(
+        Term::Let(
             Lhs::One(1),
-            Box::new(T::V(1)),
-            Box::new(T::Tup(vec![T::V(0), T::V(2), T::V(3)])),
+            Box::new(Term::V(1)),
+            Box::new(Term::Tup(vec![Term::V(0), Term::V(2), Term::V(3)])),
         )
     );
 }

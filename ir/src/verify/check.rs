@@ -1,153 +1,13 @@
-//! The verifier: type checking and structural checks of kernels.
-//!
-//! [`verify_kernel`] types every node reachable from a kernel's body against the rules of docs/ir.md and
-//! returns a [`KernelInfo`] with those types, the information later passes and backends rely on (as naga's
-//! validator returns a `ModuleInfo`). It reports every independent error it finds, but a node whose operand
-//! failed gets no error of its own, so one mistake gives one message.
-//!
-//! Scoping is checked exactly on the expression DAG: a node may be shared between parents, so instead of
-//! remembering "bound here" during one walk, every node gets its set of free variables, and a variable that
-//! is free in the body is unbound on some path from the root.
+//! The checker's walk: one visit per node, typing it and collecting its free variables.
 
-use crate::expr::{Expr, ExprId, PrimOp, VarId};
-use crate::module::{Kernel, Module};
-use crate::span::{render_snippet, Span};
+use super::rules::{count, prim_type, type_depth};
+use super::varset::{union, without, VarSet};
+use super::{Stage, VerifyError, MAX_TYPE_DEPTH};
+use crate::expr::{Expr, ExprId, VarId};
+use crate::module::Kernel;
 use crate::types::{Scalar, Type, MAX_VEC_LEN};
 use std::collections::HashSet;
 use std::rc::Rc;
-
-/// Deepest tuple nesting the verifier accepts, so that no later recursive walk over a type can overflow.
-pub const MAX_TYPE_DEPTH: usize = 256;
-
-/// One verification failure, located at a node or at the kernel as a whole.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{span}: {}", self.headline())]
-pub struct VerifyError {
-    /// Name of the kernel the error is in.
-    pub kernel: String,
-    /// What is wrong; for a node without a source span it starts with its enclosing binder (`in \`while s\`: `).
-    pub message: String,
-    /// Where: the node's span, or the kernel header's for errors about declarations.
-    pub span: Span,
-    /// The offending node, if the error is about one.
-    pub node: Option<ExprId>,
-}
-
-impl VerifyError {
-    /// Renders the error as `file:line:col: message` with the source line and a caret under the span.
-    pub fn render(&self, file: &str, source: &str) -> String {
-        render_snippet(file, source, self.span, &self.headline())
-    }
-
-    /// The message prefixed by the kernel (and, already in `message`, the binder) it occurs in.
-    fn headline(&self) -> String {
-        let sep = if self.message.starts_with("in `") {
-            ", "
-        } else {
-            ": "
-        };
-        format!("in kernel `{}`{sep}{}", self.kernel, self.message)
-    }
-}
-
-/// Which invariants hold at a point of the pipeline.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub enum Stage {
-    /// A program as written: vectors allowed; no tokens, scratch nodes or `scratch` declaration.
-    #[default]
-    Source,
-    /// After expand-tuples or global-stack: no vector anywhere; tokens and scratch nodes need a `scratch` decl.
-    NoVecs,
-    /// Any lowered program: every node kind is allowed.
-    Lowered,
-}
-
-/// Options of [`verify_kernel`] and [`verify_module`].
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct VerifyOptions {
-    /// The invariants to check beyond typing.
-    pub stage: Stage,
-}
-
-/// What verification learned about a kernel: the type of every node reachable from its body.
-#[derive(Clone, Debug, PartialEq)]
-pub struct KernelInfo {
-    types: Vec<Option<Type>>,
-}
-
-impl KernelInfo {
-    /// The type of node `e`.
-    ///
-    /// # Panics
-    ///
-    /// If `e` is not reachable from the verified kernel's body.
-    pub fn ty(&self, e: ExprId) -> &Type {
-        self.get(e)
-            .unwrap_or_else(|| panic!("node {e:?} is not reachable from the kernel's body"))
-    }
-
-    /// The type of node `e`, or `None` if it is not reachable from the body.
-    pub fn get(&self, e: ExprId) -> Option<&Type> {
-        self.types.get(e.index()).and_then(Option::as_ref)
-    }
-}
-
-/// Verifies one kernel; on success returns the type of every node reachable from its body.
-pub fn verify_kernel(k: &Kernel, opts: &VerifyOptions) -> Result<KernelInfo, Vec<VerifyError>> {
-    let mut c = Checker::new(k, opts.stage);
-    c.check_interface();
-    if k.body.index() >= k.exprs.len() {
-        c.kernel_error(format!(
-            "the body is node [{}], but the kernel has {}",
-            k.body.index(),
-            count(k.exprs.len(), "node")
-        ));
-    } else {
-        c.visit(k.body);
-        c.report_unbound(k.body);
-        c.check_result();
-    }
-    if c.errors.is_empty() {
-        Ok(KernelInfo { types: c.types })
-    } else {
-        // Source order where spans are known; built nodes keep the order in which they were found.
-        c.errors
-            .sort_by_key(|e| (e.span.is_unknown(), e.span.line, e.span.col));
-        Err(c.errors)
-    }
-}
-
-/// Verifies every kernel of a module and that kernel names are unique; returns one info per kernel.
-pub fn verify_module(
-    m: &Module,
-    opts: &VerifyOptions,
-) -> Result<Vec<KernelInfo>, Vec<VerifyError>> {
-    let mut infos = Vec::with_capacity(m.kernels.len());
-    let mut errors = Vec::new();
-    let mut names = HashSet::new();
-    for k in &m.kernels {
-        if !names.insert(k.name.as_str()) {
-            errors.push(VerifyError {
-                kernel: k.name.clone(),
-                message: format!("kernel `{}` is declared twice", k.name),
-                span: k.span,
-                node: None,
-            });
-        }
-        match verify_kernel(k, opts) {
-            Ok(info) => infos.push(info),
-            Err(es) => errors.extend(es),
-        }
-    }
-    if errors.is_empty() {
-        Ok(infos)
-    } else {
-        Err(errors)
-    }
-}
-
-/// A sorted set of variables, shared between nodes whose sets are equal.
-type VarSet = Rc<[VarId]>;
 
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Visit {
@@ -156,11 +16,11 @@ enum Visit {
     Done,
 }
 
-struct Checker<'k> {
+pub(super) struct Checker<'k> {
     k: &'k Kernel,
     stage: Stage,
     /// Type of each node; `None` where it failed (or was never reached).
-    types: Vec<Option<Type>>,
+    pub(super) types: Vec<Option<Type>>,
     visit: Vec<Visit>,
     /// Free variables of each visited node.
     free: Vec<VarSet>,
@@ -170,12 +30,12 @@ struct Checker<'k> {
     var_types: Vec<Option<Type>>,
     /// The `let` / `while` nodes enclosing the node being checked, innermost last.
     binders: Vec<ExprId>,
-    errors: Vec<VerifyError>,
+    pub(super) errors: Vec<VerifyError>,
     empty: VarSet,
 }
 
 impl<'k> Checker<'k> {
-    fn new(k: &'k Kernel, stage: Stage) -> Checker<'k> {
+    pub(super) fn new(k: &'k Kernel, stage: Stage) -> Checker<'k> {
         let n = k.exprs.len();
         let empty: VarSet = Rc::from(Vec::new());
         Checker {
@@ -194,7 +54,7 @@ impl<'k> Checker<'k> {
 
     // ---- reporting ----
 
-    fn kernel_error(&mut self, message: String) {
+    pub(super) fn kernel_error(&mut self, message: String) {
         self.errors.push(VerifyError {
             kernel: self.k.name.clone(),
             message,
@@ -242,7 +102,7 @@ impl<'k> Checker<'k> {
 
     // ---- the kernel's interface ----
 
-    fn check_interface(&mut self) {
+    pub(super) fn check_interface(&mut self) {
         let k = self.k;
         if !(1..=2).contains(&k.grid.dims) {
             self.kernel_error(format!(
@@ -297,7 +157,7 @@ impl<'k> Checker<'k> {
     }
 
     /// Checks the body's type against the outputs.
-    fn check_result(&mut self) {
+    pub(super) fn check_result(&mut self) {
         let k = self.k;
         let Some(body) = self.types[k.body.index()].clone() else {
             return;
@@ -333,7 +193,7 @@ impl<'k> Checker<'k> {
 
     // ---- the walk ----
 
-    fn visit(&mut self, e: ExprId) -> bool {
+    pub(super) fn visit(&mut self, e: ExprId) -> bool {
         crate::stack::with_room(|| self.visit_inner(e))
     }
 
@@ -734,7 +594,7 @@ impl<'k> Checker<'k> {
     }
 
     /// Reports each variable free in the body as unbound, at one of its out-of-scope uses.
-    fn report_unbound(&mut self, root: ExprId) {
+    pub(super) fn report_unbound(&mut self, root: ExprId) {
         let free = self.free[root.index()].clone();
         for &v in free.iter() {
             if let Some((use_, binder)) = self.find_free_use(root, v) {
@@ -768,146 +628,5 @@ impl<'k> Checker<'k> {
             e = next?;
         }
         None
-    }
-}
-
-/// Result type of `op` applied to operands of types `tys` (`tys.len() == op.arity()`), or the error.
-fn prim_type(op: PrimOp, tys: &[Type]) -> Result<Type, String> {
-    use PrimOp::*;
-    let name = op.name();
-    let s: Vec<Option<Scalar>> = tys.iter().map(Type::as_scalar).collect();
-    let same = |pred: fn(Scalar) -> bool| match s.as_slice() {
-        [Some(a), Some(b)] if a == b && pred(*a) => Some(*a),
-        _ => None,
-    };
-    let one = |pred: fn(Scalar) -> bool| match s.as_slice() {
-        [Some(a)] if pred(*a) => Some(*a),
-        _ => None,
-    };
-    let found = list_types(tys);
-    let (result, expected) = match op {
-        Add | Sub | Mul | Div | Min | Max => (
-            same(Scalar::is_numeric),
-            "operands of the same numeric type",
-        ),
-        Rem => (same(Scalar::is_int), "operands of the same integer type"),
-        Neg | Abs => (
-            one(Scalar::is_numeric),
-            "a numeric operand (i32, u32 or f32)",
-        ),
-        Floor | Sqrt => (one(|t| t == Scalar::F32), "an `f32` operand"),
-        Fma => (
-            s.iter()
-                .all(|t| *t == Some(Scalar::F32))
-                .then_some(Scalar::F32),
-            "three `f32` operands",
-        ),
-        Eq | Ne | Lt | Le | Gt | Ge => (
-            same(|_| true).map(|_| Scalar::Bool),
-            "operands of the same scalar type",
-        ),
-        And | Or | Xor => (
-            same(is_logic),
-            "operands of the same logic type (bool, i32 or u32)",
-        ),
-        Not => (one(is_logic), "a logic operand (bool, i32 or u32)"),
-        Shl | Shr => (
-            match s.as_slice() {
-                [Some(a), Some(Scalar::U32)] if a.is_int() => Some(*a),
-                _ => None,
-            },
-            "an integer and a `u32` shift amount",
-        ),
-        Select => (
-            match s.as_slice() {
-                [Some(Scalar::Bool), Some(a), Some(b)] if a == b => Some(*a),
-                _ => None,
-            },
-            "a `bool` and two operands of the same scalar type",
-        ),
-    };
-    result
-        .map(Type::Scalar)
-        .ok_or_else(|| format!("`{name}` expects {expected}, found {found}"))
-}
-
-fn is_logic(s: Scalar) -> bool {
-    s != Scalar::F32
-}
-
-/// How deeply tuples nest in `t` (a scalar is 0); recursion is bounded as every type was checked.
-fn type_depth(t: &Type) -> usize {
-    match t {
-        Type::Tuple(ts) => 1 + ts.iter().map(type_depth).max().unwrap_or(0),
-        _ => 0,
-    }
-}
-
-/// `a ∪ b`, reusing either input when it already is the union.
-fn union(a: &VarSet, b: &VarSet) -> VarSet {
-    if b.is_empty() || Rc::ptr_eq(a, b) {
-        return a.clone();
-    }
-    if a.is_empty() {
-        return b.clone();
-    }
-    let mut out = Vec::with_capacity(a.len() + b.len());
-    let (mut i, mut j) = (0, 0);
-    while i < a.len() && j < b.len() {
-        match a[i].cmp(&b[j]) {
-            std::cmp::Ordering::Less => {
-                out.push(a[i]);
-                i += 1;
-            }
-            std::cmp::Ordering::Greater => {
-                out.push(b[j]);
-                j += 1;
-            }
-            std::cmp::Ordering::Equal => {
-                out.push(a[i]);
-                i += 1;
-                j += 1;
-            }
-        }
-    }
-    out.extend_from_slice(&a[i..]);
-    out.extend_from_slice(&b[j..]);
-    if out.len() == a.len() {
-        a.clone()
-    } else if out.len() == b.len() {
-        b.clone()
-    } else {
-        Rc::from(out)
-    }
-}
-
-/// `a \ {v}`, reusing `a` when `v` is not in it.
-fn without(a: &VarSet, v: VarId) -> VarSet {
-    match a.binary_search(&v) {
-        Ok(i) => {
-            let mut out = a.to_vec();
-            out.remove(i);
-            Rc::from(out)
-        }
-        Err(_) => a.clone(),
-    }
-}
-
-/// `1 node`, `3 nodes`.
-fn count(n: usize, noun: &str) -> String {
-    if n == 1 {
-        format!("1 {noun}")
-    } else {
-        format!("{n} {noun}s")
-    }
-}
-
-/// "`a`", "`a` and `b`", "`a`, `b` and `c`".
-fn list_types(tys: &[Type]) -> String {
-    let names: Vec<String> = tys.iter().map(|t| format!("`{t}`")).collect();
-    match names.as_slice() {
-        [] => "no operands".into(),
-        [one] => one.clone(),
-        [init @ .., last] => format!("{} and {last}", init.join(", ")),
     }
 }
