@@ -3,6 +3,7 @@
 //! [`Target`]; adding one touches its file and one entry of the list.
 
 mod interp;
+#[cfg(feature = "native")]
 mod native;
 mod simt;
 mod vulkan;
@@ -12,12 +13,27 @@ pub use lalo_backends::target::{
 };
 
 pub use interp::INTERP;
+#[cfg(feature = "native")]
 pub use native::NATIVE;
 pub use simt::SIMT;
 pub use vulkan::{SPV, WGSL};
 
-/// Every target, in the order of `--help` and of tables.
-pub static TARGETS: &[&dyn Target] = &[&WGSL, &SPV, &INTERP, &NATIVE, &SIMT];
+/// Every target of this build, in the order of `--help` and of tables.
+pub static TARGETS: &[&dyn Target] = &[
+    &WGSL,
+    &SPV,
+    &INTERP,
+    #[cfg(feature = "native")]
+    &NATIVE,
+    &SIMT,
+];
+
+/// Targets this build leaves out, with the cargo feature that brings each in (they cost build time
+/// the main job does not need).
+pub static LEFT_OUT: &[(&str, &str)] = &[
+    #[cfg(not(feature = "native"))]
+    ("native", "native"),
+];
 
 /// The target called `name`.
 pub fn by_name(name: &str) -> Option<&'static dyn Target> {
@@ -29,8 +45,14 @@ pub fn names() -> Vec<&'static str> {
     TARGETS.iter().map(|t| t.info().name).collect()
 }
 
-/// The target called `name`, or an error that lists the known ones.
+/// The target called `name`, or an error that lists the known ones (or names the feature it needs).
 pub fn find(name: &str) -> Result<&'static dyn Target, TargetError> {
+    if let Some((_, feature)) = LEFT_OUT.iter().find(|(n, _)| *n == name) {
+        return Err(format!(
+            "target `{name}` is not in this build; build lalo with `--features {feature}`"
+        )
+        .into());
+    }
     by_name(name)
         .ok_or_else(|| format!("unknown target `{name}`; known: {}", names().join(", ")).into())
 }
@@ -80,4 +102,28 @@ fn timed<T, E>(
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
     Ok((last.expect("at least one run"), times))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_target_is_found_by_its_name_and_a_left_out_one_names_its_feature() {
+        for t in TARGETS {
+            assert_eq!(find(t.info().name).unwrap().info().name, t.info().name);
+        }
+        for (name, feature) in LEFT_OUT {
+            assert!(by_name(name).is_none());
+            let e = find(name).err().expect("a left-out target is an error").to_string();
+            assert!(e.contains(&format!("--features {feature}")), "{e}");
+        }
+        assert_eq!(
+            TARGETS.len() + LEFT_OUT.len(),
+            5,
+            "wgsl, spv, interp, native and simt"
+        );
+        let e = find("ptx").err().expect("unknown").to_string();
+        assert!(e.starts_with("unknown target `ptx`; known: wgsl, spv"), "{e}");
+    }
 }
