@@ -1,10 +1,6 @@
 //! The reference interpreter: the oracle every other target is tested against.
 
-use crate::{
-    timed, wall_run, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo,
-    TargetRun,
-};
-use lalo_backends::inputs::Inputs;
+use crate::{Interpreted, PrepareOptions, Prepared, Target, TargetError, TargetInfo};
 use lalo_backends::interp::{self, InterpOptions};
 use lalo_ir::Kernel;
 
@@ -22,43 +18,30 @@ static INFO: TargetInfo = TargetInfo {
 /// The reference interpreter as a target.
 pub struct Interp;
 
-struct Ready {
-    kernel: Kernel,
-    opts: InterpOptions,
-}
-
 impl Target for Interp {
     fn info(&self) -> &'static TargetInfo {
         &INFO
     }
 
     fn prepare(&self, k: &Kernel, o: &PrepareOptions) -> Result<Box<dyn Prepared>, TargetError> {
-        let opts = InterpOptions {
-            bounds: o.bounds,
-            fuel: o.fuel.unwrap_or(interp::DEFAULT_FUEL),
-            ..InterpOptions::default()
-        };
-        Ok(Box::new(Ready {
+        Ok(Box::new(Interpreted {
             kernel: k.clone(),
-            opts,
+            opts: InterpOptions {
+                bounds: o.bounds,
+                fuel: o.fuel.unwrap_or(interp::DEFAULT_FUEL),
+                ..InterpOptions::default()
+            },
+            run: |k, inputs, opts| {
+                let outputs =
+                    interp::run_kernel(k, inputs, opts).map_err(|e| format!("interpreter: {e}"))?;
+                Ok((outputs, None))
+            },
+            device: |_| {
+                format!(
+                    "cpu (lalo interpreter, {} rayon threads)",
+                    rayon::current_num_threads()
+                )
+            },
         }))
-    }
-}
-
-impl Prepared for Ready {
-    fn compile_ms(&self) -> f64 {
-        0.0
-    }
-
-    fn run(&self, inputs: &Inputs, o: &RunOptions) -> Result<TargetRun, TargetError> {
-        let (outputs, times) = timed(o.warmup, o.repeats, || {
-            interp::run_kernel(&self.kernel, inputs, &self.opts)
-                .map_err(|e| format!("interpreter: {e}"))
-        })?;
-        let device = format!(
-            "cpu (lalo interpreter, {} rayon threads)",
-            rayon::current_num_threads()
-        );
-        Ok(wall_run(outputs, &times, device, None))
     }
 }

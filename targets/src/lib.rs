@@ -8,6 +8,10 @@ mod native;
 mod simt;
 mod vulkan;
 
+use lalo_backends::inputs::{BufferData, Inputs};
+use lalo_backends::simt::SimtRun;
+use lalo_ir::Kernel;
+
 pub use lalo_backends::target::{
     Device, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo, TargetRun,
 };
@@ -59,28 +63,45 @@ pub fn find(name: &str) -> Result<&'static dyn Target, TargetError> {
 
 /// `k` with loop fuel compiled in when `fuel` is given (compiled targets: no per-invocation budget to
 /// count, so every loop is bounded and the runtime checks the flag the pass adds).
-fn fuelled(k: &lalo_ir::Kernel, fuel: Option<u64>) -> lalo_ir::Kernel {
+fn fuelled(k: &Kernel, fuel: Option<u64>) -> Kernel {
     match fuel {
         Some(n) => lalo_passes::fuel::add_loop_fuel(k, u32::try_from(n).unwrap_or(u32::MAX)),
         None => k.clone(),
     }
 }
 
-/// The run of a CPU target timed by [`timed`]: `outputs` after `times`, on `device`.
-fn wall_run(
-    outputs: Vec<lalo_backends::inputs::BufferData>,
-    times: &[f64],
-    device: String,
-    simt: Option<lalo_backends::simt::SimtRun>,
-) -> TargetRun {
-    TargetRun {
-        outputs,
-        time_ms: lalo_backends::gpu::Stats::of(times),
-        runs: times.len() as u32,
-        timing: "wall",
-        device,
-        phases_ms: Vec::new(),
-        simt,
+/// One run of an interpreting target: the outputs and, for the SIMT model, its counters.
+type InterpretedRun = (Vec<BufferData>, Option<SimtRun>);
+
+/// A kernel prepared for a target that interprets it on every run (nothing is compiled), with the
+/// target's options `O`.
+struct Interpreted<O> {
+    kernel: Kernel,
+    opts: O,
+    /// Runs the kernel once.
+    run: fn(&Kernel, &Inputs, &O) -> Result<InterpretedRun, String>,
+    /// The device line of the run's record.
+    device: fn(&O) -> String,
+}
+
+impl<O> Prepared for Interpreted<O> {
+    fn compile_ms(&self) -> f64 {
+        0.0
+    }
+
+    fn run(&self, inputs: &Inputs, o: &RunOptions) -> Result<TargetRun, TargetError> {
+        let ((outputs, simt), times) = timed(o.warmup, o.repeats, || {
+            (self.run)(&self.kernel, inputs, &self.opts)
+        })?;
+        Ok(TargetRun {
+            outputs,
+            time_ms: lalo_backends::gpu::Stats::of(&times),
+            runs: times.len() as u32,
+            timing: "wall",
+            device: (self.device)(&self.opts),
+            phases_ms: Vec::new(),
+            simt,
+        })
     }
 }
 
@@ -115,7 +136,10 @@ mod tests {
         }
         for (name, feature) in LEFT_OUT {
             assert!(by_name(name).is_none());
-            let e = find(name).err().expect("a left-out target is an error").to_string();
+            let e = find(name)
+                .map(|_| ())
+                .expect_err("a left-out target is an error")
+                .to_string();
             assert!(e.contains(&format!("--features {feature}")), "{e}");
         }
         assert_eq!(
@@ -123,7 +147,10 @@ mod tests {
             5,
             "wgsl, spv, interp, native and simt"
         );
-        let e = find("ptx").err().expect("unknown").to_string();
-        assert!(e.starts_with("unknown target `ptx`; known: wgsl, spv"), "{e}");
+        let e = find("ptx").map(|_| ()).expect_err("unknown").to_string();
+        assert!(
+            e.starts_with("unknown target `ptx`; known: wgsl, spv"),
+            "{e}"
+        );
     }
 }

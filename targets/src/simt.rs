@@ -1,10 +1,6 @@
 //! The SIMT model: the structured form run in warps in lockstep, counting what a GPU would do.
 
-use crate::{
-    timed, wall_run, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo,
-    TargetRun,
-};
-use lalo_backends::inputs::Inputs;
+use crate::{Interpreted, PrepareOptions, Prepared, Target, TargetError, TargetInfo};
 use lalo_backends::simt::{self, SimtOptions};
 use lalo_ir::Kernel;
 
@@ -22,45 +18,32 @@ static INFO: TargetInfo = TargetInfo {
 /// The SIMT model as a target.
 pub struct Simt;
 
-struct Ready {
-    kernel: Kernel,
-    opts: SimtOptions,
-}
-
 impl Target for Simt {
     fn info(&self) -> &'static TargetInfo {
         &INFO
     }
 
     fn prepare(&self, k: &Kernel, o: &PrepareOptions) -> Result<Box<dyn Prepared>, TargetError> {
-        let opts = SimtOptions {
-            warp_width: o.warp_width,
-            bounds: o.bounds,
-            fuel: o.fuel.unwrap_or(lalo_backends::interp::DEFAULT_FUEL),
-            ..SimtOptions::default()
-        };
-        Ok(Box::new(Ready {
+        Ok(Box::new(Interpreted {
             kernel: k.clone(),
-            opts,
+            opts: SimtOptions {
+                warp_width: o.warp_width,
+                bounds: o.bounds,
+                fuel: o.fuel.unwrap_or(lalo_backends::interp::DEFAULT_FUEL),
+                ..SimtOptions::default()
+            },
+            run: |k, inputs, opts| {
+                let run =
+                    simt::run_kernel(k, inputs, opts).map_err(|e| format!("SIMT model: {e}"))?;
+                Ok((run.outputs.clone(), Some(run)))
+            },
+            device: |opts| {
+                format!(
+                    "cpu (lalo SIMT model, warps of {}, {} rayon threads)",
+                    opts.warp_width,
+                    rayon::current_num_threads()
+                )
+            },
         }))
-    }
-}
-
-impl Prepared for Ready {
-    fn compile_ms(&self) -> f64 {
-        0.0
-    }
-
-    fn run(&self, inputs: &Inputs, o: &RunOptions) -> Result<TargetRun, TargetError> {
-        let (run, times) = timed(o.warmup, o.repeats, || {
-            simt::run_kernel(&self.kernel, inputs, &self.opts)
-                .map_err(|e| format!("SIMT model: {e}"))
-        })?;
-        let device = format!(
-            "cpu (lalo SIMT model, warps of {}, {} rayon threads)",
-            self.opts.warp_width,
-            rayon::current_num_threads()
-        );
-        Ok(wall_run(run.outputs.clone(), &times, device, Some(run)))
     }
 }
