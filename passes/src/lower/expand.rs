@@ -78,12 +78,12 @@ impl Expander<'_> {
                 let v = self.out.atom(v, "vec", span, &mut lets);
                 let i = self.out.atom(i, "index", span, &mut lets);
                 let sel = match self.variant {
-                    Variant::Linear => self.index_linear(v, i, n, elem, span),
+                    Variant::Linear => self.index_chain(v, i, n, elem, false, span),
                     Variant::Binary => {
                         let sel = self.index_binary(v, i, 0, n, span);
                         self.zero_unless_inside(sel, i, n, elem, span)
                     }
-                    Variant::CondTree => self.index_cond_tree(v, i, n, elem, span),
+                    Variant::CondTree => self.index_chain(v, i, n, elem, true, span),
                 };
                 self.out.wrap(lets, sel)
             }
@@ -148,14 +148,32 @@ impl Expander<'_> {
         self.out.prim(PrimOp::Select, vec![inside, x, zero], span)
     }
 
-    /// `select(eq(i, 0), v.0, select(eq(i, 1), v.1, ... v.(n-1)))`: `n - 1` selects (one more, for the zero,
-    /// under `read-zero-skip-write`).
-    fn index_linear(&mut self, v: Atom, i: Atom, n: u32, elem: Scalar, span: Span) -> ExprId {
+    /// `select(eq(i, 0), v.0, select(eq(i, 1), v.1, ... v.(n-1)))`, or with `cond_tree` the same chain of
+    /// `if eq(i, k) { v.k } else { ... }`: `n - 1` selects or conditionals (the innermost picks zero beyond
+    /// the end under `read-zero-skip-write`).
+    fn index_chain(
+        &mut self,
+        v: Atom,
+        i: Atom,
+        n: u32,
+        elem: Scalar,
+        cond_tree: bool,
+        span: Span,
+    ) -> ExprId {
         let mut acc = self.last_or_zero(v, i, n, elem, span);
         for k in (0..n - 1).rev() {
-            let c = self.cmp(PrimOp::Eq, i, k, span);
-            let here = self.elem(v, k, span);
-            acc = self.out.prim(PrimOp::Select, vec![c, here, acc], span);
+            let cond = self.cmp(PrimOp::Eq, i, k, span);
+            let then = self.elem(v, k, span);
+            acc = if cond_tree {
+                let node = Expr::Cond {
+                    cond,
+                    then,
+                    els: acc,
+                };
+                self.out.add(node, span)
+            } else {
+                self.out.prim(PrimOp::Select, vec![cond, then, acc], span)
+            };
         }
         acc
     }
@@ -170,25 +188,6 @@ impl Expander<'_> {
         let low = self.index_binary(v, i, lo, mid, span);
         let high = self.index_binary(v, i, mid, hi, span);
         self.out.prim(PrimOp::Select, vec![c, low, high], span)
-    }
-
-    /// `if eq(i, 0) { v.0 } else { if eq(i, 1) { v.1 } else { ... v.(n-1) } }`: `n - 1` conditionals (the
-    /// innermost arm selects zero beyond the end under `read-zero-skip-write`).
-    fn index_cond_tree(&mut self, v: Atom, i: Atom, n: u32, elem: Scalar, span: Span) -> ExprId {
-        let mut acc = self.last_or_zero(v, i, n, elem, span);
-        for k in (0..n - 1).rev() {
-            let cond = self.cmp(PrimOp::Eq, i, k, span);
-            let then = self.elem(v, k, span);
-            acc = self.out.add(
-                Expr::Cond {
-                    cond,
-                    then,
-                    els: acc,
-                },
-                span,
-            );
-        }
-        acc
     }
 
     /// `(select(eq(i, 0), x, v.0), ..., select(ge(i, n-1), x, v.(n-1)))`: one select per position (the last

@@ -380,37 +380,23 @@ impl Stacker<'_> {
         }
     }
 
+    /// `x` (of type `elem`) as the `u32` word the slab holds.
     fn encode(&mut self, x: ExprId, elem: Scalar, span: Span) -> ExprId {
-        match elem {
-            Scalar::U32 => x,
-            Scalar::Bool => self.out.add(
-                Expr::Cast {
-                    to: Scalar::U32,
-                    arg: x,
-                },
-                span,
-            ),
-            Scalar::I32 | Scalar::F32 => self.out.add(
-                Expr::Bitcast {
-                    to: Scalar::U32,
-                    arg: x,
-                },
-                span,
-            ),
-        }
+        self.word_cast(x, elem, Scalar::U32, span)
     }
 
+    /// The slab word `w` read back as `elem`.
     fn decode(&mut self, w: ExprId, elem: Scalar, span: Span) -> ExprId {
+        self.word_cast(w, elem, elem, span)
+    }
+
+    /// `x` converted to `to` between `elem` and its word: nothing for `u32`, a cast for `bool` (0 or 1),
+    /// a bitcast for `i32` and `f32` (so every bit, NaN payloads and -0.0 included, survives).
+    fn word_cast(&mut self, x: ExprId, elem: Scalar, to: Scalar, span: Span) -> ExprId {
         match elem {
-            Scalar::U32 => w,
-            Scalar::Bool => self.out.add(
-                Expr::Cast {
-                    to: Scalar::Bool,
-                    arg: w,
-                },
-                span,
-            ),
-            Scalar::I32 | Scalar::F32 => self.out.add(Expr::Bitcast { to: elem, arg: w }, span),
+            Scalar::U32 => x,
+            Scalar::Bool => self.out.add(Expr::Cast { to, arg: x }, span),
+            Scalar::I32 | Scalar::F32 => self.out.add(Expr::Bitcast { to, arg: x }, span),
         }
     }
 
