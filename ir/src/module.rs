@@ -117,6 +117,22 @@ impl Kernel {
         }
     }
 
+    /// A kernel with this one's declarations and variables (so `VarId`s carry over) and no nodes: where a
+    /// pass rebuilds the body.
+    pub fn declarations_only(&self) -> Kernel {
+        Kernel {
+            name: self.name.clone(),
+            grid: self.grid,
+            params: self.params.clone(),
+            inputs: self.inputs.clone(),
+            outputs: self.outputs.clone(),
+            scratch: self.scratch,
+            vars: self.vars.clone(),
+            span: self.span,
+            ..Kernel::default()
+        }
+    }
+
     /// Adds a node without a source span.
     pub fn add(&mut self, e: Expr) -> ExprId {
         self.add_spanned(e, Span::default())

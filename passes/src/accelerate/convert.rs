@@ -189,13 +189,7 @@ fn dominators(k: &Kernel, post: &[ExprId], preds: &[Vec<ExprId>]) -> Vec<Option<
 
 /// A copy of `k` with equal nodes merged (loops and effects excepted), for [`Sharing::Cse`].
 fn hash_cons(k: &Kernel) -> Kernel {
-    let mut out = Kernel::new(k.name.clone(), k.grid);
-    out.params = k.params.clone();
-    out.inputs = k.inputs.clone();
-    out.outputs = k.outputs.clone();
-    out.scratch = k.scratch;
-    out.vars = k.vars.clone();
-    out.span = k.span;
+    let mut out = k.declarations_only();
     let mut map = vec![ExprId::default(); k.exprs.len()];
     let mut table: HashMap<String, ExprId> = HashMap::new();
     for e in post_order(k) {

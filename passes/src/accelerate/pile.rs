@@ -128,13 +128,7 @@ fn pop_at(
 /// Lowers every `vec<T, N>` of `k` (verified as `info`) to a pile of `N` scalars: a write becomes a push
 /// at its index, an index a pop, a fill a pile of copies. Shared nodes stay shared.
 pub fn lower_kernel(k: &lalo_ir::Kernel, info: &lalo_ir::verify::KernelInfo) -> lalo_ir::Kernel {
-    let mut out = lalo_ir::Kernel::new(k.name.clone(), k.grid);
-    out.params = k.params.clone();
-    out.inputs = k.inputs.clone();
-    out.outputs = k.outputs.clone();
-    out.scratch = k.scratch;
-    out.vars = k.vars.clone();
-    out.span = k.span;
+    let mut out = k.declarations_only();
     let mut map = vec![ExprId::default(); k.exprs.len()];
     let len = |v: ExprId| match info.ty(v) {
         Type::Vec { len, .. } => *len,

@@ -10,14 +10,9 @@ pub(crate) struct Out {
 impl Out {
     /// A kernel with `src`'s declarations and variables (so `VarId`s carry over) and no expressions.
     pub fn new(src: &Kernel) -> Out {
-        let mut k = Kernel::new(src.name.clone(), src.grid);
-        k.params = src.params.clone();
-        k.inputs = src.inputs.clone();
-        k.outputs = src.outputs.clone();
-        k.scratch = src.scratch;
-        k.vars = src.vars.clone();
-        k.span = src.span;
-        Out { k }
+        Out {
+            k: src.declarations_only(),
+        }
     }
 
     pub fn add(&mut self, e: Expr, span: Span) -> ExprId {
