@@ -6,7 +6,7 @@ mod common;
 use common::{example_modules, in_range, label, lower, parse, same_as_interpreter};
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_ir::random::{random_kernel, RandomConfig};
-use lalo_ir::{BoundsPolicy, Literal, Module};
+use lalo_ir::{BoundsPolicy, Kernel, Literal, Module};
 use lalo_native::{NativeError, NativeKernel, NativeOptions, NativeRunOptions};
 use lalo_passes::lower::Approach;
 
@@ -254,15 +254,7 @@ fn f32_div_sqrt_fma_floor_and_casts_are_bit_exact() {
             };
             let want = lalo_backends::interp::run_kernel(&k, &inputs, &Default::default())
                 .expect("interp");
-            let nk = NativeKernel::compile(
-                &k,
-                &NativeOptions {
-                    baseline_isa,
-                    ..Default::default()
-                },
-            )
-            .expect("compile");
-            let got = nk.run(&inputs, &NativeRunOptions::default()).expect("run");
+            let got = run_once(&k, baseline_isa, &inputs);
             let what = format!("float ops, seed {seed}, baseline isa {baseline_isa}");
             common::assert_bits(&what, &k, &got.outputs, &want);
         }
@@ -286,15 +278,7 @@ fn fma_is_fused_on_the_host_and_on_the_baseline() {
     let exact = x.mul_add(x, -(x * x));
     assert_ne!(exact, 0.0);
     for baseline_isa in [false, true] {
-        let nk = NativeKernel::compile(
-            &k,
-            &NativeOptions {
-                baseline_isa,
-                ..Default::default()
-            },
-        )
-        .expect("compile");
-        let got = nk.run(&inputs, &NativeRunOptions::default()).expect("run");
+        let got = run_once(&k, baseline_isa, &inputs);
         assert_eq!(
             got.outputs[0].words[0],
             exact.to_bits(),
@@ -380,4 +364,14 @@ fn an_empty_input_reads_zero() {
         &inputs,
         BoundsPolicy::Restrict
     ));
+}
+
+/// `k` compiled for the host (or the baseline ISA) and run once on `inputs`.
+fn run_once(k: &Kernel, baseline_isa: bool, inputs: &Inputs) -> lalo_native::NativeRun {
+    let opts = NativeOptions {
+        baseline_isa,
+        ..Default::default()
+    };
+    let nk = NativeKernel::compile(k, &opts).expect("compile");
+    nk.run(inputs, &NativeRunOptions::default()).expect("run")
 }
