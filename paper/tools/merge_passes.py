@@ -9,7 +9,7 @@ the extremes over every pass, runs the frames of all passes, mrays_per_s from th
 one pass's median can move: differences within it are noise). Every other field (counters, checksums, errors, the SIMT model's modelled ms) is the same in
 every pass, or is the first pass's.
 
-Usage: python3 paper/merge_passes.py OUT.csv PASS.csv... (each PASS.csv one pass: the render CSV of the
+Usage: python3 paper/tools/merge_passes.py OUT.csv PASS.csv... (each PASS.csv one pass: the render CSV of the
 whole sweep, or its parts in order)"""
 import csv
 import statistics
