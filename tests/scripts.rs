@@ -53,20 +53,71 @@ fn no_script_names_a_fixed_target_directory() {
         "scripts/run-main",
         "scripts/device-study",
         "paper/regenerate",
-        "paper/accelerate",
-        "paper/simt-study",
-        "paper/native-study",
-        "paper/beyond/regenerate",
-        "paper/robust/regenerate",
-        "paper/traversal/regenerate",
-        "paper/view/regenerate",
     ];
+    let studies = paper_studies(root);
+    assert!(studies.len() >= 9, "{studies:?}");
+    let regenerates: Vec<String> = studies.iter().map(|s| format!("paper/{s}/regenerate")).collect();
+    let scripts = scripts.iter().copied().chain(regenerates.iter().map(String::as_str));
     for s in scripts {
         let text = std::fs::read_to_string(root.join(s)).unwrap();
         assert!(!text.contains("target/release"), "{s} names target/release");
+        assert!(!text.contains("LALO_BENCH"), "{s} finds lalo another way");
         assert!(
             text.contains("source scripts/lalo-binary"),
             "{s} does not use scripts/lalo-binary"
+        );
+    }
+}
+
+/// The study folders of `paper/`: every folder with a `regenerate` script (`tools/` holds shared tools).
+fn paper_studies(root: &std::path::Path) -> Vec<String> {
+    let mut studies: Vec<String> = std::fs::read_dir(root.join("paper"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().join("regenerate").exists())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    studies.sort();
+    studies
+}
+
+/// Every study has the one layout, `paper/regenerate` calls each study's script, and the top README links
+/// each study's README.
+#[test]
+fn every_study_has_one_layout() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let top = std::fs::read_to_string(root.join("paper/regenerate")).unwrap();
+    let readme = std::fs::read_to_string(root.join("paper/README.md")).unwrap();
+    let entries: Vec<String> = std::fs::read_dir(root.join("paper"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    for e in &entries {
+        let path = root.join("paper").join(e);
+        assert!(
+            path.is_dir() || e == "README.md" || e == "regenerate",
+            "paper/{e}: a loose file (each study has its own folder)"
+        );
+    }
+    for s in paper_studies(root) {
+        let dir = root.join("paper").join(&s);
+        // `figures/` only where the study draws any (git keeps no empty folder).
+        for part in ["README.md", "regenerate", "data"] {
+            assert!(dir.join(part).exists(), "paper/{s} has no {part}");
+        }
+        assert!(
+            top.contains(&format!("paper/{s}/regenerate")),
+            "paper/regenerate does not run paper/{s}/regenerate"
+        );
+        assert!(
+            readme.contains(&format!("]({s}/README.md)")),
+            "paper/README.md does not link paper/{s}/README.md"
+        );
+        let script = std::fs::read_to_string(dir.join("regenerate")).unwrap();
+        assert!(
+            !script.contains("paper/data") && !script.contains("paper/figures"),
+            "paper/{s}/regenerate writes outside its folder"
         );
     }
 }

@@ -138,11 +138,11 @@ pub struct RenderArgs {
 /// Arguments of `lalo bench plot`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct PlotArgs {
-    /// Folder with compile.csv and/or render.csv.
-    #[arg(long, default_value = "paper/data")]
+    /// Folder with compile.csv, render.csv (traversal.csv, robust.csv) and/or simt.csv.
+    #[arg(long, default_value = "paper/render/data")]
     pub data: PathBuf,
     /// Folder for the figures.
-    #[arg(long, default_value = "paper/figures")]
+    #[arg(long, default_value = "paper/render/figures")]
     pub out: PathBuf,
     /// The compile budget the CSV was made with, seconds (where over-budget cells are drawn).
     #[arg(long, default_value_t = 10.0)]

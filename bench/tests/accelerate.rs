@@ -144,7 +144,7 @@ fn the_node_record_stack_finds_the_f64_references_hits() {
 
 /// The committed sweep's row of `simplifier` at `stack`, by column name.
 fn committed_row(csv: &str, simplifier: &str, stack: u32) -> Option<Vec<(String, String)>> {
-    let path = format!("{}/../paper/data/{csv}", env!("CARGO_MANIFEST_DIR"));
+    let path = format!("{}/../paper/accelerate/data/{csv}", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&path).unwrap();
     let mut lines = text.lines().filter(|l| !l.starts_with('#'));
     let header: Vec<String> = lines.next()?.split(',').map(str::to_string).collect();
@@ -184,7 +184,7 @@ fn the_models_node_stack_counts_at_five_are_the_committed_ones() {
         let committed = ["inlines", "rebuilds", "size_in", "size_out", "iterations"].map(get);
         assert_eq!(
             got, committed,
-            "{name} at N = 5: the model against paper/data/accelerate_node.csv"
+            "{name} at N = 5: the model against paper/accelerate/data/accelerate_node.csv"
         );
         pinned.push(name);
     }
