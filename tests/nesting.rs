@@ -103,7 +103,7 @@ fn histogram(dir: &Path, n: u32) -> std::path::PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/histogram.lalo"),
     )
     .unwrap();
-    let (text, replaced) = lalo_bench::compile::substitute_size(&src, n);
+    let (text, replaced) = lalo_bench::compile_time::substitute_size(&src, n);
     assert_eq!(replaced, 1);
     let path = dir.join(format!("histogram-{n}.lalo"));
     std::fs::write(&path, text).unwrap();

@@ -56,8 +56,14 @@ fn no_script_names_a_fixed_target_directory() {
     ];
     let studies = paper_studies(root);
     assert!(studies.len() >= 9, "{studies:?}");
-    let regenerates: Vec<String> = studies.iter().map(|s| format!("paper/{s}/regenerate")).collect();
-    let scripts = scripts.iter().copied().chain(regenerates.iter().map(String::as_str));
+    let regenerates: Vec<String> = studies
+        .iter()
+        .map(|s| format!("paper/{s}/regenerate"))
+        .collect();
+    let scripts = scripts
+        .iter()
+        .copied()
+        .chain(regenerates.iter().map(String::as_str));
     for s in scripts {
         let text = std::fs::read_to_string(root.join(s)).unwrap();
         assert!(!text.contains("target/release"), "{s} names target/release");

@@ -16,7 +16,7 @@ use lalo_passes::manager::{run_pipeline, RunOptions};
 fn sized(name: &str, n: u32) -> Kernel {
     let path = format!("{}/examples/{name}.lalo", env!("CARGO_MANIFEST_DIR"));
     let src = std::fs::read_to_string(&path).unwrap();
-    let (text, found) = lalo_bench::compile::substitute_size(&src, n);
+    let (text, found) = lalo_bench::compile_time::substitute_size(&src, n);
     assert!(found > 0, "{name}: no vec_fill");
     let m =
         lalo_ir::text::parse_module(&text).unwrap_or_else(|e| panic!("{}", e.render(&path, &text)));

@@ -16,7 +16,7 @@
 //! `simplifyFun` on acc-bvh's kernel, optional), its time at the same `N` is measured in the same run and
 //! printed beside the model's.
 
-use crate::compile::KernelSource;
+use crate::compile_time::KernelSource;
 use crate::csv::Table;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_ir::{Kernel, Module};
@@ -588,7 +588,7 @@ pub fn parse_simplifiers(list: &str) -> Result<Vec<String>> {
 
 /// `lalo bench compile --simplifier ... [--stack-element ...]`.
 pub fn run_sweep(a: &crate::cli::CompileArgs, cell_prefix: &[&str]) -> Result<()> {
-    let mut stacks = crate::compile::parse_stacks(&a.stack)?;
+    let mut stacks = crate::compile_time::parse_stacks(&a.stack)?;
     stacks.sort_unstable();
     stacks.dedup();
     let element = Element::parse(a.stack_element.as_deref().unwrap_or("index"))?;

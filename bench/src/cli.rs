@@ -1,7 +1,9 @@
 //! The `lalo bench` subcommands: `compile`, `render`, `plot`, and the hidden `cell` that runs one compile
 //! cell in a child process.
 
-use crate::compile::{self, CellResult, CellSpec, CompileConfig, KernelSource, Worker};
+use crate::compile_time::{
+    self as compile, CellResult, CellSpec, CompileConfig, KernelSource, Worker,
+};
 use crate::render::{self, RenderSweep, Row};
 use anyhow::{bail, Result};
 use indicatif::{ProgressBar, ProgressStyle};

@@ -2,26 +2,27 @@
 //!
 //! - [`accelerate`]: the simplifier alone (lalo's, or the model of Accelerate's and its ablations) on
 //!   acc-bvh's nested-tuple stack, with work counts and fitted growth.
-//! - [`compile`]: lowering, simplify and both emissions per approach, variant and stack size, each cell run
-//!   in a child process under a time budget.
+//! - [`compile_time`]: the compile-time study: lowering, simplify and the emissions per approach, variant
+//!   and stack size, each cell run in a child process under a time budget.
 //! - [`render`]: run time and error against the f64 reference per approach, variant, backend, stack size
 //!   and BVH builder, on lavapipe or whatever adapter is chosen.
 //! - [`run`]: run time of a kernel per lowering, size and backend, on the same inputs, checked against
 //!   the interpreter.
 //! - [`peers`]: primary-ray closest-hit throughput of the `bvh` and `obvhs` crates and of lalo's own f64
 //!   reference renderer, on the same rays.
-//! - [`plot`]: the figures of `paper/`, drawn with plotters from the CSV files.
-//! - [`tables`]: the Markdown tables of `paper/README.md`, from the same CSV files.
+//! - [`plot`]: the figures of the studies in `paper/`, drawn with plotters from the CSV files (their
+//!   Markdown tables are `paper/tools/tables.py`'s).
 //! - [`cli`]: the `lalo bench` subcommands.
-//! - [`csv`] and [`stats`]: the tables' CSV reader and writer, and the median and range of repeated runs.
+//! - [`csv`], [`schema`] and [`stats`]: the tables' CSV reader and writer, the render CSV's columns, and
+//!   the median and range of repeated runs.
 
 pub mod accelerate;
 pub mod cli;
-pub mod compile;
+pub mod compile_time;
 pub mod csv;
 pub mod peers;
 pub mod plot;
 pub mod render;
 pub mod run;
+pub mod schema;
 pub mod stats;
-pub mod tables;

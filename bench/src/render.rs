@@ -14,11 +14,13 @@
 //! `reference.psnr_db` is `reference_psnr_db`, `null` an empty field, an infinite PSNR `inf`), plus `peer`,
 //! `stack_bound`, `runs`, `threads`, `status` and `error`.
 
-use crate::compile::Lowering;
+use crate::compile_time::Lowering;
 use crate::csv::{self, Table};
 use crate::peers;
+use crate::schema;
 use crate::stats::Summary;
 use anyhow::{bail, Context, Result};
+use lalo_backends::simt::model::PROFILES;
 use lalo_backends::target::Device;
 use lalo_raytrace::bvh::{self, Builder, SahParams};
 use lalo_raytrace::pipeline::{self, Report, RobustChoice, Shared};
@@ -31,113 +33,8 @@ use std::time::Duration;
 pub use lalo_raytrace::kernel::Traversal;
 pub use lalo_raytrace::pipeline::{Backend, StackSize};
 
-/// The columns of the render CSV, in order: the flattened [`Report`] with `peer`, `stack_bound`, `runs`
-/// and `threads` among them, then `status` and `error`.
-pub const COLUMNS: &[&str] = &[
-    "scene",
-    "triangles",
-    "dropped_triangles",
-    "bvh_builder",
-    "bvh_nodes",
-    "bvh_depth",
-    "approach",
-    "variant",
-    "backend",
-    "peer",
-    "adapter",
-    "traversal",
-    "stack_size",
-    "stack_bound",
-    "width",
-    "height",
-    "compile_ms_lower",
-    "compile_ms_simplify",
-    "compile_ms_emit",
-    "build_ms",
-    "render_ms_median",
-    "render_ms_min",
-    "render_ms_max",
-    "runs",
-    "mrays_per_s",
-    "threads",
-    "overflow_pixels",
-    "nodes_visited_per_ray",
-    "restarts_per_ray",
-    "hit_checksum",
-    "reference_mismatch_pixels",
-    "reference_mismatch_fraction",
-    "reference_holes",
-    "reference_depth_rmse",
-    "reference_psnr_db",
-    "robust_exact-edges",
-    "robust_ize",
-    "robust_plane-distance",
-    "robust_rebase",
-    "robust_safe-inverse",
-    "robust_watertight",
-    "robust_reason_exact-edges",
-    "robust_reason_ize",
-    "robust_reason_plane-distance",
-    "robust_reason_rebase",
-    "robust_reason_safe-inverse",
-    "robust_reason_watertight",
-    "robust_choice",
-    "simt_warp_width",
-    "simt_instructions_per_ray",
-    "simt_efficiency",
-    "simt_sectors_nodes",
-    "simt_sectors_triangles",
-    "simt_sectors_scratch",
-    "simt_sectors_local",
-    "simt_sectors_total",
-    "simt_registers",
-    "simt_occupancy",
-    "simt_ms_rtx3070_laptop",
-    "simt_ms_h100_sxm",
-    "status",
-    "error",
-];
-
-/// The columns of the SIMT model (backend `simt`; empty otherwise): the report's `simt`, sectors per ray,
-/// and the modelled milliseconds of each profile of [`lalo_backends::simt::model::PROFILES`], in order.
-pub const SIMT_COLUMNS: &[&str] = &[
-    "simt_warp_width",
-    "simt_instructions_per_ray",
-    "simt_efficiency",
-    "simt_sectors_nodes",
-    "simt_sectors_triangles",
-    "simt_sectors_scratch",
-    "simt_sectors_local",
-    "simt_sectors_total",
-    "simt_registers",
-    "simt_occupancy",
-    "simt_ms_rtx3070_laptop",
-    "simt_ms_h100_sxm",
-];
-
-/// The columns of [`COLUMNS`] that are not keys of the flattened [`Report`] (the report's `simt` is
-/// nested deeper and present only for the `simt` backend: its columns are [`SIMT_COLUMNS`]).
-pub const EXTRA_COLUMNS: &[&str] = &[
-    "peer",
-    "robust_choice",
-    "stack_bound",
-    "runs",
-    "threads",
-    "simt_warp_width",
-    "simt_instructions_per_ray",
-    "simt_efficiency",
-    "simt_sectors_nodes",
-    "simt_sectors_triangles",
-    "simt_sectors_scratch",
-    "simt_sectors_local",
-    "simt_sectors_total",
-    "simt_registers",
-    "simt_occupancy",
-    "simt_ms_rtx3070_laptop",
-    "simt_ms_h100_sxm",
-    "status",
-    "error",
-];
+/// The render CSV's columns, defined in [`crate::schema`].
+pub use crate::schema::{COLUMNS, EXTRA_COLUMNS, SIMT_COLUMNS};
 
 /// Parses `auto,N,...` (sizes from 1 to the IR's longest vector).
 pub fn parse_stack_choices(list: &str) -> Result<Vec<StackSize>> {
@@ -441,10 +338,6 @@ impl Row {
     /// The fields in [`COLUMNS`] order.
     pub fn fields(&self) -> Vec<String> {
         let s = self.simt.as_ref();
-        let sf = |f: fn(&pipeline::SimtReport) -> f64| csv::float(s.map(f));
-        let ms = |key: &str| {
-            csv::float(s.and_then(|s| s.modelled.iter().find(|m| m.profile == key).map(|m| m.ms)))
-        };
         let mut out = vec![
             self.scene.clone(),
             self.triangles.to_string(),
@@ -482,39 +375,31 @@ impl Row {
             csv::float(self.reference_depth_rmse),
             csv::float(self.reference_psnr_db),
         ];
-        let features = lalo_raytrace::robust::Feature::ALL.map(|f| f.name());
-        let mut sorted = features.to_vec();
-        sorted.sort_unstable();
-        for f in &sorted {
+        debug_assert_eq!(out.len(), schema::HEAD.len());
+        let features = schema::robust_features();
+        for f in &features {
             out.push(self.robust.get(f).map_or(String::new(), |v| v.to_string()));
         }
-        for f in &sorted {
+        for f in &features {
             out.push(self.robust_reason.get(f).cloned().unwrap_or_default());
         }
         out.push(self.robust_choice.clone());
-        out.extend([
-            csv::int(s.map(|s| s.warp_width)),
-            sf(|s| s.instructions_per_ray),
-            sf(|s| s.efficiency),
-            sf(|s| s.sectors_per_ray.nodes),
-            sf(|s| s.sectors_per_ray.triangles),
-            sf(|s| s.sectors_per_ray.scratch),
-            sf(|s| s.sectors_per_ray.local),
-            sf(|s| s.sectors_per_ray.total),
-            csv::int(s.map(|s| s.registers)),
-            sf(|s| s.occupancy),
-            ms("rtx3070_laptop"),
-            ms("h100_sxm"),
-            self.status.clone(),
-            self.error.clone(),
-        ]);
+        out.extend(
+            schema::SIMT_COUNTERS
+                .iter()
+                .map(|c| s.map_or(String::new(), c.field)),
+        );
+        out.extend(PROFILES.iter().map(|p| {
+            csv::float(s.and_then(|s| s.modelled.iter().find(|m| m.profile == p.key).map(|m| m.ms)))
+        }));
+        out.extend([self.status.clone(), self.error.clone()]);
         out
     }
 }
 
 /// The CSV table of rows.
 pub fn table(rows: &[Row]) -> Table {
-    let mut t = Table::new(COLUMNS);
+    let mut t = Table::new(&COLUMNS);
     for r in rows {
         t.push(r.fields());
     }

@@ -9,7 +9,7 @@
 //! cell's outputs are compared with the interpreter's on the unlowered kernel: bit for bit (any NaN for any
 //! NaN), or within [`INEXACT_ULPS`] for f32 outputs of a kernel with an f32 `div`, `sqrt` or `fma`.
 
-use crate::compile::{KernelSource, Lowering};
+use crate::compile_time::{KernelSource, Lowering};
 use crate::csv::{self, Table};
 use crate::stats::Summary;
 use anyhow::{anyhow, bail, Context, Result};
@@ -564,8 +564,8 @@ pub fn run_main(a: &RunArgs) -> Result<()> {
     }
     let cfg = RunConfig {
         kernel: KernelSource::parse(&a.kernel),
-        lowerings: crate::compile::parse_lowerings(&a.approach)?,
-        stacks: crate::compile::parse_stacks(&a.stack)?,
+        lowerings: crate::compile_time::parse_lowerings(&a.approach)?,
+        stacks: crate::compile_time::parse_stacks(&a.stack)?,
         backends: parse_backends(&a.backend)?,
         repeat: a.repeat,
         grid: a.grid.as_deref().map(parse_grid).transpose()?,

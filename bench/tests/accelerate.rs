@@ -7,7 +7,7 @@ use lalo_backends::interp::{run_kernel, InterpOptions};
 use lalo_bench::accelerate::{
     acc_simplify_cell, build, fit, model_options, table, Element, COLUMNS, SIMPLIFIERS,
 };
-use lalo_bench::compile::KernelSource;
+use lalo_bench::compile_time::KernelSource;
 use lalo_ir::Kernel;
 use lalo_raytrace::bvh::{self, Builder};
 use lalo_raytrace::kernel::scene_inputs;
@@ -144,7 +144,10 @@ fn the_node_record_stack_finds_the_f64_references_hits() {
 
 /// The committed sweep's row of `simplifier` at `stack`, by column name.
 fn committed_row(csv: &str, simplifier: &str, stack: u32) -> Option<Vec<(String, String)>> {
-    let path = format!("{}/../paper/accelerate/data/{csv}", env!("CARGO_MANIFEST_DIR"));
+    let path = format!(
+        "{}/../paper/accelerate/data/{csv}",
+        env!("CARGO_MANIFEST_DIR")
+    );
     let text = std::fs::read_to_string(&path).unwrap();
     let mut lines = text.lines().filter(|l| !l.starts_with('#'));
     let header: Vec<String> = lines.next()?.split(',').map(str::to_string).collect();

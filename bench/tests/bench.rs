@@ -1,8 +1,9 @@
 //! Tests of lalo-bench at tiny sizes: CSV, kernel substitution, the compile sweep (columns, stages, budget,
 //! errors), peers against the reference, the render sweep on the interpreter, and the figures.
 
-use lalo_bench::compile::{
-    self, CellStatus, CompileConfig, KernelSource, Lowering, Stage, Worker, COLUMNS, LOWERINGS,
+use lalo_bench::compile_time::{
+    self as compile, CellStatus, CompileConfig, KernelSource, Lowering, Stage, Worker, COLUMNS,
+    LOWERINGS,
 };
 use lalo_bench::csv::Table;
 use lalo_bench::render::{self, Backend, RenderSweep, StackSize};
@@ -432,7 +433,7 @@ fn a_row_is_the_flattened_report_plus_the_extra_columns() {
         leaves.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>()
     );
     let row = render::Row::from_report(&report, 7, 3, Some(2));
-    let mut t = Table::new(render::COLUMNS);
+    let mut t = Table::new(&render::COLUMNS);
     t.push(row.fields());
     let csv = Table::parse(&t.to_csv()).unwrap();
     let fields = &csv.rows[0];
@@ -481,8 +482,8 @@ fn figures_are_written_as_svg_and_png() {
     compile::table(&cfg.kernel, &results)
         .write(&dir.path().join("data/compile.csv"))
         .unwrap();
-    let compile_t = compile::table(&cfg.kernel, &results);
-    let md = lalo_bench::tables::compile_markdown(&compile_t, &[1, 2]).unwrap();
+    // The table of paper/tools/tables.py: the simplifier's time per node of the lowered kernel, in ns.
+    let md = paper_table("compile", &dir.path().join("data/compile.csv"), &["1", "2"]);
     assert_eq!(
         md.lines()
             .filter(|l| l.starts_with("| vector-locals | "))
@@ -490,7 +491,6 @@ fn figures_are_written_as_svg_and_png() {
         2,
         "{md}"
     );
-    // The simplifier's time per node of the lowered kernel, in ns.
     let binary2 = results
         .iter()
         .find(|r| r.lowering.to_string() == "expand-tuples/binary" && r.stack == 2)
@@ -513,7 +513,7 @@ fn figures_are_written_as_svg_and_png() {
         binary2.nodes_lowered().unwrap().to_string(),
         "{line}"
     );
-    let mut render_t = Table::new(render::COLUMNS);
+    let mut render_t = Table::new(&render::COLUMNS);
     let mut row = render::Row {
         scene: "s".into(),
         bvh_builder: "median".into(),
@@ -533,17 +533,13 @@ fn figures_are_written_as_svg_and_png() {
     render_t.write(&dir.path().join("data/render.csv")).unwrap();
     let out = dir.path().join("fig");
     let written = lalo_bench::plot::plot_all(&dir.path().join("data"), &out, 10e3).unwrap();
-    assert_eq!(written.len(), 9);
-    let md = std::fs::read_to_string(out.join("tables.md")).unwrap();
-    assert!(
-        md.contains("### `compile.csv`") && md.contains("### `render.csv`"),
-        "{md}"
-    );
+    assert_eq!(written.len(), 8);
+    let md = paper_table("render", &dir.path().join("data/render.csv"), &[]);
+    assert!(md.contains("### `render.csv`"), "{md}");
     assert!(md.contains("peer **bvh**"), "{md}");
     for p in &written {
         let bytes = std::fs::read(p).unwrap();
         match p.extension().and_then(|e| e.to_str()) {
-            Some("md") => {}
             Some("svg") => assert!(
                 String::from_utf8_lossy(&bytes).contains("<svg"),
                 "{}",
@@ -749,5 +745,103 @@ fn the_stress_scenes_load_with_their_views_and_parameters() {
         "builtin:far-sheet:offset",
     ] {
         assert!(Scene::load(bad).is_err(), "{bad}");
+    }
+}
+
+/// The Markdown table of `paper/tools/tables.py KIND CSV` (for `compile`, at the stack sizes `stacks`).
+fn paper_table(kind: &str, csv: &std::path::Path, stacks: &[&str]) -> String {
+    let tool = concat!(env!("CARGO_MANIFEST_DIR"), "/../paper/tools/tables.py");
+    let mut cmd = std::process::Command::new("python3");
+    cmd.arg(tool).arg(kind).arg(csv);
+    if !stacks.is_empty() {
+        cmd.args(["--stacks", &stacks.join(",")]);
+    }
+    let out = cmd.output().expect("python3 runs paper/tools/tables.py");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn the_render_panel_marks_native_and_simt_points() {
+    use lalo_bench::plot::{self, Executor, Walk};
+    let row = |backend: &str| render::Row {
+        scene: "s".into(),
+        bvh_builder: "median".into(),
+        approach: "vector-locals".into(),
+        backend: backend.into(),
+        traversal: "stack".into(),
+        stack_size: Some(14),
+        stack_bound: 14,
+        width: 16,
+        height: 10,
+        time: Summary::of(&[2.0]),
+        reference_mismatch_fraction: Some(0.01),
+        status: "ok".into(),
+        ..Default::default()
+    };
+    let mut t = render::table(&[row("wgsl"), row("native"), row("simt")]);
+    // The SIMT row's modelled ms, one per profile (a sweep fills them from the model's report).
+    for (i, ms) in [(0, "0.5"), (1, "0.25")] {
+        let key = lalo_backends::simt::model::PROFILES[i].key;
+        let c = t.column(&lalo_bench::schema::simt_ms_column(key)).unwrap();
+        t.rows[2][c] = ms.into();
+    }
+    let points = plot::render_points(&t).unwrap();
+    let executors: Vec<Executor> = points.iter().map(|p| p.executor).collect();
+    assert_eq!(
+        executors,
+        [
+            Executor::Measured,
+            Executor::Native,
+            Executor::Simt(0),
+            Executor::Simt(1)
+        ]
+    );
+    assert!(points.iter().all(|p| p.walk == Walk::Stack));
+    assert_eq!((points[2].ms, points[3].ms), (0.5, 0.25), "the modelled ms");
+    assert_eq!(points[2].group, "vector-locals (simt)");
+    // The traversal panel's points leave the model out.
+    assert_eq!(plot::error_points(&t).unwrap().len(), 2);
+
+    let dir = tempfile::tempdir().unwrap();
+    t.write(&dir.path().join("data/render.csv")).unwrap();
+    let written = plot::plot_all(&dir.path().join("data"), &dir.path().join("fig"), 10e3).unwrap();
+    let svg = written
+        .iter()
+        .find(|p| p.ends_with("error_vs_time.svg"))
+        .unwrap();
+    let text = std::fs::read_to_string(svg).unwrap();
+    for label in [
+        "native, Cranelift (measured)",
+        "SIMT model, GeForce RTX 3070 Laptop GPU (modelled)",
+        "SIMT model, H100 SXM5 (modelled)",
+        "vector-locals (simt)",
+        "vector-locals (native)",
+    ] {
+        assert!(text.contains(label), "{label}");
+    }
+}
+
+/// Every column of the render CSV comes from `schema`: the SIMT model's among them, in the writer's order.
+#[test]
+fn the_render_columns_come_from_one_definition() {
+    use lalo_bench::schema;
+    let row = render::Row::default();
+    assert_eq!(row.fields().len(), render::COLUMNS.len());
+    let simt: Vec<&str> = render::COLUMNS
+        .iter()
+        .copied()
+        .filter(|c| c.starts_with("simt_"))
+        .collect();
+    assert_eq!(simt, *render::SIMT_COLUMNS);
+    for p in lalo_backends::simt::model::PROFILES {
+        assert!(simt.contains(&schema::simt_ms_column(p.key).as_str()));
+    }
+    for c in render::SIMT_COLUMNS.iter() {
+        assert!(render::EXTRA_COLUMNS.contains(c), "{c}");
     }
 }

@@ -2,7 +2,7 @@
 //! equal to the reference, one row per cell), its CSV, and the comparison rule.
 
 use lalo_backends::inputs::BufferData;
-use lalo_bench::compile::{substitute_size, KernelSource, LOWERINGS};
+use lalo_bench::compile_time::{substitute_size, KernelSource, LOWERINGS};
 use lalo_bench::run::{compare, sweep, table, RunConfig, COLUMNS};
 use std::time::Duration;
 

@@ -1,4 +1,4 @@
-//! The figures of `paper/`, drawn with plotters from the benchmark CSV files, each as SVG and PNG.
+//! The figures of the studies in `paper/`, drawn with plotters from the benchmark CSV files, each as SVG and PNG.
 //!
 //! - `compile_total_vs_n` and `compile_simplify_vs_n`: full compile time (lower + simplify + both emits) and
 //!   simplify alone against the stack size `N`, both axes logarithmic, one line per lowering; a cell over
@@ -9,23 +9,31 @@
 //!   run time against the fraction of pixels whose triangle differs from the f64 reference; with
 //!   `traversal.csv` beside `render.csv`, a second panel of its configurations (another image size), a
 //!   marker per traversal (stack, short stack per N, stackless); with `robust.csv`, a third panel with a
-//!   point per `--robust` choice, one colour per scene and executor. The SIMT model's rows are left out (its
-//!   time is not a frame's).
-//! - `simt_ms_rtx3070_laptop_vs_n`, `simt_ms_h100_sxm_vs_n` and `simt_sectors_vs_n`, from `simt.csv` (a
+//!   point per `--robust` choice, one colour per scene and executor. The first panel marks the executor
+//!   (the adapter, the native backend, the SIMT model at its modelled ms per GPU profile); the traversal
+//!   panel leaves the SIMT model's rows out.
+//! - `simt_ms_KEY_vs_n` per profile (`rtx3070_laptop`, `h100_sxm`) and `simt_sectors_vs_n`, from `simt.csv` (a
 //!   render sweep on the SIMT model): modelled frame time per GPU profile and sectors per ray against the
 //!   stack size `N`, one line per lowering.
 //!
 //! Text is drawn with DejaVu Sans, shipped in `bench/fonts/` (no system fonts are needed).
 
 use crate::csv::Table;
+use crate::schema::simt_ms_column;
 use anyhow::{anyhow, bail, Context, Result};
+use lalo_backends::simt::model::PROFILES;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
-const FONT: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
+mod errors;
+
+use errors::draw_errors;
+pub use errors::{error_points, render_points, robust_points, ErrorPoint, Executor, Walk};
+
+const FONT: &[u8] = include_bytes!("../../fonts/DejaVuSans.ttf");
 const SIZE: (u32, u32) = (960, 600);
 
 fn register_font() -> Result<()> {
@@ -474,264 +482,9 @@ where
     Ok(())
 }
 
-/// How a configuration of the error figure walks the BVH: its marker.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum Walk {
-    /// The full stack (or a stack of fixed size that may overflow): a filled circle.
-    Stack,
-    /// A short stack of `n` entries with a restart trail (`bound`: `n` is the BVH's bound).
-    ShortStack {
-        /// `n` is the BVH's exact bound.
-        bound: bool,
-        /// The ring's entries.
-        n: u32,
-    },
-    /// The threaded stackless walk.
-    Stackless,
-    /// A CPU peer (a filled circle, its own colour).
-    Peer,
-}
-
-impl Walk {
-    /// The legend text of the marker.
-    pub fn label(self) -> String {
-        match self {
-            Walk::Stack => "stack".into(),
-            Walk::ShortStack { bound: true, .. } => "short-stack, N = bound".into(),
-            Walk::ShortStack { n, .. } => format!("short-stack, N = {n}"),
-            Walk::Stackless => "stackless".into(),
-            Walk::Peer => "peer".into(),
-        }
-    }
-}
-
-/// One configuration of the error figure.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ErrorPoint {
-    /// Group (approach and backend, or `peer NAME`), for the colour.
-    pub group: String,
-    /// The traversal, for the marker.
-    pub walk: Walk,
-    /// Median run time per frame, ms.
-    pub ms: f64,
-    /// Mismatch fraction against the reference.
-    pub mismatch: f64,
-}
-
-/// The points of the error figure: every row of a render table that ran and was compared, on a backend
-/// that measures time (the SIMT model's rows are left out: its time is the model's own, not a frame's).
-/// A table without a `traversal` column (an older one) holds stack rows.
-pub fn error_points(t: &Table) -> Result<Vec<ErrorPoint>> {
-    for c in [
-        "approach",
-        "peer",
-        "backend",
-        "render_ms_median",
-        "reference_mismatch_fraction",
-        "status",
-    ] {
-        t.column(c)?;
-    }
-    Ok(t.rows
-        .iter()
-        .filter(|r| t.get(r, "status") == "ok" && t.get(r, "backend") != "simt")
-        .filter_map(|r| {
-            let (group, walk) = match t.get(r, "peer") {
-                "" => {
-                    let walk = match t.get(r, "traversal") {
-                        "" | "stack" => Walk::Stack,
-                        "short-stack" => Walk::ShortStack {
-                            bound: t.get(r, "stack_size") == t.get(r, "stack_bound"),
-                            n: t.get(r, "stack_size").parse().ok()?,
-                        },
-                        "stackless" => Walk::Stackless,
-                        _ => return None,
-                    };
-                    let group = format!("{} ({})", t.get(r, "approach"), t.get(r, "backend"));
-                    (group, walk)
-                }
-                p => (format!("peer {p}"), Walk::Peer),
-            };
-            Some(ErrorPoint {
-                group,
-                walk,
-                ms: num(t.get(r, "render_ms_median"))?,
-                mismatch: num(t.get(r, "reference_mismatch_fraction"))?,
-            })
-        })
-        .collect())
-}
-
-/// The points of the robustness sweep: as [`error_points`], one colour per scene and executor (each point
-/// one `--robust` choice).
-pub fn robust_points(t: &Table) -> Result<Vec<ErrorPoint>> {
-    t.column("scene")?;
-    let mut points = Vec::new();
-    for r in t
-        .rows
-        .iter()
-        .filter(|r| t.get(r, "status") == "ok" && t.get(r, "backend") != "simt")
-    {
-        let (Some(ms), Some(mismatch)) = (
-            num(t.get(r, "render_ms_median")),
-            num(t.get(r, "reference_mismatch_fraction")),
-        ) else {
-            continue;
-        };
-        let scene = t.get(r, "scene");
-        let scene = scene.strip_prefix("builtin:").unwrap_or(scene);
-        points.push(ErrorPoint {
-            group: format!(
-                "{} {}x{} ({})",
-                scene.split(':').next().unwrap_or(scene),
-                t.get(r, "width"),
-                t.get(r, "height"),
-                t.get(r, "backend")
-            ),
-            walk: Walk::Stack,
-            ms,
-            mismatch,
-        });
-    }
-    Ok(points)
-}
-
-/// The marker shapes of the short stack's sizes, in the order of the sizes, then `bound`.
-const SHORT_STACK_SHAPES: usize = 5;
-
-/// Marker `k` (0 a filled circle, 1-5 the short stack's sizes, 6 the stackless walk) as pixel offsets: a
-/// filled polygon and two strokes (any of them empty).
-type Shape = (Vec<(i32, i32)>, Vec<(i32, i32)>, Vec<(i32, i32)>);
-
-fn shape_of(k: usize) -> Shape {
-    let ring = |r: f64, n: usize| -> Vec<(i32, i32)> {
-        (0..=n)
-            .map(|i| {
-                let a = std::f64::consts::TAU * i as f64 / n as f64;
-                ((r * a.cos()).round() as i32, (r * a.sin()).round() as i32)
-            })
-            .collect()
-    };
-    match k {
-        0 => (ring(4.5, 16), vec![], vec![]),
-        1 => (vec![(0, -6), (6, 5), (-6, 5)], vec![], vec![]),
-        2 => (vec![(-4, -4), (4, -4), (4, 4), (-4, 4)], vec![], vec![]),
-        3 => (vec![(0, -6), (6, 0), (0, 6), (-6, 0)], vec![], vec![]),
-        4 => (vec![], vec![(-5, -5), (5, 5)], vec![(-5, 5), (5, -5)]),
-        5 => (vec![], ring(6.0, 20), vec![]),
-        _ => (vec![], vec![(-7, 0), (7, 0)], vec![(0, -7), (0, 7)]),
-    }
-}
-
-/// The element of marker `k` at `at` in colour `c`.
-macro_rules! marker {
-    ($at:expr, $k:expr, $c:expr) => {{
-        let (fill, a, b) = shape_of($k);
-        EmptyElement::at($at)
-            + Polygon::new(fill, $c.filled())
-            + PathElement::new(a, $c.stroke_width(2))
-            + PathElement::new(b, $c.stroke_width(2))
-    }};
-}
-
-fn draw_errors<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    points: &[ErrorPoint],
-    title: &str,
-    colours: &[String],
-) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
-    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
-    let (x0, x1) = log_range(points.iter().map(|p| p.ms), 1.5);
-    let ymax = points
-        .iter()
-        .map(|p| p.mismatch * 100.0)
-        .fold(0.0, f64::max)
-        .max(0.1)
-        * 1.1;
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(44)
-        .y_label_area_size(70)
-        .build_cartesian_2d((x0..x1).log_scale(), -ymax * 0.03..ymax)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("render time per frame, ms (median)")
-        .y_desc("pixels whose triangle differs from the f64 reference, %")
-        .label_style(("sans-serif", 14))
-        .x_label_formatter(&|v| format!("{v}"))
-        .draw()
-        .map_err(err)?;
-    let mut groups: Vec<String> = Vec::new();
-    for p in points {
-        if !groups.contains(&p.group) {
-            groups.push(p.group.clone());
-        }
-    }
-    // The short stack's sizes, increasing, `bound` last: each its own shape.
-    let mut short: Vec<Walk> = points
-        .iter()
-        .map(|p| p.walk)
-        .filter(|w| matches!(w, Walk::ShortStack { .. }))
-        .collect();
-    short.sort_unstable();
-    short.dedup();
-    let shape = |w: Walk| match w {
-        Walk::ShortStack { .. } => {
-            1 + short.iter().position(|s| *s == w).unwrap_or(0) % SHORT_STACK_SHAPES
-        }
-        Walk::Stackless => 1 + SHORT_STACK_SHAPES,
-        Walk::Stack | Walk::Peer => 0,
-    };
-    for g in &groups {
-        let c = colour(colours.iter().position(|x| x == g).unwrap_or(0));
-        let mine: Vec<&ErrorPoint> = points.iter().filter(|p| &p.group == g).collect();
-        for k in 0..=SHORT_STACK_SHAPES + 1 {
-            chart
-                .draw_series(
-                    mine.iter()
-                        .filter(|p| shape(p.walk) == k)
-                        .map(|p| marker!((p.ms, p.mismatch * 100.0), k, c)),
-                )
-                .map_err(err)?;
-        }
-        chart
-            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-            .map_err(err)?
-            .label(g.clone())
-            .legend(move |(x, y)| Circle::new((x + 6, y), 4, c.filled()));
-    }
-    // The traversals' markers, in black.
-    let mut walks: Vec<Walk> = points.iter().map(|p| p.walk).collect();
-    walks.sort_unstable();
-    walks.dedup();
-    if walks.iter().any(|w| !matches!(w, Walk::Stack | Walk::Peer)) {
-        for w in walks.into_iter().filter(|w| *w != Walk::Peer) {
-            let k = shape(w);
-            chart
-                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-                .map_err(err)?
-                .label(w.label())
-                .legend(move |(x, y)| marker!((x + 6, y), k, BLACK));
-        }
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(err)?;
-    Ok(())
-}
-
-/// Draws every figure whose CSV exists in `data` (`compile.csv`, `render.csv`) into `out`, and writes
-/// `tables.md` there ([`write_tables`]); returns the files written. `budget_ms` places the over-budget crosses.
+/// Draws every figure whose CSV exists in `data` (`compile.csv`, `render.csv` with `traversal.csv` and
+/// `robust.csv`, `simt.csv`) into `out`; returns the files written. `budget_ms` places the over-budget
+/// crosses.
 pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     let compile = data.join("compile.csv");
@@ -790,7 +543,7 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
                 "error against run time, one point per configuration ({})",
                 render_size(&t)
             ),
-            error_points(&t)?,
+            render_points(&t)?,
         )];
         let traversal = data.join("traversal.csv");
         if traversal.exists() {
@@ -819,26 +572,26 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
     }
     if simt.exists() {
         let t = Table::read(&simt)?;
-        for (column, name, title, y) in [
-            (
-                "simt_ms_rtx3070_laptop",
-                "simt_ms_rtx3070_laptop_vs_n",
-                "SIMT model: modelled frame time on an RTX 3070 Laptop GPU vs stack size",
-                "modelled ms per frame",
-            ),
-            (
-                "simt_ms_h100_sxm",
-                "simt_ms_h100_sxm_vs_n",
-                "SIMT model: modelled frame time on an H100 SXM vs stack size",
-                "modelled ms per frame",
-            ),
-            (
-                "simt_sectors_total",
-                "simt_sectors_vs_n",
-                "SIMT model: 32-byte sectors per ray vs stack size",
-                "sectors per ray",
-            ),
-        ] {
+        // A figure of modelled frame time per GPU profile, then one of sectors per ray.
+        let mut figures: Vec<(String, String, String, &str)> = PROFILES
+            .iter()
+            .map(|p| {
+                let column = simt_ms_column(p.key);
+                let title = format!(
+                    "SIMT model: modelled frame time on an {} vs stack size",
+                    short_name(p.name)
+                );
+                let name = format!("{column}_vs_n");
+                (column, name, title, "modelled ms per frame")
+            })
+            .collect();
+        figures.push((
+            "simt_sectors_total".into(),
+            "simt_sectors_vs_n".into(),
+            "SIMT model: 32-byte sectors per ray vs stack size".into(),
+            "sectors per ray",
+        ));
+        for (column, name, title, y) in &figures {
             let series = simt_series(&t, column)?;
             written.extend(both(
                 out,
@@ -851,8 +604,12 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
             )?);
         }
     }
-    written.push(write_tables(data, out)?);
     Ok(written)
+}
+
+/// A GPU profile's name without its parenthesis (`H100 SXM5 (GH100, 132 SMs)` is `H100 SXM5`).
+pub(crate) fn short_name(name: &str) -> &str {
+    name.split(" (").next().unwrap_or(name)
 }
 
 /// The image sizes of a render table's rows that ran, `WxH` (comma-separated if several).
@@ -865,37 +622,4 @@ fn render_size(t: &Table) -> String {
         }
     }
     sizes.join(", ")
-}
-
-/// Writes `out/tables.md`: the Markdown tables of every CSV in `data` that [`crate::tables`] knows
-/// (`compile*.csv` at N = 10 and 64, `render*.csv` in full).
-pub fn write_tables(data: &Path, out: &Path) -> Result<PathBuf> {
-    let mut names: Vec<PathBuf> = std::fs::read_dir(data)
-        .with_context(|| format!("cannot list `{}`", data.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "csv"))
-        .collect();
-    names.sort();
-    let mut md =
-        String::from("<!-- generated by `lalo bench plot` from the CSV files; do not edit -->\n");
-    for path in names {
-        let name = path
-            .file_stem()
-            .map_or(String::new(), |s| s.to_string_lossy().into_owned());
-        let t = Table::read(&path)?;
-        let body = if name.starts_with("compile") {
-            crate::tables::compile_markdown(&t, &[10, 64])?
-        } else if name.starts_with("render") {
-            crate::tables::render_markdown(&t)?
-        } else if name.starts_with("simt") {
-            crate::tables::simt_markdown(&t)?
-        } else {
-            continue;
-        };
-        md.push_str(&format!("\n### `{name}.csv`\n\n{body}"));
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create `{}`", out.display()))?;
-    let path = out.join("tables.md");
-    std::fs::write(&path, md).with_context(|| format!("cannot write `{}`", path.display()))?;
-    Ok(path)
 }

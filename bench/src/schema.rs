@@ -1,0 +1,162 @@
+//! The render CSV's columns, defined once: [`crate::render::Row::fields`] writes them in this order, and
+//! the figures ([`crate::plot`]) and the device study read them by these names.
+//!
+//! A row is the pipeline's report flattened (`compile_ms.lower` is `compile_ms_lower`), with a few columns
+//! of the sweep's own ([`HEAD_EXTRA`]), a pair of columns per robustness feature (sorted by name), the
+//! `--robust` choice, the SIMT model's columns ([`SIMT_COUNTERS`], then `simt_ms_KEY` per profile of
+//! [`PROFILES`]) and `status` and `error`.
+
+use lalo_backends::simt::model::PROFILES;
+use lalo_raytrace::pipeline::SimtReport;
+use lalo_raytrace::robust::Feature;
+use std::sync::LazyLock;
+
+/// The columns before the robustness features': the flattened report with the sweep's own among them.
+pub const HEAD: &[&str] = &[
+    "scene",
+    "triangles",
+    "dropped_triangles",
+    "bvh_builder",
+    "bvh_nodes",
+    "bvh_depth",
+    "approach",
+    "variant",
+    "backend",
+    "peer",
+    "adapter",
+    "traversal",
+    "stack_size",
+    "stack_bound",
+    "width",
+    "height",
+    "compile_ms_lower",
+    "compile_ms_simplify",
+    "compile_ms_emit",
+    "build_ms",
+    "render_ms_median",
+    "render_ms_min",
+    "render_ms_max",
+    "runs",
+    "mrays_per_s",
+    "threads",
+    "overflow_pixels",
+    "nodes_visited_per_ray",
+    "restarts_per_ray",
+    "hit_checksum",
+    "reference_mismatch_pixels",
+    "reference_mismatch_fraction",
+    "reference_holes",
+    "reference_depth_rmse",
+    "reference_psnr_db",
+];
+
+/// The columns of [`HEAD`] that are the sweep's, not keys of the report.
+pub const HEAD_EXTRA: &[&str] = &["peer", "stack_bound", "runs", "threads"];
+
+/// The columns after the SIMT model's.
+pub const TAIL: &[&str] = &["status", "error"];
+
+/// One counter column of the SIMT model: its name and its field of the model's report.
+pub struct SimtColumn {
+    /// The column's name.
+    pub name: &'static str,
+    /// Its field of a report, as CSV text.
+    pub field: fn(&SimtReport) -> String,
+}
+
+fn float(v: f64) -> String {
+    crate::csv::float(Some(v))
+}
+
+/// The SIMT model's counters, in order; the modelled ms per profile follow them ([`simt_ms_column`]).
+pub const SIMT_COUNTERS: &[SimtColumn] = &[
+    SimtColumn {
+        name: "simt_warp_width",
+        field: |s| s.warp_width.to_string(),
+    },
+    SimtColumn {
+        name: "simt_instructions_per_ray",
+        field: |s| float(s.instructions_per_ray),
+    },
+    SimtColumn {
+        name: "simt_efficiency",
+        field: |s| float(s.efficiency),
+    },
+    SimtColumn {
+        name: "simt_sectors_nodes",
+        field: |s| float(s.sectors_per_ray.nodes),
+    },
+    SimtColumn {
+        name: "simt_sectors_triangles",
+        field: |s| float(s.sectors_per_ray.triangles),
+    },
+    SimtColumn {
+        name: "simt_sectors_scratch",
+        field: |s| float(s.sectors_per_ray.scratch),
+    },
+    SimtColumn {
+        name: "simt_sectors_local",
+        field: |s| float(s.sectors_per_ray.local),
+    },
+    SimtColumn {
+        name: "simt_sectors_total",
+        field: |s| float(s.sectors_per_ray.total),
+    },
+    SimtColumn {
+        name: "simt_registers",
+        field: |s| s.registers.to_string(),
+    },
+    SimtColumn {
+        name: "simt_occupancy",
+        field: |s| float(s.occupancy),
+    },
+];
+
+/// The column of the modelled ms on the profile with key `key` (`simt_ms_h100_sxm`).
+pub fn simt_ms_column(key: &str) -> String {
+    format!("simt_ms_{key}")
+}
+
+/// A name made once and kept for the program's life (the column lists are built once).
+fn name(s: String) -> &'static str {
+    Box::leak(s.into_boxed_str())
+}
+
+/// The robustness features' names, sorted (the order of their columns).
+pub fn robust_features() -> Vec<&'static str> {
+    let mut names = Feature::ALL.map(|f| f.name()).to_vec();
+    names.sort_unstable();
+    names
+}
+
+/// The SIMT model's columns (backend `simt`; empty otherwise): its counters, then the modelled ms of
+/// each profile of [`PROFILES`], in order.
+pub static SIMT_COLUMNS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
+    SIMT_COUNTERS
+        .iter()
+        .map(|c| c.name)
+        .chain(PROFILES.iter().map(|p| name(simt_ms_column(p.key))))
+        .collect()
+});
+
+/// Every column of the render CSV, in order.
+pub static COLUMNS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
+    let features = robust_features();
+    let mut out = HEAD.to_vec();
+    out.extend(features.iter().map(|f| name(format!("robust_{f}"))));
+    out.extend(features.iter().map(|f| name(format!("robust_reason_{f}"))));
+    out.push("robust_choice");
+    out.extend(SIMT_COLUMNS.iter());
+    out.extend(TAIL);
+    out
+});
+
+/// The columns of [`COLUMNS`] that are not keys of the flattened report (the report's `simt` is nested
+/// deeper and present only for the `simt` backend).
+pub static EXTRA_COLUMNS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
+    let mut out = HEAD_EXTRA.to_vec();
+    out.push("robust_choice");
+    out.extend(SIMT_COLUMNS.iter());
+    out.extend(TAIL);
+    out
+});
