@@ -127,3 +127,86 @@ fn every_study_has_one_layout() {
         );
     }
 }
+
+/// Runs `python3 ARGS...` in the repository root: its standard output.
+fn python(args: &[&str]) -> String {
+    let out = Command::new("python3")
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python3 {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Every committed table is what its generator makes of the committed CSVs, byte for byte.
+#[test]
+fn the_committed_tables_come_from_the_committed_csvs() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let tool = "paper/tools/tables.py";
+    let cases: [(&str, Vec<&str>); 7] = [
+        (
+            "paper/compile-time/tables.md",
+            vec![
+                tool,
+                "compile",
+                "paper/compile-time/data/compile.csv",
+                "paper/compile-time/data/compile_stack_dfs.csv",
+            ],
+        ),
+        (
+            "paper/render/tables.md",
+            vec![
+                tool,
+                "render",
+                "paper/render/data/render.csv",
+                "paper/render/data/render_interp.csv",
+            ],
+        ),
+        (
+            "paper/native/tables.md",
+            vec![tool, "render", "paper/native/data/render_native.csv"],
+        ),
+        (
+            "paper/simt/tables.md",
+            vec![tool, "simt", "paper/simt/data/simt.csv"],
+        ),
+        (
+            "paper/beyond/tables.md",
+            vec![tool, "beyond", "paper/beyond/data"],
+        ),
+        (
+            "paper/robust/README.md",
+            vec!["paper/robust/table.py", "paper/robust/data/robust.csv"],
+        ),
+        (
+            "paper/traversal/README.md",
+            vec![
+                "paper/traversal/table.py",
+                "paper/traversal/data/traversal.csv",
+            ],
+        ),
+    ];
+    for (committed, args) in cases {
+        let want = std::fs::read_to_string(root.join(committed)).unwrap();
+        assert!(
+            python(&args) == want,
+            "{committed} differs from `python3 {args:?}`"
+        );
+    }
+    // The accelerate study's README quotes its node-stack table whole.
+    let readme = std::fs::read_to_string(root.join("paper/accelerate/README.md")).unwrap();
+    let node = python(&[
+        tool,
+        "accelerate",
+        "paper/accelerate/data/accelerate_node.csv",
+    ]);
+    assert!(
+        readme.contains(&node),
+        "paper/accelerate/README.md's node table"
+    );
+}
