@@ -578,7 +578,7 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
             .map(|p| {
                 let column = simt_ms_column(p.key);
                 let title = format!(
-                    "SIMT model: modelled frame time on an {} vs stack size",
+                    "SIMT model: modelled frame time on {} vs stack size",
                     short_name(p.name)
                 );
                 let name = format!("{column}_vs_n");
