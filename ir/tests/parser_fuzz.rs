@@ -5,6 +5,7 @@ use lalo_ir::eq::modules_equal;
 use lalo_ir::random::{random_module, RandomConfig};
 use lalo_ir::text::{parse_module, print_module};
 use lalo_ir::verify::{verify_module, Stage, VerifyOptions};
+use lalo_ir::{PrimOp, Scalar};
 use proptest::prelude::*;
 
 /// Parses `src`; on success checks the verifier does not panic and the module round-trips.
@@ -29,65 +30,13 @@ fn check(src: &str) {
     assert_eq!(print_module(&back), text, "printing is not idempotent");
 }
 
-/// The grammar's tokens, some literals and names, and a few near-misses.
-const TOKENS: &[&str] = &[
-    "kernel",
-    "dims",
-    "grid",
-    "param",
-    "input",
-    "output",
-    "scratch",
-    "let",
-    "if",
-    "else",
-    "while",
-    "do",
-    "true",
-    "false",
-    "inf",
+/// Literals, names, punctuation and near-misses; with the grammar's words ([`grammar_words`]) they are the
+/// soup's tokens.
+const OTHER_TOKENS: &[&str] = &[
     "-inf",
-    "nan",
-    "f32_bits",
-    "global_id",
-    "grid_size",
-    "cast",
-    "bitcast",
-    "vec_fill",
-    "vec_index",
-    "vec_write",
-    "token_start",
-    "scratch_load",
-    "scratch_store",
-    "bool",
-    "i32",
-    "u32",
-    "f32",
-    "add",
-    "sub",
-    "mul",
-    "div",
-    "rem",
-    "neg",
-    "abs",
-    "min",
-    "max",
-    "floor",
-    "sqrt",
-    "fma",
-    "eq",
-    "ne",
-    "lt",
-    "le",
-    "gt",
-    "ge",
-    "and",
-    "or",
-    "xor",
-    "not",
-    "shl",
-    "shr",
-    "select",
+    "thread-major",
+    "interleaved",
+    "a-b",
     "(",
     ")",
     "{",
@@ -133,6 +82,18 @@ const TOKENS: &[&str] = &[
     "#",
 ];
 
+/// Every word of the grammar (keywords, scalar types, operation names), then [`OTHER_TOKENS`].
+fn tokens() -> Vec<&'static str> {
+    let words = lalo_ir::text::KEYWORDS.iter().copied();
+    let scalars = Scalar::ALL.iter().map(|s| s.name());
+    let ops = PrimOp::ALL.iter().map(|op| op.name());
+    words
+        .chain(scalars)
+        .chain(ops)
+        .chain(OTHER_TOKENS.iter().copied())
+        .collect()
+}
+
 /// A kernel header that declares what the soup may refer to.
 const HEADER: &str =
     "kernel k dims(1) grid(4) {\n  input b: [u32; 4];\n  param p: u32;\n  output o: u32;\n";
@@ -140,7 +101,7 @@ const HEADER: &str =
 fn soup() -> impl Strategy<Value = String> {
     (
         any::<bool>(),
-        prop::collection::vec(prop::sample::select(TOKENS), 0..60),
+        prop::collection::vec(prop::sample::select(tokens()), 0..60),
     )
         .prop_map(|(with_header, toks)| {
             let body = toks.join(" ");
@@ -175,7 +136,7 @@ proptest! {
     #[test]
     fn mutated_modules(
         seed in any::<u64>(),
-        edits in prop::collection::vec((any::<prop::sample::Index>(), 0..4usize, 0..3u8, prop::sample::select(TOKENS)), 1..4),
+        edits in prop::collection::vec((any::<prop::sample::Index>(), 0..4usize, 0..3u8, prop::sample::select(tokens())), 1..4),
     ) {
         let cfg = RandomConfig { kernels: 1, max_nodes: 60, ..RandomConfig::default() };
         let mut src: Vec<char> = print_module(&random_module(seed, &cfg)).chars().collect();

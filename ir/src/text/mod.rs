@@ -45,7 +45,7 @@ impl ParseError {
 }
 
 /// Words of the grammar that cannot name a variable, parameter, buffer or kernel.
-const KEYWORDS: &[&str] = &[
+pub const KEYWORDS: &[&str] = &[
     "kernel",
     "dims",
     "grid",
