@@ -147,16 +147,7 @@ fn a_loop_must_not_consume_what_it_did_not_bind() {
 #[test]
 fn a_shared_node_is_one_value() {
     // One `vec_fill` node used twice is one vector: writing one use consumes the other.
-    let mut k = crate::module::Kernel::new("k", crate::module::Grid::default());
-    k.outputs.push(crate::module::Output {
-        name: "o".into(),
-        elem: crate::types::Scalar::U32,
-    });
-    let zero = k.add(Expr::Const(crate::expr::Literal::U32(0)));
-    let fill = k.add(Expr::VecFill {
-        len: 2,
-        value: zero,
-    });
+    let (mut k, zero, fill) = kernel_with_a_fill();
     let one = k.add(Expr::Const(crate::expr::Literal::U32(1)));
     let w = k.add(Expr::VecWrite {
         vec: fill,
@@ -185,16 +176,7 @@ fn a_shared_node_is_one_value() {
 #[test]
 fn a_deeply_shared_dag_is_walked_once_per_node() {
     // `x = add(x, x)` sixty times over a read: 2^60 paths as a tree, 60 nodes as a DAG.
-    let mut k = crate::module::Kernel::new("k", crate::module::Grid::default());
-    k.outputs.push(crate::module::Output {
-        name: "o".into(),
-        elem: crate::types::Scalar::U32,
-    });
-    let zero = k.add(Expr::Const(crate::expr::Literal::U32(0)));
-    let fill = k.add(Expr::VecFill {
-        len: 2,
-        value: zero,
-    });
+    let (mut k, zero, fill) = kernel_with_a_fill();
     let mut x = k.add(Expr::VecIndex {
         vec: fill,
         index: zero,
@@ -208,4 +190,19 @@ fn a_deeply_shared_dag_is_walked_once_per_node() {
     k.body = x;
     let info = verify_kernel(&k, &VerifyOptions::default()).unwrap();
     assert!(Linearity::analyze(&k, &info).is_linear());
+}
+
+/// A kernel with one `u32` output, a `0u` node and a `vec_fill<2>(0u)` node over it (its body unset).
+fn kernel_with_a_fill() -> (crate::module::Kernel, ExprId, ExprId) {
+    let mut k = crate::module::Kernel::new("k", crate::module::Grid::default());
+    k.outputs.push(crate::module::Output {
+        name: "o".into(),
+        elem: crate::types::Scalar::U32,
+    });
+    let zero = k.add(Expr::Const(crate::expr::Literal::U32(0)));
+    let fill = k.add(Expr::VecFill {
+        len: 2,
+        value: zero,
+    });
+    (k, zero, fill)
 }
