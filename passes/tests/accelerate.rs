@@ -1,8 +1,10 @@
 //! The Accelerate model: every configuration is exact (interpreter outputs bit for bit), the passes run in
 //! pipelines, and its work has the shape the seed's profile shows.
 
-use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
-use lalo_backends::interp::{run_kernel, InterpError, InterpOptions};
+mod common;
+
+use common::{observe, run};
+use lalo_backends::inputs::random_inputs;
 use lalo_ir::random::{random_module, RandomConfig};
 use lalo_ir::text::{parse_module, print_module};
 use lalo_ir::verify::{verify_module, Stage, VerifyOptions};
@@ -54,23 +56,6 @@ fn configurations() -> Vec<(&'static str, ModelOptions)> {
             },
         ),
     ]
-}
-
-fn run(k: &Kernel, inputs: &Inputs) -> Result<Vec<BufferData>, InterpError> {
-    run_kernel(
-        k,
-        inputs,
-        &InterpOptions {
-            threads: 1,
-            ..InterpOptions::default()
-        },
-    )
-}
-
-/// Outputs as raw words, errors by their message.
-fn observe(r: Result<Vec<BufferData>, InterpError>) -> Result<Vec<Vec<u32>>, String> {
-    r.map(|bufs| bufs.into_iter().map(|b| b.words).collect())
-        .map_err(|e| format!("{e:?}"))
 }
 
 fn grid_for(k: &Kernel) -> (u32, u32) {

@@ -82,7 +82,7 @@ fn assert_no_vecs(k: &Kernel) {
         },
     )
     .expect("lowered kernel verifies");
-    for e in reachable(k) {
+    for e in k.reachable() {
         assert!(
             !matches!(
                 k.expr(e),
@@ -97,19 +97,6 @@ fn assert_no_vecs(k: &Kernel) {
             k.name
         );
     }
-}
-
-fn reachable(k: &Kernel) -> Vec<ExprId> {
-    let mut seen = vec![false; k.exprs.len()];
-    let mut stack = vec![k.body];
-    let mut out = Vec::new();
-    while let Some(e) = stack.pop() {
-        if !std::mem::replace(&mut seen[e.index()], true) {
-            out.push(e);
-            stack.extend(k.expr(e).children());
-        }
-    }
-    out
 }
 
 fn examples() -> Vec<(String, Module)> {
@@ -224,7 +211,7 @@ fn access_kernel(n: u32, write: bool) -> Kernel {
 }
 
 fn count(k: &Kernel, pred: impl Fn(&Expr) -> bool) -> usize {
-    reachable(k)
+    k.reachable()
         .into_iter()
         .filter(|&e| pred(k.expr(e)))
         .count()
@@ -299,7 +286,7 @@ fn selects_and_conditionals_per_access() {
         // cond-tree: n - 1 conditionals, each branch a whole n-tuple, so n * n components in all.
         let tree = lower(&write, Approach::ExpandTuples(Variant::CondTree)).unwrap();
         assert_eq!(count(&tree, conds), 2 * (nn - 1));
-        let tuples: Vec<usize> = reachable(&tree)
+        let tuples: Vec<usize> = Kernel::reachable(&tree)
             .into_iter()
             .filter_map(|e| match tree.expr(e) {
                 Expr::Tuple(xs) => Some(xs.len()),

@@ -1,14 +1,16 @@
 //! The simplifier: one positive and one negative test per rule, exactness on random modules against the
 //! interpreter, idempotence, and deep inputs.
 
-use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
-use lalo_backends::interp::{run_kernel, InterpError, InterpOptions};
+mod common;
+
+use common::{observe, run};
+use lalo_backends::inputs::random_inputs;
 use lalo_ir::builder::KernelBuilder;
 use lalo_ir::eq::modules_equal;
 use lalo_ir::random::{random_module, RandomConfig};
 use lalo_ir::text::{parse_module, print_module};
 use lalo_ir::verify::{verify_module, Stage, VerifyOptions};
-use lalo_ir::{Expr, ExprId, Kernel, Literal, Module};
+use lalo_ir::{Expr, Kernel, Literal, Module};
 use lalo_passes::manager::input_stage;
 use lalo_passes::simplify::{simplify_kernel, simplify_module, SimplifyOptions};
 
@@ -189,21 +191,8 @@ fn near_identities_are_not_folded() {
 
 // ---- CSE ----
 
-fn reachable(k: &Kernel) -> Vec<ExprId> {
-    let mut seen = vec![false; k.exprs.len()];
-    let mut stack = vec![k.body];
-    let mut out = Vec::new();
-    while let Some(e) = stack.pop() {
-        if !std::mem::replace(&mut seen[e.index()], true) {
-            out.push(e);
-            k.exprs[e].for_each_child(|c| stack.push(c));
-        }
-    }
-    out
-}
-
 fn count_nodes(k: &Kernel, pred: impl Fn(&Expr) -> bool) -> usize {
-    reachable(k)
+    k.reachable()
         .into_iter()
         .filter(|&e| pred(&k.exprs[e]))
         .count()
@@ -417,23 +406,6 @@ fn grid_for(k: &Kernel) -> (u32, u32) {
     } else {
         (6, 1)
     }
-}
-
-fn run(k: &Kernel, inputs: &Inputs) -> Result<Vec<BufferData>, InterpError> {
-    run_kernel(
-        k,
-        inputs,
-        &InterpOptions {
-            threads: 1,
-            ..InterpOptions::default()
-        },
-    )
-}
-
-/// Outputs as raw words (NaN payloads compared bit for bit), errors by their message.
-fn observe(r: Result<Vec<BufferData>, InterpError>) -> Result<Vec<Vec<u32>>, String> {
-    r.map(|bufs| bufs.into_iter().map(|b| b.words).collect())
-        .map_err(|e| format!("{e:?}"))
 }
 
 fn check_random(seed: u64, cfg: &RandomConfig) -> usize {
