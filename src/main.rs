@@ -6,14 +6,15 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod bench;
-mod choice;
 mod compile;
-mod lowering;
 mod opt;
 mod render;
 mod run;
 mod source;
 mod view;
+
+// The flags and value parsers `lalo bench render` shares live in lalo-bench; `compile` names them so.
+use lalo_bench::cli::{args as lowering, choice};
 
 /// lalo: lowering local arrays for GPU kernels — compile, run and measure.
 #[derive(Parser)]

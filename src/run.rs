@@ -1,11 +1,11 @@
 //! `lalo run`: run a kernel on given or generated inputs and summarise its outputs.
 
-use crate::choice::{BoundsArg, Choice, TargetArg};
-use crate::lowering::ApproachArgs;
 use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::inputs::{self, BufferData, Inputs};
 use lalo_backends::interp::InterpOptions;
+use lalo_bench::cli::args::ApproachArgs;
+use lalo_bench::cli::choice::{BoundsArg, Choice, TargetArg};
 use lalo_ir::{Kernel, Scalar};
 use lalo_targets::{PrepareOptions, RunOptions, Target};
 use std::path::PathBuf;

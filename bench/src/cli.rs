@@ -1,10 +1,17 @@
 //! The `lalo bench` subcommands: `compile`, `render`, `plot`, and the hidden `cell` that runs one compile
-//! cell in a child process.
+//! cell in a child process; [`args`] and [`choice`] hold the flags and value parsers the render commands
+//! of `lalo` share with `lalo bench render`.
 
-use crate::compile::{self, CellResult, CellSpec, CompileConfig, KernelSource, Worker};
-use crate::render::{self, RenderSweep, Row};
+pub mod args;
+pub mod choice;
+
+use crate::compile::{self, CellResult, CellSpec, CompileConfig, KernelSource, Lowering, Worker};
+use crate::render::{self, RenderSweep, Robust, Row};
 use anyhow::{bail, Result};
+use args::{parse_robust, parse_stack, FlagParser, SharedArgs};
+use choice::{BuilderArg, Choice, TraversalArg};
 use indicatif::{ProgressBar, ProgressStyle};
+use lalo_raytrace::pipeline::{Backend, StackSize};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -82,7 +89,7 @@ pub struct CompileArgs {
     pub stack_element: Option<String>,
 }
 
-/// Arguments of `lalo bench render`.
+/// Arguments of `lalo bench render`: lists of what `lalo render` takes one of, each configuration a row.
 #[derive(clap::Args, Clone, Debug)]
 pub struct RenderArgs {
     /// Scenes: `builtin:NAME` or .obj/.ply files (repeatable). The stress scenes `builtin:far-sheet`,
@@ -90,49 +97,59 @@ pub struct RenderArgs {
     /// parameters (e.g. `builtin:far-sheet:offset=1e5`).
     #[arg(long = "scene", default_value = "builtin:study")]
     pub scenes: Vec<String>,
-    /// Image size, WxH.
-    #[arg(long, default_value = "640x480")]
-    pub size: String,
     /// Stack sizes: `auto` (the BVH's exact bound) and sizes N, comma-separated.
-    #[arg(long, default_value = "auto")]
-    pub stack: String,
+    #[arg(long, default_value = "auto", value_delimiter = ',',
+          value_parser = FlagParser::new(parse_stack))]
+    pub stack: Vec<StackSize>,
     /// Traversals, comma-separated: stack, short-stack (a ring of each --stack size with a restart
     /// trail), stackless (run once: it has no stack).
-    #[arg(long, default_value = "stack")]
-    pub traversal: String,
+    #[arg(long, default_value = "stack", value_delimiter = ',',
+          value_parser = Choice::<TraversalArg>::new("traversal"))]
+    pub traversal: Vec<TraversalArg>,
     /// Lowerings: `all`, an approach or APPROACH/VARIANT, comma-separated.
-    #[arg(long, default_value = "all")]
-    pub approach: String,
-    /// Backends: wgsl, spv, interp, comma-separated.
-    #[arg(long, default_value = "wgsl,spv")]
-    pub backend: String,
+    #[arg(long, default_value = "all", value_parser = FlagParser::new(parse_lowerings))]
+    pub approach: Lowerings,
+    /// Backends: the targets of `lalo targets`, comma-separated.
+    #[arg(long, default_value = "wgsl,spv", value_delimiter = ',',
+          value_parser = FlagParser::new(parse_backend))]
+    pub backend: Vec<Backend>,
     /// Add the CPU peers (bvh, obvhs BVH2 and CWBVH, lalo's f64 reference).
     #[arg(long)]
     pub peers: bool,
     /// BVH builders: median, sah, comma-separated.
-    #[arg(long, default_value = "median")]
-    pub builder: String,
-    /// Leaves hold fewer than this many triangles.
-    #[arg(long, default_value_t = 30)]
-    pub leaf: u32,
+    #[arg(long, default_value = "median", value_delimiter = ',',
+          value_parser = Choice::<BuilderArg>::new("BVH builder"))]
+    pub builder: Vec<BuilderArg>,
     /// Timed runs per configuration after one warm-up.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value = "5", value_parser = FlagParser::new(args::parse_repeat))]
     pub repeat: u32,
-    /// Longest wait for one GPU submission, seconds.
-    #[arg(long, default_value_t = 120.0)]
-    pub timeout_s: f64,
-    /// Adapter name substring (default: `LALO_ADAPTER`, else the best adapter).
-    #[arg(long)]
-    pub adapter: Option<String>,
     /// Write the table as CSV here.
     #[arg(long)]
     pub csv: Option<PathBuf>,
-    /// Robustness choices to sweep, `;`-separated (quote them), each a configuration of its own: `auto`,
-    /// `full`, `minimal`, a comma-separated feature list as `lalo render --robust LIST` takes (exactly those
-    /// features), or `full-LIST` (every feature but those listed). Features: safe-inverse, ize,
+    /// Robustness choices to sweep, `;`-separated (quote them), each a configuration of its own, as
+    /// `lalo render --robust` takes one: `auto`, `full`, `minimal`, a comma-separated feature list (exactly
+    /// those features), or `full-LIST` (every feature but those listed). Features: safe-inverse, ize,
     /// watertight, rebase, exact-edges, plane-distance. E.g. `auto;full;minimal;full-plane-distance`.
-    #[arg(long, default_value = "auto")]
-    pub robust: String,
+    #[arg(long, default_value = "auto", value_delimiter = ';',
+          value_parser = FlagParser::new(parse_robust))]
+    pub robust: Vec<Robust>,
+    /// Image size, BVH leaves, adapter and GPU timeout, as `lalo render` takes them.
+    #[command(flatten)]
+    pub shared: SharedArgs,
+}
+
+/// `lalo bench render --approach`: the lowerings of the list, in order.
+#[derive(Clone, Debug)]
+pub struct Lowerings(pub Vec<Lowering>);
+
+fn parse_lowerings(s: &str) -> Result<Lowerings> {
+    compile::parse_lowerings(s).map(Lowerings)
+}
+
+/// One backend of `lalo bench render --backend`: a target (the f64 reference is the peer `lalo-ref`).
+fn parse_backend(s: &str) -> Result<Backend> {
+    let mut one = render::parse_backends(s)?;
+    Ok(one.remove(0))
 }
 
 /// Arguments of `lalo bench plot`.
@@ -246,19 +263,6 @@ fn run_compile(a: &CompileArgs, cell_prefix: &[&str]) -> Result<()> {
     Ok(())
 }
 
-/// Parses `WxH` with positive sides.
-pub fn parse_size(s: &str) -> Result<(u32, u32)> {
-    let parsed = s
-        .split_once(['x', 'X'])
-        .and_then(|(w, h)| Some((w.trim().parse::<u32>().ok()?, h.trim().parse::<u32>().ok()?)));
-    match parsed {
-        Some((w, h)) if w > 0 && h > 0 && u64::from(w) * u64::from(h) <= 1 << 26 => Ok((w, h)),
-        _ => bail!(
-            "--size `{s}`: expected WxH with positive sides and at most 2^26 pixels, e.g. 640x480"
-        ),
-    }
-}
-
 struct RenderProgress {
     pb: ProgressBar,
 }
@@ -306,34 +310,23 @@ impl render::Progress for RenderProgress {
 }
 
 fn run_render(a: &RenderArgs) -> Result<()> {
-    let builders: Vec<String> = a
-        .builder
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(String::from)
-        .collect();
-    if builders.is_empty() {
-        bail!("--builder: give median, sah or both");
-    }
     let cfg = RenderSweep {
         scenes: a.scenes.clone(),
-        size: parse_size(&a.size)?,
-        stacks: render::parse_stack_choices(&a.stack)?,
-        traversals: a
-            .traversal
-            .split(',')
-            .map(|t| t.trim().parse())
-            .collect::<Result<Vec<_>>>()?,
-        lowerings: compile::parse_lowerings(&a.approach)?,
-        backends: render::parse_backends(&a.backend)?,
-        builders,
-        leaf: a.leaf,
+        size: a.shared.size,
+        stacks: a.stack.clone(),
+        traversals: a.traversal.iter().map(|t| t.0).collect(),
+        lowerings: a.approach.0.clone(),
+        backends: distinct(&a.backend),
+        builders: distinct(&a.builder)
+            .iter()
+            .map(|b| b.name().to_string())
+            .collect(),
+        leaf: a.shared.leaf,
         peers: a.peers,
         repeat: a.repeat,
-        timeout: seconds("--timeout-s", a.timeout_s)?,
-        adapter: a.adapter.clone(),
-        robust: render::parse_robust_choices(&a.robust)?,
+        timeout: a.shared.timeout,
+        adapter: a.shared.adapter.clone(),
+        robust: distinct(&a.robust),
     };
     let pb = ProgressBar::new_spinner();
     pb.enable_steady_tick(Duration::from_millis(200));
@@ -346,4 +339,15 @@ fn run_render(a: &RenderArgs) -> Result<()> {
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// `items` in order, each once.
+fn distinct<T: Clone + PartialEq>(items: &[T]) -> Vec<T> {
+    let mut out: Vec<T> = Vec::new();
+    for i in items {
+        if !out.contains(i) {
+            out.push(i.clone());
+        }
+    }
+    out
 }

@@ -6,6 +6,7 @@ use clap::error::ErrorKind;
 use clap::ValueEnum;
 use lalo_ir::BoundsPolicy;
 use lalo_passes::lower::{Approach, LOWERINGS};
+use lalo_raytrace::kernel::Traversal;
 use lalo_raytrace::pipeline::Backend;
 use std::ffi::OsStr;
 use std::marker::PhantomData;
@@ -123,8 +124,14 @@ named_arg!(
 named_arg!(
     /// `lalo render --backend`: where a render runs.
     RenderBackendArg(Backend),
-    lalo_bench::render::render_backends(),
+    crate::render::render_backends(),
     Backend::name
+);
+named_arg!(
+    /// `--traversal`: how the kernel walks the BVH.
+    TraversalArg(Traversal),
+    Traversal::ALL,
+    Traversal::name
 );
 
 /// Every approach's variants, in registry order, each name once.
@@ -145,4 +152,14 @@ pub enum BuilderArg {
     Median,
     /// The surface area heuristic.
     Sah,
+}
+
+impl BuilderArg {
+    /// The name on the command line, `median` or `sah`.
+    pub fn name(self) -> &'static str {
+        match self {
+            BuilderArg::Median => "median",
+            BuilderArg::Sah => "sah",
+        }
+    }
 }

@@ -1,0 +1,310 @@
+//! The flags of the render commands, defined once: [`SharedArgs`] (every render command: `lalo render`,
+//! `lalo view`, `lalo bench render`), [`SceneArgs`] (one render's scene and kernel: `lalo render` and
+//! `lalo view`) with its conversion into a [`RenderConfig`], [`ApproachArgs`] (every command that lowers a
+//! kernel), and a typed parser for each flag whose value is text.
+//!
+//! They live in lalo-bench because `lalo bench render` takes them and the root crate depends on this one.
+
+use crate::cli::choice::{
+    ApproachArg, BuilderArg, Choice, RenderBackendArg, TraversalArg, VariantArg,
+};
+use crate::render::{parse_robust_choices, Robust};
+use anyhow::{bail, Result};
+use clap::builder::TypedValueParser;
+use clap::error::ErrorKind;
+use lalo_ir::{BoundsPolicy, Module, MAX_VEC_LEN};
+use lalo_passes::lower::Approach;
+use lalo_passes::manager::{self, PassTiming, Pipeline, RunOptions};
+use lalo_raytrace::bvh::{Builder, SahParams};
+use lalo_raytrace::pipeline::{Backend, RenderConfig, StackSize};
+use lalo_raytrace::scene::LoadOptions;
+use lalo_raytrace::Camera;
+use std::ffi::OsStr;
+use std::time::Duration;
+
+/// The scene rendered when none is given.
+pub const DEFAULT_SCENE: &str = "builtin:study";
+
+/// The view of [`DEFAULT_SCENE`] when no camera is given: over the front right corner of the field, down
+/// onto the spheres, the panel at the back in view. ([`Camera::framing`] fits the whole bounding box, which
+/// leaves most of a 4:3 image empty for this flat scene.)
+pub const DEFAULT_SCENE_CAMERA: &str = "eye=60,48,75;target=-3,0,-6;fov=40";
+
+/// The most pixels an image may have.
+pub const MAX_PIXELS: u64 = 1 << 28;
+
+/// Parses a flag's text with a function whose error is the whole message (it names the flag, the value
+/// and what is allowed), reported as a usage error of the command.
+#[derive(Clone, Copy)]
+pub struct FlagParser<T>(fn(&str) -> Result<T>);
+
+impl<T> FlagParser<T> {
+    /// A parser that calls `parse`.
+    pub fn new(parse: fn(&str) -> Result<T>) -> FlagParser<T> {
+        FlagParser(parse)
+    }
+}
+
+impl<T: Clone + Send + Sync + 'static> TypedValueParser for FlagParser<T> {
+    type Value = T;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        _arg: Option<&clap::Arg>,
+        value: &OsStr,
+    ) -> Result<T, clap::Error> {
+        (self.0)(&value.to_string_lossy()).map_err(|e| {
+            clap::Error::raw(ErrorKind::ValueValidation, format!("{e:#}\n")).with_cmd(cmd)
+        })
+    }
+}
+
+/// `--size`: `WxH` with both sides positive and at most [`MAX_PIXELS`] pixels.
+pub fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let parsed = s
+        .split_once(['x', 'X'])
+        .and_then(|(w, h)| Some((w.trim().parse::<u32>().ok()?, h.trim().parse::<u32>().ok()?)));
+    match parsed {
+        Some((w, h)) if w > 0 && h > 0 && u64::from(w) * u64::from(h) <= MAX_PIXELS => Ok((w, h)),
+        _ => bail!(
+            "--size `{s}`: expected WxH with positive sides and at most 2^28 pixels, e.g. 640x480"
+        ),
+    }
+}
+
+/// `--leaf`: at least 2 (leaves hold fewer than N triangles, so at least one).
+pub fn parse_leaf(s: &str) -> Result<u32> {
+    match s.trim().parse::<u32>() {
+        Ok(n) if n >= 2 => Ok(n),
+        Ok(n) => bail!("--leaf {n}: leaves must be allowed at least one triangle, so N >= 2"),
+        Err(_) => bail!("--leaf `{s}`: expected a number of triangles N >= 2, e.g. 30"),
+    }
+}
+
+/// `--stack`: `auto` or a number of entries from 0 to [`MAX_VEC_LEN`] (0 loses every push).
+pub fn parse_stack(s: &str) -> Result<StackSize> {
+    match s.trim() {
+        "auto" => Ok(StackSize::Auto),
+        n => match n.parse::<u32>() {
+            Ok(n) if n <= MAX_VEC_LEN => Ok(StackSize::Fixed(n)),
+            _ => bail!(
+                "--stack `{s}`: expected `auto` or a number of entries from 0 to {MAX_VEC_LEN}, e.g. 16"
+            ),
+        },
+    }
+}
+
+/// `--robust`: one choice, `auto`, `full`, `minimal`, a feature list or `full-LIST` (the sweep of
+/// `lalo bench render` separates several with `;`).
+pub fn parse_robust(s: &str) -> Result<Robust> {
+    let mut choices = parse_robust_choices(s)?;
+    match choices.len() {
+        1 => Ok(choices.remove(0)),
+        _ => bail!(
+            "--robust `{s}`: expected one choice (`;` separates the choices of `lalo bench render`)"
+        ),
+    }
+}
+
+/// `--camera`: the SPEC syntax of [`Camera::parse`].
+pub fn parse_camera(s: &str) -> Result<Camera> {
+    Camera::parse(s).map_err(|e| anyhow::anyhow!("--camera `{s}`: {e:#}"))
+}
+
+/// `--timeout`: a positive number of seconds below a million.
+pub fn parse_timeout(s: &str) -> Result<Duration> {
+    match s.trim().parse::<f64>() {
+        Ok(t) if t > 0.0 && t < 1e6 => Ok(Duration::from_secs_f64(t)),
+        _ => bail!("--timeout `{s}`: expected a positive number of seconds, e.g. 120"),
+    }
+}
+
+/// `--max-dropped`: a fraction from 0 to 1.
+pub fn parse_fraction(s: &str) -> Result<f64> {
+    match s.trim().parse::<f64>() {
+        Ok(f) if (0.0..=1.0).contains(&f) => Ok(f),
+        _ => bail!("--max-dropped `{s}`: expected a fraction from 0 to 1, e.g. 0.01"),
+    }
+}
+
+/// `--repeat`: at least 1.
+pub fn parse_repeat(s: &str) -> Result<u32> {
+    at_least_one("--repeat", s)
+}
+
+/// `--frames`: at least 1.
+pub fn parse_frames(s: &str) -> Result<u32> {
+    at_least_one("--frames", s)
+}
+
+fn at_least_one(flag: &str, s: &str) -> Result<u32> {
+    match s.trim().parse::<u32>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => bail!("{flag} `{s}`: expected a whole number, at least 1"),
+    }
+}
+
+/// The flags every render command takes: `lalo render`, `lalo view` and `lalo bench render`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SharedArgs {
+    /// Image size as WxH.
+    #[arg(long, default_value = "640x480", value_parser = FlagParser::new(parse_size))]
+    pub size: (u32, u32),
+    /// Leaves hold fewer than N triangles (the median builder always splits larger nodes, SAH may stop earlier).
+    #[arg(long, value_name = "N", default_value = "30", value_parser = FlagParser::new(parse_leaf))]
+    pub leaf: u32,
+    /// A substring of the Vulkan adapter's name (else LALO_ADAPTER, else the best adapter).
+    #[arg(long)]
+    pub adapter: Option<String>,
+    /// Longest wait for one GPU submission, in seconds.
+    #[arg(long, alias = "timeout-s", value_name = "SECONDS", default_value = "120",
+          value_parser = FlagParser::new(parse_timeout))]
+    pub timeout: Duration,
+}
+
+/// The scene and kernel of one render: the flags `lalo render` and `lalo view` share.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SceneArgs {
+    /// The scene: `builtin:NAME` or an .obj/.ply file (optionally .gz).
+    #[arg(long, default_value = DEFAULT_SCENE)]
+    pub scene: String,
+    /// The lowering of the traversal stack (default for the kernel backends: vector-locals).
+    #[command(flatten)]
+    pub approach: ApproachArgs,
+    /// Where to render: the kernel on a target of `lalo targets` (WGSL or lalo's SPIR-V on the best Vulkan
+    /// adapter, the interpreter, native code, or the SIMT model with its counters and modelled GPU times in
+    /// the report's `simt`), or `cpu-ref`, the f64 CPU reference renderer.
+    #[arg(long, default_value = "wgsl", value_parser = Choice::<RenderBackendArg>::new("backend"))]
+    pub backend: RenderBackendArg,
+    /// The BVH builder.
+    #[arg(long, default_value = "median", value_parser = Choice::<BuilderArg>::new("BVH builder"))]
+    pub builder: BuilderArg,
+    /// Traversal stack entries: `auto` (the exact bound of the BVH, never overflows) or N.
+    #[arg(long, default_value = "auto", value_parser = FlagParser::new(parse_stack))]
+    pub stack: StackSize,
+    /// How the kernel walks the BVH: `stack` (a stack of --stack entries; a push onto a full one is lost
+    /// and marks the pixel), `short-stack` (a ring of --stack entries and a restart trail: exact at every
+    /// size) or `stackless` (a threaded BVH, no stack).
+    #[arg(long, default_value = "stack", value_parser = Choice::<TraversalArg>::new("traversal"))]
+    pub traversal: TraversalArg,
+    /// Camera: `eye=x,y,z;target=x,y,z;up=x,y,z;fov=DEG` or `ortho;eye=...;target=...;up=...;height=H`
+    /// (default: a view that frames the scene; for builtin:study, an overview of the field).
+    #[arg(long, value_name = "SPEC", value_parser = FlagParser::new(parse_camera))]
+    pub camera: Option<Camera>,
+    /// Robustness features: `auto` (decided per scene and camera; the report says what and why), `full`,
+    /// `minimal`, a list of safe-inverse, ize, watertight, rebase, exact-edges, plane-distance (exactly
+    /// those), or `full-LIST` (every feature but those listed).
+    #[arg(long, default_value = "auto", value_parser = FlagParser::new(parse_robust))]
+    pub robust: Robust,
+    /// Refuse a scene that loses more than this fraction of its triangles as degenerate (1 never refuses).
+    #[arg(long, default_value_t = lalo_raytrace::scene::MAX_DROPPED_FRACTION,
+          value_parser = FlagParser::new(parse_fraction))]
+    pub max_dropped: f64,
+    /// Image size, BVH leaves, adapter and GPU timeout.
+    #[command(flatten)]
+    pub shared: SharedArgs,
+}
+
+impl SceneArgs {
+    /// The builder `--builder` and `--leaf` name.
+    pub fn builder(&self) -> Builder {
+        builder_of(self.builder, self.shared.leaf)
+    }
+
+    /// The render the flags describe; what they do not set is as [`RenderConfig::new`] sets it.
+    pub fn render_config(&self) -> Result<RenderConfig> {
+        let backend = self.backend.0;
+        let lowering = if backend == Backend::CpuRef {
+            if self.approach.approach.is_some() || self.approach.variant.is_some() {
+                bail!("--approach and --variant lower the kernel; --backend cpu-ref renders without it, in f64");
+            }
+            None
+        } else {
+            Some(self.approach.lowering()?.unwrap_or(Approach::VectorLocals))
+        };
+        let (width, height) = self.shared.size;
+        let mut cfg = RenderConfig::new(self.scene.clone(), backend, width, height);
+        cfg.builder = Some(self.builder());
+        cfg.traversal = self.traversal.0;
+        cfg.stack = self.stack;
+        cfg.lowering = lowering;
+        cfg.simplify = !self.approach.no_simplify;
+        cfg.camera = camera_of(self.camera, &self.scene)?;
+        cfg.robustness = self.robust.choice;
+        cfg.load = LoadOptions {
+            max_dropped_fraction: self.max_dropped,
+        };
+        cfg.adapter = self.shared.adapter.clone();
+        cfg.timeout = self.shared.timeout;
+        Ok(cfg)
+    }
+}
+
+/// The builder `arg` names with leaves of fewer than `leaf` triangles.
+pub fn builder_of(arg: BuilderArg, leaf: u32) -> Builder {
+    match arg {
+        BuilderArg::Median => Builder::Median { leaf_size: leaf },
+        BuilderArg::Sah => Builder::Sah(SahParams {
+            max_leaf: leaf.saturating_sub(1),
+            ..SahParams::default()
+        }),
+    }
+}
+
+/// The camera given, else the default view of [`DEFAULT_SCENE`], else none (the scene's own).
+pub fn camera_of(given: Option<Camera>, scene: &str) -> Result<Option<Camera>> {
+    Ok(match (given, scene) {
+        (Some(c), _) => Some(c),
+        (None, DEFAULT_SCENE) => Some(Camera::parse(DEFAULT_SCENE_CAMERA)?),
+        (None, _) => None,
+    })
+}
+
+/// Flags that choose a lowering of local vectors.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ApproachArgs {
+    /// How local vectors are lowered: expand-tuples, global-stack or vector-locals (none: run the source IR).
+    #[arg(long, value_parser = Choice::<ApproachArg>::new("approach"))]
+    pub approach: Option<ApproachArg>,
+    /// expand-tuples: linear, binary or cond-tree; global-stack: thread-major or interleaved.
+    #[arg(long, value_parser = Choice::<VariantArg>::new("variant"))]
+    pub variant: Option<VariantArg>,
+    /// Do not run `simplify` after the lowering.
+    #[arg(long)]
+    pub no_simplify: bool,
+}
+
+impl ApproachArgs {
+    /// The lowering the flags name; `None` when no approach is given.
+    pub fn lowering(&self) -> Result<Option<Approach>> {
+        match (self.approach, self.variant) {
+            (None, None) => Ok(None),
+            (None, Some(_)) => bail!("--variant needs --approach"),
+            (Some(a), v) => Ok(Some(Approach::from_pair(a.0, v.map(|v| v.0))?)),
+        }
+    }
+
+    /// The pass pipeline of `lowering` under `bounds`: the lowering, then `simplify` unless `--no-simplify`.
+    pub fn pipeline_of(&self, lowering: Approach, bounds: BoundsPolicy) -> Pipeline {
+        if self.no_simplify {
+            lowering.lower_pipeline(bounds)
+        } else {
+            lowering.pipeline(bounds)
+        }
+    }
+
+    /// Lowers `module` as the flags say, out-of-range vector accesses as `bounds` says (unchanged when no
+    /// approach is given).
+    pub fn apply(&self, module: Module, bounds: BoundsPolicy) -> Result<(Module, Vec<PassTiming>)> {
+        match self.lowering()? {
+            None => Ok((module, Vec::new())),
+            Some(a) => Ok(manager::run_pipeline(
+                &self.pipeline_of(a, bounds),
+                module,
+                &RunOptions::default(),
+                &mut |_| {},
+            )?),
+        }
+    }
+}
