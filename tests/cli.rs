@@ -588,3 +588,181 @@ fn targets_lists_every_target_and_run_takes_each_name() {
         assert!(err.contains(name), "the refusal lists `{name}`: {err}");
     }
 }
+
+/// The flags `lalo render`, `lalo view` and `lalo bench render` share are parsed by one parser each: a bad
+/// value exits 1 before any work, with a message naming the flag, the value and what is allowed, the same
+/// in every command (bench render's lists check each element).
+#[test]
+fn render_flags_refuse_bad_values_alike_in_every_render_command() {
+    let cases: [(&[&str], &[&str]); 9] = [
+        (
+            &["--size", "0x5"],
+            &["--size `0x5`", "positive sides", "640x480"],
+        ),
+        (&["--size", "abc"], &["--size `abc`", "expected WxH"]),
+        (
+            &["--size", "100000x100000"],
+            &["--size `100000x100000`", "2^28 pixels"],
+        ),
+        (&["--leaf", "1"], &["--leaf 1", "N >= 2"]),
+        (&["--leaf", "many"], &["--leaf `many`", "N >= 2"]),
+        (
+            &["--timeout", "0"],
+            &["--timeout `0`", "positive number of seconds"],
+        ),
+        (&["--timeout", "soon"], &["--timeout `soon`", "seconds"]),
+        (
+            &["--stack", "deep"],
+            &["--stack `deep`", "`auto`", "0 to 1024"],
+        ),
+        (
+            &["--traversal", "loop"],
+            &[
+                "unknown traversal `loop`",
+                "stack, short-stack or stackless",
+            ],
+        ),
+    ];
+    for command in [&["render"][..], &["view"], &["bench", "render"]] {
+        for (args, says) in &cases {
+            let out = lalo()
+                .args(command)
+                .args(*args)
+                .env_remove("DISPLAY")
+                .output()
+                .unwrap();
+            assert_eq!(out.status.code(), Some(1), "{command:?} {args:?}");
+            let err = stderr_of(&out);
+            for s in *says {
+                assert!(
+                    err.contains(s),
+                    "{command:?} {args:?}: `{s}` missing from {err}"
+                );
+            }
+        }
+    }
+}
+
+/// The flags of one render (`lalo render`, `lalo view`) and the elements of bench render's lists.
+#[test]
+fn single_render_and_sweep_flags_name_the_bad_value() {
+    let single: [(&[&str], &str); 7] = [
+        (&["--robust", "ize,nope"], "unknown feature `nope`"),
+        (
+            &["--robust", "auto;full"],
+            "--robust `auto;full`: expected one choice",
+        ),
+        (
+            &["--robust", "full-"],
+            "name the features `full-` leaves out",
+        ),
+        (
+            &["--max-dropped", "2"],
+            "--max-dropped `2`: expected a fraction from 0 to 1",
+        ),
+        (&["--camera", "eye=0,0,1"], "--camera `eye=0,0,1`"),
+        (&["--backend", "cuda"], "unknown backend `cuda`"),
+        (
+            &["--builder", "kd"],
+            "unknown BVH builder `kd`: median or sah",
+        ),
+    ];
+    for command in ["render", "view"] {
+        for (args, says) in single {
+            let out = lalo()
+                .arg(command)
+                .args(args)
+                .env_remove("DISPLAY")
+                .output()
+                .unwrap();
+            assert_eq!(out.status.code(), Some(1), "{command} {args:?}");
+            assert!(
+                stderr_of(&out).contains(says),
+                "{command} {args:?}: {}",
+                stderr_of(&out)
+            );
+        }
+    }
+    let sweep: [(&[&str], &str); 6] = [
+        (&["--stack", "auto,8,x"], "--stack `x`"),
+        (&["--traversal", "stack,loop"], "unknown traversal `loop`"),
+        (&["--backend", "wgsl,cpu-ref"], "`cpu-ref` runs no kernel"),
+        (&["--builder", "median,kd"], "unknown BVH builder `kd`"),
+        (&["--robust", "auto;full-;full"], "`full-` leaves out"),
+        (
+            &["--repeat", "0"],
+            "--repeat `0`: expected a whole number, at least 1",
+        ),
+    ];
+    for (args, says) in sweep {
+        let out = lalo()
+            .args(["bench", "render"])
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        assert!(
+            stderr_of(&out).contains(says),
+            "{args:?}: {}",
+            stderr_of(&out)
+        );
+    }
+    // bench render's old spelling of the timeout still parses it, with the same check.
+    let out = lalo()
+        .args(["bench", "render", "--timeout-s", "0.0"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr_of(&out).contains("--timeout `0.0`"),
+        "{}",
+        stderr_of(&out)
+    );
+}
+
+/// `lalo render` prints its summary: the headline, the reference comparison and the robustness line, the
+/// last naming the `--robust` choice as given (`full-LIST` as bench render takes it).
+#[test]
+fn render_prints_a_summary_line_per_part() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("r.png");
+    let out = lalo()
+        .args([
+            "render",
+            "--backend",
+            "interp",
+            "--scene",
+            "builtin:cornell",
+        ])
+        .args([
+            "--size",
+            "8x6",
+            "--reference",
+            "--robust",
+            "full-ize",
+            "--out",
+        ])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 3, "{text}");
+    assert!(lines[0].starts_with("builtin:cornell: 8x6, "), "{text}");
+    assert!(lines[0].contains("median of 1"), "{text}");
+    assert!(
+        lines[0].ends_with(&format!("wrote {}", png.display())),
+        "{text}"
+    );
+    assert!(
+        lines[1].starts_with("against the f64 reference: "),
+        "{text}"
+    );
+    assert!(
+        lines[2].starts_with("robust (full-ize): included "),
+        "{text}"
+    );
+    let left_out = lines[2].split("left out ").nth(1).unwrap();
+    assert!(left_out.split(", ").any(|f| f == "ize"), "{text}");
+}

@@ -308,3 +308,27 @@ impl ApproachArgs {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_and_stacks_at_their_bounds() {
+        assert_eq!(parse_size("16384X16384").unwrap(), (16384, 16384));
+        assert!(parse_size("16385x16384").is_err());
+        assert_eq!(parse_size(" 4 x 3").unwrap(), (4, 3));
+        assert_eq!(parse_stack("0").unwrap(), StackSize::Fixed(0));
+        assert_eq!(parse_stack("1024").unwrap(), StackSize::Fixed(1024));
+        assert!(parse_stack("1025").is_err());
+        assert_eq!(parse_stack(" auto ").unwrap(), StackSize::Auto);
+    }
+
+    #[test]
+    fn the_default_scene_has_its_camera_and_others_none() {
+        let given = parse_camera("eye=0,0,5;target=0,0,0").unwrap();
+        assert_eq!(camera_of(Some(given), DEFAULT_SCENE).unwrap(), Some(given));
+        assert!(camera_of(None, DEFAULT_SCENE).unwrap().is_some());
+        assert_eq!(camera_of(None, "builtin:cornell").unwrap(), None);
+    }
+}
