@@ -1,7 +1,6 @@
 //! `lalo`: the command-line interface of the lalo toolkit.
 
 use anyhow::Result;
-use clap::error::ErrorKind;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
@@ -141,20 +140,9 @@ fn main() -> ExitCode {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
-    let cli = match Cli::try_parse() {
+    let cli: Cli = match lalo_bench::cli::parse_command_line() {
         Ok(cli) => cli,
-        // A value outside a flag's list is an error like any other of lalo's (exit 1); usage errors, help
-        // and version keep clap's behaviour.
-        Err(e)
-            if matches!(
-                e.kind(),
-                ErrorKind::InvalidValue | ErrorKind::ValueValidation
-            ) =>
-        {
-            let _ = e.print();
-            return ExitCode::FAILURE;
-        }
-        Err(e) => e.exit(),
+        Err(code) => return code,
     };
     let result = match &cli.command {
         Command::Check { files } => check(files),

@@ -4,7 +4,7 @@ use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::inputs::{self, BufferData, Inputs};
 use lalo_backends::interp::InterpOptions;
-use lalo_bench::cli::args::ApproachArgs;
+use lalo_bench::cli::args::{ApproachArgs, FlagParser};
 use lalo_bench::cli::choice::{BoundsArg, Choice, TargetArg};
 use lalo_ir::{Kernel, Scalar};
 use lalo_targets::{PrepareOptions, RunOptions, Target};
@@ -19,14 +19,14 @@ pub struct RunArgs {
     #[arg(long)]
     kernel: Option<String>,
     /// Grid size `W` or `WxH` (default: the kernel's declared grid).
-    #[arg(long)]
-    grid: Option<String>,
+    #[arg(long, value_parser = FlagParser::new(parse_grid))]
+    grid: Option<(u32, u32)>,
     /// A uniform parameter value, `NAME=VALUE` (repeatable).
-    #[arg(long = "param", value_name = "NAME=VALUE")]
-    params: Vec<String>,
+    #[arg(long = "param", value_name = "NAME=VALUE", value_parser = FlagParser::new(parse_param))]
+    params: Vec<(String, String)>,
     /// An input buffer as raw little-endian elements, `NAME=PATH.bin` (repeatable).
-    #[arg(long = "input", value_name = "NAME=PATH")]
-    inputs: Vec<String>,
+    #[arg(long = "input", value_name = "NAME=PATH", value_parser = FlagParser::new(parse_input))]
+    inputs: Vec<(String, String)>,
     /// Fill every input buffer and parameter not given explicitly from this seed.
     #[arg(long, value_name = "SEED")]
     random_inputs: Option<u64>,
@@ -69,15 +69,26 @@ pub fn parse_grid(s: &str) -> Result<(u32, u32)> {
     Ok((w, h))
 }
 
-fn split_assignment<'a>(flag: &str, s: &'a str) -> Result<(&'a str, &'a str)> {
+/// `--param NAME=VALUE`.
+fn parse_param(s: &str) -> Result<(String, String)> {
+    split_assignment("--param", s)
+}
+
+/// `--input NAME=PATH`.
+fn parse_input(s: &str) -> Result<(String, String)> {
+    split_assignment("--input", s)
+}
+
+fn split_assignment(flag: &str, s: &str) -> Result<(String, String)> {
     s.split_once('=')
+        .map(|(name, value)| (name.to_string(), value.to_string()))
         .ok_or_else(|| anyhow!("bad {flag} `{s}`: expected NAME=VALUE"))
 }
 
 /// Resolves the grid: the flag, else the kernel's default.
-fn grid_of(k: &Kernel, flag: Option<&str>) -> Result<(u32, u32)> {
+fn grid_of(k: &Kernel, flag: Option<(u32, u32)>) -> Result<(u32, u32)> {
     let grid = match flag {
-        Some(s) => parse_grid(s)?,
+        Some(g) => g,
         None => k.grid.default.ok_or_else(|| {
             anyhow!(
                 "kernel `{}` declares no default grid; give --grid W{}",
@@ -99,8 +110,7 @@ fn grid_of(k: &Kernel, flag: Option<&str>) -> Result<(u32, u32)> {
 /// Builds the kernel's inputs from the flags.
 fn gather_inputs(k: &Kernel, args: &RunArgs, grid: (u32, u32)) -> Result<Inputs> {
     let mut given_params = vec![None; k.params.len()];
-    for p in &args.params {
-        let (name, value) = split_assignment("--param", p)?;
+    for (name, value) in &args.params {
         let i = k
             .param_index(name)
             .ok_or_else(|| anyhow!("kernel `{}` has no parameter `{name}`", k.name))?;
@@ -111,8 +121,7 @@ fn gather_inputs(k: &Kernel, args: &RunArgs, grid: (u32, u32)) -> Result<Inputs>
         given_params[i as usize] = Some(lit);
     }
     let mut given_buffers: Vec<Option<BufferData>> = vec![None; k.inputs.len()];
-    for b in &args.inputs {
-        let (name, path) = split_assignment("--input", b)?;
+    for (name, path) in &args.inputs {
         let i = k
             .input_index(name)
             .ok_or_else(|| anyhow!("kernel `{}` has no input buffer `{name}`", k.name))?;
@@ -264,7 +273,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let loaded = source::load(&args.file)?;
     let (module, _) = args.approach.apply(loaded.module.clone(), bounds)?;
     let k = source::pick_kernel(&loaded.file, &module, args.kernel.as_deref())?;
-    let grid = grid_of(k, args.grid.as_deref())?;
+    let grid = grid_of(k, args.grid)?;
     let inputs = gather_inputs(k, args, grid)?;
     inputs::check_inputs(k, &inputs).with_context(|| format!("kernel `{}`", k.name))?;
     let target = lalo_targets::find(args.backend.0).map_err(|e| anyhow!("{e}"))?;

@@ -766,3 +766,31 @@ fn render_prints_a_summary_line_per_part() {
     let left_out = lines[2].split("left out ").nth(1).unwrap();
     assert!(left_out.split(", ").any(|f| f == "ize"), "{text}");
 }
+
+/// `lalo run`'s grid and assignments are parsed with the flags: a bad one exits 1 naming flag and value.
+#[test]
+fn run_refuses_a_bad_grid_or_assignment_while_parsing() {
+    for (args, says) in [
+        (["--grid", "0x4"], "bad --grid `0x4`: expected W or WxH"),
+        (["--grid", "wide"], "bad --grid `wide`"),
+        (
+            ["--param", "scale"],
+            "bad --param `scale`: expected NAME=VALUE",
+        ),
+        (
+            ["--input", "image"],
+            "bad --input `image`: expected NAME=VALUE",
+        ),
+    ] {
+        // The file does not exist: a flag refused while parsing is reported before the file is read.
+        let out = lalo()
+            .args(["run", "no/such/file.lalo"])
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = stderr_of(&out);
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!err.contains("no/such/file.lalo"), "{args:?}: {err}");
+    }
+}

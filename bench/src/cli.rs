@@ -10,6 +10,7 @@ use crate::render::{self, RenderSweep, Robust, Row};
 use anyhow::{bail, Result};
 use args::{parse_robust, parse_stack, FlagParser, SharedArgs};
 use choice::{BuilderArg, Choice, TraversalArg};
+use clap::error::ErrorKind;
 use indicatif::{ProgressBar, ProgressStyle};
 use lalo_raytrace::pipeline::{Backend, StackSize};
 use std::path::PathBuf;
@@ -184,6 +185,24 @@ pub struct CellArgs {
     /// Timed runs after the warm-up.
     #[arg(long)]
     pub runs: u32,
+}
+
+/// Parses the command line into `P`. A value a flag does not take is an error like any other of lalo's
+/// (printed, `Err` exit status 1); other usage errors, help and version exit here as clap has them.
+pub fn parse_command_line<P: clap::Parser>() -> Result<P, std::process::ExitCode> {
+    match P::try_parse() {
+        Ok(p) => Ok(p),
+        Err(e)
+            if matches!(
+                e.kind(),
+                ErrorKind::InvalidValue | ErrorKind::ValueValidation
+            ) =>
+        {
+            let _ = e.print();
+            Err(std::process::ExitCode::FAILURE)
+        }
+        Err(e) => e.exit(),
+    }
 }
 
 /// Runs a `lalo bench` subcommand; compile cells are started as `current_exe CELL_PREFIX... cell ...`.

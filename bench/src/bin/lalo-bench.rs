@@ -13,7 +13,10 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = match lalo_bench::cli::parse_command_line() {
+        Ok(cli) => cli,
+        Err(code) => return code,
+    };
     match lalo_bench::cli::run(&cli.command, &[]) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
