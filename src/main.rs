@@ -12,8 +12,10 @@ mod run;
 mod source;
 mod view;
 
-// The flags and value parsers `lalo bench render` shares live in lalo-bench; `compile` names them so.
-use lalo_bench::cli::{args as lowering, choice};
+// The flags and value parsers of the commands live in lalo-bench (`lalo bench render` shares them);
+// `compile` names them so.
+use lalo_bench::cli::args as choice;
+use lalo_bench::cli::args as lowering;
 
 /// lalo: lowering local arrays for GPU kernels — compile, run and measure.
 #[derive(Parser)]
@@ -140,7 +142,7 @@ fn main() -> ExitCode {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
-    let cli: Cli = match lalo_bench::cli::parse_command_line() {
+    let cli: Cli = match lalo_bench::cli::args::parse_command_line() {
         Ok(cli) => cli,
         Err(code) => return code,
     };

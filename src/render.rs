@@ -6,9 +6,8 @@
 
 mod summary;
 
-use crate::choice::{BoundsArg, Choice};
 use anyhow::{bail, Context, Result};
-use lalo_bench::cli::args::{parse_repeat, FlagParser, SceneArgs};
+use lalo_bench::cli::args::{parse_repeat, BoundsArg, Choice, FlagParser, SceneArgs};
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, RobustChoice, Robustness};
 use lalo_raytrace::robust::Feature;
 use std::io::IsTerminal;

@@ -2,8 +2,7 @@
 //! [`ViewOptions`].
 
 use anyhow::{bail, Result};
-use lalo_bench::cli::args::{builder_of, parse_frames, FlagParser, SceneArgs};
-use lalo_bench::cli::choice::BuilderArg;
+use lalo_bench::cli::args::{builder_of, parse_frames, BuilderArg, FlagParser, SceneArgs};
 use lalo_viewer::{Key, ViewOptions, KEYS_HELP};
 use std::path::PathBuf;
 

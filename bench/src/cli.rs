@@ -1,16 +1,13 @@
 //! The `lalo bench` subcommands: `compile`, `render`, `plot`, and the hidden `cell` that runs one compile
-//! cell in a child process; [`args`] and [`choice`] hold the flags and value parsers the render commands
-//! of `lalo` share with `lalo bench render`.
+//! cell in a child process; [`args`] holds the flags and value parsers of lalo's commands, which the render
+//! commands share with `lalo bench render`.
 
 pub mod args;
-pub mod choice;
 
 use crate::compile::{self, CellResult, CellSpec, CompileConfig, KernelSource, Lowering, Worker};
 use crate::render::{self, RenderSweep, Robust, Row};
 use anyhow::{bail, Result};
-use args::{parse_robust, parse_stack, FlagParser, SharedArgs};
-use choice::{BuilderArg, Choice, TraversalArg};
-use clap::error::ErrorKind;
+use args::{parse_robust, parse_stack, BuilderArg, Choice, FlagParser, SharedArgs, TraversalArg};
 use indicatif::{ProgressBar, ProgressStyle};
 use lalo_raytrace::pipeline::{Backend, StackSize};
 use std::path::PathBuf;
@@ -185,24 +182,6 @@ pub struct CellArgs {
     /// Timed runs after the warm-up.
     #[arg(long)]
     pub runs: u32,
-}
-
-/// Parses the command line into `P`. A value a flag does not take is an error like any other of lalo's
-/// (printed, `Err` exit status 1); other usage errors, help and version exit here as clap has them.
-pub fn parse_command_line<P: clap::Parser>() -> Result<P, std::process::ExitCode> {
-    match P::try_parse() {
-        Ok(p) => Ok(p),
-        Err(e)
-            if matches!(
-                e.kind(),
-                ErrorKind::InvalidValue | ErrorKind::ValueValidation
-            ) =>
-        {
-            let _ = e.print();
-            Err(std::process::ExitCode::FAILURE)
-        }
-        Err(e) => e.exit(),
-    }
 }
 
 /// Runs a `lalo bench` subcommand; compile cells are started as `current_exe CELL_PREFIX... cell ...`.

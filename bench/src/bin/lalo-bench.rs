@@ -13,7 +13,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    let cli: Cli = match lalo_bench::cli::parse_command_line() {
+    let cli: Cli = match lalo_bench::cli::args::parse_command_line() {
         Ok(cli) => cli,
         Err(code) => return code,
     };
