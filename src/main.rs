@@ -1,19 +1,21 @@
 //! `lalo`: the command-line interface of the lalo toolkit.
 
 use anyhow::Result;
-use clap::error::ErrorKind;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod bench;
-mod choice;
 mod compile;
-mod lowering;
 mod opt;
 mod render;
 mod run;
 mod source;
 mod view;
+
+// The flags and value parsers of the commands live in lalo-bench (`lalo bench render` shares them);
+// `compile` names them so.
+use lalo_bench::cli::args as choice;
+use lalo_bench::cli::args as lowering;
 
 /// lalo: lowering local arrays for GPU kernels — compile, run and measure.
 #[derive(Parser)]
@@ -140,20 +142,9 @@ fn main() -> ExitCode {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
-    let cli = match Cli::try_parse() {
+    let cli: Cli = match lalo_bench::cli::args::parse_command_line() {
         Ok(cli) => cli,
-        // A value outside a flag's list is an error like any other of lalo's (exit 1); usage errors, help
-        // and version keep clap's behaviour.
-        Err(e)
-            if matches!(
-                e.kind(),
-                ErrorKind::InvalidValue | ErrorKind::ValueValidation
-            ) =>
-        {
-            let _ = e.print();
-            return ExitCode::FAILURE;
-        }
-        Err(e) => e.exit(),
+        Err(code) => return code,
     };
     let result = match &cli.command {
         Command::Check { files } => check(files),
