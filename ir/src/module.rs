@@ -180,19 +180,23 @@ impl Kernel {
             .map(|i| i as u32)
     }
 
-    /// Number of nodes reachable from the body, counting shared nodes once.
-    pub fn reachable_nodes(&self) -> usize {
+    /// The nodes reachable from the body, each once, in depth-first pre-order from the body.
+    pub fn reachable(&self) -> Vec<ExprId> {
         let mut seen = vec![false; self.exprs.len()];
         let mut stack = vec![self.body];
-        let mut n = 0;
+        let mut out = Vec::new();
         while let Some(e) = stack.pop() {
-            if std::mem::replace(&mut seen[e.index()], true) {
-                continue;
+            if !std::mem::replace(&mut seen[e.index()], true) {
+                out.push(e);
+                self.exprs[e].for_each_child(|c| stack.push(c));
             }
-            n += 1;
-            self.exprs[e].for_each_child(|c| stack.push(c));
         }
-        n
+        out
+    }
+
+    /// Number of nodes reachable from the body, counting shared nodes once.
+    pub fn reachable_nodes(&self) -> usize {
+        self.reachable().len()
     }
 
     /// For each node, the number of operand slots of nodes reachable from the body that refer to it.
