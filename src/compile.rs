@@ -140,9 +140,16 @@ pub fn run(args: &CompileArgs) -> Result<()> {
             .with_context(|| file.clone())?
             .to_string()
             .into_bytes(),
+        #[cfg(not(feature = "native"))]
+        Emit::Clif | Emit::Asm => anyhow::bail!(
+            "`--emit {format:?}` prints Cranelift's code, which this build leaves out; build lalo with \
+             `--features native`"
+        ),
+        #[cfg(feature = "native")]
         Emit::Clif => lalo_native::emit_clif(k, bounds)
             .with_context(|| file.clone())?
             .into_bytes(),
+        #[cfg(feature = "native")]
         Emit::Asm => lalo_native::emit_asm(k, bounds)
             .with_context(|| file.clone())?
             .into_bytes(),

@@ -4,18 +4,20 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+#[cfg(feature = "bench")]
 mod bench;
 mod compile;
 mod opt;
 mod render;
 mod run;
 mod source;
+#[cfg(feature = "view")]
 mod view;
 
-// The flags and value parsers of the commands live in lalo-bench (`lalo bench render` shares them);
+// The flags and value parsers of the commands live in lalo-cli (`lalo bench render` shares them);
 // `compile` names them so.
-use lalo_bench::cli::args as choice;
-use lalo_bench::cli::args as lowering;
+use lalo_cli as choice;
+use lalo_cli as lowering;
 
 /// lalo: lowering local arrays for GPU kernels — compile, run and measure.
 #[derive(Parser)]
@@ -51,11 +53,36 @@ enum Command {
     /// Lower a kernel and emit SPIR-V, SPIR-V assembly, WGSL or the lowered IR.
     Compile(compile::CompileArgs),
     /// Measure compile time and render time of the approaches side by side (CSV, tables, figures).
+    #[cfg(feature = "bench")]
     Bench(bench::BenchArgs),
+    /// Measure compile time and render time of the approaches (not in this build: `--features bench`).
+    #[cfg(not(feature = "bench"))]
+    Bench(LeftOut),
     /// Render a scene with the traversal kernel (or the f64 reference) and write a PNG and a JSON report.
     Render(render::RenderArgs),
     /// Show the traversal kernel live in a window; keys switch lowering, backend, builder and stack size.
+    #[cfg(feature = "view")]
     View(view::ViewArgs),
+    /// Show the traversal kernel live in a window (not in this build: `--features view`).
+    #[cfg(not(feature = "view"))]
+    View(LeftOut),
+}
+
+/// The arguments of a command this build leaves out: taken as they come, so that the error names the
+/// feature that brings the command in.
+#[cfg(not(all(feature = "bench", feature = "view")))]
+#[derive(clap::Args)]
+struct LeftOut {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    args: Vec<String>,
+}
+
+/// The error of a command this build leaves out.
+#[cfg(not(all(feature = "bench", feature = "view")))]
+fn left_out(command: &str, feature: &str) -> Result<()> {
+    anyhow::bail!(
+        "`lalo {command}` is not in this build; build lalo with `--features {feature}` (or `--features full`)"
+    )
 }
 
 fn list_targets() -> Result<()> {
@@ -142,7 +169,7 @@ fn main() -> ExitCode {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
-    let cli: Cli = match lalo_bench::cli::args::parse_command_line() {
+    let cli: Cli = match lalo_cli::parse_command_line() {
         Ok(cli) => cli,
         Err(code) => return code,
     };
@@ -156,8 +183,14 @@ fn main() -> ExitCode {
         Command::Opt(args) => opt::run(args),
         Command::Compile(args) => compile::run(args),
         Command::Render(args) => render::run(args),
+        #[cfg(feature = "bench")]
         Command::Bench(args) => bench::run(args),
+        #[cfg(not(feature = "bench"))]
+        Command::Bench(_) => left_out("bench", "bench"),
+        #[cfg(feature = "view")]
         Command::View(args) => view::run(args),
+        #[cfg(not(feature = "view"))]
+        Command::View(_) => left_out("view", "view"),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -165,5 +198,39 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// Runs where a command is left out: the lean build of the main job (`cargo test -p lalo --bin lalo`).
+#[cfg(all(test, not(all(feature = "bench", feature = "view"))))]
+mod tests {
+    use super::*;
+
+    /// A command this build leaves out still parses, whatever its flags, and its error names the feature.
+    #[test]
+    fn a_left_out_command_names_its_feature() {
+        let mut checked = 0;
+        for (command, feature, built) in [
+            ("bench", "bench", cfg!(feature = "bench")),
+            ("view", "view", cfg!(feature = "view")),
+        ] {
+            if built {
+                continue;
+            }
+            let cli = Cli::try_parse_from(["lalo", command, "render", "--size", "8x8"])
+                .unwrap_or_else(|e| panic!("`lalo {command} ...` parses: {e}"));
+            let err = match &cli.command {
+                #[cfg(not(feature = "bench"))]
+                Command::Bench(_) => left_out("bench", "bench"),
+                #[cfg(not(feature = "view"))]
+                Command::View(_) => left_out("view", "view"),
+                _ => panic!("`lalo {command}` parsed as another command"),
+            }
+            .expect_err("a left-out command fails");
+            let msg = err.to_string();
+            assert!(msg.contains(&format!("--features {feature}")), "{msg}");
+            checked += 1;
+        }
+        assert!(checked > 0);
     }
 }

@@ -7,7 +7,7 @@
 mod summary;
 
 use anyhow::{bail, Context, Result};
-use lalo_bench::cli::args::{parse_repeat, BoundsArg, Choice, FlagParser, SceneArgs};
+use lalo_cli::{parse_repeat, BoundsArg, Choice, FlagParser, SceneArgs};
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, RobustChoice, Robustness};
 use lalo_raytrace::robust::Feature;
 use std::io::IsTerminal;

@@ -4,7 +4,7 @@ use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::inputs::{self, BufferData, Inputs};
 use lalo_backends::interp::InterpOptions;
-use lalo_bench::cli::args::{ApproachArgs, BoundsArg, Choice, FlagParser, TargetArg};
+use lalo_cli::{ApproachArgs, BoundsArg, Choice, FlagParser, TargetArg};
 use lalo_ir::{Kernel, Scalar};
 use lalo_targets::{PrepareOptions, RunOptions, Target};
 use std::path::PathBuf;

@@ -2,7 +2,7 @@
 //! [`ViewOptions`].
 
 use anyhow::{bail, Result};
-use lalo_bench::cli::args::{builder_of, parse_frames, BuilderArg, FlagParser, SceneArgs};
+use lalo_cli::{builder_of, parse_frames, BuilderArg, FlagParser, SceneArgs};
 use lalo_viewer::{Key, ViewOptions, KEYS_HELP};
 use std::path::PathBuf;
 

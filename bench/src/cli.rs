@@ -2,7 +2,8 @@
 //! cell in a child process; [`args`] holds the flags and value parsers of lalo's commands, which the render
 //! commands share with `lalo bench render`.
 
-pub mod args;
+/// The flags lalo's commands share, which `bench render` takes too.
+pub use lalo_cli as args;
 
 use crate::compile_time::{
     self as compile, CellResult, CellSpec, CompileConfig, KernelSource, Lowering, Worker,

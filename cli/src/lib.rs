@@ -8,10 +8,13 @@
 //!   for the others (`WxH`, `auto` or N, a camera, a robustness choice, seconds).
 //! - [`parse_command_line`]: a value a flag does not take is an error like any other (exit 1).
 //!
-//! They live in lalo-bench because `lalo bench render` takes them and the root crate depends on this one.
+//! A crate of their own, below both `lalo` and lalo-bench, so that the `lalo` binary's main job builds
+//! without the benchmarks' dependencies.
 
-use crate::render::{parse_robust_choices, Robust};
+pub mod choices;
+
 use anyhow::{bail, Result};
+use choices::{parse_robust_choices, Robust};
 use clap::builder::{PossibleValue, TypedValueParser};
 use clap::error::ErrorKind;
 use clap::ValueEnum;
@@ -141,7 +144,7 @@ named_arg!(
 named_arg!(
     /// `lalo render --backend`: where a render runs.
     RenderBackendArg(Backend),
-    crate::render::render_backends(),
+    choices::render_backends(),
     Backend::name
 );
 named_arg!(
