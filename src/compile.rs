@@ -6,8 +6,9 @@ use crate::lowering::ApproachArgs;
 use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::ValueEnum;
-use lalo_backends::{spirv, wgsl};
+use lalo_backends::{spirv, structured, wgsl};
 use lalo_ir::BoundsPolicy;
+use lalo_passes::manager::RunOptions;
 use std::path::PathBuf;
 
 /// Arguments of `lalo compile`.
@@ -46,6 +47,10 @@ pub struct CompileArgs {
     /// Write the output here instead of standard output (required for --emit spv).
     #[arg(short = 'o', long = "output", value_name = "OUT")]
     output: Option<PathBuf>,
+    /// Verify the IR after every lowering pass and validate the structured form before printing it (always
+    /// on in debug builds).
+    #[arg(long)]
+    verify_each: bool,
 }
 
 /// The formats `lalo compile` writes.
@@ -127,8 +132,21 @@ pub fn run(args: &CompileArgs) -> Result<()> {
         }
         None => (args.scene.clone(), raytrace_module(args)?),
     };
-    let (module, _) = args.approach.apply(source_module, bounds)?;
+    let run = RunOptions {
+        verify_each: args.verify_each,
+        ..RunOptions::default()
+    };
+    let (module, _) = args.approach.apply_with(source_module, bounds, &run)?;
     let k = source::pick_kernel(&file, &module, args.kernel.as_deref())?;
+    // The structured form every shader printer prints, validated on `--verify-each` (a debug build's
+    // `build` validates it already).
+    let structured = || -> Result<structured::Function> {
+        let sf = structured::build(k, bounds).with_context(|| file.clone())?;
+        if args.verify_each {
+            structured::validate(&sf, bounds).with_context(|| file.clone())?;
+        }
+        Ok(sf)
+    };
     let bytes: Vec<u8> = match format {
         Emit::Ir => {
             let single = lalo_ir::Module {
@@ -136,10 +154,7 @@ pub fn run(args: &CompileArgs) -> Result<()> {
             };
             lalo_ir::text::print_module(&single).into_bytes()
         }
-        Emit::Structured => lalo_backends::structured::build(k, bounds)
-            .with_context(|| file.clone())?
-            .to_string()
-            .into_bytes(),
+        Emit::Structured => structured()?.to_string().into_bytes(),
         Emit::Clif => lalo_native::emit_clif(k, bounds)
             .with_context(|| file.clone())?
             .into_bytes(),
@@ -151,7 +166,7 @@ pub fn run(args: &CompileArgs) -> Result<()> {
                 bounds,
                 ..wgsl::WgslOptions::default()
             };
-            wgsl::emit(k, &opts)
+            wgsl::emit_structured(k, &structured()?, &opts)
                 .with_context(|| file.clone())?
                 .into_bytes()
         }
@@ -160,7 +175,8 @@ pub fn run(args: &CompileArgs) -> Result<()> {
                 bounds,
                 ..spirv::SpirvOptions::default()
             };
-            let words = spirv::emit(k, &opts).with_context(|| file.clone())?;
+            let words =
+                spirv::emit_structured(k, &structured()?, &opts).with_context(|| file.clone())?;
             if format == Emit::SpvAsm {
                 spirv::disassemble(&words).into_bytes()
             } else {

@@ -42,12 +42,22 @@ impl ApproachArgs {
     /// Lowers `module` as the flags say, out-of-range vector accesses as `bounds` says (unchanged when no
     /// approach is given).
     pub fn apply(&self, module: Module, bounds: BoundsPolicy) -> Result<(Module, Vec<PassTiming>)> {
+        self.apply_with(module, bounds, &RunOptions::default())
+    }
+
+    /// [`ApproachArgs::apply`], running the pipeline with `opts` (e.g. verifying after every pass).
+    pub fn apply_with(
+        &self,
+        module: Module,
+        bounds: BoundsPolicy,
+        opts: &RunOptions,
+    ) -> Result<(Module, Vec<PassTiming>)> {
         match self.lowering()? {
             None => Ok((module, Vec::new())),
             Some(a) => Ok(manager::run_pipeline(
                 &self.pipeline_of(a, bounds),
                 module,
-                &RunOptions::default(),
+                opts,
                 &mut |_| {},
             )?),
         }

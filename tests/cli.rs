@@ -472,6 +472,37 @@ fn compile_emits_the_structured_form_every_backend_prints() {
 }
 
 #[test]
+fn compile_verify_each_validates_the_structured_form_before_printing() {
+    for approach in ["vector-locals", "global-stack", "expand-tuples"] {
+        for (emit, marker) in [("wgsl", "@compute"), ("spvasm", "OpEntryPoint GLCompute")] {
+            let out = lalo()
+                .args([
+                    "compile",
+                    &example("stack_dfs.lalo"),
+                    "--approach",
+                    approach,
+                ])
+                .args([
+                    "--bounds",
+                    "read-zero-skip-write",
+                    "--verify-each",
+                    "--emit",
+                    emit,
+                ])
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{approach} {emit}: {}",
+                stderr_of(&out)
+            );
+            let text = String::from_utf8(out.stdout).unwrap();
+            assert!(text.contains(marker), "{approach} {emit}:\n{text}");
+        }
+    }
+}
+
+#[test]
 fn run_native_prints_what_the_interpreter_prints_and_compile_emits_clif_and_asm() {
     for approach in ["vector-locals", "global-stack", "expand-tuples"] {
         let run = |backend: &str| {

@@ -14,7 +14,9 @@
 //! what the verifier cannot: that memory tokens are used in an order the emitted statements can keep, and
 //! constant indices under the `unchecked` policy.
 
-use super::{BinOp, Block, Function, Inst, Local, LocalId, Stmt, Ty, UnOp, ValueDef, ValueId};
+use super::{
+    BinOp, Block, Function, Inst, Local, LocalId, Stmt, Ty, UnOp, ValidateError, ValueDef, ValueId,
+};
 use crate::layout::{PARAMS_HEADER_WORDS, SCRATCH_BASE_WORD};
 use lalo_ir::linearity::Linearity;
 use lalo_ir::types::VecStorage;
@@ -55,6 +57,15 @@ pub enum BuildError {
         /// Where.
         span: Span,
     },
+    /// The form built breaks an invariant its printers rely on (a bug of the builder, reported rather than
+    /// printed; checked in debug builds and on `--verify-each`).
+    #[error("kernel `{kernel}`: the structured form is invalid: {error}")]
+    Invalid {
+        /// The kernel.
+        kernel: String,
+        /// The broken invariant.
+        error: ValidateError,
+    },
 }
 
 /// Verifies `k` and builds its structured form under `bounds`.
@@ -81,11 +92,23 @@ pub fn build_with(
     let mut cx = Cx::new(k, info, lin, bounds);
     cx.entry()?;
     let body = cx.blocks.pop().unwrap_or_default();
-    Ok(Function {
+    let f = Function {
         name: k.name.clone(),
         values: cx.values,
         locals: cx.locals,
         body,
+    };
+    if cfg!(debug_assertions) {
+        checked(&f, bounds)?;
+    }
+    Ok(f)
+}
+
+/// Validates `f`, built from a kernel under `bounds`, as a [`BuildError`].
+fn checked(f: &Function, bounds: BoundsPolicy) -> Result<(), BuildError> {
+    super::validate(f, bounds).map_err(|error| BuildError::Invalid {
+        kernel: f.name.clone(),
+        error,
     })
 }
 

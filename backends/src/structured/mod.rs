@@ -17,8 +17,10 @@
 
 mod build;
 mod display;
+mod validate;
 
 pub use build::{build, build_with, BuildError};
+pub use validate::{validate, ValidateError};
 
 use lalo_ir::{Axis, Literal, Scalar};
 
