@@ -6,6 +6,11 @@
 //! - `lower/`: run every lowering of the registry followed by `simplify`; the expectation has one section per
 //!   lowering, named by its stable name: the notes of `lower-locals` (`note: ...`), then the lowered and
 //!   simplified module, or the error.
+//! - `structured/`: lower the file with the lowering its `// lowering: NAME` line names (default
+//!   `vector-locals`) and `simplify`, under the policy its `// bounds: POLICY` line names (default `restrict`),
+//!   and build the structured form. The sections are `structured` (the form's text, then the validator's
+//!   verdict), `wgsl` (the WGSL text) and `spirv` (the SPIR-V disassembly), lines without trailing spaces;
+//!   or `error` where the lowering or the build fails.
 //!
 //! An expectation is a block of `//` comment lines opened by `// ==== expect ====` (or
 //! `// ==== expect NAME ====`). The lines before the first block are the test's source; the whole file is
@@ -141,6 +146,76 @@ fn lower_output(text: &str) -> Result<Vec<Section>, String> {
     Ok(out)
 }
 
+/// The value of the `// KEY: VALUE` header line of `text`, if it has one.
+fn header<'t>(text: &'t str, key: &str) -> Option<&'t str> {
+    text.lines()
+        .find_map(|l| l.strip_prefix("// ")?.strip_prefix(key)?.strip_prefix(':'))
+        .map(str::trim)
+}
+
+/// The structured form of the file's kernel with the validator's verdict, and the WGSL and SPIR-V printed
+/// from it.
+fn structured_output(text: &str, source: &str) -> Result<Vec<Section>, String> {
+    use lalo_backends::{spirv, structured, wgsl};
+    let lowering: Approach = header(source, "lowering")
+        .unwrap_or("vector-locals")
+        .parse()
+        .map_err(|e| format!("the `// lowering:` line: {e}"))?;
+    let bounds = match header(source, "bounds") {
+        None => BoundsPolicy::Restrict,
+        Some(name) => BoundsPolicy::from_name(name)
+            .ok_or_else(|| format!("the `// bounds:` line names no policy: `{name}`"))?,
+    };
+    let module = parse_module(text).map_err(|e| format!("the source does not parse: {e}"))?;
+    let section = |name: &str, text: String| Section {
+        name: name.to_string(),
+        text,
+    };
+    let error = |e: &dyn std::fmt::Display| Ok(vec![section("error", format!("{e}\n"))]);
+    let opts = RunOptions {
+        verify_each: true,
+        ..RunOptions::default()
+    };
+    let m = match run_pipeline(&lowering.pipeline(bounds), module, &opts, &mut |_| {}) {
+        Ok((m, _)) => m,
+        Err(e) => return error(&e),
+    };
+    let [k] = &m.kernels[..] else {
+        return Err("a structured file test holds one kernel".into());
+    };
+    let sf = match structured::build(k, bounds) {
+        Ok(sf) => sf,
+        Err(e) => return error(&e),
+    };
+    let verdict = match structured::validate(&sf, bounds) {
+        Ok(()) => "valid".to_string(),
+        Err(e) => format!("invalid: {e}"),
+    };
+    let shader = lalo_backends::layout::ShaderOptions {
+        bounds,
+        ..Default::default()
+    };
+    // Each line without naga's trailing spaces, the last one ended.
+    let lines = |s: String| {
+        s.lines()
+            .map(|l| l.trim_end().to_string() + "\n")
+            .collect::<String>()
+    };
+    let wgsl = match wgsl::emit_structured(k, &sf, &shader) {
+        Ok(text) => lines(text),
+        Err(e) => format!("error: {e}\n"),
+    };
+    let spirv = match spirv::emit_structured(k, &sf, &shader) {
+        Ok(words) => lines(spirv::disassemble(&words)),
+        Err(e) => format!("error: {e}\n"),
+    };
+    Ok(vec![
+        section("structured", format!("{sf}{verdict}\n")),
+        section("wgsl", wgsl),
+        section("spirv", spirv),
+    ])
+}
+
 /// A line diff of `want` against `got` (longest common subsequence), `-` for expected, `+` for actual.
 fn diff(want: &str, got: &str) -> String {
     let (a, b): (Vec<&str>, Vec<&str>) = (want.lines().collect(), got.lines().collect());
@@ -186,6 +261,7 @@ fn check_file(path: &Path, bless: bool) -> Result<(), String> {
             text: verify_output(&text),
         }],
         "lower" => lower_output(&text)?,
+        "structured" => structured_output(&text, &file.source)?,
         other => return Err(format!("unknown kind of file test `{other}/`")),
     };
     if bless {
@@ -232,7 +308,7 @@ fn check_file(path: &Path, bless: bool) -> Result<(), String> {
 fn test_files() -> Vec<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/filetests");
     let mut files = Vec::new();
-    for kind in ["verify", "lower"] {
+    for kind in ["verify", "lower", "structured"] {
         let dir = root.join(kind);
         let entries = std::fs::read_dir(&dir)
             .unwrap_or_else(|e| panic!("cannot list {}: {e}", dir.display()));
@@ -286,6 +362,15 @@ fn a_file_splits_into_source_and_expectations_and_joins_back() {
     );
     assert_eq!(join(&f.source, &f.sections), text);
     assert!(split("// ==== expect ====\nnot a comment\n").is_err());
+}
+
+#[test]
+fn a_header_line_names_a_setting() {
+    let text =
+        "// A test.\n// bounds: unchecked\nkernel k dims(1) {\n  // lowering: not a header\n}\n";
+    assert_eq!(header(text, "bounds"), Some("unchecked"));
+    assert_eq!(header(text, "lowering"), None);
+    assert_eq!(header(text, "approach"), None);
 }
 
 #[test]
