@@ -13,18 +13,27 @@
 //! The kernel is verified here (stage `Lowered`), so the walk trusts the types; what it still checks is
 //! what the verifier cannot: that memory tokens are used in an order the emitted statements can keep, and
 //! constant indices under the `unchecked` policy.
+//!
+//! This module holds the entry point and the dispatch over nodes; the rest is split by concern: `walk` (the
+//! memo and its scopes), `slots` (`if` and `while`), `bounds` (local vectors and the bounds policy),
+//! `tokens` (memory order and scratch accesses) and `numeric` (the numeric rules).
 
 use super::{
     BinOp, Block, Function, Inst, Local, LocalId, Stmt, Ty, UnOp, ValidateError, ValueDef, ValueId,
 };
 use crate::layout::{PARAMS_HEADER_WORDS, SCRATCH_BASE_WORD};
 use lalo_ir::linearity::Linearity;
-use lalo_ir::types::VecStorage;
 use lalo_ir::verify::{verify_kernel, KernelInfo, Stage, VerifyError, VerifyOptions};
-use lalo_ir::{
-    Axis, BoundsPolicy, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, Span, Type, VarId,
-};
-use std::collections::{HashMap, HashSet};
+use lalo_ir::{Axis, BoundsPolicy, Expr, ExprId, Kernel, Literal, Scalar, Span};
+use std::collections::HashMap;
+use tokens::TokenState;
+use walk::{disown, Memo};
+
+mod bounds;
+mod numeric;
+mod slots;
+mod tokens;
+mod walk;
 
 /// Why a kernel has no structured form.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -89,13 +98,13 @@ pub fn build_with(
     lin: &Linearity,
     bounds: BoundsPolicy,
 ) -> Result<Function, BuildError> {
-    let mut cx = Cx::new(k, info, lin, bounds);
-    cx.entry()?;
-    let body = cx.blocks.pop().unwrap_or_default();
+    let mut fb = FormBuilder::new(k, info, lin, bounds);
+    fb.entry()?;
+    let body = fb.blocks.pop().unwrap_or_default();
     let f = Function {
         name: k.name.clone(),
-        values: cx.values,
-        locals: cx.locals,
+        values: fb.values,
+        locals: fb.locals,
         body,
     };
     if cfg!(debug_assertions) {
@@ -135,42 +144,8 @@ enum Val {
     Token(u32),
 }
 
-/// Locals that hold a value of some shape across blocks.
-#[derive(Clone, Debug)]
-enum Slot {
-    Scalar(LocalId),
-    One(LocalId),
-    Vector(LocalId),
-    /// `owned`: whether the value read back owns the local (see [`Val::Array`]).
-    Array(LocalId, bool),
-    Tuple(Vec<Slot>),
-    Token,
-}
-
-/// What the builder knows of a token: effects are emitted in evaluation order, which is token order as long
-/// as no token is used after a store (or a move into a loop's or an `if`'s state) consumed it. Each chain of
-/// tokens orders its own region of the scratch buffer, as global-stack lowering makes them.
-#[derive(Clone, Copy, Debug)]
-struct TokenState {
-    /// A store or a move consumed it.
-    consumed: bool,
-    /// The loop nesting depth where it was made: a loop must not consume a token made outside it, since it
-    /// would consume it again on the next iteration.
-    depth: u32,
-}
-
-/// A memoised value, valid while the first `reads` binding frames are the ones it was computed under: the
-/// frame at depth `reads` (1-based) still has identity `frame`. A frame changes only together with every
-/// frame above it (popped, or renamed while a variable is shadowed, see [`Cx::with_binding`]), so that one
-/// check covers every frame below it too.
-#[derive(Clone, Debug)]
-struct Memo {
-    value: Val,
-    reads: usize,
-    frame: u64,
-}
-
-struct Cx<'k> {
+/// The builder's state over one kernel: the form built so far, the memo of the walk, bindings and tokens.
+struct FormBuilder<'k> {
     k: &'k Kernel,
     info: &'k KernelInfo,
     /// Which `vec_write`s may update their vector in place.
@@ -206,10 +181,10 @@ struct Cx<'k> {
     scratch_base: Option<ValueId>,
 }
 
-impl<'k> Cx<'k> {
+impl<'k> FormBuilder<'k> {
     fn new(k: &'k Kernel, info: &'k KernelInfo, lin: &'k Linearity, bounds: BoundsPolicy) -> Self {
         let n = k.exprs.len();
-        Cx {
+        FormBuilder {
             k,
             info,
             lin,
@@ -234,8 +209,6 @@ impl<'k> Cx<'k> {
             scratch_base: None,
         }
     }
-
-    // ---- values, locals and blocks ---------------------------------------------------------------------
 
     /// Defines a value computed by `inst` at this point of the current block.
     fn def(&mut self, inst: Inst, ty: Ty) -> ValueId {
@@ -345,20 +318,6 @@ impl<'k> Cx<'k> {
         self.block().push(s);
     }
 
-    fn open(&mut self) {
-        self.blocks.push(Block::new());
-        self.scopes.push(self.memo_log.len());
-    }
-
-    fn close(&mut self) -> Block {
-        let mark = self.scopes.pop().unwrap_or(0);
-        // In reverse, so that a node memoised twice in the scope gets back the entry from before it.
-        for (e, before) in self.memo_log.drain(mark..).rev() {
-            self.memo[e.index()] = before;
-        }
-        self.blocks.pop().unwrap_or_default()
-    }
-
     fn unsupported(&self, e: ExprId, why: impl Into<String>) -> BuildError {
         BuildError::Unsupported {
             what: self.k.expr(e).kind_name(),
@@ -366,8 +325,6 @@ impl<'k> Cx<'k> {
             span: self.k.span(e),
         }
     }
-
-    // ---- the entry point -------------------------------------------------------------------------------
 
     fn entry(&mut self) -> Result<(), BuildError> {
         let u = Scalar::U32;
@@ -418,45 +375,6 @@ impl<'k> Cx<'k> {
         Ok(())
     }
 
-    // ---- the walk --------------------------------------------------------------------------------------
-
-    fn eval(&mut self, e: ExprId) -> Result<Val, BuildError> {
-        if let Some(m) = self.memo[e.index()].as_ref() {
-            if m.reads == 0 || self.frames.get(m.reads - 1) == Some(&m.frame) {
-                self.reads = self.reads.max(m.reads);
-                return Ok(disown(m.value.clone()));
-            }
-        }
-        let start = self.frames.len();
-        let outer = std::mem::replace(&mut self.reads, 0);
-        let v = lalo_ir::stack::with_room(|| self.eval_node(e))?;
-        // Frames above `start` were bound inside `e` and are gone now. What `e` read below them is only
-        // known as a maximum, so a read of an inner frame counts as a read of every outer one.
-        let reads = self.reads.min(start);
-        self.reads = outer.max(reads);
-        // A shared node's value comes back from the memo, holding the same locals.
-        let v = if self.uses[e.index()] > 1 {
-            disown(v)
-        } else {
-            v
-        };
-        let entry = Memo {
-            value: v.clone(),
-            reads,
-            frame: reads.checked_sub(1).map_or(0, |d| self.frames[d]),
-        };
-        let before = self.memo[e.index()].replace(entry);
-        self.memo_log.push((e, before));
-        Ok(v)
-    }
-
-    fn scalar(&mut self, e: ExprId) -> Result<ValueId, BuildError> {
-        match self.eval(e)? {
-            Val::Scalar(v) => Ok(v),
-            _ => unreachable!("the verifier types this operand as a scalar"),
-        }
-    }
-
     fn eval_node(&mut self, e: ExprId) -> Result<Val, BuildError> {
         let k = self.k;
         Ok(match k.expr(e) {
@@ -471,7 +389,7 @@ impl<'k> Cx<'k> {
             Expr::Let { var, value, body } => {
                 let val = self.eval(*value)?;
                 self.name_values(&val, k.var_name(*var));
-                self.with_binding(*var, val, |cx| cx.eval(*body))?
+                self.with_binding(*var, val, |fb| fb.eval(*body))?
             }
             Expr::Tuple(xs) => {
                 Val::Tuple(xs.iter().map(|x| self.eval(*x)).collect::<Result<_, _>>()?)
@@ -533,22 +451,7 @@ impl<'k> Cx<'k> {
             // constant index that `unchecked` would have to reject.
             Expr::GlobalId(axis) => Val::Scalar(self.coord[axis_index(*axis)]),
             Expr::GridSize(axis) => Val::Scalar(self.size[axis_index(*axis)]),
-            Expr::VecFill { len, value } => {
-                let x = self.scalar(*value)?;
-                let elem = self.scalar_ty(x);
-                let n = *len;
-                match VecStorage::of(n) {
-                    VecStorage::Element => Val::One(x),
-                    VecStorage::Register => {
-                        Val::Vector(self.def(Inst::Splat(n, x), Ty::Vector(elem, n)))
-                    }
-                    VecStorage::Array => {
-                        let local = self.local(Ty::Array(elem, n), "vec");
-                        self.stmt(Stmt::Fill(local, x));
-                        Val::Array { local, owned: true }
-                    }
-                }
-            }
+            Expr::VecFill { len, value } => self.vec_fill(*len, *value)?,
             Expr::VecIndex { vec, index } => self.vec_index(e, *vec, *index)?,
             Expr::VecWrite { vec, index, value } => self.vec_write(e, *vec, *index, *value)?,
             Expr::TokenStart => self.fresh_token(),
@@ -556,642 +459,13 @@ impl<'k> Cx<'k> {
                 elem,
                 token,
                 offset,
-            } => {
-                let t = self.token_operand(*token)?;
-                self.take_token(t, e, false)?;
-                let at = self.scratch_index(e, *offset)?;
-                let word = self.scalar_def(Inst::ScratchLoad(at), Scalar::U32);
-                Val::Scalar(match elem {
-                    Scalar::U32 => word,
-                    Scalar::Bool => {
-                        let zero = self.u32c(0);
-                        self.bin(BinOp::Ne, word, zero)
-                    }
-                    s => self.scalar_def(Inst::Bitcast(*s, word), *s),
-                })
-            }
+            } => self.scratch_load(e, *elem, *token, *offset)?,
             Expr::ScratchStore {
                 token,
                 offset,
                 value,
-            } => {
-                let t = self.token_operand(*token)?;
-                let at = self.scratch_index(e, *offset)?;
-                let x = self.scalar(*value)?;
-                // The operands may still read through the token; the store consumes it after them.
-                self.take_token(t, e, true)?;
-                let word = match self.scalar_ty(x) {
-                    Scalar::U32 => x,
-                    Scalar::Bool => {
-                        let (one, zero) = (self.u32c(1), self.u32c(0));
-                        self.select(x, one, zero)
-                    }
-                    _ => self.scalar_def(Inst::Bitcast(Scalar::U32, x), Scalar::U32),
-                };
-                self.stmt(Stmt::ScratchStore(at, word));
-                self.fresh_token()
-            }
+            } => self.scratch_store(e, *token, *offset, *value)?,
         })
-    }
-
-    /// Binds `var` to `val` in a new frame while `f` runs.
-    ///
-    /// A new frame has a new identity, which is what keeps entries memoised under an earlier binding of
-    /// `var` (a sibling binder, or the same binder walked again) from being reused. Shadowing a live
-    /// binding of `var` needs more: entries that read the shadowed frame, or any frame above it, were
-    /// memoised with `var` meaning the old value, so those frames get new identities for the duration.
-    fn with_binding<T>(
-        &mut self,
-        var: VarId,
-        val: Val,
-        f: impl FnOnce(&mut Self) -> Result<T, BuildError>,
-    ) -> Result<T, BuildError> {
-        let i = var.index();
-        let shadowed = self.env[i].as_ref().map(|&(_, depth)| depth);
-        let mut renamed = Vec::new();
-        if let Some(depth) = shadowed {
-            for d in depth - 1..self.frames.len() {
-                let fresh = self.fresh_frame();
-                renamed.push((d, std::mem::replace(&mut self.frames[d], fresh)));
-            }
-        }
-        let frame = self.fresh_frame();
-        self.frames.push(frame);
-        let old = self.env[i].replace((val, self.frames.len()));
-        let r = f(self);
-        self.env[i] = old;
-        self.frames.pop();
-        // Entries memoised before the shadowing binding are valid again; those made under it are not.
-        for (d, id) in renamed {
-            self.frames[d] = id;
-        }
-        r
-    }
-
-    fn fresh_frame(&mut self) -> u64 {
-        self.next_frame += 1;
-        self.next_frame
-    }
-
-    /// Gives the let-bound value `v` the IR's name in the output.
-    fn name_values(&mut self, v: &Val, name: &str) {
-        if let Val::Scalar(x) | Val::One(x) | Val::Vector(x) = *v {
-            let def = &mut self.values[x.index()];
-            if def.name.is_none() && !matches!(def.inst, Inst::Const(_)) {
-                def.name = Some(name.to_string());
-            }
-        }
-    }
-
-    // ---- memory tokens ---------------------------------------------------------------------------------
-
-    fn fresh_token(&mut self) -> Val {
-        self.tokens.push(TokenState {
-            consumed: false,
-            depth: self.depth,
-        });
-        Val::Token(self.tokens.len() as u32 - 1)
-    }
-
-    fn token_operand(&mut self, e: ExprId) -> Result<u32, BuildError> {
-        match self.eval(e)? {
-            Val::Token(t) => Ok(t),
-            _ => unreachable!("the verifier types a scratch access's first operand as a token"),
-        }
-    }
-
-    /// Checks that token `t` may be used by node `at`, and consumes it if `consume`.
-    fn take_token(&mut self, t: u32, at: ExprId, consume: bool) -> Result<(), BuildError> {
-        let state = self.tokens[t as usize];
-        let why = if state.consumed {
-            "its token was consumed by a store emitted before it, so it cannot be ordered before that store \
-             (tokens must be used linearly, as global-stack lowering makes them)"
-        } else if consume && state.depth < self.depth {
-            "it consumes a token made outside the enclosing loop, once per iteration (only the loop's state \
-             may carry a token from one iteration to the next)"
-        } else {
-            if consume {
-                self.tokens[t as usize].consumed = true;
-                self.consumed_log.push(t);
-            }
-            return Ok(());
-        };
-        Err(self.unsupported(at, why))
-    }
-
-    /// Consumes every token in `v`, which moves into the state of a loop or the result of an `if` at `e`.
-    fn move_tokens(&mut self, e: ExprId, v: &Val) -> Result<(), BuildError> {
-        match v {
-            Val::Token(t) => self.take_token(*t, e, true),
-            Val::Tuple(vs) => vs.iter().try_for_each(|v| self.move_tokens(e, v)),
-            _ => Ok(()),
-        }
-    }
-
-    /// The scratch word of absolute offset `offset`, relative to this dispatch's binding.
-    fn scratch_index(&mut self, at: ExprId, offset: ExprId) -> Result<ValueId, BuildError> {
-        let Some(base) = self.scratch_base else {
-            return Err(self.unsupported(at, "the kernel declares no scratch buffer"));
-        };
-        let off = self.scalar(offset)?;
-        Ok(self.bin(BinOp::Sub, off, base))
-    }
-
-    // ---- control flow ----------------------------------------------------------------------------------
-
-    fn cond(&mut self, cond: ExprId, then: ExprId, els: ExprId) -> Result<Val, BuildError> {
-        let c = self.scalar(cond)?;
-        // The arms are separate paths: what the then arm consumes, the else arm may still use.
-        let mark = self.consumed_log.len();
-        self.open();
-        let t = self.eval(then)?;
-        self.move_tokens(then, &t)?;
-        let then_consumed = self.consumed_log.split_off(mark);
-        for &tok in &then_consumed {
-            self.tokens[tok as usize].consumed = false;
-        }
-        // The then arm's stores wait until the else arm has shown which locals the result can live in.
-        let then_block = self.close();
-        self.open();
-        let f = self.eval(els)?;
-        self.move_tokens(els, &f)?;
-        // After the `if`, a token is consumed if either arm consumed it.
-        for tok in then_consumed {
-            self.tokens[tok as usize].consumed = true;
-            self.consumed_log.push(tok);
-        }
-        let slots = self.join_slots(&t, &f, &mut HashSet::new());
-        self.store_slots(&slots, &f);
-        let els_block = self.close();
-        self.blocks.push(then_block);
-        self.store_slots(&slots, &t);
-        let then_block = self.blocks.pop().unwrap_or_default();
-        self.stmt(Stmt::If {
-            cond: c,
-            then: then_block,
-            els: els_block,
-        });
-        Ok(self.read_slots(&slots))
-    }
-
-    fn while_(
-        &mut self,
-        state: VarId,
-        init: ExprId,
-        cond: ExprId,
-        body: ExprId,
-    ) -> Result<Val, BuildError> {
-        let v0 = self.eval(init)?;
-        let name = self.k.var_name(state).to_string();
-        // An array the init owns holds the state itself: the loop starts without a copy.
-        let slots = self.slots_for(&v0, &name, &mut HashSet::new());
-        self.store_slots(&slots, &v0);
-        self.move_tokens(init, &v0)?;
-        self.depth += 1;
-        self.open();
-        let s = self.read_slots(&slots);
-        let r = self.with_binding(state, s, |cx| {
-            let c = cx.scalar(cond)?;
-            cx.open();
-            let next = cx.eval(body);
-            let next = next.and_then(|next| {
-                cx.move_tokens(body, &next)?;
-                cx.store_slots(&slots, &next);
-                Ok(())
-            });
-            let body = cx.close();
-            next.map(|()| (c, body))
-        });
-        let header = self.close();
-        self.depth -= 1;
-        let (c, body) = r?;
-        self.stmt(Stmt::While {
-            header,
-            cond: c,
-            body,
-        });
-        Ok(self.read_slots(&slots))
-    }
-
-    /// Locals able to hold values shaped like `v`. An array that `v` owns is its own slot (each local at
-    /// most once, tracked in `claimed`), so storing `v` copies nothing.
-    fn slots_for(&mut self, v: &Val, name: &str, claimed: &mut HashSet<LocalId>) -> Slot {
-        match v {
-            Val::Scalar(x) => Slot::Scalar(self.local(self.ty(*x), name)),
-            Val::One(x) => Slot::One(self.local(self.ty(*x), name)),
-            Val::Vector(x) => Slot::Vector(self.local(self.ty(*x), name)),
-            Val::Array { local, owned } => {
-                let local = if *owned && claimed.insert(*local) {
-                    *local
-                } else {
-                    let (elem, len) = self.array_shape(*local);
-                    self.local(Ty::Array(elem, len), name)
-                };
-                Slot::Array(local, true)
-            }
-            Val::Tuple(vs) => Slot::Tuple(
-                vs.iter()
-                    .map(|v| self.slots_for(v, name, claimed))
-                    .collect(),
-            ),
-            Val::Token(_) => Slot::Token,
-        }
-    }
-
-    /// Slots for the result of an `if` whose arms yield `t` and `f`. An array both arms keep in one local
-    /// stays there; otherwise an array that one arm owns becomes the slot, and only the other arm stores into
-    /// it: what that local held before the `if` is not needed once the owning arm has run, and in the other
-    /// arm it is overwritten only at the arm's end.
-    fn join_slots(&mut self, t: &Val, f: &Val, claimed: &mut HashSet<LocalId>) -> Slot {
-        match (t, f) {
-            (Val::Tuple(ts), Val::Tuple(fs)) => Slot::Tuple(
-                ts.iter()
-                    .zip(fs)
-                    .map(|(t, f)| self.join_slots(t, f, claimed))
-                    .collect(),
-            ),
-            (
-                Val::Array {
-                    local: a,
-                    owned: ta,
-                },
-                Val::Array {
-                    local: b,
-                    owned: fb,
-                },
-            ) => {
-                let (local, owned) = if a == b && claimed.insert(*a) {
-                    (*a, *ta || *fb)
-                } else if *ta && claimed.insert(*a) {
-                    (*a, true)
-                } else if *fb && claimed.insert(*b) {
-                    (*b, true)
-                } else {
-                    let (elem, len) = self.array_shape(*a);
-                    (self.local(Ty::Array(elem, len), "branch"), true)
-                };
-                Slot::Array(local, owned)
-            }
-            _ => self.slots_for(t, "branch", &mut HashSet::new()),
-        }
-    }
-
-    /// Stores `v` into `slots`. Every array is loaded before the first store, so a store cannot change a
-    /// value that a later store of the same group reads (as in a swap of two state components).
-    fn store_slots(&mut self, slots: &Slot, v: &Val) {
-        let mut pairs = Vec::new();
-        self.pair_slots(slots, v, &mut pairs);
-        for (local, x) in pairs {
-            self.stmt(Stmt::Store(local, x));
-        }
-    }
-
-    fn pair_slots(&mut self, slots: &Slot, v: &Val, out: &mut Vec<(LocalId, ValueId)>) {
-        match (slots, v) {
-            (Slot::Scalar(l), Val::Scalar(x))
-            | (Slot::One(l), Val::One(x))
-            | (Slot::Vector(l), Val::Vector(x)) => out.push((*l, *x)),
-            (Slot::Array(l, _), Val::Array { local: src, .. }) => {
-                if l != src {
-                    let (elem, len) = self.array_shape(*src);
-                    let whole = self.def(Inst::Load(*src), Ty::Array(elem, len));
-                    out.push((*l, whole));
-                }
-            }
-            (Slot::Tuple(ss), Val::Tuple(vs)) => {
-                for (s, v) in ss.iter().zip(vs) {
-                    self.pair_slots(s, v, out);
-                }
-            }
-            (Slot::Token, Val::Token(_)) => {}
-            _ => {
-                unreachable!("the verifier gives both arms of an `if` and a loop's state one type")
-            }
-        }
-    }
-
-    fn read_slots(&mut self, slots: &Slot) -> Val {
-        match slots {
-            Slot::Scalar(l) => Val::Scalar(self.load(*l)),
-            Slot::One(l) => Val::One(self.load(*l)),
-            Slot::Vector(l) => Val::Vector(self.load(*l)),
-            Slot::Array(l, owned) => Val::Array {
-                local: *l,
-                owned: *owned,
-            },
-            Slot::Tuple(ss) => Val::Tuple(ss.iter().map(|s| self.read_slots(s)).collect()),
-            Slot::Token => self.fresh_token(),
-        }
-    }
-
-    fn load(&mut self, l: LocalId) -> ValueId {
-        let ty = self.locals[l.index()].ty;
-        self.def(Inst::Load(l), ty)
-    }
-
-    // ---- vectors ---------------------------------------------------------------------------------------
-
-    fn vec_shape(&self, vec: ExprId) -> (Scalar, u32) {
-        match self.info.ty(vec) {
-            Type::Vec { elem, len } => (*elem, *len),
-            _ => unreachable!("the verifier types a vector access's operand as a vec"),
-        }
-    }
-
-    /// The index an access of a `len`-element vector uses after the bounds policy, and the in-range test
-    /// it must be guarded by (`read-zero-skip-write`); `None` when the access is statically out of range
-    /// under `read-zero-skip-write`.
-    fn bounded_index(
-        &mut self,
-        e: ExprId,
-        index: ExprId,
-        len: u32,
-    ) -> Result<Option<(ValueId, Option<ValueId>)>, BuildError> {
-        let i = self.scalar(index)?;
-        if let Some(Literal::U32(c)) = self.const_of(i) {
-            return match (c < len, self.bounds) {
-                (true, _) => Ok(Some((i, None))),
-                (false, BoundsPolicy::Restrict) => Ok(Some((self.u32c(len - 1), None))),
-                (false, BoundsPolicy::ReadZeroSkipWrite) => Ok(None),
-                (false, BoundsPolicy::Unchecked) => Err(BuildError::ConstIndexOutOfRange {
-                    what: self.k.expr(e).kind_name(),
-                    index: c,
-                    len,
-                    span: self.k.span(e),
-                }),
-            };
-        }
-        Ok(Some(match self.bounds {
-            BoundsPolicy::Unchecked => (i, None),
-            // A one-element vector has one place to go, whatever the index.
-            BoundsPolicy::Restrict if len == 1 => (self.u32c(0), None),
-            BoundsPolicy::Restrict => {
-                let last = self.u32c(len - 1);
-                (self.scalar_def(Inst::UMin(i, last), Scalar::U32), None)
-            }
-            BoundsPolicy::ReadZeroSkipWrite => {
-                let n = self.u32c(len);
-                let ok = self.bin(BinOp::Lt, i, n);
-                // The access itself is clamped too, so that it is in range whichever way the guard goes.
-                let at = if len == 1 {
-                    self.u32c(0)
-                } else {
-                    let last = self.u32c(len - 1);
-                    self.scalar_def(Inst::UMin(i, last), Scalar::U32)
-                };
-                (at, Some(ok))
-            }
-        }))
-    }
-
-    fn vec_index(&mut self, e: ExprId, vec: ExprId, index: ExprId) -> Result<Val, BuildError> {
-        let v = self.eval(vec)?;
-        let (elem, len) = self.vec_shape(vec);
-        let Some((at, guard)) = self.bounded_index(e, index, len)? else {
-            return Ok(Val::Scalar(self.zero(elem)));
-        };
-        let x = match v {
-            Val::One(x) => x,
-            Val::Vector(x) => self.scalar_def(Inst::Extract(x, at), elem),
-            Val::Array { local, .. } => self.scalar_def(Inst::LoadElem(local, at), elem),
-            _ => unreachable!("a vec value is one of the three forms"),
-        };
-        Ok(Val::Scalar(match guard {
-            Some(ok) => {
-                let zero = self.zero(elem);
-                self.select(ok, x, zero)
-            }
-            None => x,
-        }))
-    }
-
-    fn vec_write(
-        &mut self,
-        e: ExprId,
-        vec: ExprId,
-        index: ExprId,
-        value: ExprId,
-    ) -> Result<Val, BuildError> {
-        let v = self.eval(vec)?;
-        let (elem, len) = self.vec_shape(vec);
-        let bounded = self.bounded_index(e, index, len)?;
-        let x = self.scalar(value)?;
-        let Some((at, guard)) = bounded else {
-            // Statically skipped: the same vector, which the operand may still need.
-            return Ok(disown(v));
-        };
-        // A skipped write stores the element's old value back at the clamped index: no branch needed.
-        Ok(match v {
-            Val::One(old) => Val::One(match guard {
-                Some(ok) => self.select(ok, x, old),
-                None => x,
-            }),
-            Val::Vector(old) => {
-                let x = match guard {
-                    Some(ok) => {
-                        let before = self.scalar_def(Inst::Extract(old, at), elem);
-                        self.select(ok, x, before)
-                    }
-                    None => x,
-                };
-                Val::Vector(self.def(Inst::Insert(old, at, x), Ty::Vector(elem, len)))
-            }
-            Val::Array { local: src, .. } => {
-                let local = if self.lin.is_in_place(e) {
-                    src
-                } else {
-                    let copy = self.local(Ty::Array(elem, len), "vec");
-                    let whole = self.def(Inst::Load(src), Ty::Array(elem, len));
-                    self.stmt(Stmt::Store(copy, whole));
-                    copy
-                };
-                let x = match guard {
-                    Some(ok) => {
-                        let before = self.scalar_def(Inst::LoadElem(local, at), elem);
-                        self.select(ok, x, before)
-                    }
-                    None => x,
-                };
-                self.stmt(Stmt::StoreElem(local, at, x));
-                // In place, the write consumed what the local held; otherwise it wrote a fresh copy.
-                Val::Array { local, owned: true }
-            }
-            _ => unreachable!("a vec value is one of the three forms"),
-        })
-    }
-
-    // ---- operations ------------------------------------------------------------------------------------
-
-    fn prim(&mut self, op: PrimOp, a: &[ValueId]) -> ValueId {
-        use PrimOp as P;
-        let t = self.scalar_ty(a[0]);
-        match op {
-            P::Add => self.bin(BinOp::Add, a[0], a[1]),
-            P::Sub => self.bin(BinOp::Sub, a[0], a[1]),
-            P::Mul => self.bin(BinOp::Mul, a[0], a[1]),
-            P::Div if t == Scalar::F32 => self.bin(BinOp::Div, a[0], a[1]),
-            P::Div => {
-                let d = self.safe_divisor(a[0], a[1]);
-                self.bin(BinOp::Div, a[0], d)
-            }
-            P::Rem => {
-                // Dividing by the safe divisor 1 gives remainder 0, as `x % 0` and `i32::MIN % -1` must.
-                let d = self.safe_divisor(a[0], a[1]);
-                self.bin(BinOp::Rem, a[0], d)
-            }
-            P::Neg => match t {
-                Scalar::I32 => self.un(UnOp::Neg, a[0]),
-                Scalar::U32 => {
-                    let zero = self.u32c(0);
-                    self.bin(BinOp::Sub, zero, a[0])
-                }
-                // Sign-bit arithmetic, so that NaN payloads and signs are exact.
-                _ => self.float_bits(a[0], BinOp::Xor, 0x8000_0000),
-            },
-            P::Abs => match t {
-                Scalar::I32 => {
-                    let zero = self.zero(t);
-                    let negative = self.bin(BinOp::Lt, a[0], zero);
-                    let neg = self.un(UnOp::Neg, a[0]);
-                    self.select(negative, neg, a[0])
-                }
-                Scalar::U32 => a[0],
-                _ => self.float_bits(a[0], BinOp::And, 0x7fff_ffff),
-            },
-            P::Min => {
-                let c = self.compare(P::Lt, a[0], a[1]);
-                self.select(c, a[0], a[1])
-            }
-            P::Max => {
-                let c = self.compare(P::Gt, a[0], a[1]);
-                self.select(c, a[0], a[1])
-            }
-            P::Floor => self.scalar_def(Inst::Floor(a[0]), t),
-            P::Sqrt => self.scalar_def(Inst::Sqrt(a[0]), t),
-            P::Fma => self.scalar_def(Inst::Fma(a[0], a[1], a[2]), t),
-            P::Eq | P::Ne | P::Lt | P::Le | P::Gt | P::Ge => self.compare(op, a[0], a[1]),
-            P::And => self.bin(BinOp::And, a[0], a[1]),
-            P::Or => self.bin(BinOp::Or, a[0], a[1]),
-            P::Xor if t == Scalar::Bool => self.bin(BinOp::Ne, a[0], a[1]),
-            P::Xor => self.bin(BinOp::Xor, a[0], a[1]),
-            P::Not => self.un(UnOp::Not, a[0]),
-            P::Shl | P::Shr => {
-                let amount = match self.const_of(a[1]) {
-                    Some(Literal::U32(c)) => self.u32c(c & 31),
-                    _ => {
-                        let mask = self.u32c(31);
-                        self.bin(BinOp::And, a[1], mask)
-                    }
-                };
-                let op = if op == P::Shl { BinOp::Shl } else { BinOp::Shr };
-                self.bin(op, a[0], amount)
-            }
-            P::Select => self.select(a[0], a[1], a[2]),
-        }
-    }
-
-    /// The divisor actually used: 1 where `y` is 0 (and, for `i32`, where `x / y` is `i32::MIN / -1`),
-    /// which gives `x / 0 = x`, `x % 0 = 0`, `MIN / -1 = MIN` and `MIN % -1 = 0`.
-    fn safe_divisor(&mut self, x: ValueId, y: ValueId) -> ValueId {
-        let s = self.scalar_ty(y);
-        if let Some(Literal::U32(1..) | Literal::I32(i32::MIN..=-2 | 1..)) = self.const_of(y) {
-            return y;
-        }
-        let (zero, one) = (self.zero(s), self.one(s));
-        let mut bad = self.bin(BinOp::Eq, y, zero);
-        if s == Scalar::I32 {
-            let min = self.konst(Literal::I32(i32::MIN));
-            let minus_one = self.konst(Literal::I32(-1));
-            let is_min = self.bin(BinOp::Eq, x, min);
-            let is_m1 = self.bin(BinOp::Eq, y, minus_one);
-            let overflow = self.bin(BinOp::And, is_min, is_m1);
-            bad = self.bin(BinOp::Or, bad, overflow);
-        }
-        self.select(bad, one, y)
-    }
-
-    fn compare(&mut self, op: PrimOp, x: ValueId, y: ValueId) -> ValueId {
-        use PrimOp as P;
-        let s = self.scalar_ty(x);
-        let (x, y) = if s == Scalar::Bool && !matches!(op, P::Eq | P::Ne) {
-            // false < true: compare as 0 and 1 (no target orders bools).
-            (self.cast(x, Scalar::U32), self.cast(y, Scalar::U32))
-        } else {
-            (x, y)
-        };
-        let op = match op {
-            P::Eq => BinOp::Eq,
-            // `ne` is `not(eq)`: true on NaN.
-            P::Ne if s == Scalar::F32 => {
-                let eq = self.bin(BinOp::Eq, x, y);
-                return self.un(UnOp::Not, eq);
-            }
-            P::Ne => BinOp::Ne,
-            P::Lt => BinOp::Lt,
-            P::Le => BinOp::Le,
-            P::Gt => BinOp::Gt,
-            _ => BinOp::Ge,
-        };
-        self.bin(op, x, y)
-    }
-
-    fn float_bits(&mut self, x: ValueId, op: BinOp, mask: u32) -> ValueId {
-        let bits = self.scalar_def(Inst::Bitcast(Scalar::U32, x), Scalar::U32);
-        let m = self.u32c(mask);
-        let r = self.bin(op, bits, m);
-        self.scalar_def(Inst::Bitcast(Scalar::F32, r), Scalar::F32)
-    }
-
-    /// `cast<to>(x)` with docs/ir.md's rules: integers wrap, float to int saturates and maps NaN to 0.
-    fn cast(&mut self, x: ValueId, to: Scalar) -> ValueId {
-        use Scalar::*;
-        let from = self.scalar_ty(x);
-        match (from, to) {
-            _ if from == to => x,
-            (I32, U32) | (U32, I32) => self.scalar_def(Inst::Bitcast(to, x), to),
-            (Bool, _) => {
-                let (one, zero) = (self.one(to), self.zero(to));
-                self.select(x, one, zero)
-            }
-            (F32, Bool) => {
-                let zero = self.zero(F32);
-                let eq = self.bin(BinOp::Eq, x, zero);
-                self.un(UnOp::Not, eq)
-            }
-            (_, Bool) => {
-                let zero = self.zero(from);
-                self.bin(BinOp::Ne, x, zero)
-            }
-            (I32 | U32, F32) => self.scalar_def(Inst::Convert(F32, x), F32),
-            (F32, _) => {
-                // Convert only values in range (NaN becomes 0.0 first); saturate the rest.
-                let (lo, hi) = if to == I32 {
-                    (-2147483648.0f32, 2147483648.0f32)
-                } else {
-                    (0.0, 4294967296.0)
-                };
-                let (lo_c, hi_c) = (self.konst(Literal::f32(lo)), self.konst(Literal::f32(hi)));
-                let fzero = self.zero(F32);
-                let ge_lo = self.bin(BinOp::Ge, x, lo_c);
-                let lt_hi = self.bin(BinOp::Lt, x, hi_c);
-                let inside = self.bin(BinOp::And, ge_lo, lt_hi);
-                let safe = self.select(inside, x, fzero);
-                let mut v = self.scalar_def(Inst::Convert(to, safe), to);
-                if to == I32 {
-                    let below = self.bin(BinOp::Lt, x, lo_c);
-                    let min = self.konst(Literal::I32(i32::MIN));
-                    v = self.select(below, min, v);
-                }
-                let above = self.bin(BinOp::Ge, x, hi_c);
-                let max = self.konst(if to == I32 {
-                    Literal::I32(i32::MAX)
-                } else {
-                    Literal::U32(u32::MAX)
-                });
-                self.select(above, max, v)
-            }
-            _ => unreachable!("every pair of distinct scalars is handled above"),
-        }
     }
 }
 
@@ -1199,17 +473,5 @@ fn axis_index(a: Axis) -> usize {
     match a {
         Axis::X => 0,
         Axis::Y => 1,
-    }
-}
-
-/// `v` reached again (through a variable or the memo): it no longer owns its arrays.
-fn disown(v: Val) -> Val {
-    match v {
-        Val::Array { local, .. } => Val::Array {
-            local,
-            owned: false,
-        },
-        Val::Tuple(vs) => Val::Tuple(vs.into_iter().map(disown).collect()),
-        other => other,
     }
 }
