@@ -1,0 +1,121 @@
+//! The shader's interface: one decorated variable per binding of the layout, and the invocation id.
+
+use super::types::TyKey;
+use super::Printer;
+use crate::layout::{BindingKind, BindingLayout, PARAMS_HEADER_WORDS};
+use lalo_ir::Scalar;
+use rspirv::dr::{Instruction, Operand};
+use rspirv::spirv::{BuiltIn, Decoration, Op, StorageClass, Word};
+
+impl Printer<'_> {
+    /// Declares the bindings of `layout` and the invocation id.
+    pub(super) fn interface(&mut self, layout: &BindingLayout) {
+        let u32_t = self.scalar_ty(Scalar::U32);
+        for binding in &layout.bindings {
+            let (class, st, name) = match binding.kind {
+                BindingKind::Params => {
+                    let mut members = vec![u32_t; PARAMS_HEADER_WORDS as usize];
+                    for p in &self.k.params {
+                        // A bool parameter is a u32 word 0 / 1.
+                        let s = if p.ty == Scalar::Bool {
+                            Scalar::U32
+                        } else {
+                            p.ty
+                        };
+                        members.push(self.scalar_ty(s));
+                    }
+                    let st = self.struct_of(&members);
+                    for i in 0..members.len() as u32 {
+                        self.member_offset(st, i, 4 * i);
+                    }
+                    self.name(st, "Params");
+                    (StorageClass::Uniform, st, "params")
+                }
+                _ => {
+                    let rta = self.ty(TyKey::RuntimeArray(binding.elem));
+                    let st = self.struct_of(&[rta]);
+                    self.member_offset(st, 0, 0);
+                    if matches!(binding.kind, BindingKind::Input(_)) {
+                        self.annotations.push(Instruction::new(
+                            Op::MemberDecorate,
+                            None,
+                            None,
+                            vec![
+                                Operand::IdRef(st),
+                                Operand::LiteralBit32(0),
+                                Operand::Decoration(Decoration::NonWritable),
+                            ],
+                        ));
+                    }
+                    (StorageClass::StorageBuffer, st, binding.name.as_str())
+                }
+            };
+            let ptr = self.ty(TyKey::Pointer(class, st));
+            let var = self.variable(ptr, class);
+            self.decorate(
+                var,
+                Decoration::DescriptorSet,
+                vec![Operand::LiteralBit32(0)],
+            );
+            self.decorate(
+                var,
+                Decoration::Binding,
+                vec![Operand::LiteralBit32(binding.binding)],
+            );
+            self.name(var, name);
+            match binding.kind {
+                BindingKind::Params => self.params = var,
+                BindingKind::Input(_) => self.inputs.push(var),
+                BindingKind::Output(_) => self.outputs.push(var),
+                BindingKind::Scratch => self.scratch = var,
+            }
+        }
+        let v3 = self.ty(TyKey::Vector(Scalar::U32, 3));
+        let ptr = self.ty(TyKey::Pointer(StorageClass::Input, v3));
+        self.gid_var = self.variable(ptr, StorageClass::Input);
+        self.decorate(
+            self.gid_var,
+            Decoration::BuiltIn,
+            vec![Operand::BuiltIn(BuiltIn::GlobalInvocationId)],
+        );
+        self.name(self.gid_var, "gl_GlobalInvocationID");
+    }
+
+    /// A new struct type (structs are never shared: each binding has its own, decorated `Block`).
+    fn struct_of(&mut self, members: &[Word]) -> Word {
+        let id = self.id();
+        self.globals.push(Instruction::new(
+            Op::TypeStruct,
+            None,
+            Some(id),
+            members.iter().map(|&m| Operand::IdRef(m)).collect(),
+        ));
+        self.decorate(id, Decoration::Block, vec![]);
+        id
+    }
+
+    fn member_offset(&mut self, st: Word, member: u32, offset: u32) {
+        self.annotations.push(Instruction::new(
+            Op::MemberDecorate,
+            None,
+            None,
+            vec![
+                Operand::IdRef(st),
+                Operand::LiteralBit32(member),
+                Operand::Decoration(Decoration::Offset),
+                Operand::LiteralBit32(offset),
+            ],
+        ));
+    }
+
+    fn variable(&mut self, ptr: Word, class: StorageClass) -> Word {
+        let id = self.id();
+        self.globals.push(Instruction::new(
+            Op::Variable,
+            Some(ptr),
+            Some(id),
+            vec![Operand::StorageClass(class)],
+        ));
+        id
+    }
+}
