@@ -1,13 +1,14 @@
 //! The evaluator: one invocation at a time over the node form.
 
-use super::compile::{NodeId, Op, Program};
+use super::node_form::{NodeId, Op, Program};
 use super::value::{self, Value};
 use super::{Fault, FaultKind};
 use crate::inputs::BufferData;
 use lalo_ir::{Axis, BoundsPolicy, Scalar, MAX_VEC_LEN};
 use std::rc::Rc;
 
-type R<T> = Result<T, Box<Fault>>;
+/// The result of evaluating in one invocation: a value, or the fault that ended the invocation.
+type EvalResult<T> = Result<T, Box<Fault>>;
 
 /// Evaluation state for a sequence of invocations on one thread.
 pub(crate) struct Machine<'p> {
@@ -62,7 +63,7 @@ impl<'p> Machine<'p> {
     }
 
     /// Evaluates the body for the invocation at `gid`.
-    pub(crate) fn invoke(&mut self, gid: (u32, u32)) -> R<Value> {
+    pub(crate) fn invoke(&mut self, gid: (u32, u32)) -> EvalResult<Value> {
         self.gid = gid;
         self.fuel_used = 0;
         self.epoch += 1;
@@ -88,7 +89,7 @@ impl<'p> Machine<'p> {
         self.fault(n, FaultKind::Internal(message))
     }
 
-    fn eval(&mut self, n: NodeId) -> R<Value> {
+    fn eval(&mut self, n: NodeId) -> EvalResult<Value> {
         let prog = self.prog;
         let Some(vars) = &prog.cache_vars[n as usize] else {
             return self.eval_deep(n);
@@ -105,7 +106,7 @@ impl<'p> Machine<'p> {
         Ok(v)
     }
 
-    fn eval_deep(&mut self, n: NodeId) -> R<Value> {
+    fn eval_deep(&mut self, n: NodeId) -> EvalResult<Value> {
         // Checking the stack every few levels is enough: a frame is far smaller than the red zone / 8.
         self.depth += 1;
         let r = if self.depth & 7 == 0 {
@@ -118,7 +119,7 @@ impl<'p> Machine<'p> {
     }
 
     /// Evaluates a chain of `let`s iteratively, so that long chains do not deepen the recursion.
-    fn eval_scoped(&mut self, mut n: NodeId) -> R<Value> {
+    fn eval_scoped(&mut self, mut n: NodeId) -> EvalResult<Value> {
         let prog = self.prog;
         let mark = self.shadowed.len();
         while let Op::Let { var, value, body } = &prog.nodes[n as usize].op {
@@ -135,14 +136,14 @@ impl<'p> Machine<'p> {
         r
     }
 
-    fn eval_u32(&mut self, n: NodeId, what: &str) -> R<u32> {
+    fn eval_u32(&mut self, n: NodeId, what: &str) -> EvalResult<u32> {
         match self.eval(n)? {
             Value::U32(x) => Ok(x),
             v => Err(self.internal(n, format!("{what} must be a u32, not a {}", v.type_name()))),
         }
     }
 
-    fn eval_token(&mut self, n: NodeId) -> R<()> {
+    fn eval_token(&mut self, n: NodeId) -> EvalResult<()> {
         match self.eval(n)? {
             Value::Token => Ok(()),
             v => Err(self.internal(n, format!("expected a token, not a {}", v.type_name()))),
@@ -154,7 +155,7 @@ impl<'p> Machine<'p> {
         self.internal(n, format!("variable `{name}` is used outside its scope"))
     }
 
-    fn eval_node(&mut self, n: NodeId) -> R<Value> {
+    fn eval_node(&mut self, n: NodeId) -> EvalResult<Value> {
         let prog = self.prog;
         let at = |this: &Self, r: Result<Value, String>| r.map_err(|m| this.internal(n, m));
         match &prog.nodes[n as usize].op {

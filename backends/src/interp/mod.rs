@@ -1,13 +1,13 @@
 //! The reference interpreter: runs a kernel over its grid, bit-exact IEEE binary32.
 //!
 //! A run compiles the kernel once into a node form (parameters folded, last uses of variables marked, see
-//! `compile`), then evaluates it once per invocation. Large grids run in parallel over chunks of
+//! `node_form`), then evaluates it once per invocation (`machine`). Large grids run in parallel over chunks of
 //! invocations; the outputs and the error reported (that of the first failing invocation in linear order)
 //! are the same as in a sequential run. Kernels with a scratch buffer always run sequentially, in linear
 //! invocation order, sharing one scratch buffer (offsets are absolute).
 
-mod compile;
-mod eval;
+mod machine;
+mod node_form;
 mod value;
 
 use crate::inputs::{check_inputs, BufferData, InputError, Inputs};
@@ -272,7 +272,7 @@ pub fn run_kernel(
     opts: &InterpOptions,
 ) -> Result<Vec<BufferData>, InterpError> {
     check_inputs(k, inputs)?;
-    let prog = compile::compile(k, &inputs.params, inputs.grid)
+    let prog = node_form::compile(k, &inputs.params, inputs.grid)
         .map_err(|f| f.into_error(k, None, opts.fuel))?;
     let var_names: Vec<String> = k.vars.iter().map(|(_, v)| v.name.clone()).collect();
     let (width, height) = inputs.grid;
@@ -282,7 +282,7 @@ pub fn run_kernel(
 
     // Runs invocations `range` (linear indices) on one thread into `words` (interleaved outputs).
     let run_range = |range: std::ops::Range<usize>, scratch_words: usize| {
-        let mut m = eval::Machine::new(
+        let mut m = machine::Machine::new(
             &prog,
             &var_names,
             &inputs.buffers,
@@ -355,7 +355,7 @@ fn push_outputs(
         invocation: Some(gid),
     };
     let one = |v: &value::Value, o: &lalo_ir::Output| {
-        eval::output_word(v, o.elem).ok_or_else(|| {
+        machine::output_word(v, o.elem).ok_or_else(|| {
             bad(format!(
                 "output `{}` is {}, but the body yields a {}",
                 o.name,
