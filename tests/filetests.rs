@@ -7,8 +7,8 @@
 //!   lowering, named by its stable name: the notes of `lower-locals` (`note: ...`), then the lowered and
 //!   simplified module, or the error.
 //! - `structured/`: lower the file with the lowering its `// lowering: NAME` line names (default
-//!   `vector-locals`) and `simplify`, under the policy its `// bounds: POLICY` line names (default `restrict`),
-//!   and build the structured form. The sections are `structured` (the form's text, then the validator's
+//!   `vector-locals`) and `simplify`, under the policy its `// bounds: POLICY` line names (default
+//!   `restrict`), and build the structured form. The sections are `structured` (the form's text, then the validator's
 //!   verdict), `wgsl` (the WGSL text) and `spirv` (the SPIR-V disassembly), lines without trailing spaces;
 //!   or `error` where the lowering or the build fails.
 //!
