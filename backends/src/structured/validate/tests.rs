@@ -1,7 +1,8 @@
 //! Malformed structured forms, built by hand, each rejected by the check it breaks.
 
 use super::*;
-use crate::structured::{build, Local, ValueDef};
+use crate::layout::SCRATCH_BASE_WORD;
+use crate::structured::{build, BinOp, Local, ValueDef};
 use lalo_ir::Axis;
 
 /// A function under construction: values and locals are added, statements written by the test.
