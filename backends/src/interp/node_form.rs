@@ -10,7 +10,7 @@
 //! Other shared nodes stay shared; variable uses inside them are never moves.
 
 use super::Fault;
-use lalo_ir::{Axis, Expr, ExprId, Kernel, Literal, PrimOp, Scalar};
+use lalo_ir::{Axis, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, VarId};
 
 /// Index of a node in [`Program::nodes`].
 pub(crate) type NodeId = u32;
@@ -192,6 +192,17 @@ struct Compiler<'a> {
 }
 
 impl Compiler<'_> {
+    /// The environment slot of `var`, bound at node `e`, checked against the variable table.
+    fn var_slot(&self, e: ExprId, var: VarId) -> Result<u32, Fault> {
+        if var.index() >= self.k.vars.len() {
+            return Err(Fault::internal(
+                e,
+                format!("variable {var:?} is not in the kernel's variable table"),
+            ));
+        }
+        Ok(var.index() as u32)
+    }
+
     fn compile(&mut self, e: ExprId) -> Result<NodeId, Fault> {
         lalo_ir::stack::with_room(|| self.compile_inner(e))
     }
@@ -264,19 +275,11 @@ impl Compiler<'_> {
         let op = match k.exprs.get(e).expect("checked by var_path") {
             Expr::Const(l) => Op::Const(*l),
             Expr::Var(_) => unreachable!("handled by var_path"),
-            Expr::Let { var, value, body } => {
-                if var.index() >= k.vars.len() {
-                    return Err(Fault::internal(
-                        e,
-                        format!("variable {var:?} is not in the kernel's variable table"),
-                    ));
-                }
-                Op::Let {
-                    var: var.index() as u32,
-                    value: self.compile(*value)?,
-                    body: self.compile(*body)?,
-                }
-            }
+            Expr::Let { var, value, body } => Op::Let {
+                var: self.var_slot(e, *var)?,
+                value: self.compile(*value)?,
+                body: self.compile(*body)?,
+            },
             Expr::Tuple(xs) => Op::Tuple(
                 xs.iter()
                     .map(|x| self.compile(*x))
@@ -321,20 +324,12 @@ impl Compiler<'_> {
                 init,
                 cond,
                 body,
-            } => {
-                if state.index() >= k.vars.len() {
-                    return Err(Fault::internal(
-                        e,
-                        format!("variable {state:?} is not in the kernel's variable table"),
-                    ));
-                }
-                Op::While {
-                    state: state.index() as u32,
-                    init: self.compile(*init)?,
-                    cond: self.compile(*cond)?,
-                    body: self.compile(*body)?,
-                }
-            }
+            } => Op::While {
+                state: self.var_slot(e, *state)?,
+                init: self.compile(*init)?,
+                cond: self.compile(*cond)?,
+                body: self.compile(*body)?,
+            },
             Expr::Load { buffer, index } => {
                 if *buffer as usize >= k.inputs.len() {
                     return Err(Fault::internal(

@@ -203,33 +203,12 @@ impl Live {
         live
     }
 
-    /// Adds the operands of `v`'s instruction to `live`.
+    /// Adds the operands of `v`'s instruction to `live`, and the local it loads.
     fn uses(&self, f: &Function, v: ValueId, live: &mut Set) {
-        let mut add = |x: ValueId| self.insert(live, x.index());
-        match f.value(v).inst {
-            Inst::Const(_) | Inst::InputLen(_) | Inst::Uniform(_) | Inst::InvocationId(_) => {}
-            Inst::Un(_, a)
-            | Inst::Floor(a)
-            | Inst::Sqrt(a)
-            | Inst::Convert(_, a)
-            | Inst::Bitcast(_, a)
-            | Inst::Splat(_, a)
-            | Inst::InputLoad(_, a)
-            | Inst::ScratchLoad(a) => add(a),
-            Inst::Bin(_, a, b) | Inst::UMin(a, b) | Inst::Extract(a, b) => {
-                add(a);
-                add(b);
-            }
-            Inst::Select(a, b, c) | Inst::Fma(a, b, c) | Inst::Insert(a, b, c) => {
-                add(a);
-                add(b);
-                add(c);
-            }
-            Inst::Load(l) => self.insert(live, self.nv + l.index()),
-            Inst::LoadElem(l, i) => {
-                add(i);
-                self.insert(live, self.nv + l.index());
-            }
+        let inst = &f.value(v).inst;
+        inst.for_each_operand(|x| self.insert(live, x.index()));
+        if let Inst::Load(l) | Inst::LoadElem(l, _) = *inst {
+            self.insert(live, self.nv + l.index());
         }
     }
 }

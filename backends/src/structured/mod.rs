@@ -172,12 +172,19 @@ pub enum Inst {
 impl Inst {
     /// The values it reads, in order.
     pub fn operands(&self) -> Vec<ValueId> {
+        let mut out = Vec::with_capacity(3);
+        self.for_each_operand(|v| out.push(v));
+        out
+    }
+
+    /// Calls `f` on each value it reads, in order (without allocating, for analyses that walk often).
+    pub fn for_each_operand(&self, mut f: impl FnMut(ValueId)) {
         match *self {
             Inst::Const(_)
             | Inst::Load(_)
             | Inst::InputLen(_)
             | Inst::Uniform(_)
-            | Inst::InvocationId(_) => vec![],
+            | Inst::InvocationId(_) => {}
             Inst::Un(_, a)
             | Inst::Floor(a)
             | Inst::Sqrt(a)
@@ -186,9 +193,16 @@ impl Inst {
             | Inst::Splat(_, a)
             | Inst::LoadElem(_, a)
             | Inst::InputLoad(_, a)
-            | Inst::ScratchLoad(a) => vec![a],
-            Inst::Bin(_, a, b) | Inst::UMin(a, b) | Inst::Extract(a, b) => vec![a, b],
-            Inst::Select(a, b, c) | Inst::Fma(a, b, c) | Inst::Insert(a, b, c) => vec![a, b, c],
+            | Inst::ScratchLoad(a) => f(a),
+            Inst::Bin(_, a, b) | Inst::UMin(a, b) | Inst::Extract(a, b) => {
+                f(a);
+                f(b);
+            }
+            Inst::Select(a, b, c) | Inst::Fma(a, b, c) | Inst::Insert(a, b, c) => {
+                f(a);
+                f(b);
+                f(c);
+            }
         }
     }
 

@@ -183,6 +183,17 @@ impl<'f> Printer<'f> {
         self.cur().push(s, SP);
     }
 
+    /// `if condition { break; }`: leaves the enclosing loop.
+    fn break_if(&mut self, condition: Handle<E>) {
+        let mut brk = Block::new();
+        brk.push(Statement::Break, SP);
+        self.stmt(Statement::If {
+            condition,
+            accept: brk,
+            reject: Block::new(),
+        });
+    }
+
     fn nested(&mut self, b: &SBlock) -> Block {
         self.flush();
         self.blocks.push(Block::new());
@@ -450,13 +461,7 @@ impl<'f> Printer<'f> {
                         op: UnaryOperator::LogicalNot,
                         expr: c,
                     });
-                    let mut brk = Block::new();
-                    brk.push(Statement::Break, SP);
-                    self.stmt(Statement::If {
-                        condition: stop,
-                        accept: brk,
-                        reject: Block::new(),
-                    });
+                    self.break_if(stop);
                     self.block(body);
                     self.flush();
                     let body = self.blocks.pop().unwrap_or_default();
@@ -524,13 +529,7 @@ impl<'f> Printer<'f> {
                 left: iv,
                 right: n,
             });
-            let mut brk = Block::new();
-            brk.push(Statement::Break, SP);
-            self.stmt(Statement::If {
-                condition: done,
-                accept: brk,
-                reject: Block::new(),
-            });
+            self.break_if(done);
             let p = self.expr(E::Access {
                 base: ptr,
                 index: iv,

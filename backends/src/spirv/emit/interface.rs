@@ -36,16 +36,7 @@ impl Printer<'_> {
                     let st = self.struct_of(&[rta]);
                     self.member_offset(st, 0, 0);
                     if matches!(binding.kind, BindingKind::Input(_)) {
-                        self.annotations.push(Instruction::new(
-                            Op::MemberDecorate,
-                            None,
-                            None,
-                            vec![
-                                Operand::IdRef(st),
-                                Operand::LiteralBit32(0),
-                                Operand::Decoration(Decoration::NonWritable),
-                            ],
-                        ));
+                        self.member_decorate(st, 0, Decoration::NonWritable, None);
                     }
                     (StorageClass::StorageBuffer, st, binding.name.as_str())
                 }
@@ -95,17 +86,19 @@ impl Printer<'_> {
     }
 
     fn member_offset(&mut self, st: Word, member: u32, offset: u32) {
-        self.annotations.push(Instruction::new(
-            Op::MemberDecorate,
-            None,
-            None,
-            vec![
-                Operand::IdRef(st),
-                Operand::LiteralBit32(member),
-                Operand::Decoration(Decoration::Offset),
-                Operand::LiteralBit32(offset),
-            ],
-        ));
+        self.member_decorate(st, member, Decoration::Offset, Some(offset));
+    }
+
+    /// `OpMemberDecorate st member decoration [literal]`.
+    fn member_decorate(&mut self, st: Word, member: u32, d: Decoration, literal: Option<u32>) {
+        let mut operands = vec![
+            Operand::IdRef(st),
+            Operand::LiteralBit32(member),
+            Operand::Decoration(d),
+        ];
+        operands.extend(literal.map(Operand::LiteralBit32));
+        self.annotations
+            .push(Instruction::new(Op::MemberDecorate, None, None, operands));
     }
 
     fn variable(&mut self, ptr: Word, class: StorageClass) -> Word {
