@@ -64,52 +64,32 @@ pub struct SimtColumn {
     pub field: fn(&SimtReport) -> String,
 }
 
+impl SimtColumn {
+    const fn new(name: &'static str, field: fn(&SimtReport) -> String) -> SimtColumn {
+        SimtColumn { name, field }
+    }
+}
+
 fn float(v: f64) -> String {
     crate::csv::float(Some(v))
 }
 
 /// The SIMT model's counters, in order; the modelled ms per profile follow them ([`simt_ms_column`]).
 pub const SIMT_COUNTERS: &[SimtColumn] = &[
-    SimtColumn {
-        name: "simt_warp_width",
-        field: |s| s.warp_width.to_string(),
-    },
-    SimtColumn {
-        name: "simt_instructions_per_ray",
-        field: |s| float(s.instructions_per_ray),
-    },
-    SimtColumn {
-        name: "simt_efficiency",
-        field: |s| float(s.efficiency),
-    },
-    SimtColumn {
-        name: "simt_sectors_nodes",
-        field: |s| float(s.sectors_per_ray.nodes),
-    },
-    SimtColumn {
-        name: "simt_sectors_triangles",
-        field: |s| float(s.sectors_per_ray.triangles),
-    },
-    SimtColumn {
-        name: "simt_sectors_scratch",
-        field: |s| float(s.sectors_per_ray.scratch),
-    },
-    SimtColumn {
-        name: "simt_sectors_local",
-        field: |s| float(s.sectors_per_ray.local),
-    },
-    SimtColumn {
-        name: "simt_sectors_total",
-        field: |s| float(s.sectors_per_ray.total),
-    },
-    SimtColumn {
-        name: "simt_registers",
-        field: |s| s.registers.to_string(),
-    },
-    SimtColumn {
-        name: "simt_occupancy",
-        field: |s| float(s.occupancy),
-    },
+    SimtColumn::new("simt_warp_width", |s| s.warp_width.to_string()),
+    SimtColumn::new("simt_instructions_per_ray", |s| {
+        float(s.instructions_per_ray)
+    }),
+    SimtColumn::new("simt_efficiency", |s| float(s.efficiency)),
+    SimtColumn::new("simt_sectors_nodes", |s| float(s.sectors_per_ray.nodes)),
+    SimtColumn::new("simt_sectors_triangles", |s| {
+        float(s.sectors_per_ray.triangles)
+    }),
+    SimtColumn::new("simt_sectors_scratch", |s| float(s.sectors_per_ray.scratch)),
+    SimtColumn::new("simt_sectors_local", |s| float(s.sectors_per_ray.local)),
+    SimtColumn::new("simt_sectors_total", |s| float(s.sectors_per_ray.total)),
+    SimtColumn::new("simt_registers", |s| s.registers.to_string()),
+    SimtColumn::new("simt_occupancy", |s| float(s.occupancy)),
 ];
 
 /// The column of the modelled ms on the profile with key `key` (`simt_ms_h100_sxm`).

@@ -361,13 +361,6 @@ where
             .label(label)
             .legend(move |(x, y)| marker!((x + 6, y), k, BLACK));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(err)?;
+    super::legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
     Ok(())
 }

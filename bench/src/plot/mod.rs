@@ -306,14 +306,7 @@ where
             .draw_series(s.over.iter().map(|&p| Cross::new(p, 6, c.stroke_width(2))))
             .map_err(err)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err)?;
+    legend(&mut chart, SeriesLabelPosition::UpperLeft, 14)?;
     Ok(())
 }
 
@@ -460,14 +453,7 @@ where
             }))
             .map_err(err)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(err)?;
+    legend(&mut chart, SeriesLabelPosition::UpperLeft, 14)?;
     // Category names, rotated, under their bars (plotters' own labels would need a segmented axis).
     let left = 70 + 12;
     let width = f64::from(SIZE.0 - left - 12);
@@ -622,4 +608,20 @@ fn render_size(t: &Table) -> String {
         }
     }
     sizes.join(", ")
+}
+
+/// Draws the series' legend boxed at `position`, in `font_size`-pixel type.
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    font_size: u32,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", font_size))
+        .draw()
+        .map_err(|e| anyhow!("drawing: {e:?}"))
 }
