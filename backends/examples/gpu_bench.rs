@@ -4,7 +4,7 @@
 //! thread-major is split into several dispatches and interleaved is refused.
 //!
 //! `cargo run --release -p lalo-backends --example gpu_bench [-- REPEATS [CSV]]`; `LALO_ADAPTER` picks the
-//! adapter. With CSV, the rows are also written there (`paper/regenerate` writes `paper/data/gpu_bench.csv`).
+//! adapter. With CSV, the rows are also written there (`paper/render/regenerate` writes `paper/render/data/gpu_bench.csv`).
 
 use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
 use lalo_backends::inputs::random_inputs;
