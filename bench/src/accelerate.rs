@@ -3,7 +3,7 @@
 //! A *cell* is one simplifier at one stack size `N`. The kernel is built with acc-bvh's nested-tuple stack
 //! (`lower-pile`): `--stack-element index` is [`lalo_raytrace::kernel::traversal_kernel`] (or a `.lalo`
 //! file) with its `vec<u32, N>` lowered to a pile of node indices; `node` is
-//! [`lalo_raytrace::kernel_node::node_stack_kernel`], whose pile holds whole 9-scalar node records, as
+//! [`lalo_raytrace::kernel::node_record::node_stack_kernel`], whose pile holds whole 9-scalar node records, as
 //! acc-bvh's did. Then the simplifier alone is timed, once as a warm-up and `runs` times, and its work
 //! counted: `inlines` (lets inlined by shrink, or lalo's inlinings), `rebuilds` (nodes built by
 //! substitution and re-indexing; the model only) and the term's size before and after.
@@ -108,7 +108,7 @@ impl Element {
 pub fn build(kernel: &KernelSource, element: Element, n: u32) -> Result<Kernel> {
     let k = match (element, kernel) {
         (Element::Node, KernelSource::Raytrace) => {
-            return lalo_raytrace::kernel_node::node_stack_kernel(n)
+            return lalo_raytrace::kernel::node_record::node_stack_kernel(n)
         }
         (Element::Node, KernelSource::File(_)) => {
             bail!("--stack-element node applies to --kernel raytrace only")

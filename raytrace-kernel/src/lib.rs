@@ -6,7 +6,6 @@ pub mod builtin;
 pub mod bvh;
 pub mod camera;
 pub mod kernel;
-pub mod kernel_node;
 pub mod metrics;
 mod obj;
 pub mod pipeline;

@@ -25,13 +25,8 @@
 //! | output | `visits` | `u32` | nodes visited: internal nodes whose children were tested, leaves whose triangles were |
 //! | output | `restarts` | `u32` | restarts from the root (`short-stack`; else 0) |
 //!
-//! With `(i, j) = (2x + 1 - w, h - 1 - 2y)` the pixel's offset from the image centre in half-pixel steps
-//! (exact integers in f32), a pinhole ray starts at the eye with direction `normalize(forward + i right + j
-//! up)`; an orthographic ray starts at `eye + i right + j up` with direction `forward`. This is
-//! [`Camera::ray_with`] in f32: each offset is one rounded product, so a pixel centre that is a representable
-//! multiple of the step is exact and symmetric pixels get symmetric rays, in the kernel as in the reference
-//! (a centre computed as `sx` times the half-width rounds twice and can land on either side of a face or
-//! diagonal that the other rounding puts it on).
+//! The ray is [`Camera::ray_with`] in f32; why it is exact and symmetric is in
+//! `docs/robustness.md#the-camera-ray`.
 //!
 //! # Traversal
 //!
@@ -42,10 +37,9 @@
 //! again against the current closest hit and skipped if it is now too far, as the reference skips by its
 //! stored entry distance; the stack keeps node indices only. The loop ends when nothing is left to visit.
 //!
-//! A push onto a full stack is skipped and sets `overflow`: every `vec_write` sits under `sp < N` and every
-//! `vec_index` reads below `sp <= N`, so each access is in range by construction and the bounds policy
-//! never applies. A pixel that overflowed may have missed its closest hit; its colour is [`OVERFLOW_RGBA`]
-//! so that the image never presents it as right.
+//! A push onto a full stack is skipped and sets `overflow`, and such a pixel is coloured
+//! [`OVERFLOW_RGBA`]; every stack access is in range by construction
+//! (`docs/robustness.md#stack-accesses-in-range-by-construction`).
 //!
 //! # Other traversals ([`Traversal`], `traverse.rs`)
 //!
@@ -60,52 +54,15 @@
 //!
 //! # Robustness (each can be turned off in [`KernelConfig`])
 //!
-//! - Safe inverse: a direction component below [`MIN_DIR`] in magnitude becomes `±MIN_DIR` (sign kept) before
-//!   `1 / d`, so the slab test never sees `inf` or computes `0 * inf`; a box's far distance of exactly 0 (a
-//!   ray lying in one of its planes) counts as +inf, so such a ray still reaches the triangles on that face.
-//!   Off: `1 / d` as is.
-//! - Ize 2013: the far distance of every box is multiplied by [`IZE_PAD`], `1 + 2 gamma(3)` for f32 rounded
-//!   up. Off: no padding.
-//! - Watertight ray/triangle test (Woop, Benthin, Wald 2013): per ray the axis of largest `|d|` becomes z,
-//!   x and y are swapped when `d.z < 0` to keep the winding, and the vertices are sheared so the ray is the
-//!   z axis. The paper recomputes the edge functions in f64 when one of them is exactly 0; a GPU kernel has
-//!   no f64 here, so the f32 value is accepted: an edge function of exactly 0 counts as inside (the
-//!   boundary belongs to both neighbours), so a ray through a shared edge can hit two triangles, never none,
-//!   and the tie goes to the smaller scene id. Off: the Möller-Trumbore test, which can leave cracks.
+//! - Safe inverse: a direction component below [`MIN_DIR`] in magnitude becomes `±MIN_DIR` before `1 / d`.
+//! - Ize 2013: every box's far distance is multiplied by [`IZE_PAD`].
+//! - Watertight ray/triangle test (Woop, Benthin, Wald 2013), else Möller-Trumbore.
+//! - Exact edge signs (`exact_edges`): an edge function that rounds to 0 gets the sign of its exact value.
+//! - Plane distance (`plane_distance`): `t` and the edge functions from each triangle's plane and edge
+//!   moments ([`PLANE_WORDS`] per slot), computed by the host in f64.
 //!
-//! - Exact edge signs (`exact_edges`): Woop et al. recompute an edge function `p q - s t` in f64 when its
-//!   f32 value is 0. Here the f32 value `fl(fl(p q) - fl(s t))` is 0 exactly when the two rounded products
-//!   are equal (subtraction is correctly rounded, and gradual underflow keeps a nonzero difference
-//!   nonzero); when they differ, rounding is monotone, so `fl(p q) > fl(s t)` implies `p q > s t` and the
-//!   sign is already exact. Only when the value is 0 is it replaced by `e(p, q) - e(s, t)`, the difference
-//!   of the products' exact rounding errors (`p q = fl(p q) + e(p, q)`), whose sign is then the exact sign.
-//!   The errors come from Kahan's fma form `fma(p, q, -fl(p q))` where the backend promises a fused fma
-//!   (the interpreter), and from Dekker's two-product (1971) with Veltkamp's split by `2^12 + 1` on WGSL
-//!   and SPIR-V: it needs only correctly rounded, round-to-nearest f32 add, sub and mul, which Vulkan and
-//!   WGSL promise, and no contraction, which the emitters forbid (SPIR-V `NoContraction`); neither promises
-//!   that `fma` is fused (their precision tables give it a multiply followed by an add). Both forms are
-//!   exact while no product over- or underflows. A ray through a shared edge or vertex then hits every
-//!   neighbour, as the f64 test does, and the tie goes to the smaller scene id. Off: the f32 value.
-//! - Plane distance (`plane_distance`): `t = (offset - n . origin) / (n . d)` from each triangle's unit
-//!   normal and offset, precomputed in f64 relative to the rebase origin ([`PLANE_WORDS`] per slot),
-//!   instead of `t = (u z_a + v z_b + w z_c) / det`, whose rounding grows with the vertices' distance from
-//!   the eye and swamps the distance of a huge triangle seen from close by. The offset is taken at the f64
-//!   plane's point nearest the eye: rounding the normal to f32 turns the plane about the point the offset
-//!   is taken at, and taken at a vertex of a tilted 1e5 ground, 7e4 away, that turn moved the plane near
-//!   the eye by twice the eye's distance (`view_inputs`). pbrt-v3's error bound on the
-//!   barycentric `t` only says how far off it may be; it cannot make it right, and the measured error on
-//!   the stress scenes decides for the plane. The edge functions come from the planes too: each is
-//!   `d . m + (q - p) . (origin x d)` with `m = (p - o) x (q - o)` the edge's moment (Plücker coordinates)
-//!   computed by the host in f64, because the sheared vertices of a triangle reaching far beyond the eye
-//!   carry errors of `u` times their distance, which moved a 1e4 ground's diagonal near the eye by pixels.
-//!   The two triangles on an edge read moments of opposite sign, bit for bit, and compute `q - p` in the
-//!   opposite order, so their edge functions are exact negatives: a ray is inside one or on the edge of
-//!   both, never in neither. The moments of the edges at a shared vertex are rounded independently, so
-//!   a ray within about `u` radians of that vertex is not covered by this argument (the sheared test is
-//!   watertight there too). The sheared test, and with it `exact_edges`, is not built then. Off: the
-//!   barycentric distance and the sheared edge functions.
-//!
-//! Rebasing (`rebase`) changes the inputs, not the code: see [`view_inputs`].
+//! Rebasing (`rebase`) changes the inputs, not the code: see [`view_inputs`]. Why each measure is right is
+//! `docs/robustness.md`.
 //!
 //! # Layout
 //!
@@ -122,6 +79,7 @@
 
 mod host;
 mod intersect;
+pub mod node_record;
 mod shade;
 mod traverse;
 
@@ -395,7 +353,8 @@ pub(crate) fn half_steps(b: &mut KernelBuilder) -> [Ex<f32>; 2] {
     [b.sub(x2, w), b.sub(h, y2)]
 }
 
-/// This invocation's camera ray, bound: `(origin, unit direction)`.
+/// This invocation's camera ray, bound: `(origin, unit direction)`; exact and symmetric as
+/// docs/robustness.md#the-camera-ray says.
 fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
     let [sx, sy] = half_steps(b);
     let [sx, sy] = bind_n(b, "screen", [sx, sy]);
@@ -431,6 +390,7 @@ impl Gen {
     fn ray_setup(&self, b: &mut KernelBuilder, origin: V3, dir: V3) -> RayVars {
         let one = b.lit(1.0f32);
         let inv = dir.map(|d| {
+            // docs/robustness.md#safe-inverse
             let d = if self.cfg.robust_inverse {
                 let a = b.abs(d);
                 let min_dir = b.lit(MIN_DIR);

@@ -18,8 +18,8 @@ use lalo_ir::builder::{Ex, KernelBuilder};
 use lalo_ir::{Expr, ExprId, Kernel, Type};
 use lalo_passes::accelerate::pile::{pile_fill, pile_pop, pile_push};
 
+use super::{cross, dot, half_steps, pack_rgba, sub3, CAMERA_PARAMS, OVERFLOW_RGBA, V3};
 use crate::bvh::{LEAF_FLAG, NODE_WORDS, TRIANGLE_WORDS};
-use crate::kernel::{cross, dot, half_steps, pack_rgba, sub3, CAMERA_PARAMS, OVERFLOW_RGBA, V3};
 use crate::reference::{BACKGROUND, MISS};
 
 /// The kernel's name.
