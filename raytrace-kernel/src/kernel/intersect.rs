@@ -73,12 +73,14 @@ impl Gen {
             if self.cfg.robust_inverse {
                 // A ray parallel to an axis and lying in one of the box's planes gets `0 * (1 / MIN_DIR)`
                 // = 0 there: it would leave the box at t = 0 and miss what lies on that face. A far
-                // distance of exactly 0 becomes +inf, which only ever keeps a box that could be culled.
+                // distance of exactly 0 becomes +inf, which only ever keeps a box that could be culled
+                // (docs/robustness.md#safe-inverse).
                 let zero = b.lit(0.0f32);
                 let at_origin = b.eq(far, zero);
                 let inf = b.lit(f32::INFINITY);
                 far = b.select(at_origin, inf, far);
             }
+            // Why the padding suffices: docs/robustness.md#ize-padding.
             if self.cfg.ize_padding {
                 let pad = b.lit(IZE_PAD);
                 far = b.mul(far, pad);
@@ -144,7 +146,7 @@ lalo_ir::fields! {
 }
 
 /// The exact rounding error of `fl(p * q)` (`prod`): `p q - fl(p q)`, by `fma` (Kahan) or by Dekker's
-/// two-product with Veltkamp's split.
+/// two-product with Veltkamp's split; why either is exact: docs/robustness.md#exact-edge-signs.
 fn product_error(
     b: &mut KernelBuilder,
     p: Ex<f32>,
@@ -180,6 +182,7 @@ fn product_error(
     b.add(e, ll)
 }
 
+/// The watertight test (docs/robustness.md#watertight-test), from the planes when they are given.
 fn watertight(
     b: &mut KernelBuilder,
     r: &RayVars,
@@ -221,7 +224,8 @@ fn watertight(
 /// form carry errors of `u` times the vertices' distance, which moves an edge near the eye by far more
 /// than a pixel when the triangle reaches far beyond it. The two triangles on an edge read moments of
 /// opposite sign and compute `q - p` in the opposite order, so every rounding is mirrored and their edge
-/// functions are exact negatives: a ray is inside one of them or on the edge of both.
+/// functions are exact negatives: a ray is inside one of them or on the edge of both
+/// (docs/robustness.md#plane-distance).
 fn plane_edges(
     b: &mut KernelBuilder,
     r: &RayVars,
