@@ -5,7 +5,6 @@ use anyhow::{bail, ensure, Result};
 use lalo_backends::inputs::{BufferData, Inputs};
 use lalo_ir::{Literal, Scalar};
 
-use super::Traversal;
 use crate::bvh::{Bvh, NODE_WORDS};
 use crate::camera::{Camera, Projection};
 use crate::scene::{Aabb, Scene};
@@ -31,6 +30,58 @@ pub const CAMERA_PARAMS: [&str; 13] = [
 /// Packs RGBA8 bytes into the kernel's `rgba` word (R in the low byte).
 pub const fn pack_rgba(c: [u8; 4]) -> u32 {
     u32::from_le_bytes(c)
+}
+
+/// How the kernel walks the BVH.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Traversal {
+    /// A stack of `N` node indices; a push onto a full stack is lost and marks the pixel.
+    #[default]
+    Stack,
+    /// A ring of `N` entries (the oldest dropped when full) and a restart trail: exact for every `N >= 1`.
+    ShortStack,
+    /// A threaded BVH (each node's escape index) walked in a fixed order with no local array.
+    Stackless,
+}
+
+impl Traversal {
+    /// Every traversal, in the order of tables and sweeps.
+    pub const ALL: [Traversal; 3] = [
+        Traversal::Stack,
+        Traversal::ShortStack,
+        Traversal::Stackless,
+    ];
+
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Traversal::Stack => "stack",
+            Traversal::ShortStack => "short-stack",
+            Traversal::Stackless => "stackless",
+        }
+    }
+
+    /// Whether the kernel holds a `vec<u32, N>` (every traversal but `stackless`).
+    pub fn has_stack(self) -> bool {
+        self != Traversal::Stackless
+    }
+}
+
+impl std::fmt::Display for Traversal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Traversal {
+    type Err = anyhow::Error;
+
+    fn from_str(s: &str) -> Result<Traversal> {
+        match Traversal::ALL.into_iter().find(|t| t.name() == s) {
+            Some(t) => Ok(t),
+            None => bail!("unknown traversal `{s}`: expected stack, short-stack or stackless"),
+        }
+    }
 }
 
 /// How to build the kernel: the traversal, the stack length and the robustness measures.

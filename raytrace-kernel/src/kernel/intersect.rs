@@ -2,7 +2,7 @@
 
 use lalo_ir::builder::{Ex, Fields, KernelBuilder};
 
-use super::{bind_n, cross, dot, pick, sub3, v3, Gen, RayVars, IZE_PAD, PLANE_WORDS, V3};
+use super::{bind_n, cross, dot, pick, sub3, v3, RayVars, Tracer, IZE_PAD, PLANE_WORDS, V3};
 use crate::bvh::{NODE_WORDS, TRIANGLE_WORDS};
 
 lalo_ir::fields! {
@@ -18,7 +18,7 @@ lalo_ir::fields! {
 /// The tuple a test evaluates to.
 pub(super) type HitTuple = <Hit as Fields>::Tuple;
 
-impl Gen {
+impl Tracer {
     /// Word `word` of node `node` (a bound variable or a constant).
     pub(super) fn node_word(&self, b: &mut KernelBuilder, node: Ex<u32>, word: u32) -> Ex<u32> {
         let stride = b.lit(NODE_WORDS as u32);

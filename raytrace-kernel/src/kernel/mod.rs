@@ -89,9 +89,9 @@ use lalo_ir::{Kernel, MAX_VEC_LEN};
 
 pub use host::{
     camera_params, camera_params_at, decode, pack_rgba, scene_inputs, traversal_inputs,
-    view_inputs, KernelConfig, KernelFrame, SceneBuffers, CAMERA_PARAMS, PLANE_WORDS,
+    view_inputs, KernelConfig, KernelFrame, SceneBuffers, Traversal, CAMERA_PARAMS, PLANE_WORDS,
 };
-pub use traverse::{Traversal, MAX_TRAIL_DEPTH};
+pub use traverse::MAX_TRAIL_DEPTH;
 
 /// The kernel's name.
 pub const KERNEL_NAME: &str = "raytrace";
@@ -119,7 +119,7 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
         "a short stack needs at least 1 entry"
     );
     let mut b = KernelBuilder::new(KERNEL_NAME, 2);
-    let g = Gen {
+    let g = Tracer {
         cfg: *cfg,
         nodes: b.input::<u32>("nodes", None),
         tris: b.input::<f32>("triangles", None),
@@ -239,7 +239,7 @@ fn shear_setup(b: &mut KernelBuilder, dir: V3) -> Shear {
 }
 
 /// What every part of the kernel reads: the configuration and the input buffers.
-struct Gen {
+struct Tracer {
     cfg: KernelConfig,
     nodes: Buf<u32>,
     tris: Buf<f32>,
@@ -384,7 +384,7 @@ fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
     (v3(&ray, 0), v3(&ray, 1))
 }
 
-impl Gen {
+impl Tracer {
     /// Binds what the tests need of the ray beyond origin and direction: the safe inverse and the
     /// watertight test's axis permutation and shear.
     fn ray_setup(&self, b: &mut KernelBuilder, origin: V3, dir: V3) -> RayVars {

@@ -3,10 +3,10 @@
 use lalo_ir::builder::{Ex, KernelBuilder};
 
 use super::host::pack_rgba;
-use super::{bind_n, cross, dot, sub3, v3, Gen, RayVars, OVERFLOW_RGBA};
+use super::{bind_n, cross, dot, sub3, v3, RayVars, Tracer, OVERFLOW_RGBA};
 use crate::reference::{BACKGROUND, MISS};
 
-impl Gen {
+impl Tracer {
     /// The packed colour: grey `round(255 |n . d|)` for a hit, the background for a miss, magenta on
     /// overflow.
     pub(super) fn shade(

@@ -1,65 +1,13 @@
-//! The traversal loops: the full stack (`stack`), the ring with a restart trail (`short-stack`) and the
-//! threaded walk (`stackless`), and what they share (the leaf's triangle loop, the result).
+//! The traversal loop: one walk ([`Tracer::walk`], the visit of a node and the leaf's triangle loop)
+//! parameterised by a [`Discipline`], which states what differs: the full stack (`stack`), the ring with
+//! a restart trail (`short-stack`) and the threaded walk (`stackless`).
 
-use anyhow::{bail, Result};
-use lalo_ir::builder::{DynVector, Ex, Fields, KernelBuilder};
+use lalo_ir::builder::{Buf, DynVector, Ex, Fields, KernelBuilder};
 
 use super::intersect::Hit;
-use super::{bind_n, Gen, RayVars, CULL_PAD, NO_NODE};
+use super::{bind_n, RayVars, Tracer, Traversal, CULL_PAD, NO_NODE};
 use crate::bvh::LEAF_FLAG;
 use crate::reference::MISS;
-
-/// How the kernel walks the BVH.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub enum Traversal {
-    /// A stack of `N` node indices; a push onto a full stack is lost and marks the pixel.
-    #[default]
-    Stack,
-    /// A ring of `N` entries (the oldest dropped when full) and a restart trail: exact for every `N >= 1`.
-    ShortStack,
-    /// A threaded BVH (each node's escape index) walked in a fixed order with no local array.
-    Stackless,
-}
-
-impl Traversal {
-    /// Every traversal, in the order of tables and sweeps.
-    pub const ALL: [Traversal; 3] = [
-        Traversal::Stack,
-        Traversal::ShortStack,
-        Traversal::Stackless,
-    ];
-
-    /// The name on the command line and in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Traversal::Stack => "stack",
-            Traversal::ShortStack => "short-stack",
-            Traversal::Stackless => "stackless",
-        }
-    }
-
-    /// Whether the kernel holds a `vec<u32, N>` (every traversal but `stackless`).
-    pub fn has_stack(self) -> bool {
-        self != Traversal::Stackless
-    }
-}
-
-impl std::fmt::Display for Traversal {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Traversal {
-    type Err = anyhow::Error;
-
-    fn from_str(s: &str) -> Result<Traversal> {
-        match Traversal::ALL.into_iter().find(|t| t.name() == s) {
-            Some(t) => Ok(t),
-            None => bail!("unknown traversal `{s}`: expected stack, short-stack or stackless"),
-        }
-    }
-}
 
 /// The deepest BVH (nodes on its longest root-to-leaf path) the restart trail of `short-stack` can walk:
 /// one bit of a `u32` per level below the root, and one that says the walk is done.
@@ -179,14 +127,159 @@ lalo_ir::fields! {
     }
 }
 
-impl Gen {
+/// The closest hit so far: distance, scene triangle id, triangle slot.
+#[derive(Clone, Copy)]
+struct Best {
+    t: Ex<f32>,
+    id: Ex<u32>,
+    slot: Ex<u32>,
+}
+
+/// What the shared walk reads and writes of a discipline's loop state.
+trait WalkState: Fields {
+    /// The node to visit.
+    fn node(&self) -> Ex<u32>;
+    /// The closest hit so far.
+    fn best(&self) -> Best;
+    /// The state with `node` to visit next and closest hit `best`.
+    fn with(self, node: Ex<u32>, best: Best) -> Self;
+    /// Nodes visited so far.
+    fn visits(&self) -> Ex<u32>;
+    /// The state with one more node visited.
+    fn visited(self, b: &mut KernelBuilder) -> Self;
+}
+
+macro_rules! walk_state {
+    ($($state:ident),*) => {$(
+        impl WalkState for $state {
+            fn node(&self) -> Ex<u32> {
+                self.node
+            }
+            fn best(&self) -> Best {
+                Best { t: self.best_t, id: self.best_id, slot: self.best_slot }
+            }
+            fn with(self, node: Ex<u32>, best: Best) -> Self {
+                $state { node, best_t: best.t, best_id: best.id, best_slot: best.slot, ..self }
+            }
+            fn visits(&self) -> Ex<u32> {
+                self.visits
+            }
+            fn visited(self, b: &mut KernelBuilder) -> Self {
+                $state { visits: b.add_lit(self.visits, 1u32), ..self }
+            }
+        }
+    )*};
+}
+walk_state!(Walk, Short, Thread);
+
+/// A stack discipline: what differs between the traversals. The shared walk ([`Tracer::walk`]) loops
+/// while there is a node to visit; a discipline says where the walk starts, what one iteration does
+/// around the shared visit ([`Tracer::visit`]: a leaf's triangles, or the discipline's choice among an
+/// internal node's children) and what the final state reports.
+trait Discipline {
+    /// The loop state.
+    type State: WalkState;
+    /// The state before the first iteration.
+    fn start(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> Self::State;
+    /// One iteration from state `s`: the next state.
+    fn step(
+        &self,
+        t: &Tracer,
+        b: &mut KernelBuilder,
+        r: &RayVars,
+        s: Self::State,
+    ) -> StateTuple<Self>;
+    /// The state after internal node `s.node()`, whose children are `left` and `right`.
+    fn internal(
+        &self,
+        t: &Tracer,
+        b: &mut KernelBuilder,
+        r: &RayVars,
+        s: Self::State,
+        left: Ex<u32>,
+        right: Ex<u32>,
+    ) -> Self::State;
+    /// The overflow flag and the restart count of the final state.
+    fn counters(&self, b: &mut KernelBuilder, hit: &Self::State) -> (Ex<u32>, Ex<u32>);
+}
+
+/// A discipline's loop state as one tuple.
+type StateTuple<D> = Ex<<<D as Discipline>::State as Fields>::Tuple>;
+
+/// The full stack: push the farther child, pop until a node in reach.
+struct FullStack {
+    len: u32,
+}
+
+/// The ring with a restart trail.
+struct ShortStack {
+    len: u32,
+}
+
+/// The threaded walk: no stack, each node's escape.
+struct Threaded {
+    escapes: Buf<u32>,
+}
+
+impl Tracer {
     /// Walks the BVH from the root as the configuration's traversal says.
     pub(super) fn trace(&self, b: &mut KernelBuilder, r: &RayVars) -> Traced {
+        let len = self.cfg.stack.max(1);
         match self.cfg.traversal {
-            Traversal::Stack => self.trace_stack(b, r),
-            Traversal::ShortStack => self.trace_short(b, r),
-            Traversal::Stackless => self.trace_threaded(b, r),
+            Traversal::Stack => self.walk(b, r, &FullStack { len }),
+            Traversal::ShortStack => self.walk(b, r, &ShortStack { len }),
+            Traversal::Stackless => {
+                let escapes = self
+                    .escapes
+                    .expect("the stackless kernel declares the escapes input");
+                self.walk(b, r, &Threaded { escapes })
+            }
         }
+    }
+
+    /// The walk of discipline `d` while there is a node to visit; the final state bound as `hit`.
+    fn walk<D: Discipline>(&self, b: &mut KernelBuilder, r: &RayVars, d: &D) -> Traced {
+        let init = d.start(self, b, r);
+        let walk = b.while_fields(
+            "walk",
+            init,
+            |b, s| b.ne_lit(s.node(), NO_NODE),
+            |b, s| d.step(self, b, r, s),
+        );
+        let hit: D::State = b.bind_fields("hit", walk);
+        let (overflow, restarts) = d.counters(b, &hit);
+        let best = hit.best();
+        Traced {
+            best_t: best.t,
+            best_id: best.id,
+            best_slot: best.slot,
+            overflow,
+            visits: hit.visits(),
+            restarts,
+        }
+    }
+
+    /// Visits `s.node()`: a leaf's triangles are tested and the walk goes on at `after_leaf`; an internal
+    /// node's children are the discipline's to choose among.
+    fn visit<D: Discipline>(
+        &self,
+        b: &mut KernelBuilder,
+        r: &RayVars,
+        d: &D,
+        s: D::State,
+        after_leaf: impl FnOnce(&mut KernelBuilder) -> Ex<u32>,
+    ) -> StateTuple<D> {
+        let (a, w7, is_leaf) = self.node_kind(b, s.node());
+        let s = s.visited(b);
+        b.if_(
+            is_leaf,
+            |b| {
+                let best = self.leaf(b, r, a, w7, s.best());
+                let next = after_leaf(b);
+                s.with(next, best).pack(b)
+            },
+            |b| d.internal(self, b, r, s, a, w7).pack(b),
+        )
     }
 
     /// The root if the ray meets its box, else [`NO_NODE`].
@@ -199,39 +292,10 @@ impl Gen {
         b.select(root_hit, root, none)
     }
 
-    /// The full-stack walk; the final state bound as `hit`.
-    fn trace_stack(&self, b: &mut KernelBuilder, r: &RayVars) -> Traced {
-        let zero = b.lit(0u32);
-        let inf = b.lit(f32::INFINITY);
-        let miss = b.lit(MISS);
-        let init = Walk {
-            node: self.first_node(b, r),
-            sp: zero,
-            stack: b.vec_fill_n(self.cfg.stack.max(1), zero),
-            best_t: inf,
-            best_id: miss,
-            best_slot: miss,
-            overflow: zero,
-            visits: zero,
-        };
-        let walk = b.while_fields(
-            "walk",
-            init,
-            |b, s| {
-                let none = b.lit(NO_NODE);
-                b.ne(s.node, none)
-            },
-            |b, s| self.step(b, r, s).pack(b),
-        );
-        let hit: Walk = b.bind_fields("hit", walk);
-        Traced {
-            best_t: hit.best_t,
-            best_id: hit.best_id,
-            best_slot: hit.best_slot,
-            overflow: hit.overflow,
-            visits: hit.visits,
-            restarts: b.lit(0u32),
-        }
+    /// Boxes entered beyond this distance are culled: the closest hit `best_t` padded, bound.
+    fn cull(&self, b: &mut KernelBuilder, best_t: Ex<f32>) -> Ex<f32> {
+        let cull = b.mul_lit(best_t, CULL_PAD);
+        b.bind("cull", cull)
     }
 
     /// Words 6 and 7 of `node`, bound, and whether it is a leaf.
@@ -239,61 +303,28 @@ impl Gen {
         let a = self.node_word(b, node, 6);
         let w7 = self.node_word(b, node, 7);
         let [a, w7] = bind_n(b, "child", [a, w7]);
-        let flag = b.lit(LEAF_FLAG);
-        let leaf_bit = b.and(w7, flag);
-        let zero = b.lit(0u32);
-        (a, w7, b.ne(leaf_bit, zero))
-    }
-
-    /// One iteration: visit `s.node` (test a leaf's triangles, or choose among an internal node's
-    /// children), then, if no child was chosen, pop until a node still worth visiting is found or the stack
-    /// is empty.
-    fn step(&self, b: &mut KernelBuilder, r: &RayVars, s: Walk) -> Walk {
-        let (a, w7, is_leaf) = self.node_kind(b, s.node);
-        let one = b.lit(1u32);
-        let s = Walk {
-            visits: b.add(s.visits, one),
-            ..s
-        };
-        let visited = b.if_(
-            is_leaf,
-            |b| {
-                let (best_t, best_id, best_slot) =
-                    self.leaf(b, r, a, w7, (s.best_t, s.best_id, s.best_slot));
-                Walk {
-                    node: b.lit(NO_NODE),
-                    best_t,
-                    best_id,
-                    best_slot,
-                    ..s
-                }
-                .pack(b)
-            },
-            |b| self.internal(b, r, s, a, w7).pack(b),
-        );
-        let visited = b.bind_fields("visited", visited);
-        self.pop(b, r, visited)
+        let leaf_bit = b.and_lit(w7, LEAF_FLAG);
+        (a, w7, b.ne_lit(leaf_bit, 0u32))
     }
 
     /// A leaf's triangles `first .. first + count` (`w7` its word 7) tested against the closest hit
-    /// `(t, id, slot)`; the new closest hit.
+    /// `best`; the new closest hit.
     fn leaf(
         &self,
         b: &mut KernelBuilder,
         r: &RayVars,
         first: Ex<u32>,
         w7: Ex<u32>,
-        best: (Ex<f32>, Ex<u32>, Ex<u32>),
-    ) -> (Ex<f32>, Ex<u32>, Ex<u32>) {
-        let count_mask = b.lit(!LEAF_FLAG);
-        let count = b.and(w7, count_mask);
+        best: Best,
+    ) -> Best {
+        let count = b.and_lit(w7, !LEAF_FLAG);
         let end = b.add(first, count);
         let end = b.bind("end", end);
         let init = Tris {
             slot: first,
-            best_t: best.0,
-            best_id: best.1,
-            best_slot: best.2,
+            best_t: best.t,
+            best_id: best.id,
+            best_slot: best.slot,
         };
         let tris = b.while_fields(
             "tri",
@@ -302,7 +333,11 @@ impl Gen {
             |b, q| self.test_triangle(b, r, q).pack(b),
         );
         let leaf: Tris = b.bind_fields("leaf", tris);
-        (leaf.best_t, leaf.best_id, leaf.best_slot)
+        Best {
+            t: leaf.best_t,
+            id: leaf.best_id,
+            slot: leaf.best_slot,
+        }
     }
 
     /// Tests triangle slot `q.slot` and keeps the least `(t, scene id)`.
@@ -318,9 +353,8 @@ impl Gen {
         let better = b.or(nearer, tie);
         let take = b.and(test.hit, better);
         let take = b.bind("take", take);
-        let one = b.lit(1u32);
         Tris {
-            slot: b.add(q.slot, one),
+            slot: b.add_lit(q.slot, 1u32),
             best_t: b.select(take, test.t, q.best_t),
             best_id: b.select(take, id, q.best_id),
             best_slot: b.select(take, q.slot, q.best_slot),
@@ -336,9 +370,7 @@ impl Gen {
         left: Ex<u32>,
         right: Ex<u32>,
     ) -> (Hit, Hit) {
-        let pad = b.lit(CULL_PAD);
-        let cull = b.mul(best_t, pad);
-        let cull = b.bind("cull", cull);
+        let cull = self.cull(b, best_t);
         let slabs = Children {
             left: self.slab(b, r, left, cull),
             right: self.slab(b, r, right, cull),
@@ -348,27 +380,100 @@ impl Gen {
         (Hit::unpack(b, slabs.left), Hit::unpack(b, slabs.right))
     }
 
-    /// An internal node: continue with the nearer hit child, pushing the farther if both are hit.
+    /// Node `stack[top]` (`top` an in-range index expression, bound here as `top`) if its box is still
+    /// within `cull`, else [`NO_NODE`]; and `top`.
+    fn take(
+        &self,
+        b: &mut KernelBuilder,
+        r: &RayVars,
+        stack: Ex<DynVector<u32>>,
+        top: Ex<u32>,
+        cull: Ex<f32>,
+    ) -> (Ex<u32>, Ex<u32>) {
+        let top = b.bind("top", top);
+        let n = b.vec_index_n(stack, top);
+        let n = b.bind("popped", n);
+        let test = self.slab(b, r, n, cull);
+        let reach = Hit::unpack(b, test).hit;
+        let none = b.lit(NO_NODE);
+        (b.select(reach, n, none), top)
+    }
+}
+
+impl Discipline for FullStack {
+    type State = Walk;
+
+    fn start(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> Walk {
+        let zero = b.lit(0u32);
+        let inf = b.lit(f32::INFINITY);
+        let miss = b.lit(MISS);
+        Walk {
+            node: t.first_node(b, r),
+            sp: zero,
+            stack: b.vec_fill_n(self.len, zero),
+            best_t: inf,
+            best_id: miss,
+            best_slot: miss,
+            overflow: zero,
+            visits: zero,
+        }
+    }
+
+    /// Visit `s.node`, then, if no child was chosen, pop until a node still worth visiting is found or
+    /// the stack is empty.
+    fn step(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars, s: Walk) -> StateTuple<Self> {
+        let visited = t.visit(b, r, self, s, |b| b.lit(NO_NODE));
+        let v: Walk = b.bind_fields("visited", visited);
+        let cull = t.cull(b, v.best_t);
+        let init = Pop {
+            node: v.node,
+            sp: v.sp,
+        };
+        let popped = b.while_fields(
+            "pop",
+            init,
+            |b, p| {
+                let want = b.eq_lit(p.node, NO_NODE);
+                let any = b.gt_lit(p.sp, 0u32);
+                b.and(want, any)
+            },
+            |b, p| {
+                // `top < sp <= N`: in range by construction (docs/robustness.md).
+                let top = b.sub_lit(p.sp, 1u32);
+                let (node, top) = t.take(b, r, v.stack, top, cull);
+                Pop { node, sp: top }.pack(b)
+            },
+        );
+        let p: Pop = b.bind_fields("popped", popped);
+        Walk {
+            node: p.node,
+            sp: p.sp,
+            ..v
+        }
+        .pack(b)
+    }
+
+    /// Continue with the nearer hit child, pushing the farther if both are hit.
     fn internal(
         &self,
+        t: &Tracer,
         b: &mut KernelBuilder,
         r: &RayVars,
         s: Walk,
         left: Ex<u32>,
         right: Ex<u32>,
     ) -> Walk {
-        let (l, rt) = self.children(b, r, s.best_t, left, right);
+        let (l, rt) = t.children(b, r, s.best_t, left, right);
         let both = b.and(l.hit, rt.hit);
         let left_nearer = b.le(l.t, rt.t);
-        let cap = b.lit(self.cfg.stack);
-        let room = b.lt(s.sp, cap);
+        let room = b.lt_lit(s.sp, t.cfg.stack);
         let push = b.and(both, room);
         let full = b.not(room);
         let lost = b.and(both, full);
         let [hl, hr, both, left_nearer, push, lost] =
             bind_n(b, "choice", [l.hit, rt.hit, both, left_nearer, push, lost]);
         let farther = b.select(left_nearer, right, left);
-        // The write is reached only when `sp < N`: in range by construction.
+        // The write is reached only when `sp < N`: in range by construction (docs/robustness.md).
         let stack = b.if_(push, |b| b.vec_write_n(s.stack, s.sp, farther), |_| s.stack);
         let one = b.lit(1u32);
         let sp1 = b.add(s.sp, one);
@@ -385,141 +490,120 @@ impl Gen {
         }
     }
 
-    /// While no node is chosen and the stack is not empty, pop, keeping the node if its box is still in
-    /// reach.
-    fn pop(&self, b: &mut KernelBuilder, r: &RayVars, v: Walk) -> Walk {
-        let pad = b.lit(CULL_PAD);
-        let cull = b.mul(v.best_t, pad);
-        let cull = b.bind("cull", cull);
-        let init = Pop {
-            node: v.node,
-            sp: v.sp,
-        };
-        let popped = b.while_fields(
-            "pop",
-            init,
-            |b, p| {
-                let none = b.lit(NO_NODE);
-                let want = b.eq(p.node, none);
-                let zero = b.lit(0u32);
-                let any = b.gt(p.sp, zero);
-                b.and(want, any)
-            },
-            |b, p| {
-                let one = b.lit(1u32);
-                let top = b.sub(p.sp, one);
-                let top = b.bind("top", top);
-                // `top < sp <= N`: in range by construction.
-                let n = b.vec_index_n(v.stack, top);
-                let n = b.bind("popped", n);
-                let test = self.slab(b, r, n, cull);
-                let reach = Hit::unpack(b, test).hit;
-                let none = b.lit(NO_NODE);
-                Pop {
-                    node: b.select(reach, n, none),
-                    sp: top,
-                }
-                .pack(b)
-            },
-        );
-        let p: Pop = b.bind_fields("popped", popped);
-        Walk {
-            node: p.node,
-            sp: p.sp,
-            ..v
-        }
+    fn counters(&self, b: &mut KernelBuilder, hit: &Walk) -> (Ex<u32>, Ex<u32>) {
+        (hit.overflow, b.lit(0u32))
     }
 }
 
-impl Gen {
-    /// The short-stack walk with a restart trail; the final state bound as `hit`.
-    ///
-    /// Finishing a node at level `L` (a leaf, an internal node with no child hit, a popped node now out
-    /// of reach) adds `L` to the trail with the bits below `L` cleared: the carry skips every level whose
-    /// last child is done and sets the deepest level whose farther child is still to come. That child is
-    /// the ring's top entry if the ring holds any; else it was dropped, and the walk restarts at the root,
-    /// where at each level the trail says which child the walk is in. The trail only grows, so the walk
-    /// ends, once the carry reaches the root's bit; the ring only saves restarts, so every `N >= 1` finds
-    /// the same closest hit as a full stack.
-    fn trace_short(&self, b: &mut KernelBuilder, r: &RayVars) -> Traced {
-        let n = self.cfg.stack.max(1);
+/// Finishing a node at level `L` (a leaf, an internal node with no child hit, a popped node now out of
+/// reach) adds `L` to the trail with the bits below `L` cleared; the ring's top entry, or a restart at
+/// the root, continues the walk. Why every `N >= 1` finds the full stack's closest hit:
+/// docs/robustness.md#the-short-stack-finds-the-full-stacks-hit.
+impl Discipline for ShortStack {
+    type State = Short;
+
+    fn start(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> Short {
         let zero = b.lit(0u32);
         let inf = b.lit(f32::INFINITY);
         let miss = b.lit(MISS);
-        let init = Short {
-            node: self.first_node(b, r),
+        Short {
+            node: t.first_node(b, r),
             level: b.lit(ROOT_LEVEL),
             trail: zero,
             top: zero,
             count: zero,
-            stack: b.vec_fill_n(n, zero),
+            stack: b.vec_fill_n(self.len, zero),
             best_t: inf,
             best_id: miss,
             best_slot: miss,
             overflow: zero,
             visits: zero,
             restarts: zero,
-        };
-        let walk = b.while_fields(
-            "walk",
-            init,
-            |b, s| {
-                let none = b.lit(NO_NODE);
-                b.ne(s.node, none)
-            },
-            |b, s| self.step_short(b, r, s).pack(b),
-        );
-        let hit: Short = b.bind_fields("hit", walk);
-        Traced {
-            best_t: hit.best_t,
-            best_id: hit.best_id,
-            best_slot: hit.best_slot,
-            overflow: hit.overflow,
-            visits: hit.visits,
-            restarts: hit.restarts,
         }
     }
 
-    /// One iteration of the short-stack walk: visit `s.node`, then pop or restart if nothing was chosen.
-    fn step_short(&self, b: &mut KernelBuilder, r: &RayVars, s: Short) -> Short {
-        let (a, w7, is_leaf) = self.node_kind(b, s.node);
-        let one = b.lit(1u32);
-        let s = Short {
-            visits: b.add(s.visits, one),
-            ..s
+    /// Visit `s.node`, then, while no node is chosen and the walk is not done, finish the current level
+    /// in the trail and take the next node from the ring, or restart at the root when the ring is empty.
+    fn step(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars, s: Short) -> StateTuple<Self> {
+        let visited = t.visit(b, r, self, s, |b| b.lit(NO_NODE));
+        let v: Short = b.bind_fields("visited", visited);
+        let cull = t.cull(b, v.best_t);
+        let init = ShortPop {
+            node: v.node,
+            level: v.level,
+            trail: v.trail,
+            top: v.top,
+            count: v.count,
+            restarts: v.restarts,
         };
-        let visited = b.if_(
-            is_leaf,
-            |b| {
-                let (best_t, best_id, best_slot) =
-                    self.leaf(b, r, a, w7, (s.best_t, s.best_id, s.best_slot));
-                Short {
-                    node: b.lit(NO_NODE),
-                    best_t,
-                    best_id,
-                    best_slot,
-                    ..s
-                }
-                .pack(b)
+        let popped = b.while_fields(
+            "pop",
+            init,
+            |b, p| {
+                let want = b.eq_lit(p.node, NO_NODE);
+                let root_bit = b.and_lit(p.trail, ROOT_LEVEL);
+                let running = b.eq_lit(root_bit, 0u32);
+                b.and(want, running)
             },
-            |b| self.internal_short(b, r, s, a, w7).pack(b),
+            |b, p| {
+                // trail = (trail with the bits below `level` cleared) + level.
+                let zero = b.lit(0u32);
+                let at_or_above = b.sub(zero, p.level);
+                let kept = b.and(p.trail, at_or_above);
+                let trail = b.add(kept, p.level);
+                let trail = b.bind("trail", trail);
+                let root_bit = b.and_lit(trail, ROOT_LEVEL);
+                let finished = b.ne(root_bit, zero);
+                let has = b.gt(p.count, zero);
+                let [finished, has] = bind_n(b, "pop_state", [finished, has]);
+                b.if_(
+                    finished,
+                    |b| ShortPop { trail, ..p }.pack(b),
+                    |b| {
+                        b.if_(
+                            has,
+                            |b| self.ring_pop(t, b, r, p, v.stack, trail, cull).pack(b),
+                            |b| {
+                                ShortPop {
+                                    node: b.lit(0u32),
+                                    level: b.lit(ROOT_LEVEL),
+                                    trail,
+                                    restarts: b.add_lit(p.restarts, 1u32),
+                                    ..p
+                                }
+                                .pack(b)
+                            },
+                        )
+                    },
+                )
+            },
         );
-        let visited: Short = b.bind_fields("visited", visited);
-        self.pop_short(b, r, visited)
+        let p: ShortPop = b.bind_fields("popped", popped);
+        Short {
+            node: p.node,
+            level: p.level,
+            trail: p.trail,
+            top: p.top,
+            count: p.count,
+            restarts: p.restarts,
+            ..v
+        }
+        .pack(b)
     }
 
-    /// An internal node of the short-stack walk: with both children hit, the nearer if the trail says the
-    /// walk has not been there (pushing the farther), else the farther; with one hit, that one (its trail
-    /// bit set: no sibling to come back for); with none, nothing.
-    fn internal_short(
+    /// With both children hit, the nearer if the trail says the walk has not been there (pushing the
+    /// farther), else the farther; with one hit, that one (its trail bit set: no sibling to come back
+    /// for); with none, nothing.
+    fn internal(
         &self,
+        t: &Tracer,
         b: &mut KernelBuilder,
         r: &RayVars,
         s: Short,
         left: Ex<u32>,
         right: Ex<u32>,
     ) -> Short {
-        let (l, rt) = self.children(b, r, s.best_t, left, right);
+        let (l, rt) = t.children(b, r, s.best_t, left, right);
         let both = b.and(l.hit, rt.hit);
         let any = b.or(l.hit, rt.hit);
         let left_nearer = b.le(l.t, rt.t);
@@ -551,20 +635,18 @@ impl Gen {
         let of_both = b.select(taken, farther, nearer);
         let next = b.select(both, of_both, one_child);
         let next = b.select(too_deep, none, next);
-        // The write is at `top < N`: in range by construction.
+        // The write is at `top < N`: in range by construction (docs/robustness.md).
         let stack = b.if_(
             push,
             |b| b.vec_write_n(s.stack, s.top, farther),
             |_| s.stack,
         );
-        let cap = b.lit(self.cfg.stack.max(1));
         let top1 = b.add(s.top, one);
         let top1 = b.bind("top1", top1);
-        let wraps = b.eq(top1, cap);
-        let zero = b.lit(0u32);
+        let wraps = b.eq_lit(top1, self.len);
         let next_top = b.select(wraps, zero, top1);
         let count1 = b.add(s.count, one);
-        let count1 = b.min(count1, cap);
+        let count1 = b.min_lit(count1, self.len);
         let single = b.not(both);
         let single = b.and(any, single);
         let marked = b.or(s.trail, child_level);
@@ -584,83 +666,18 @@ impl Gen {
         }
     }
 
-    /// While no node is chosen and the walk is not done, finish the current level in the trail and take
-    /// the next node from the ring, or restart at the root when the ring is empty.
-    fn pop_short(&self, b: &mut KernelBuilder, r: &RayVars, v: Short) -> Short {
-        let pad = b.lit(CULL_PAD);
-        let cull = b.mul(v.best_t, pad);
-        let cull = b.bind("cull", cull);
-        let init = ShortPop {
-            node: v.node,
-            level: v.level,
-            trail: v.trail,
-            top: v.top,
-            count: v.count,
-            restarts: v.restarts,
-        };
-        let popped = b.while_fields(
-            "pop",
-            init,
-            |b, p| {
-                let none = b.lit(NO_NODE);
-                let want = b.eq(p.node, none);
-                let done = b.lit(ROOT_LEVEL);
-                let root_bit = b.and(p.trail, done);
-                let zero = b.lit(0u32);
-                let running = b.eq(root_bit, zero);
-                b.and(want, running)
-            },
-            |b, p| {
-                // trail = (trail with the bits below `level` cleared) + level.
-                let zero = b.lit(0u32);
-                let at_or_above = b.sub(zero, p.level);
-                let kept = b.and(p.trail, at_or_above);
-                let trail = b.add(kept, p.level);
-                let trail = b.bind("trail", trail);
-                let done = b.lit(ROOT_LEVEL);
-                let root_bit = b.and(trail, done);
-                let finished = b.ne(root_bit, zero);
-                let has = b.gt(p.count, zero);
-                let [finished, has] = bind_n(b, "pop_state", [finished, has]);
-                b.if_(
-                    finished,
-                    |b| ShortPop { trail, ..p }.pack(b),
-                    |b| {
-                        b.if_(
-                            has,
-                            |b| self.ring_pop(b, r, p, v.stack, trail, cull).pack(b),
-                            |b| {
-                                let one = b.lit(1u32);
-                                ShortPop {
-                                    node: b.lit(0u32),
-                                    level: b.lit(ROOT_LEVEL),
-                                    trail,
-                                    restarts: b.add(p.restarts, one),
-                                    ..p
-                                }
-                                .pack(b)
-                            },
-                        )
-                    },
-                )
-            },
-        );
-        let p: ShortPop = b.bind_fields("popped", popped);
-        Short {
-            node: p.node,
-            level: p.level,
-            trail: p.trail,
-            top: p.top,
-            count: p.count,
-            restarts: p.restarts,
-            ..v
-        }
+    fn counters(&self, _: &mut KernelBuilder, hit: &Short) -> (Ex<u32>, Ex<u32>) {
+        (hit.overflow, hit.restarts)
     }
+}
 
+impl ShortStack {
     /// Takes the ring's newest entry, at the trail's deepest set level, keeping it if its box is still in
     /// reach.
+    #[allow(clippy::too_many_arguments)]
     fn ring_pop(
         &self,
+        t: &Tracer,
         b: &mut KernelBuilder,
         r: &RayVars,
         p: ShortPop,
@@ -668,103 +685,71 @@ impl Gen {
         trail: Ex<u32>,
         cull: Ex<f32>,
     ) -> ShortPop {
-        let zero = b.lit(0u32);
-        let one = b.lit(1u32);
-        let last = b.lit(self.cfg.stack.max(1) - 1);
-        let at_start = b.eq(p.top, zero);
-        let below = b.sub(p.top, one);
-        let top = b.select(at_start, last, below);
-        let top = b.bind("top", top);
+        let at_start = b.eq_lit(p.top, 0u32);
+        let below = b.sub_lit(p.top, 1u32);
+        let last = b.lit(self.len - 1);
         // `top < N`: in range by construction.
-        let n = b.vec_index_n(ring, top);
-        let n = b.bind("popped", n);
-        let test = self.slab(b, r, n, cull);
-        let reach = Hit::unpack(b, test).hit;
-        let none = b.lit(NO_NODE);
+        let top = b.select(at_start, last, below);
+        let (node, top) = t.take(b, r, ring, top, cull);
+        let zero = b.lit(0u32);
         let neg = b.sub(zero, trail);
         ShortPop {
-            node: b.select(reach, n, none),
+            node,
             level: b.and(trail, neg),
             trail,
             top,
-            count: b.sub(p.count, one),
+            count: b.sub_lit(p.count, 1u32),
             restarts: p.restarts,
         }
     }
 }
 
-impl Gen {
-    /// The threaded walk: test the node's box; if it is hit, a leaf's triangles are tested and an
-    /// internal node continues with its left child, else (and after a leaf) the walk goes to the node's
-    /// escape, the next node in depth-first order outside its subtree.
-    fn trace_threaded(&self, b: &mut KernelBuilder, r: &RayVars) -> Traced {
-        let escapes = self
-            .escapes
-            .expect("the stackless kernel declares the escapes input");
+/// Test the node's box; if it is hit, a leaf's triangles are tested and an internal node continues with
+/// its left child, else (and after a leaf) the walk goes to the node's escape, the next node in
+/// depth-first order outside its subtree.
+impl Discipline for Threaded {
+    type State = Thread;
+
+    fn start(&self, _: &Tracer, b: &mut KernelBuilder, _: &RayVars) -> Thread {
         let zero = b.lit(0u32);
         let inf = b.lit(f32::INFINITY);
         let miss = b.lit(MISS);
-        let init = Thread {
+        Thread {
             node: zero,
             best_t: inf,
             best_id: miss,
             best_slot: miss,
             visits: zero,
-        };
-        let walk = b.while_fields(
-            "walk",
-            init,
-            |b, s| {
-                let none = b.lit(NO_NODE);
-                b.ne(s.node, none)
-            },
-            |b, s| {
-                let pad = b.lit(CULL_PAD);
-                let cull = b.mul(s.best_t, pad);
-                let cull = b.bind("cull", cull);
-                let test = self.slab(b, r, s.node, cull);
-                let enter = Hit::unpack(b, test).hit;
-                let enter = b.bind("enter", enter);
-                let escape = b.load(escapes, s.node);
-                let escape = b.bind("escape", escape);
-                b.if_(
-                    enter,
-                    |b| {
-                        let (a, w7, is_leaf) = self.node_kind(b, s.node);
-                        let one = b.lit(1u32);
-                        let s = Thread {
-                            visits: b.add(s.visits, one),
-                            ..s
-                        };
-                        b.if_(
-                            is_leaf,
-                            |b| {
-                                let (best_t, best_id, best_slot) =
-                                    self.leaf(b, r, a, w7, (s.best_t, s.best_id, s.best_slot));
-                                Thread {
-                                    node: escape,
-                                    best_t,
-                                    best_id,
-                                    best_slot,
-                                    ..s
-                                }
-                                .pack(b)
-                            },
-                            |b| Thread { node: a, ..s }.pack(b),
-                        )
-                    },
-                    |b| Thread { node: escape, ..s }.pack(b),
-                )
-            },
-        );
-        let hit: Thread = b.bind_fields("hit", walk);
-        Traced {
-            best_t: hit.best_t,
-            best_id: hit.best_id,
-            best_slot: hit.best_slot,
-            overflow: b.lit(0u32),
-            visits: hit.visits,
-            restarts: b.lit(0u32),
         }
+    }
+
+    fn step(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars, s: Thread) -> StateTuple<Self> {
+        let cull = t.cull(b, s.best_t);
+        let test = t.slab(b, r, s.node, cull);
+        let enter = Hit::unpack(b, test).hit;
+        let enter = b.bind("enter", enter);
+        let escape = b.load(self.escapes, s.node);
+        let escape = b.bind("escape", escape);
+        b.if_(
+            enter,
+            |b| t.visit(b, r, self, s, |_| escape),
+            |b| Thread { node: escape, ..s }.pack(b),
+        )
+    }
+
+    fn internal(
+        &self,
+        _: &Tracer,
+        _: &mut KernelBuilder,
+        _: &RayVars,
+        s: Thread,
+        left: Ex<u32>,
+        _: Ex<u32>,
+    ) -> Thread {
+        Thread { node: left, ..s }
+    }
+
+    fn counters(&self, b: &mut KernelBuilder, _: &Thread) -> (Ex<u32>, Ex<u32>) {
+        (b.lit(0u32), b.lit(0u32))
     }
 }
