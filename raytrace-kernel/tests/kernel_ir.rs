@@ -32,25 +32,33 @@ fn tree_form(k: &Kernel) -> String {
         let mut node = String::new();
         let mut rest = debug.as_str();
         while let Some(open) = rest.find('[') {
-            let close = open + rest[open..].find(']').expect("a handle closes");
-            let (before, index) = (&rest[..open], &rest[open + 1..close]);
+            let digits = rest[open + 1..]
+                .bytes()
+                .take_while(u8::is_ascii_digit)
+                .count();
+            let close = open + 1 + digits;
+            if digits == 0 || rest.as_bytes().get(close) != Some(&b']') {
+                // A list's bracket, not a handle.
+                node.push_str(&rest[..=open]);
+                rest = &rest[open + 1..];
+                continue;
+            }
+            let (before, i) = (
+                &rest[..open],
+                rest[open + 1..close].parse::<usize>().unwrap(),
+            );
             node.push_str(before);
-            match index.parse::<usize>() {
-                Ok(i)
-                    if ["Var(", "var: ", "state: "]
-                        .iter()
-                        .any(|f| before.ends_with(f)) =>
-                {
-                    node.push_str(k.vars.iter().nth(i).map(|(_, v)| v.name.as_str()).unwrap());
-                }
-                Ok(i) => {
-                    assert!(
-                        i < id.index(),
-                        "children precede their parents in the arena"
-                    );
-                    node.push_str(&names[i]);
-                }
-                Err(_) => node.push_str(&rest[open..=close]),
+            if ["Var(", "var: ", "state: "]
+                .iter()
+                .any(|f| before.ends_with(f))
+            {
+                node.push_str(k.vars.iter().nth(i).map(|(_, v)| v.name.as_str()).unwrap());
+            } else {
+                assert!(
+                    i < id.index(),
+                    "children precede their parents in the arena"
+                );
+                node.push_str(&names[i]);
             }
             rest = &rest[close + 1..];
         }

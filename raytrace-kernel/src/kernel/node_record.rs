@@ -14,9 +14,9 @@
 //! stack of `N` here holds what `N - 1` holds in [`crate::kernel`].
 
 use anyhow::{ensure, Result};
-use lalo_ir::builder::{Ex, KernelBuilder};
+use lalo_ir::builder::{Buf, Ex, Fields, KernelBuilder};
 use lalo_ir::{Expr, ExprId, Kernel, Type};
-use lalo_passes::accelerate::pile::{pile_fill, pile_pop, pile_push};
+use lalo_passes::accelerate::pile;
 
 use super::{cross, dot, half_steps, pack_rgba, sub3, CAMERA_PARAMS, OVERFLOW_RGBA, V3};
 use crate::bvh::{LEAF_FLAG, NODE_WORDS, TRIANGLE_WORDS};
@@ -40,9 +40,12 @@ pub fn record_type() -> Type {
 pub fn node_stack_kernel(stack: u32) -> Result<Kernel> {
     ensure!(stack >= 1, "the node-record stack needs at least one entry");
     let mut b = KernelBuilder::new(NODE_KERNEL_NAME, 2);
-    let nodes = b.input::<u32>("nodes", None);
-    let tris = b.input::<f32>("triangles", None);
-    let ids = b.input::<u32>("triangle_ids", None);
+    let k = RecordTracer {
+        stack,
+        nodes: b.input::<u32>("nodes", None),
+        tris: b.input::<f32>("triangles", None),
+        ids: b.input::<u32>("triangle_ids", None),
+    };
     let p: Vec<Ex<f32>> = CAMERA_PARAMS[..12]
         .iter()
         .map(|name| b.param::<f32>(*name))
@@ -52,97 +55,155 @@ pub fn node_stack_kernel(stack: u32) -> Result<Kernel> {
         .output::<f32>("t")
         .output::<u32>("rgba")
         .output::<u32>("overflow");
-    let g = G {
-        n: stack,
-        nodes,
-        tris,
-        ids,
-    };
-    let body = g.body(&mut b, &p, ortho);
+    let body = k.body(&mut b, &p, ortho);
     Ok(b.finish(body))
 }
 
-struct G {
-    n: u32,
-    nodes: lalo_ir::builder::Buf<u32>,
-    tris: lalo_ir::builder::Buf<f32>,
-    ids: lalo_ir::builder::Buf<u32>,
+/// What the kernel's parts read: the pile's length and the input buffers.
+struct RecordTracer {
+    stack: u32,
+    nodes: Buf<u32>,
+    tris: Buf<f32>,
+    ids: Buf<u32>,
 }
 
-fn raw<T>(b: &mut KernelBuilder, e: Expr) -> Ex<T> {
-    Ex::from_id(b.raw(e))
+/// Stands for a pile of records, whose IR type ([`pile::pile_type`]) depends on its length.
+struct Pile;
+
+lalo_ir::fields! {
+    /// A node record, [`record_type`]: for a leaf, `first` is its first triangle slot and `second` the
+    /// count; for an internal node, the two children.
+    struct Record {
+        leaf: bool,
+        first: u32,
+        second: u32,
+        min_x: f32,
+        min_y: f32,
+        min_z: f32,
+        max_x: f32,
+        max_y: f32,
+        max_z: f32,
+    }
 }
 
-fn proj<T>(b: &mut KernelBuilder, t: ExprId, index: u32) -> Ex<T> {
-    raw(b, Expr::Proj { tuple: t, index })
+/// A node record as one tuple.
+type RecordTuple = <Record as Fields>::Tuple;
+
+lalo_ir::fields! {
+    /// The loop state: the stack's length and pile, the closest hit so far, the overflow flag.
+    struct PileWalk {
+        len: u32,
+        pile: Pile,
+        best_t: f32,
+        best_id: u32,
+        best_slot: u32,
+        overflow: u32,
+    }
 }
 
-fn tuple(b: &mut KernelBuilder, parts: Vec<ExprId>) -> ExprId {
-    b.raw(Expr::Tuple(parts))
+lalo_ir::fields! {
+    /// A pile with its length, as [`pile::pile_push`] returns it.
+    struct Pushed {
+        len: u32,
+        pile: Pile,
+    }
 }
 
-fn cond(b: &mut KernelBuilder, c: Ex<bool>, then: ExprId, els: ExprId) -> ExprId {
-    b.raw(Expr::Cond {
-        cond: c.id(),
-        then,
-        els,
-    })
+lalo_ir::fields! {
+    /// The stack after an iteration's pushes.
+    struct PileState {
+        len: u32,
+        pile: Pile,
+        overflow: u32,
+    }
 }
 
+lalo_ir::fields! {
+    /// The state of the loop over a leaf's triangles: the slot to test, the closest hit so far.
+    struct Tris {
+        slot: u32,
+        best_t: f32,
+        best_id: u32,
+        best_slot: u32,
+    }
+}
+
+/// The ray, bound: origin, unit direction and its inverse.
+struct NodeRay {
+    origin: V3,
+    dir: V3,
+    inv: V3,
+}
+
+impl Record {
+    /// The box's planes: min x, y, z, then max x, y, z.
+    fn planes(&self) -> [Ex<f32>; 6] {
+        [
+            self.min_x, self.min_y, self.min_z, self.max_x, self.max_y, self.max_z,
+        ]
+    }
+}
+
+/// Runs one of [`pile`]'s builders (which take a node-adding function) on `b`.
+fn on_pile<T>(
+    b: &mut KernelBuilder,
+    f: impl FnOnce(&mut dyn FnMut(Expr) -> ExprId) -> ExprId,
+) -> Ex<T> {
+    let mut add = |e: Expr| b.raw(e);
+    Ex::from_id(f(&mut add))
+}
+
+/// Binds the three components of `v`, each as `name`.
 fn bind3(b: &mut KernelBuilder, name: &str, v: V3) -> V3 {
-    [b.bind(name, v[0]), b.bind(name, v[1]), b.bind(name, v[2])]
+    v.map(|x| b.bind(name, x))
 }
 
-// The loop state: stack length, pile, best t, best scene id, best slot, overflow.
-const LEN: u32 = 0;
-const PILE: u32 = 1;
-const BEST_T: u32 = 2;
-const BEST_ID: u32 = 3;
-const BEST_SLOT: u32 = 4;
-const OVERFLOW: u32 = 5;
-
-impl G {
-    /// The record of node `node`: `(leaf, a, b, min x, y, z, max x, y, z)`.
-    fn record(&self, b: &mut KernelBuilder, node: Ex<u32>) -> ExprId {
-        let stride = b.lit(NODE_WORDS as u32);
-        let base = b.mul(node, stride);
+impl RecordTracer {
+    /// The record of node `node`.
+    fn record(&self, b: &mut KernelBuilder, node: Ex<u32>) -> Ex<RecordTuple> {
+        let base = b.mul_lit(node, NODE_WORDS as u32);
         let base = b.bind("node_base", base);
         let word = |b: &mut KernelBuilder, w: u32| {
-            let off = b.lit(w);
-            let i = b.add(base, off);
+            let i = b.add_lit(base, w);
             b.load(self.nodes, i)
         };
         let w7 = word(b, 7);
         let w7 = b.bind("w7", w7);
-        let flag = b.lit(LEAF_FLAG);
-        let bit = b.and(w7, flag);
-        let zero = b.lit(0u32);
-        let leaf = b.ne(bit, zero);
-        let low = b.lit(!LEAF_FLAG);
-        let second = b.and(w7, low);
+        let bit = b.and_lit(w7, LEAF_FLAG);
+        let leaf = b.ne_lit(bit, 0u32);
+        let second = b.and_lit(w7, !LEAF_FLAG);
         let first = word(b, 6);
-        let mut parts = vec![leaf.id(), first.id(), second.id()];
-        for w in 0..6 {
-            let bits = word(b, w);
-            parts.push(b.bitcast::<f32, u32>(bits).id());
+        let [min_x, min_y, min_z, max_x, max_y, max_z] = std::array::from_fn(|w| {
+            let bits = word(b, w as u32);
+            b.bitcast::<f32, u32>(bits)
+        });
+        Record {
+            leaf,
+            first,
+            second,
+            min_x,
+            min_y,
+            min_z,
+            max_x,
+            max_y,
+            max_z,
         }
-        tuple(b, parts)
+        .pack(b)
     }
 
     /// The slab test of a record against the ray: `(hit, entry)`, hit when the box is entered by `tmax`.
     fn slab(
         &self,
         b: &mut KernelBuilder,
-        rec: ExprId,
-        o: V3,
-        inv: V3,
+        rec: &Record,
+        ray: &NodeRay,
         tmax: Ex<f32>,
     ) -> (Ex<bool>, Ex<f32>) {
+        let planes = rec.planes();
         let t: Vec<Ex<f32>> = (0..6)
             .map(|w| {
-                let p = proj::<f32>(b, rec, 3 + w);
-                let d = b.sub(p, o[(w % 3) as usize]);
-                let t = b.mul(d, inv[(w % 3) as usize]);
+                let d = b.sub(planes[w], ray.origin[w % 3]);
+                let t = b.mul(d, ray.inv[w % 3]);
                 b.bind("slab", t)
             })
             .collect();
@@ -160,18 +221,13 @@ impl G {
         (b.and(inside, reach), n)
     }
 
-    fn body(
-        &self,
-        b: &mut KernelBuilder,
-        p: &[Ex<f32>],
-        ortho: Ex<u32>,
-    ) -> Ex<(u32, f32, u32, u32)> {
+    /// The camera ray (as [`super::traversal_kernel`] computes it, without the safe inverse), bound.
+    fn camera_ray(&self, b: &mut KernelBuilder, p: &[Ex<f32>], ortho: Ex<u32>) -> NodeRay {
         let eye = [p[0], p[1], p[2]];
         let fwd = [p[3], p[4], p[5]];
         let right = [p[6], p[7], p[8]];
         let up = [p[9], p[10], p[11]];
         let [sx, sy] = half_steps(b);
-        let one = b.lit(1.0f32);
         let (sx, sy) = (b.bind("sx", sx), b.bind("sy", sy));
         let axpy = |b: &mut KernelBuilder, a: V3, s: Ex<f32>, v: V3| -> V3 {
             std::array::from_fn(|i| {
@@ -187,185 +243,204 @@ impl G {
         let len2 = dot(b, d, d);
         let len = b.sqrt(len2);
         let len = b.bind("len", len);
-        let zero = b.lit(0u32);
-        let is_ortho = b.ne(ortho, zero);
+        let is_ortho = b.ne_lit(ortho, 0u32);
         let is_ortho = b.bind("is_ortho", is_ortho);
         let o: V3 = std::array::from_fn(|i| b.select(is_ortho, oo[i], eye[i]));
-        let o = bind3(b, "origin", o);
+        let origin = bind3(b, "origin", o);
         let dir: V3 = std::array::from_fn(|i| {
             let u = b.div(d[i], len);
             b.select(is_ortho, fwd[i], u)
         });
         let dir = bind3(b, "dir", dir);
+        let one = b.lit(1.0f32);
         let inv: V3 = std::array::from_fn(|i| b.div(one, dir[i]));
         let inv = bind3(b, "inv", inv);
+        NodeRay { origin, dir, inv }
+    }
 
+    fn body(
+        &self,
+        b: &mut KernelBuilder,
+        p: &[Ex<f32>],
+        ortho: Ex<u32>,
+    ) -> Ex<(u32, f32, u32, u32)> {
+        let ray = self.camera_ray(b, p, ortho);
         let inf = b.lit(f32::INFINITY);
         let root = b.lit(0u32);
         let root_rec = self.record(b, root);
-        let (root_hit, _) = self.slab(b, root_rec, o, inv, inf);
+        let root_fields = Record::unpack(b, root_rec);
+        let (root_hit, _) = self.slab(b, &root_fields, &ray, inf);
+        let zero = b.lit(0u32);
         let zero_rec = {
-            let f = b.lit(false).id();
-            let z = b.lit(0u32).id();
-            let zf = b.lit(0.0f32).id();
-            let mut parts = vec![f, z, z];
-            parts.extend(std::iter::repeat_n(zf, 6));
-            tuple(b, parts)
+            let zf = b.lit(0.0f32);
+            Record {
+                leaf: b.lit(false),
+                first: zero,
+                second: zero,
+                min_x: zf,
+                min_y: zf,
+                min_z: zf,
+                max_x: zf,
+                max_y: zf,
+                max_z: zf,
+            }
+            .pack(b)
         };
-        let pile = {
-            let mut add = |e: Expr| b.raw(e);
-            let empty = pile_fill(&mut add, self.n, zero_rec);
-            let pushed = pile_push(&mut add, self.n, zero.id(), empty, root_rec);
-            add(Expr::Proj {
-                tuple: pushed,
-                index: 1,
-            })
-        };
+        let n = self.stack;
+        let empty: Ex<Pile> = on_pile(b, |add| pile::pile_fill(add, n, zero_rec.id()));
+        let pushed = on_pile(b, |add| {
+            pile::pile_push(add, n, zero.id(), empty.id(), root_rec.id())
+        });
         let one = b.lit(1u32);
-        let len = b.select(root_hit, one, zero);
         let miss = b.lit(MISS);
-        let init = tuple(
-            b,
-            vec![len.id(), pile, inf.id(), miss.id(), miss.id(), zero.id()],
-        );
-        let walk = b.while_(
+        let init = PileWalk {
+            len: b.select(root_hit, one, zero),
+            pile: Pushed::unpack(b, pushed).pile,
+            best_t: inf,
+            best_id: miss,
+            best_slot: miss,
+            overflow: zero,
+        };
+        let walk = b.while_fields(
             "walk",
-            Ex::<()>::from_id(init),
-            |b, s| {
-                let len = proj::<u32>(b, s.id(), LEN);
-                let zero = b.lit(0u32);
-                b.gt(len, zero)
-            },
-            |b, s| Ex::from_id(self.step(b, s.id(), o, dir, inv)),
+            init,
+            |b, s| b.gt_lit(s.len, 0u32),
+            |b, s| self.step(b, s, &ray).pack(b),
         );
-        b.let_("hit", walk, |b, fin| {
-            let t = proj::<f32>(b, fin.id(), BEST_T);
-            let id = proj::<u32>(b, fin.id(), BEST_ID);
-            let ov = proj::<u32>(b, fin.id(), OVERFLOW);
-            let is_hit = b.ne(id, miss);
-            let (hit_c, bg) = (b.lit(HIT_RGBA), b.lit(pack_rgba(BACKGROUND)));
-            let colour = b.select(is_hit, hit_c, bg);
-            let z = b.lit(0u32);
-            let lost = b.ne(ov, z);
-            let mark = b.lit(OVERFLOW_RGBA);
-            let rgba = b.select(lost, mark, colour);
-            b.tuple((id, t, rgba, ov))
-        })
+        let hit: PileWalk = b.bind_fields("hit", walk);
+        let is_hit = b.ne(hit.best_id, miss);
+        let (hit_c, bg) = (b.lit(HIT_RGBA), b.lit(pack_rgba(BACKGROUND)));
+        let colour = b.select(is_hit, hit_c, bg);
+        let lost = b.ne_lit(hit.overflow, 0u32);
+        let mark = b.lit(OVERFLOW_RGBA);
+        let rgba = b.select(lost, mark, colour);
+        b.tuple((hit.best_id, hit.best_t, rgba, hit.overflow))
     }
 
     /// One iteration: pop a record; if its box is in reach, test a leaf's triangles, or push an internal
     /// node's children that are hit, the farther first, each push a whole-stack conditional.
-    fn step(&self, b: &mut KernelBuilder, s: ExprId, o: V3, dir: V3, inv: V3) -> ExprId {
-        let len = proj::<u32>(b, s, LEN);
-        let pile = proj::<()>(b, s, PILE).id();
-        let bt = proj::<f32>(b, s, BEST_T);
-        let bid = proj::<()>(b, s, BEST_ID).id();
-        let bslot = proj::<()>(b, s, BEST_SLOT).id();
-        let ov = proj::<u32>(b, s, OVERFLOW);
-        let one = b.lit(1u32);
-        let top = b.sub(len, one);
+    fn step(&self, b: &mut KernelBuilder, s: PileWalk, ray: &NodeRay) -> PileWalk {
+        let n = self.stack;
+        let top = b.sub_lit(s.len, 1u32);
         let top = b.bind("top", top);
-        let rec = {
-            let mut add = |e: Expr| b.raw(e);
-            pile_pop(&mut add, self.n, top.id(), pile)
-        };
-        let (reach, _) = self.slab(b, rec, o, inv, bt);
+        let rec: Ex<RecordTuple> = on_pile(b, |add| pile::pile_pop(add, n, top.id(), s.pile.id()));
+        let rec = Record::unpack(b, rec);
+        let (reach, _) = self.slab(b, &rec, ray, s.best_t);
         let reach = b.bind("reach", reach);
-        let leaf = proj::<bool>(b, rec, 0);
-        let a = proj::<u32>(b, rec, 1);
-        let second = proj::<u32>(b, rec, 2);
-        let at_leaf = b.and(reach, leaf);
+        let at_leaf = b.and(reach, rec.leaf);
+        let tris = Tris {
+            slot: rec.first,
+            best_t: s.best_t,
+            best_id: s.best_id,
+            best_slot: s.best_slot,
+        };
         let best = b.if_(
             at_leaf,
             |b| {
-                let init = tuple(b, vec![a.id(), bt.id(), bid, bslot]);
-                let end = b.add(a, second);
+                let end = b.add(rec.first, rec.second);
                 let end = b.bind("end", end);
-                b.while_(
+                b.while_fields(
                     "tri",
-                    Ex::<()>::from_id(init),
-                    |b, q| {
-                        let i = proj::<u32>(b, q.id(), 0);
-                        b.lt(i, end)
-                    },
-                    |b, q| Ex::from_id(self.test_triangle(b, q.id(), o, dir)),
+                    tris,
+                    |b, q| b.lt(q.slot, end),
+                    |b, q| self.test_triangle(b, q, ray).pack(b),
                 )
             },
-            |b| Ex::from_id(tuple(b, vec![a.id(), bt.id(), bid, bslot])),
+            |b| tris.pack(b),
         );
-        let best = b.bind("best", best).id();
-        let not_leaf = b.not(leaf);
+        let best: Tris = b.bind_fields("best", best);
+        let not_leaf = b.not(rec.leaf);
         let at_node = b.and(reach, not_leaf);
+        let unchanged = PileState {
+            len: top,
+            pile: s.pile,
+            overflow: s.overflow,
+        };
         let stack = b.if_(
             at_node,
             |b| {
-                let bt = proj::<f32>(b, best, 1);
-                let l = self.record(b, a);
-                let r = self.record(b, second);
-                let (hl, nl) = self.slab(b, l, o, inv, bt);
-                let (hr, nr) = self.slab(b, r, o, inv, bt);
-                let (hl, hr) = (b.bind("hl", hl), b.bind("hr", hr));
-                let left_nearer = b.le(nl, nr);
-                let left_nearer = b.bind("left_nearer", left_nearer);
-                let far = cond(b, left_nearer, r, l);
-                let near = cond(b, left_nearer, l, r);
-                let hit_far = b.select(left_nearer, hr, hl);
-                let hit_near = b.select(left_nearer, hl, hr);
-                let cap = b.lit(self.n);
-                let unpushed = tuple(b, vec![top.id(), pile]);
-                let room = b.lt(top, cap);
-                let push = b.and(hit_far, room);
-                let s1 = {
-                    let mut add = |e: Expr| b.raw(e);
-                    pile_push(&mut add, self.n, top.id(), pile, far)
-                };
-                let s1 = cond(b, push, s1, unpushed);
-                let len1 = proj::<u32>(b, s1, 0);
-                let room1 = b.lt(len1, cap);
-                let push2 = b.and(hit_near, room1);
-                let s2 = {
-                    let pile1 = proj::<()>(b, s1, 1).id();
-                    let mut add = |e: Expr| b.raw(e);
-                    pile_push(&mut add, self.n, len1.id(), pile1, near)
-                };
-                let s2 = cond(b, push2, s2, s1);
-                let full = b.not(room);
-                let full1 = b.not(room1);
-                let lost = b.and(hit_far, full);
-                let lost1 = b.and(hit_near, full1);
-                let lost = b.or(lost, lost1);
-                let ov2 = b.select(lost, one, ov);
-                let len2 = proj::<()>(b, s2, 0).id();
-                let pile2 = proj::<()>(b, s2, 1).id();
-                Ex::<()>::from_id(tuple(b, vec![len2, pile2, ov2.id()]))
+                self.push_children(b, &rec, best.best_t, unchanged, ray)
+                    .pack(b)
             },
-            |b| Ex::from_id(tuple(b, vec![top.id(), pile, ov.id()])),
+            |b| unchanged.pack(b),
         );
-        let stack = stack.id();
-        let parts = vec![
-            proj::<()>(b, stack, 0).id(),
-            proj::<()>(b, stack, 1).id(),
-            proj::<()>(b, best, 1).id(),
-            proj::<()>(b, best, 2).id(),
-            proj::<()>(b, best, 3).id(),
-            proj::<()>(b, stack, 2).id(),
-        ];
-        tuple(b, parts)
+        // Unbound, as acc-bvh's loop has it: each component re-evaluates the conditional.
+        let stack = PileState::unpack(b, stack);
+        PileWalk {
+            len: stack.len,
+            pile: stack.pile,
+            best_t: best.best_t,
+            best_id: best.best_id,
+            best_slot: best.best_slot,
+            overflow: stack.overflow,
+        }
     }
 
-    /// Möller-Trumbore on triangle slot `q.0`, keeping the least `(t, scene id)`.
-    fn test_triangle(&self, b: &mut KernelBuilder, q: ExprId, o: V3, dir: V3) -> ExprId {
-        let slot = proj::<u32>(b, q, 0);
-        let bt = proj::<f32>(b, q, 1);
-        let bid = proj::<u32>(b, q, 2);
-        let bslot = proj::<u32>(b, q, 3);
-        let stride = b.lit(TRIANGLE_WORDS as u32);
-        let base = b.mul(slot, stride);
+    /// Pushes the children of internal node `rec` that are hit within `best_t` onto `s` (the popped
+    /// stack), the farther first, each push a whole-stack conditional.
+    fn push_children(
+        &self,
+        b: &mut KernelBuilder,
+        rec: &Record,
+        best_t: Ex<f32>,
+        s: PileState,
+        ray: &NodeRay,
+    ) -> PileState {
+        let n = self.stack;
+        let l = self.record(b, rec.first);
+        let r = self.record(b, rec.second);
+        let (lf, rf) = (Record::unpack(b, l), Record::unpack(b, r));
+        let (hl, nl) = self.slab(b, &lf, ray, best_t);
+        let (hr, nr) = self.slab(b, &rf, ray, best_t);
+        let (hl, hr) = (b.bind("hl", hl), b.bind("hr", hr));
+        let left_nearer = b.le(nl, nr);
+        let left_nearer = b.bind("left_nearer", left_nearer);
+        let far = b.if_(left_nearer, |_| r, |_| l);
+        let near = b.if_(left_nearer, |_| l, |_| r);
+        let hit_far = b.select(left_nearer, hr, hl);
+        let hit_near = b.select(left_nearer, hl, hr);
+        let unpushed = Pushed {
+            len: s.len,
+            pile: s.pile,
+        }
+        .pack(b);
+        let room = b.lt_lit(s.len, n);
+        let push = b.and(hit_far, room);
+        let s1 = on_pile(b, |add| {
+            pile::pile_push(add, n, s.len.id(), s.pile.id(), far.id())
+        });
+        let s1 = b.if_(push, |_| s1, |_| unpushed);
+        let s1_fields = Pushed::unpack(b, s1);
+        let room1 = b.lt_lit(s1_fields.len, n);
+        let push2 = b.and(hit_near, room1);
+        let s2 = on_pile(b, |add| {
+            pile::pile_push(add, n, s1_fields.len.id(), s1_fields.pile.id(), near.id())
+        });
+        let s2 = b.if_(push2, |_| s2, |_| s1);
+        let full = b.not(room);
+        let full1 = b.not(room1);
+        let lost = b.and(hit_far, full);
+        let lost1 = b.and(hit_near, full1);
+        let lost = b.or(lost, lost1);
+        let s2 = Pushed::unpack(b, s2);
+        PileState {
+            len: s2.len,
+            pile: s2.pile,
+            overflow: {
+                let one = b.lit(1u32);
+                b.select(lost, one, s.overflow)
+            },
+        }
+    }
+
+    /// Möller-Trumbore on triangle slot `q.slot`, keeping the least `(t, scene id)`.
+    fn test_triangle(&self, b: &mut KernelBuilder, q: Tris, ray: &NodeRay) -> Tris {
+        let (o, dir) = (ray.origin, ray.dir);
+        let base = b.mul_lit(q.slot, TRIANGLE_WORDS as u32);
         let base = b.bind("tri_base", base);
         let v: Vec<Ex<f32>> = (0..9)
             .map(|j| {
-                let off = b.lit(j as u32);
-                let i = b.add(base, off);
+                let i = b.add_lit(base, j as u32);
                 let x = b.load(self.tris, i);
                 b.bind("vertex", x)
             })
@@ -406,20 +481,20 @@ impl G {
         let hit = b.and(hit, c3);
         let hit = b.and(hit, c4);
         let hit = b.and(hit, c5);
-        let id = b.load(self.ids, slot);
+        let id = b.load(self.ids, q.slot);
         let id = b.bind("id", id);
-        let nearer = b.lt(t, bt);
-        let same = b.eq(t, bt);
-        let smaller = b.lt(id, bid);
+        let nearer = b.lt(t, q.best_t);
+        let same = b.eq(t, q.best_t);
+        let smaller = b.lt(id, q.best_id);
         let tie = b.and(same, smaller);
         let better = b.or(nearer, tie);
         let take = b.and(hit, better);
         let take = b.bind("take", take);
-        let one_u = b.lit(1u32);
-        let next = b.add(slot, one_u);
-        let t2 = b.select(take, t, bt);
-        let id2 = b.select(take, id, bid);
-        let slot2 = b.select(take, slot, bslot);
-        tuple(b, vec![next.id(), t2.id(), id2.id(), slot2.id()])
+        Tris {
+            slot: b.add_lit(q.slot, 1u32),
+            best_t: b.select(take, t, q.best_t),
+            best_id: b.select(take, id, q.best_id),
+            best_slot: b.select(take, q.slot, q.best_slot),
+        }
     }
 }
