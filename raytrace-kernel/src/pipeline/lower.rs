@@ -1,0 +1,158 @@
+//! The traversal kernel built and run through the pass pipeline, and emitted for a GPU that keeps it.
+
+use anyhow::{anyhow, ensure, Context, Result};
+use lalo_backends::gpu::ShaderInput;
+use lalo_ir::{Kernel, Module, Scalar};
+use lalo_passes::manager::{run_pipeline, RunOptions};
+use std::time::Instant;
+
+use crate::bvh::Bvh;
+use crate::camera::Camera;
+use crate::kernel::{self, traversal_kernel, KernelConfig};
+use crate::robust::Decisions;
+use crate::scene::Scene;
+
+use super::run::prepare_options;
+use super::{kernel_config, ms_since, CompileMs, Compiled, RenderConfig};
+
+/// The traversal kernel compiled for a GPU backend, with the inputs of one camera: what a caller that keeps
+/// the kernel on the device (`lalo view`) needs.
+#[derive(Debug)]
+pub struct GpuKernel {
+    /// The kernel after the pass pipeline.
+    pub kernel: Kernel,
+    /// Its WGSL or SPIR-V.
+    pub shader: ShaderInput,
+    /// What it was built for.
+    pub config: KernelConfig,
+    /// Its inputs for the camera it was prepared with (rebased at its eye when `config.rebase`).
+    pub inputs: lalo_backends::inputs::Inputs,
+    /// The point the inputs are relative to (the eye, rebased; else the origin): later cameras' eyes are
+    /// given relative to it ([`kernel::camera_params_at`]).
+    pub origin: glam::DVec3,
+    /// Each robustness feature's status and reason.
+    pub decisions: Decisions,
+    /// The lowering's approach and variant, as the report names them.
+    pub approach: Option<String>,
+    /// See `approach`.
+    pub variant: Option<String>,
+    /// Lowering, simplify and emit times.
+    pub compile_ms: CompileMs,
+}
+
+/// Builds, lowers and emits the traversal kernel of `cfg` (backend `wgsl` or `spv`) for `bvh` over `scene`,
+/// with its inputs for `camera`.
+pub fn gpu_kernel(
+    cfg: &RenderConfig,
+    scene: &Scene,
+    bvh: &Bvh,
+    camera: &Camera,
+) -> Result<GpuKernel> {
+    ensure!(
+        cfg.backend.is_gpu(),
+        "the {} backend does not run on a GPU",
+        cfg.backend.name()
+    );
+    let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
+    let compiled = lower_kernel(cfg, &config, &mut |_| {})?;
+    check_scratch(&compiled.kernel, config.stack, cfg.width, cfg.height)?;
+    let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
+    let target = cfg.backend.target().expect("checked above: a GPU target");
+    let t = Instant::now();
+    let shader = target
+        .shader(&compiled.kernel, &prepare_options(cfg))
+        .expect("a GPU target writes a shader")
+        .map_err(|e| anyhow!("{}: {e}", target.info().name))?;
+    let emit = ms_since(t);
+    Ok(GpuKernel {
+        kernel: compiled.kernel,
+        shader,
+        config,
+        inputs,
+        origin: if config.rebase {
+            camera.eye
+        } else {
+            glam::DVec3::ZERO
+        },
+        decisions,
+        approach: compiled.approach,
+        variant: compiled.variant,
+        compile_ms: CompileMs {
+            lower: compiled.lower_ms,
+            simplify: compiled.simplify_ms,
+            emit: Some(emit),
+        },
+    })
+}
+
+/// Builds the kernel with a stack of `stack` entries and runs the pass pipeline over it.
+pub(super) fn lower_kernel(
+    cfg: &RenderConfig,
+    kcfg: &KernelConfig,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Compiled> {
+    let stack = kcfg.stack;
+    progress(&format!(
+        "building the traversal kernel ({}, stack {stack})",
+        cfg.traversal
+    ));
+    let k = traversal_kernel(kcfg)?;
+    let Some(lowering) = cfg.lowering else {
+        return Ok(Compiled {
+            kernel: k,
+            approach: None,
+            variant: None,
+            lower_ms: None,
+            simplify_ms: None,
+        });
+    };
+    let pipeline = if cfg.simplify {
+        lowering.pipeline(cfg.bounds_policy())
+    } else {
+        lowering.lower_pipeline(cfg.bounds_policy())
+    };
+    progress(&format!("compiling: {pipeline}"));
+    let module = Module { kernels: vec![k] };
+    let (module, timings) = run_pipeline(&pipeline, module, &RunOptions::default(), &mut |_| {})
+        .with_context(|| format!("pipeline `{pipeline}`"))?;
+    let kernel = module
+        .kernels
+        .into_iter()
+        .next()
+        .context("the pass pipeline returned no kernel")?;
+    let (mut lower, mut simplify) = (None::<f64>, None::<f64>);
+    for (p, t) in pipeline.passes.iter().zip(&timings) {
+        let ms = t.wall.as_secs_f64() * 1e3;
+        let slot = match p.pass.info().name {
+            "lower-locals" => &mut lower,
+            "simplify" => &mut simplify,
+            _ => continue,
+        };
+        *slot = Some(slot.unwrap_or(0.0) + ms);
+    }
+    Ok(Compiled {
+        kernel,
+        approach: Some(lowering.family().to_string()),
+        variant: lowering.variant().map(str::to_string),
+        lower_ms: lower,
+        simplify_ms: simplify,
+    })
+}
+
+/// Checks that a global-stack scratch buffer is exactly pixels x N words (N = max(stack, 1), the length of
+/// the stack vector).
+pub(super) fn check_scratch(k: &Kernel, stack: u32, width: u32, height: u32) -> Result<()> {
+    let Some(s) = k.scratch else {
+        return Ok(());
+    };
+    let n = stack.max(1);
+    let pixels = u64::from(width) * u64::from(height);
+    ensure!(
+        s.elem == Scalar::U32 && s.per_invocation == n && s.bytes(pixels) == pixels * u64::from(n) * 4,
+        "the lowered kernel reserves {} {} elements of scratch per pixel; the stack has {n} entries \
+         (a bug in the lowering)",
+        s.per_invocation,
+        s.elem
+    );
+    Ok(())
+}

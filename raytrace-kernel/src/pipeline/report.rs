@@ -1,0 +1,246 @@
+//! What a render reports: compile times, the comparison with the reference, the SIMT model's counts,
+//! and the finished outcome.
+
+use anyhow::Result;
+use lalo_backends::simt::{self, model};
+use lalo_ir::Kernel;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use crate::metrics::Pixels;
+use crate::reference::{self};
+
+/// Compile times in milliseconds; a step that did not run is `None`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct CompileMs {
+    /// The `lower-locals` passes.
+    pub lower: Option<f64>,
+    /// The `simplify` passes.
+    pub simplify: Option<f64>,
+    /// Emitting WGSL or SPIR-V.
+    pub emit: Option<f64>,
+}
+
+/// The comparison with the f64 reference, as reported.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ReferenceReport {
+    /// Pixels whose triangle id differs from the reference's.
+    pub mismatch_pixels: usize,
+    /// Their fraction of all pixels.
+    pub mismatch_fraction: f64,
+    /// Pixels the reference hits and this render misses.
+    pub holes: usize,
+    /// RMS depth difference over pixels both hit (`null` if none).
+    pub depth_rmse: Option<f64>,
+    /// PSNR of the shaded image in dB (`null` when the images are identical: the PSNR is infinite).
+    pub psnr_db: Option<f64>,
+}
+
+/// The report of one render, with the keys (and key order) README.md documents.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Report {
+    /// The scene's name.
+    pub scene: String,
+    /// Its triangles.
+    pub triangles: usize,
+    /// Triangles dropped at load as degenerate in f64.
+    pub dropped_triangles: usize,
+    /// `median` or `sah`; `null` for brute force.
+    pub bvh_builder: Option<&'static str>,
+    /// Nodes of the BVH.
+    pub bvh_nodes: Option<usize>,
+    /// Nodes on its longest root-to-leaf path.
+    pub bvh_depth: Option<u32>,
+    /// The lowering's approach; `null` when the kernel ran as built or on cpu-ref.
+    pub approach: Option<String>,
+    /// The expand-tuples variant or global-stack layout (defaults filled in); `null` for vector-locals.
+    pub variant: Option<String>,
+    /// `wgsl`, `spv`, `interp`, `cpu-ref` or `simt`.
+    pub backend: &'static str,
+    /// The adapter (name, driver, device type) or the CPU and its threads.
+    pub adapter: String,
+    /// `stack`, `short-stack` or `stackless`; `null` for cpu-ref.
+    pub traversal: Option<&'static str>,
+    /// Stack entries of the kernel (0 for `stackless`; for cpu-ref: the BVH's bound).
+    pub stack_size: Option<u32>,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Compile times; `null` for cpu-ref.
+    pub compile_ms: Option<CompileMs>,
+    /// BVH build time.
+    pub build_ms: Option<f64>,
+    /// Median render time over the timed runs.
+    pub render_ms_median: f64,
+    /// Fastest timed run.
+    pub render_ms_min: f64,
+    /// Slowest timed run.
+    pub render_ms_max: f64,
+    /// Million primary rays per second at the median.
+    pub mrays_per_s: f64,
+    /// Pixels whose traversal overflowed the stack.
+    pub overflow_pixels: usize,
+    /// Mean BVH nodes visited per ray (internal nodes whose children were tested, leaves whose triangles
+    /// were); `null` for cpu-ref.
+    pub nodes_visited_per_ray: Option<f64>,
+    /// Mean restarts from the root per ray (`short-stack`; 0 otherwise); `null` for cpu-ref.
+    pub restarts_per_ray: Option<f64>,
+    /// FNV-1a of the per-pixel triangle ids ([`hit_checksum`]).
+    pub hit_checksum: u32,
+    /// The comparison with the f64 reference; `null` unless asked for.
+    pub reference: Option<ReferenceReport>,
+    /// Per robustness feature (by name), `included` or `left_out` (all `left_out` for cpu-ref).
+    pub robust: BTreeMap<&'static str, &'static str>,
+    /// Per robustness feature, why it was included or left out.
+    pub robust_reason: BTreeMap<&'static str, String>,
+    /// The SIMT model's counters and modelled times; only for the `simt` backend (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub simt: Option<SimtReport>,
+}
+
+/// Sectors of 32 bytes per ray, by kind, as reported.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SectorsReport {
+    /// BVH node reads.
+    pub nodes: f64,
+    /// Triangle reads (vertices and triangle ids).
+    pub triangles: f64,
+    /// The global-stack scratch buffer, reads and writes.
+    pub scratch: f64,
+    /// Local arrays in local memory, reads and writes.
+    pub local: f64,
+    /// The output buffers.
+    pub outputs: f64,
+    /// All of them.
+    pub total: f64,
+}
+
+/// The modelled frame time on one GPU profile.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ModelledReport {
+    /// The profile's key ([`model::PROFILES`]).
+    pub profile: &'static str,
+    /// The modelled frame time in milliseconds.
+    pub ms: f64,
+    /// The issue term.
+    pub issue_ms: f64,
+    /// The memory term.
+    pub memory_ms: f64,
+    /// The occupancy on this profile's SM.
+    pub occupancy: f64,
+}
+
+/// What the SIMT model counted over one frame ([`lalo_backends::simt`] states the rules).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SimtReport {
+    /// Lanes per warp.
+    pub warp_width: u32,
+    /// Warps launched.
+    pub warps: u64,
+    /// Warp instructions issued.
+    pub instructions: u64,
+    /// Warp instructions per ray (pixel).
+    pub instructions_per_ray: f64,
+    /// Active lanes / warp width over the issued instructions.
+    pub efficiency: f64,
+    /// Warp memory instructions.
+    pub memory_instructions: u64,
+    /// Sectors per ray by kind.
+    pub sectors_per_ray: SectorsReport,
+    /// Live 32-bit registers per lane (the liveness estimate).
+    pub registers: u32,
+    /// Words per lane of local arrays in local memory.
+    pub local_words: u32,
+    /// Occupancy on the study's SM (65,536 registers, 2,048 threads, 8-register granularity).
+    pub occupancy: f64,
+    /// The modelled time on each profile, in [`model::PROFILES`] order.
+    pub modelled: Vec<ModelledReport>,
+}
+
+impl SimtReport {
+    /// The report of a run of the traversal kernel (inputs `nodes`, `triangles`, `triangle_ids`) over
+    /// `rays` pixels.
+    pub fn new(run: &simt::SimtRun, k: &Kernel, rays: f64) -> SimtReport {
+        let c = &run.counters;
+        let input = |name: &str| {
+            k.input_index(name)
+                .and_then(|i| c.sectors.inputs.get(i as usize))
+                .copied()
+                .unwrap_or(0) as f64
+        };
+        let per = |x: f64| x / rays;
+        let s = &c.sectors;
+        SimtReport {
+            warp_width: c.warp_width,
+            warps: c.warps,
+            instructions: c.instructions,
+            instructions_per_ray: per(c.instructions as f64),
+            efficiency: c.efficiency(),
+            memory_instructions: c.memory_instructions,
+            sectors_per_ray: SectorsReport {
+                nodes: per(input("nodes")),
+                triangles: per(input("triangles") + input("triangle_ids")),
+                scratch: per(s.scratch() as f64),
+                local: per(s.local() as f64),
+                outputs: per(s.outputs as f64),
+                total: per(s.total() as f64),
+            },
+            registers: run.registers.live_words,
+            local_words: run.registers.local_words,
+            occupancy: model::occupancy(&run.registers, &model::STUDY_SM).fraction,
+            modelled: model::PROFILES
+                .iter()
+                .map(|p| {
+                    let e = model::estimate(c, &run.registers, p);
+                    ModelledReport {
+                        profile: p.key,
+                        ms: e.ms,
+                        issue_ms: e.issue_ms,
+                        memory_ms: e.memory_ms,
+                        occupancy: e.occupancy.fraction,
+                    }
+                })
+                .collect(),
+        }
+    }
+}
+
+impl Report {
+    /// The report as pretty-printed JSON with a final newline.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a report always serialises") + "\n"
+    }
+}
+
+/// A finished render: the report and the per-pixel results.
+#[derive(Clone, Debug)]
+pub struct RenderOutcome {
+    /// The report.
+    pub report: Report,
+    /// Triangle id per pixel (row-major, top row first), [`reference::MISS`] for a miss.
+    pub ids: Vec<u32>,
+    /// Hit distance per pixel, +inf for a miss.
+    pub depth: Vec<f64>,
+    /// RGBA8 per pixel; overflowing pixels are [`OVERFLOW_RGBA`].
+    pub rgba: Vec<u8>,
+    /// Whether each pixel's traversal overflowed the stack.
+    pub overflow: Vec<bool>,
+}
+
+impl RenderOutcome {
+    /// Writes the image as a PNG.
+    pub fn write_png(&self, path: &Path) -> Result<()> {
+        reference::write_png(path, self.report.width, self.report.height, &self.rgba)
+    }
+
+    /// The per-pixel results as [`Pixels`].
+    pub fn pixels(&self) -> Pixels<'_> {
+        Pixels {
+            ids: &self.ids,
+            depth: &self.depth,
+            rgba: &self.rgba,
+        }
+    }
+}
