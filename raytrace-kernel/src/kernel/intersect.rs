@@ -21,21 +21,17 @@ pub(super) type HitTuple = <Hit as Fields>::Tuple;
 impl Tracer {
     /// Word `word` of node `node` (a bound variable or a constant).
     pub(super) fn node_word(&self, b: &mut KernelBuilder, node: Ex<u32>, word: u32) -> Ex<u32> {
-        let stride = b.lit(NODE_WORDS as u32);
-        let base = b.mul(node, stride);
-        let off = b.lit(word);
-        let i = b.add(base, off);
+        let base = b.mul_lit(node, NODE_WORDS as u32);
+        let i = b.add_lit(base, word);
         b.load(self.nodes, i)
     }
 
     /// The three vertices of triangle slot `slot` (a bound variable), bound.
     pub(super) fn vertices(&self, b: &mut KernelBuilder, slot: Ex<u32>) -> [V3; 3] {
-        let stride = b.lit(TRIANGLE_WORDS as u32);
-        let base = b.mul(slot, stride);
+        let base = b.mul_lit(slot, TRIANGLE_WORDS as u32);
         let base = b.bind("base", base);
         let coords: [Ex<f32>; 9] = std::array::from_fn(|w| {
-            let off = b.lit(w as u32);
-            let i = b.add(base, off);
+            let i = b.add_lit(base, w as u32);
             b.load(self.tris, i)
         });
         let c = bind_n(b, "vtx", coords);
@@ -75,15 +71,13 @@ impl Tracer {
                 // = 0 there: it would leave the box at t = 0 and miss what lies on that face. A far
                 // distance of exactly 0 becomes +inf, which only ever keeps a box that could be culled
                 // (docs/robustness.md#safe-inverse).
-                let zero = b.lit(0.0f32);
-                let at_origin = b.eq(far, zero);
+                let at_origin = b.eq_lit(far, 0.0f32);
                 let inf = b.lit(f32::INFINITY);
                 far = b.select(at_origin, inf, far);
             }
             // Why the padding suffices: docs/robustness.md#ize-padding.
             if self.cfg.ize_padding {
-                let pad = b.lit(IZE_PAD);
-                far = b.mul(far, pad);
+                far = b.mul_lit(far, IZE_PAD);
             }
             let near = b.bind("near", near);
             let in_box = b.le(near, far);
@@ -105,12 +99,10 @@ impl Tracer {
             let v = self.vertices(b, slot);
             if self.cfg.watertight {
                 let plane = self.planes.map(|buf| {
-                    let stride = b.lit(PLANE_WORDS as u32);
-                    let base = b.mul(slot, stride);
+                    let base = b.mul_lit(slot, PLANE_WORDS as u32);
                     let base = b.bind("plane_base", base);
                     let words: [Ex<f32>; PLANE_WORDS] = std::array::from_fn(|w| {
-                        let off = b.lit(w as u32);
-                        let i = b.add(base, off);
+                        let i = b.add_lit(base, w as u32);
                         b.load(buf, i)
                     });
                     bind_n(b, "plane", words)

@@ -67,8 +67,9 @@
 //! # Layout
 //!
 //! `mod.rs` builds the kernel: its interface, the camera ray and the per-ray set-up, then the walk and the
-//! shade. `intersect.rs` has the ray/box and ray/triangle tests, `traverse.rs` the loop and its stack,
-//! `shade.rs` the colour, and `host.rs` what the host configures, packs and decodes.
+//! shade. `intersect.rs` has the ray/box and ray/triangle tests, `traverse.rs` the walk and its stack
+//! disciplines, `shade.rs` the colour, and `host.rs` what the host configures, packs and decodes.
+//! `node_record.rs` is a separate kernel with the seed's stack of whole node records.
 //!
 //! [`Camera::half_steps`]: crate::Camera::half_steps
 //! [`Camera::ray_with`]: crate::Camera::ray_with
@@ -213,8 +214,7 @@ fn shear_setup(b: &mut KernelBuilder, dir: V3) -> Shear {
     let kz_is = axis_is(b, kz);
     let dkz = pick(b, dir, kz_is);
     let dkz = b.bind("dkz", dkz);
-    let zero = b.lit(0.0f32);
-    let flip = b.lt(dkz, zero);
+    let flip = b.lt_lit(dkz, 0.0f32);
     let flip = b.bind("flip", flip);
     let kx2 = b.select(flip, ky, kx);
     let ky2 = b.select(flip, kx, ky);
@@ -312,41 +312,35 @@ fn pick(b: &mut KernelBuilder, v: V3, is: [Ex<bool>; 2]) -> Ex<f32> {
 fn copysign(b: &mut KernelBuilder, x: Ex<f32>, sign: Ex<f32>) -> Ex<f32> {
     let sbits = b.bitcast::<u32, f32>(sign);
     let xbits = b.bitcast::<u32, f32>(x);
-    let m = b.lit(0x8000_0000u32);
-    let s = b.and(sbits, m);
-    let nm = b.lit(0x7fff_ffffu32);
-    let mag = b.and(xbits, nm);
+    let s = b.and_lit(sbits, 0x8000_0000u32);
+    let mag = b.and_lit(xbits, 0x7fff_ffffu32);
     let r = b.or(s, mag);
     b.bitcast::<f32, u32>(r)
 }
 
 /// `k + 1` modulo 3.
 fn next_axis(b: &mut KernelBuilder, k: Ex<u32>) -> Ex<u32> {
-    let two = b.lit(2u32);
-    let is2 = b.eq(k, two);
-    let one = b.lit(1u32);
-    let next = b.add(k, one);
+    let is2 = b.eq_lit(k, 2u32);
+    let next = b.add_lit(k, 1u32);
     let zero = b.lit(0u32);
     b.select(is2, zero, next)
 }
 
 /// `[k == 0, k == 1]`, the operands of [`pick`].
 fn axis_is(b: &mut KernelBuilder, k: Ex<u32>) -> [Ex<bool>; 2] {
-    let (zero, one) = (b.lit(0u32), b.lit(1u32));
-    [b.eq(k, zero), b.eq(k, one)]
+    [b.eq_lit(k, 0u32), b.eq_lit(k, 1u32)]
 }
 
 /// This invocation's offset from the image centre in half-pixel steps, `[2x + 1 - w, h - 1 - 2y]`: exact
 /// integers (the image is below 2^23 pixels on a side), as in [`Camera::ray_with`](crate::Camera::ray_with).
 pub(crate) fn half_steps(b: &mut KernelBuilder) -> [Ex<f32>; 2] {
-    let one = b.lit(1u32);
     let two = b.lit(2u32);
     let x = b.global_id_x();
     let y = b.global_id_y();
     let x2 = b.mul(two, x);
-    let x2 = b.add(x2, one);
+    let x2 = b.add_lit(x2, 1u32);
     let y2 = b.mul(two, y);
-    let y2 = b.add(y2, one);
+    let y2 = b.add_lit(y2, 1u32);
     let w = b.grid_width();
     let h = b.grid_height();
     let [x2, y2, w, h] = [x2, y2, w, h].map(|v| b.cast::<f32, u32>(v));
@@ -369,8 +363,7 @@ fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
     let len2 = dot(b, d, d);
     let len = b.sqrt(len2);
     let len = b.bind("len", len);
-    let zero = b.lit(0u32);
-    let ortho = b.ne(cam.ortho, zero);
+    let ortho = b.ne_lit(cam.ortho, 0u32);
     let ortho = b.bind("is_ortho", ortho);
     let ray: [Ex<f32>; 6] = std::array::from_fn(|i| {
         if i < 3 {
