@@ -18,6 +18,7 @@ use lalo_ir::builder::{Buf, Ex, Fields, KernelBuilder};
 use lalo_ir::{Expr, ExprId, Kernel, Type};
 use lalo_passes::accelerate::pile;
 
+use super::traverse::{keep_closer, Tris};
 use super::{cross, dot, half_steps, pack_rgba, sub3, CAMERA_PARAMS, OVERFLOW_RGBA, V3};
 use crate::bvh::{LEAF_FLAG, NODE_WORDS, TRIANGLE_WORDS};
 use crate::reference::{BACKGROUND, MISS};
@@ -115,16 +116,6 @@ lalo_ir::fields! {
         len: u32,
         pile: Pile,
         overflow: u32,
-    }
-}
-
-lalo_ir::fields! {
-    /// The state of the loop over a leaf's triangles: the slot to test, the closest hit so far.
-    struct Tris {
-        slot: u32,
-        best_t: f32,
-        best_id: u32,
-        best_slot: u32,
     }
 }
 
@@ -481,20 +472,6 @@ impl RecordTracer {
         let hit = b.and(hit, c3);
         let hit = b.and(hit, c4);
         let hit = b.and(hit, c5);
-        let id = b.load(self.ids, q.slot);
-        let id = b.bind("id", id);
-        let nearer = b.lt(t, q.best_t);
-        let same = b.eq(t, q.best_t);
-        let smaller = b.lt(id, q.best_id);
-        let tie = b.and(same, smaller);
-        let better = b.or(nearer, tie);
-        let take = b.and(hit, better);
-        let take = b.bind("take", take);
-        Tris {
-            slot: b.add_lit(q.slot, 1u32),
-            best_t: b.select(take, t, q.best_t),
-            best_id: b.select(take, id, q.best_id),
-            best_slot: b.select(take, q.slot, q.best_slot),
-        }
+        keep_closer(b, self.ids, q, hit, t)
     }
 }

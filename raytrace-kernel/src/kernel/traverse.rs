@@ -55,11 +55,11 @@ lalo_ir::fields! {
 
 lalo_ir::fields! {
     /// The state of the loop over a leaf's triangles: the slot to test, the closest hit so far.
-    struct Tris {
-        slot: u32,
-        best_t: f32,
-        best_id: u32,
-        best_slot: u32,
+    pub(super) struct Tris {
+        pub(super) slot: u32,
+        pub(super) best_t: f32,
+        pub(super) best_id: u32,
+        pub(super) best_slot: u32,
     }
 }
 
@@ -344,21 +344,7 @@ impl Tracer {
     fn test_triangle(&self, b: &mut KernelBuilder, r: &RayVars, q: Tris) -> Tris {
         let test = self.triangle(b, r, q.slot, q.best_t);
         let test: Hit = b.bind_fields("test", test);
-        let id = b.load(self.ids, q.slot);
-        let id = b.bind("id", id);
-        let nearer = b.lt(test.t, q.best_t);
-        let same = b.eq(test.t, q.best_t);
-        let smaller = b.lt(id, q.best_id);
-        let tie = b.and(same, smaller);
-        let better = b.or(nearer, tie);
-        let take = b.and(test.hit, better);
-        let take = b.bind("take", take);
-        Tris {
-            slot: b.add_lit(q.slot, 1u32),
-            best_t: b.select(take, test.t, q.best_t),
-            best_id: b.select(take, id, q.best_id),
-            best_slot: b.select(take, q.slot, q.best_slot),
-        }
+        keep_closer(b, self.ids, q, test.hit, test.t)
     }
 
     /// The slab tests of both children of an internal node against the closest hit `best_t`, bound.
@@ -397,6 +383,32 @@ impl Tracer {
         let reach = Hit::unpack(b, test).hit;
         let none = b.lit(NO_NODE);
         (b.select(reach, n, none), top)
+    }
+}
+
+/// The loop over a leaf's triangles after testing slot `q.slot` (`hit` at distance `t`): the next slot
+/// and the least `(t, scene id)`, with the scene id from `ids`.
+pub(super) fn keep_closer(
+    b: &mut KernelBuilder,
+    ids: Buf<u32>,
+    q: Tris,
+    hit: Ex<bool>,
+    t: Ex<f32>,
+) -> Tris {
+    let id = b.load(ids, q.slot);
+    let id = b.bind("id", id);
+    let nearer = b.lt(t, q.best_t);
+    let same = b.eq(t, q.best_t);
+    let smaller = b.lt(id, q.best_id);
+    let tie = b.and(same, smaller);
+    let better = b.or(nearer, tie);
+    let take = b.and(hit, better);
+    let take = b.bind("take", take);
+    Tris {
+        slot: b.add_lit(q.slot, 1u32),
+        best_t: b.select(take, t, q.best_t),
+        best_id: b.select(take, id, q.best_id),
+        best_slot: b.select(take, q.slot, q.best_slot),
     }
 }
 
