@@ -238,7 +238,8 @@ fn shear_setup(b: &mut KernelBuilder, dir: V3) -> Shear {
     }
 }
 
-/// What every part of the kernel reads: the configuration and the input buffers.
+/// Builds the parts of the traversal kernel from what they all read: the configuration and the input
+/// buffers.
 struct Tracer {
     cfg: KernelConfig,
     nodes: Buf<u32>,

@@ -208,11 +208,14 @@ type StateTuple<D> = Ex<<<D as Discipline>::State as Fields>::Tuple>;
 
 /// The full stack: push the farther child, pop until a node in reach.
 struct FullStack {
+    /// The vector's length, `max(N, 1)`: a stack of 0 entries (a BVH that is one leaf) never pushes, but
+    /// its vector has one.
     len: u32,
 }
 
 /// The ring with a restart trail.
 struct ShortStack {
+    /// The ring's length `N >= 1`.
     len: u32,
 }
 
