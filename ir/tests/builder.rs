@@ -1,5 +1,6 @@
 //! The builder's closure-free `bind` and named fields: they build the same IR as `let_` and positional
-//! projections, the result verifies, and a variable used after its scope has ended is caught.
+//! projections, the result verifies, and a variable used after its scope has ended is caught; an
+//! operator with a literal operand builds what `lit` and the operator build.
 
 use lalo_ir::builder::{Ex, Fields, KernelBuilder, Vector};
 use lalo_ir::eq::kernels_equal;
@@ -394,5 +395,39 @@ fn a_block_keeps_its_binds_to_itself() {
             "}",
         ],
         "{text}"
+    );
+}
+
+/// `x * 3 + 1 < 7` over the invocation's x, with each constant given to an operator or built by `lit`.
+fn with_constants(literal_operands: bool) -> Kernel {
+    let mut b = KernelBuilder::new("k", 1);
+    b.output::<u32>("o");
+    let x = b.global_id_x();
+    let small = if literal_operands {
+        let m = b.mul_lit(x, 3u32);
+        let s = b.add_lit(m, 1u32);
+        b.lt_lit(s, 7u32)
+    } else {
+        let three = b.lit(3u32);
+        let m = b.mul(x, three);
+        let one = b.lit(1u32);
+        let s = b.add(m, one);
+        let seven = b.lit(7u32);
+        b.lt(s, seven)
+    };
+    let (yes, no) = (b.lit(1u32), b.lit(0u32));
+    let o = b.select(small, yes, no);
+    b.finish(o)
+}
+
+#[test]
+fn literal_operands_build_what_lit_and_the_operator_build() {
+    let (short, long) = (with_constants(true), with_constants(false));
+    assert_verifies(&short);
+    assert_eq!(print_kernel(&short), print_kernel(&long));
+    assert!(
+        print_kernel(&short).contains("lt(add(mul(global_id.x, 3u), 1u), 7u)"),
+        "{}",
+        print_kernel(&short)
     );
 }
