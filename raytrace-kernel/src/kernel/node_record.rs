@@ -213,7 +213,13 @@ impl RecordTracer {
     }
 
     /// The camera ray (as [`super::traversal_kernel`] computes it, without the safe inverse), bound.
-    fn camera_ray(&self, b: &mut KernelBuilder, p: &[Ex<f32>], ortho: Ex<u32>) -> NodeRay {
+    fn camera_ray(
+        &self,
+        b: &mut KernelBuilder,
+        p: &[Ex<f32>],
+        ortho: Ex<u32>,
+        zero: Ex<u32>,
+    ) -> NodeRay {
         let eye = [p[0], p[1], p[2]];
         let fwd = [p[3], p[4], p[5]];
         let right = [p[6], p[7], p[8]];
@@ -234,7 +240,7 @@ impl RecordTracer {
         let len2 = dot(b, d, d);
         let len = b.sqrt(len2);
         let len = b.bind("len", len);
-        let is_ortho = b.ne_lit(ortho, 0u32);
+        let is_ortho = b.ne(ortho, zero);
         let is_ortho = b.bind("is_ortho", is_ortho);
         let o: V3 = std::array::from_fn(|i| b.select(is_ortho, oo[i], eye[i]));
         let origin = bind3(b, "origin", o);
@@ -255,19 +261,23 @@ impl RecordTracer {
         p: &[Ex<f32>],
         ortho: Ex<u32>,
     ) -> Ex<(u32, f32, u32, u32)> {
-        let ray = self.camera_ray(b, p, ortho);
+        // The simplifier's work (bench `accelerate`) depends on which nodes are shared, not only on the
+        // tree: `zero`, `one`, `cap` and the closest hit's projections are shared as acc-bvh's port
+        // shared them, so the committed counts stay valid.
+        let zero = b.lit(0u32);
+        let ray = self.camera_ray(b, p, ortho, zero);
         let inf = b.lit(f32::INFINITY);
         let root = b.lit(0u32);
         let root_rec = self.record(b, root);
         let root_fields = Record::unpack(b, root_rec);
         let (root_hit, _) = self.slab(b, &root_fields, &ray, inf);
-        let zero = b.lit(0u32);
         let zero_rec = {
             let zf = b.lit(0.0f32);
+            let z = b.lit(0u32);
             Record {
                 leaf: b.lit(false),
-                first: zero,
-                second: zero,
+                first: z,
+                second: z,
                 min_x: zf,
                 min_y: zf,
                 min_z: zf,
@@ -312,7 +322,8 @@ impl RecordTracer {
     /// node's children that are hit, the farther first, each push a whole-stack conditional.
     fn step(&self, b: &mut KernelBuilder, s: PileWalk, ray: &NodeRay) -> PileWalk {
         let n = self.stack;
-        let top = b.sub_lit(s.len, 1u32);
+        let one = b.lit(1u32);
+        let top = b.sub(s.len, one);
         let top = b.bind("top", top);
         let rec: Ex<RecordTuple> = on_pile(b, |add| pile::pile_pop(add, n, top.id(), s.pile.id()));
         let rec = Record::unpack(b, rec);
@@ -339,7 +350,7 @@ impl RecordTracer {
             },
             |b| tris.pack(b),
         );
-        let best: Tris = b.bind_fields("best", best);
+        let best = b.bind("best", best);
         let not_leaf = b.not(rec.leaf);
         let at_node = b.and(reach, not_leaf);
         let unchanged = PileState {
@@ -350,13 +361,15 @@ impl RecordTracer {
         let stack = b.if_(
             at_node,
             |b| {
-                self.push_children(b, &rec, best.best_t, unchanged, ray)
+                let best_t = Tris::unpack(b, best).best_t;
+                self.push_children(b, &rec, best_t, unchanged, one, ray)
                     .pack(b)
             },
             |b| unchanged.pack(b),
         );
         // Unbound, as acc-bvh's loop has it: each component re-evaluates the conditional.
         let stack = PileState::unpack(b, stack);
+        let best = Tris::unpack(b, best);
         PileWalk {
             len: stack.len,
             pile: stack.pile,
@@ -375,9 +388,11 @@ impl RecordTracer {
         rec: &Record,
         best_t: Ex<f32>,
         s: PileState,
+        one: Ex<u32>,
         ray: &NodeRay,
     ) -> PileState {
         let n = self.stack;
+        let cap = b.lit(n);
         let l = self.record(b, rec.first);
         let r = self.record(b, rec.second);
         let (lf, rf) = (Record::unpack(b, l), Record::unpack(b, r));
@@ -395,14 +410,14 @@ impl RecordTracer {
             pile: s.pile,
         }
         .pack(b);
-        let room = b.lt_lit(s.len, n);
+        let room = b.lt(s.len, cap);
         let push = b.and(hit_far, room);
         let s1 = on_pile(b, |add| {
             pile::pile_push(add, n, s.len.id(), s.pile.id(), far.id())
         });
         let s1 = b.if_(push, |_| s1, |_| unpushed);
         let s1_fields = Pushed::unpack(b, s1);
-        let room1 = b.lt_lit(s1_fields.len, n);
+        let room1 = b.lt(s1_fields.len, cap);
         let push2 = b.and(hit_near, room1);
         let s2 = on_pile(b, |add| {
             pile::pile_push(add, n, s1_fields.len.id(), s1_fields.pile.id(), near.id())
@@ -417,10 +432,7 @@ impl RecordTracer {
         PileState {
             len: s2.len,
             pile: s2.pile,
-            overflow: {
-                let one = b.lit(1u32);
-                b.select(lost, one, s.overflow)
-            },
+            overflow: b.select(lost, one, s.overflow),
         }
     }
 
