@@ -285,6 +285,21 @@ impl Tracer {
         )
     }
 
+    /// The visit of a discipline that pops when it chose no child: the state after `s.node()`, bound as
+    /// `visited`, and the cull distance of its closest hit, for the pops.
+    fn visit_before_pop<D: Discipline>(
+        &self,
+        b: &mut KernelBuilder,
+        r: &RayVars,
+        d: &D,
+        s: D::State,
+    ) -> (D::State, Ex<f32>) {
+        let visited = self.visit(b, r, d, s, |b| b.lit(NO_NODE));
+        let v: D::State = b.bind_fields("visited", visited);
+        let cull = self.cull(b, v.best().t);
+        (v, cull)
+    }
+
     /// The root if the ray meets its box, else [`NO_NODE`].
     fn first_node(&self, b: &mut KernelBuilder, r: &RayVars) -> Ex<u32> {
         let root = b.lit(0u32);
@@ -437,9 +452,7 @@ impl Discipline for FullStack {
     /// Visit `s.node`, then, if no child was chosen, pop until a node still worth visiting is found or
     /// the stack is empty.
     fn step(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars, s: Walk) -> StateTuple<Self> {
-        let visited = t.visit(b, r, self, s, |b| b.lit(NO_NODE));
-        let v: Walk = b.bind_fields("visited", visited);
-        let cull = t.cull(b, v.best_t);
+        let (v, cull) = t.visit_before_pop(b, r, self, s);
         let init = Pop {
             node: v.node,
             sp: v.sp,
@@ -540,9 +553,7 @@ impl Discipline for ShortStack {
     /// Visit `s.node`, then, while no node is chosen and the walk is not done, finish the current level
     /// in the trail and take the next node from the ring, or restart at the root when the ring is empty.
     fn step(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars, s: Short) -> StateTuple<Self> {
-        let visited = t.visit(b, r, self, s, |b| b.lit(NO_NODE));
-        let v: Short = b.bind_fields("visited", visited);
-        let cull = t.cull(b, v.best_t);
+        let (v, cull) = t.visit_before_pop(b, r, self, s);
         let init = ShortPop {
             node: v.node,
             level: v.level,
