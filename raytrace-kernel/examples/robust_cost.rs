@@ -3,7 +3,7 @@
 //!
 //! `cargo run --release -p lalo-raytrace --example robust_cost` (needs a Vulkan adapter). The stress scenes are
 //! `builtin:far-sheet`, `builtin:tiny-on-ground` and `builtin:ortho-cube`; `paper/robust/regenerate` measures the
-//! same with `lalo bench render` and writes `paper/robust.md`.
+//! same with `lalo bench render` and writes `paper/robust/README.md`.
 
 use lalo_passes::lower::Approach;
 use lalo_raytrace::bvh::{self, Builder};

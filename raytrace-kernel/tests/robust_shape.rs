@@ -221,7 +221,7 @@ fn exact_edges_decide_a_rounded_tie_on_every_backend() {
 }
 
 /// What `--robust auto` includes (every other feature is left out) on `builtin:study` and the stress
-/// scenes, each in its own view at the sizes of the robustness study (`paper/data/robust.csv`'s `auto`
+/// scenes, each in its own view at the sizes of the robustness study (`paper/robust/data/robust.csv`'s `auto`
 /// rows): an analysis that includes more than a scene needs (auto = full) or less fails here.
 #[test]
 fn auto_includes_and_leaves_out_per_scene() {

@@ -2,7 +2,7 @@
 
 use lalo_ir::builder::{Ex, Fields, KernelBuilder};
 
-use super::{bind_n, cross, dot, pick, sub3, v3, Gen, RayVars, IZE_PAD, PLANE_WORDS, V3};
+use super::{bind_n, cross, dot, pick, sub3, v3, RayVars, Tracer, IZE_PAD, PLANE_WORDS, V3};
 use crate::bvh::{NODE_WORDS, TRIANGLE_WORDS};
 
 lalo_ir::fields! {
@@ -18,24 +18,20 @@ lalo_ir::fields! {
 /// The tuple a test evaluates to.
 pub(super) type HitTuple = <Hit as Fields>::Tuple;
 
-impl Gen {
+impl Tracer {
     /// Word `word` of node `node` (a bound variable or a constant).
     pub(super) fn node_word(&self, b: &mut KernelBuilder, node: Ex<u32>, word: u32) -> Ex<u32> {
-        let stride = b.lit(NODE_WORDS as u32);
-        let base = b.mul(node, stride);
-        let off = b.lit(word);
-        let i = b.add(base, off);
+        let base = b.mul_lit(node, NODE_WORDS as u32);
+        let i = b.add_lit(base, word);
         b.load(self.nodes, i)
     }
 
     /// The three vertices of triangle slot `slot` (a bound variable), bound.
     pub(super) fn vertices(&self, b: &mut KernelBuilder, slot: Ex<u32>) -> [V3; 3] {
-        let stride = b.lit(TRIANGLE_WORDS as u32);
-        let base = b.mul(slot, stride);
+        let base = b.mul_lit(slot, TRIANGLE_WORDS as u32);
         let base = b.bind("base", base);
         let coords: [Ex<f32>; 9] = std::array::from_fn(|w| {
-            let off = b.lit(w as u32);
-            let i = b.add(base, off);
+            let i = b.add_lit(base, w as u32);
             b.load(self.tris, i)
         });
         let c = bind_n(b, "vtx", coords);
@@ -73,15 +69,15 @@ impl Gen {
             if self.cfg.robust_inverse {
                 // A ray parallel to an axis and lying in one of the box's planes gets `0 * (1 / MIN_DIR)`
                 // = 0 there: it would leave the box at t = 0 and miss what lies on that face. A far
-                // distance of exactly 0 becomes +inf, which only ever keeps a box that could be culled.
-                let zero = b.lit(0.0f32);
-                let at_origin = b.eq(far, zero);
+                // distance of exactly 0 becomes +inf, which only ever keeps a box that could be culled
+                // (docs/robustness.md#safe-inverse).
+                let at_origin = b.eq_lit(far, 0.0f32);
                 let inf = b.lit(f32::INFINITY);
                 far = b.select(at_origin, inf, far);
             }
+            // Why the padding suffices: docs/robustness.md#ize-padding.
             if self.cfg.ize_padding {
-                let pad = b.lit(IZE_PAD);
-                far = b.mul(far, pad);
+                far = b.mul_lit(far, IZE_PAD);
             }
             let near = b.bind("near", near);
             let in_box = b.le(near, far);
@@ -103,12 +99,10 @@ impl Gen {
             let v = self.vertices(b, slot);
             if self.cfg.watertight {
                 let plane = self.planes.map(|buf| {
-                    let stride = b.lit(PLANE_WORDS as u32);
-                    let base = b.mul(slot, stride);
+                    let base = b.mul_lit(slot, PLANE_WORDS as u32);
                     let base = b.bind("plane_base", base);
                     let words: [Ex<f32>; PLANE_WORDS] = std::array::from_fn(|w| {
-                        let off = b.lit(w as u32);
-                        let i = b.add(base, off);
+                        let i = b.add_lit(base, w as u32);
                         b.load(buf, i)
                     });
                     bind_n(b, "plane", words)
@@ -144,7 +138,7 @@ lalo_ir::fields! {
 }
 
 /// The exact rounding error of `fl(p * q)` (`prod`): `p q - fl(p q)`, by `fma` (Kahan) or by Dekker's
-/// two-product with Veltkamp's split.
+/// two-product with Veltkamp's split; why either is exact: docs/robustness.md#exact-edge-signs.
 fn product_error(
     b: &mut KernelBuilder,
     p: Ex<f32>,
@@ -180,6 +174,7 @@ fn product_error(
     b.add(e, ll)
 }
 
+/// The watertight test (docs/robustness.md#watertight-test), from the planes when they are given.
 fn watertight(
     b: &mut KernelBuilder,
     r: &RayVars,
@@ -221,7 +216,8 @@ fn watertight(
 /// form carry errors of `u` times the vertices' distance, which moves an edge near the eye by far more
 /// than a pixel when the triangle reaches far beyond it. The two triangles on an edge read moments of
 /// opposite sign and compute `q - p` in the opposite order, so every rounding is mirrored and their edge
-/// functions are exact negatives: a ray is inside one of them or on the edge of both.
+/// functions are exact negatives: a ray is inside one of them or on the edge of both
+/// (docs/robustness.md#plane-distance).
 fn plane_edges(
     b: &mut KernelBuilder,
     r: &RayVars,

@@ -25,13 +25,8 @@
 //! | output | `visits` | `u32` | nodes visited: internal nodes whose children were tested, leaves whose triangles were |
 //! | output | `restarts` | `u32` | restarts from the root (`short-stack`; else 0) |
 //!
-//! With `(i, j) = (2x + 1 - w, h - 1 - 2y)` the pixel's offset from the image centre in half-pixel steps
-//! (exact integers in f32), a pinhole ray starts at the eye with direction `normalize(forward + i right + j
-//! up)`; an orthographic ray starts at `eye + i right + j up` with direction `forward`. This is
-//! [`Camera::ray_with`] in f32: each offset is one rounded product, so a pixel centre that is a representable
-//! multiple of the step is exact and symmetric pixels get symmetric rays, in the kernel as in the reference
-//! (a centre computed as `sx` times the half-width rounds twice and can land on either side of a face or
-//! diagonal that the other rounding puts it on).
+//! The ray is [`Camera::ray_with`] in f32; why it is exact and symmetric is in
+//! `docs/robustness.md#the-camera-ray`.
 //!
 //! # Traversal
 //!
@@ -42,10 +37,9 @@
 //! again against the current closest hit and skipped if it is now too far, as the reference skips by its
 //! stored entry distance; the stack keeps node indices only. The loop ends when nothing is left to visit.
 //!
-//! A push onto a full stack is skipped and sets `overflow`: every `vec_write` sits under `sp < N` and every
-//! `vec_index` reads below `sp <= N`, so each access is in range by construction and the bounds policy
-//! never applies. A pixel that overflowed may have missed its closest hit; its colour is [`OVERFLOW_RGBA`]
-//! so that the image never presents it as right.
+//! A push onto a full stack is skipped and sets `overflow`, and such a pixel is coloured
+//! [`OVERFLOW_RGBA`]; every stack access is in range by construction
+//! (`docs/robustness.md#stack-accesses-in-range-by-construction`).
 //!
 //! # Other traversals ([`Traversal`], `traverse.rs`)
 //!
@@ -60,58 +54,22 @@
 //!
 //! # Robustness (each can be turned off in [`KernelConfig`])
 //!
-//! - Safe inverse: a direction component below [`MIN_DIR`] in magnitude becomes `±MIN_DIR` (sign kept) before
-//!   `1 / d`, so the slab test never sees `inf` or computes `0 * inf`; a box's far distance of exactly 0 (a
-//!   ray lying in one of its planes) counts as +inf, so such a ray still reaches the triangles on that face.
-//!   Off: `1 / d` as is.
-//! - Ize 2013: the far distance of every box is multiplied by [`IZE_PAD`], `1 + 2 gamma(3)` for f32 rounded
-//!   up. Off: no padding.
-//! - Watertight ray/triangle test (Woop, Benthin, Wald 2013): per ray the axis of largest `|d|` becomes z,
-//!   x and y are swapped when `d.z < 0` to keep the winding, and the vertices are sheared so the ray is the
-//!   z axis. The paper recomputes the edge functions in f64 when one of them is exactly 0; a GPU kernel has
-//!   no f64 here, so the f32 value is accepted: an edge function of exactly 0 counts as inside (the
-//!   boundary belongs to both neighbours), so a ray through a shared edge can hit two triangles, never none,
-//!   and the tie goes to the smaller scene id. Off: the Möller-Trumbore test, which can leave cracks.
+//! - Safe inverse: a direction component below [`MIN_DIR`] in magnitude becomes `±MIN_DIR` before `1 / d`.
+//! - Ize 2013: every box's far distance is multiplied by [`IZE_PAD`].
+//! - Watertight ray/triangle test (Woop, Benthin, Wald 2013), else Möller-Trumbore.
+//! - Exact edge signs (`exact_edges`): an edge function that rounds to 0 gets the sign of its exact value.
+//! - Plane distance (`plane_distance`): `t` and the edge functions from each triangle's plane and edge
+//!   moments ([`PLANE_WORDS`] per slot), computed by the host in f64.
 //!
-//! - Exact edge signs (`exact_edges`): Woop et al. recompute an edge function `p q - s t` in f64 when its
-//!   f32 value is 0. Here the f32 value `fl(fl(p q) - fl(s t))` is 0 exactly when the two rounded products
-//!   are equal (subtraction is correctly rounded, and gradual underflow keeps a nonzero difference
-//!   nonzero); when they differ, rounding is monotone, so `fl(p q) > fl(s t)` implies `p q > s t` and the
-//!   sign is already exact. Only when the value is 0 is it replaced by `e(p, q) - e(s, t)`, the difference
-//!   of the products' exact rounding errors (`p q = fl(p q) + e(p, q)`), whose sign is then the exact sign.
-//!   The errors come from Kahan's fma form `fma(p, q, -fl(p q))` where the backend promises a fused fma
-//!   (the interpreter), and from Dekker's two-product (1971) with Veltkamp's split by `2^12 + 1` on WGSL
-//!   and SPIR-V: it needs only correctly rounded, round-to-nearest f32 add, sub and mul, which Vulkan and
-//!   WGSL promise, and no contraction, which the emitters forbid (SPIR-V `NoContraction`); neither promises
-//!   that `fma` is fused (their precision tables give it a multiply followed by an add). Both forms are
-//!   exact while no product over- or underflows. A ray through a shared edge or vertex then hits every
-//!   neighbour, as the f64 test does, and the tie goes to the smaller scene id. Off: the f32 value.
-//! - Plane distance (`plane_distance`): `t = (offset - n . origin) / (n . d)` from each triangle's unit
-//!   normal and offset, precomputed in f64 relative to the rebase origin ([`PLANE_WORDS`] per slot),
-//!   instead of `t = (u z_a + v z_b + w z_c) / det`, whose rounding grows with the vertices' distance from
-//!   the eye and swamps the distance of a huge triangle seen from close by. The offset is taken at the f64
-//!   plane's point nearest the eye: rounding the normal to f32 turns the plane about the point the offset
-//!   is taken at, and taken at a vertex of a tilted 1e5 ground, 7e4 away, that turn moved the plane near
-//!   the eye by twice the eye's distance (`view_inputs`). pbrt-v3's error bound on the
-//!   barycentric `t` only says how far off it may be; it cannot make it right, and the measured error on
-//!   the stress scenes decides for the plane. The edge functions come from the planes too: each is
-//!   `d . m + (q - p) . (origin x d)` with `m = (p - o) x (q - o)` the edge's moment (Plücker coordinates)
-//!   computed by the host in f64, because the sheared vertices of a triangle reaching far beyond the eye
-//!   carry errors of `u` times their distance, which moved a 1e4 ground's diagonal near the eye by pixels.
-//!   The two triangles on an edge read moments of opposite sign, bit for bit, and compute `q - p` in the
-//!   opposite order, so their edge functions are exact negatives: a ray is inside one or on the edge of
-//!   both, never in neither. The moments of the edges at a shared vertex are rounded independently, so
-//!   a ray within about `u` radians of that vertex is not covered by this argument (the sheared test is
-//!   watertight there too). The sheared test, and with it `exact_edges`, is not built then. Off: the
-//!   barycentric distance and the sheared edge functions.
-//!
-//! Rebasing (`rebase`) changes the inputs, not the code: see [`view_inputs`].
+//! Rebasing (`rebase`) changes the inputs, not the code: see [`view_inputs`]. Why each measure is right is
+//! `docs/robustness.md`.
 //!
 //! # Layout
 //!
 //! `mod.rs` builds the kernel: its interface, the camera ray and the per-ray set-up, then the walk and the
-//! shade. `intersect.rs` has the ray/box and ray/triangle tests, `traverse.rs` the loop and its stack,
-//! `shade.rs` the colour, and `host.rs` what the host configures, packs and decodes.
+//! shade. `intersect.rs` has the ray/box and ray/triangle tests, `traverse.rs` the walk and its stack
+//! disciplines, `shade.rs` the colour, and `host.rs` what the host configures, packs and decodes.
+//! `node_record.rs` is a separate kernel with the seed's stack of whole node records.
 //!
 //! [`Camera::half_steps`]: crate::Camera::half_steps
 //! [`Camera::ray_with`]: crate::Camera::ray_with
@@ -122,6 +80,7 @@
 
 mod host;
 mod intersect;
+pub mod node_record;
 mod shade;
 mod traverse;
 
@@ -131,9 +90,9 @@ use lalo_ir::{Kernel, MAX_VEC_LEN};
 
 pub use host::{
     camera_params, camera_params_at, decode, pack_rgba, scene_inputs, traversal_inputs,
-    view_inputs, KernelConfig, KernelFrame, SceneBuffers, CAMERA_PARAMS, PLANE_WORDS,
+    view_inputs, KernelConfig, KernelFrame, SceneBuffers, Traversal, CAMERA_PARAMS, PLANE_WORDS,
 };
-pub use traverse::{Traversal, MAX_TRAIL_DEPTH};
+pub use traverse::MAX_TRAIL_DEPTH;
 
 /// The kernel's name.
 pub const KERNEL_NAME: &str = "raytrace";
@@ -161,7 +120,7 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
         "a short stack needs at least 1 entry"
     );
     let mut b = KernelBuilder::new(KERNEL_NAME, 2);
-    let g = Gen {
+    let g = Tracer {
         cfg: *cfg,
         nodes: b.input::<u32>("nodes", None),
         tris: b.input::<f32>("triangles", None),
@@ -255,8 +214,7 @@ fn shear_setup(b: &mut KernelBuilder, dir: V3) -> Shear {
     let kz_is = axis_is(b, kz);
     let dkz = pick(b, dir, kz_is);
     let dkz = b.bind("dkz", dkz);
-    let zero = b.lit(0.0f32);
-    let flip = b.lt(dkz, zero);
+    let flip = b.lt_lit(dkz, 0.0f32);
     let flip = b.bind("flip", flip);
     let kx2 = b.select(flip, ky, kx);
     let ky2 = b.select(flip, kx, ky);
@@ -280,8 +238,9 @@ fn shear_setup(b: &mut KernelBuilder, dir: V3) -> Shear {
     }
 }
 
-/// What every part of the kernel reads: the configuration and the input buffers.
-struct Gen {
+/// Builds the parts of the traversal kernel from what they all read: the configuration and the input
+/// buffers.
+struct Tracer {
     cfg: KernelConfig,
     nodes: Buf<u32>,
     tris: Buf<f32>,
@@ -354,48 +313,43 @@ fn pick(b: &mut KernelBuilder, v: V3, is: [Ex<bool>; 2]) -> Ex<f32> {
 fn copysign(b: &mut KernelBuilder, x: Ex<f32>, sign: Ex<f32>) -> Ex<f32> {
     let sbits = b.bitcast::<u32, f32>(sign);
     let xbits = b.bitcast::<u32, f32>(x);
-    let m = b.lit(0x8000_0000u32);
-    let s = b.and(sbits, m);
-    let nm = b.lit(0x7fff_ffffu32);
-    let mag = b.and(xbits, nm);
+    let s = b.and_lit(sbits, 0x8000_0000u32);
+    let mag = b.and_lit(xbits, 0x7fff_ffffu32);
     let r = b.or(s, mag);
     b.bitcast::<f32, u32>(r)
 }
 
 /// `k + 1` modulo 3.
 fn next_axis(b: &mut KernelBuilder, k: Ex<u32>) -> Ex<u32> {
-    let two = b.lit(2u32);
-    let is2 = b.eq(k, two);
-    let one = b.lit(1u32);
-    let next = b.add(k, one);
+    let is2 = b.eq_lit(k, 2u32);
+    let next = b.add_lit(k, 1u32);
     let zero = b.lit(0u32);
     b.select(is2, zero, next)
 }
 
 /// `[k == 0, k == 1]`, the operands of [`pick`].
 fn axis_is(b: &mut KernelBuilder, k: Ex<u32>) -> [Ex<bool>; 2] {
-    let (zero, one) = (b.lit(0u32), b.lit(1u32));
-    [b.eq(k, zero), b.eq(k, one)]
+    [b.eq_lit(k, 0u32), b.eq_lit(k, 1u32)]
 }
 
 /// This invocation's offset from the image centre in half-pixel steps, `[2x + 1 - w, h - 1 - 2y]`: exact
 /// integers (the image is below 2^23 pixels on a side), as in [`Camera::ray_with`](crate::Camera::ray_with).
 pub(crate) fn half_steps(b: &mut KernelBuilder) -> [Ex<f32>; 2] {
-    let one = b.lit(1u32);
     let two = b.lit(2u32);
     let x = b.global_id_x();
     let y = b.global_id_y();
     let x2 = b.mul(two, x);
-    let x2 = b.add(x2, one);
+    let x2 = b.add_lit(x2, 1u32);
     let y2 = b.mul(two, y);
-    let y2 = b.add(y2, one);
+    let y2 = b.add_lit(y2, 1u32);
     let w = b.grid_width();
     let h = b.grid_height();
     let [x2, y2, w, h] = [x2, y2, w, h].map(|v| b.cast::<f32, u32>(v));
     [b.sub(x2, w), b.sub(h, y2)]
 }
 
-/// This invocation's camera ray, bound: `(origin, unit direction)`.
+/// This invocation's camera ray, bound: `(origin, unit direction)`; exact and symmetric as
+/// docs/robustness.md#the-camera-ray says.
 fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
     let [sx, sy] = half_steps(b);
     let [sx, sy] = bind_n(b, "screen", [sx, sy]);
@@ -410,8 +364,7 @@ fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
     let len2 = dot(b, d, d);
     let len = b.sqrt(len2);
     let len = b.bind("len", len);
-    let zero = b.lit(0u32);
-    let ortho = b.ne(cam.ortho, zero);
+    let ortho = b.ne_lit(cam.ortho, 0u32);
     let ortho = b.bind("is_ortho", ortho);
     let ray: [Ex<f32>; 6] = std::array::from_fn(|i| {
         if i < 3 {
@@ -425,12 +378,13 @@ fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
     (v3(&ray, 0), v3(&ray, 1))
 }
 
-impl Gen {
+impl Tracer {
     /// Binds what the tests need of the ray beyond origin and direction: the safe inverse and the
     /// watertight test's axis permutation and shear.
     fn ray_setup(&self, b: &mut KernelBuilder, origin: V3, dir: V3) -> RayVars {
         let one = b.lit(1.0f32);
         let inv = dir.map(|d| {
+            // docs/robustness.md#safe-inverse
             let d = if self.cfg.robust_inverse {
                 let a = b.abs(d);
                 let min_dir = b.lit(MIN_DIR);
