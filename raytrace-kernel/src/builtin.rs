@@ -145,9 +145,16 @@ pub fn scene(name: &str) -> Result<(Scene, LoadReport)> {
 /// normalised), seen with a pinhole from about `1.4 size` away: world coordinates far larger than the
 /// scene, where f32 quantises them (the case for `rebase`).
 fn far_sheet(offset: f64, size: f64) -> (RawMesh, Result<Camera>) {
-    let n = 60u32;
-    let dir = DVec3::new(1.0, -0.5, 0.25).normalize();
-    let at = dir * offset;
+    let at = DVec3::new(1.0, -0.5, 0.25).normalize() * offset;
+    let (p, t) = bumpy_sheet(60, size, at);
+    let eye = at + DVec3::new(0.8, 0.667, 1.0) * size;
+    let cam = Camera::new(eye, at, DVec3::Y, Projection::Pinhole { fov_deg: 50.0 });
+    ((p, t), cam)
+}
+
+/// A bumpy sheet of `n x n` quads (`2 n^2` triangles), `size` wide, centred at `at` (computed in f64): its
+/// vertices and triangles.
+pub fn bumpy_sheet(n: u32, size: f64, at: DVec3) -> RawMesh {
     let (mut p, mut t) = (Vec::new(), Vec::new());
     let step = size / f64::from(n);
     for j in 0..=n {
@@ -167,9 +174,7 @@ fn far_sheet(offset: f64, size: f64) -> (RawMesh, Result<Camera>) {
             t.push([a(i, j), a(i + 1, j + 1), a(i + 1, j)]);
         }
     }
-    let eye = at + DVec3::new(0.8, 0.667, 1.0) * size;
-    let cam = Camera::new(eye, at, DVec3::Y, Projection::Pinhole { fov_deg: 50.0 });
-    ((p, t), cam)
+    (p, t)
 }
 
 /// An icosphere of radius `radius` (1,280 triangles) resting on a square ground `2 ground` wide, seen from
@@ -265,15 +270,7 @@ impl Mesh {
             let z = if i & 4 == 0 { -h[2] } else { h[2] };
             [c[0] + co * x + s * z, c[1] + y, c[2] - s * x + co * z]
         };
-        // Faces as corner-index quads, wound outwards.
-        for f in [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ] {
+        for f in BOX_FACES {
             self.quad(f.map(corner));
         }
     }
@@ -282,6 +279,17 @@ impl Mesh {
         (self.positions, self.triangles)
     }
 }
+
+/// The faces of a box whose corner `i` has bit 0, 1, 2 set for its +x, +y, +z side: corner-index quads,
+/// wound outwards.
+pub const BOX_FACES: [[usize; 4]; 6] = [
+    [0, 2, 3, 1],
+    [4, 5, 7, 6],
+    [0, 1, 5, 4],
+    [2, 6, 7, 3],
+    [0, 4, 6, 2],
+    [1, 3, 7, 5],
+];
 
 /// Uniform in `[lo, hi)`.
 fn range(rng: &mut SplitMix64, lo: f64, hi: f64) -> f64 {

@@ -50,6 +50,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use crate::camera::{Camera, Projection};
+use crate::kernel::KernelConfig;
 use crate::scene::Scene;
 
 /// f32's unit roundoff.
@@ -128,6 +129,18 @@ impl Default for Robustness {
 }
 
 impl Robustness {
+    /// `cfg` with these features (its traversal, stack and fma promise kept).
+    pub fn configure(self, cfg: KernelConfig) -> KernelConfig {
+        KernelConfig {
+            robust_inverse: self.robust_inverse,
+            ize_padding: self.ize_padding,
+            watertight: self.watertight,
+            rebase: self.rebase,
+            exact_edges: self.exact_edges,
+            plane_distance: self.plane_distance,
+            ..cfg
+        }
+    }
     /// Every feature.
     pub const FULL: Robustness = Robustness {
         robust_inverse: true,

@@ -18,15 +18,7 @@ use lalo_raytrace::{builtin, Accel, Camera, Projection, Scene};
 
 /// The kernel's IR text and WGSL for the features of `r`.
 fn texts(r: Robustness) -> (String, String) {
-    let cfg = KernelConfig {
-        robust_inverse: r.robust_inverse,
-        ize_padding: r.ize_padding,
-        watertight: r.watertight,
-        rebase: r.rebase,
-        exact_edges: r.exact_edges,
-        plane_distance: r.plane_distance,
-        ..KernelConfig::new(8)
-    };
+    let cfg = r.configure(KernelConfig::new(8));
     let k = traversal_kernel(&cfg).unwrap();
     let wgsl = emit(&k, &WgslOptions::default()).unwrap();
     (print_kernel(&k), wgsl)

@@ -50,21 +50,15 @@ fn configs(bound: u32) -> Vec<KernelConfig> {
     let mut v = Vec::new();
     for traversal in Traversal::ALL {
         for r in features {
-            v.push(KernelConfig {
+            v.push(r.configure(KernelConfig {
                 traversal,
                 stack: if traversal == Traversal::Stackless {
                     0
                 } else {
                     bound
                 },
-                robust_inverse: r.robust_inverse,
-                ize_padding: r.ize_padding,
-                watertight: r.watertight,
-                rebase: r.rebase,
-                exact_edges: r.exact_edges,
-                plane_distance: r.plane_distance,
                 ..KernelConfig::new(bound)
-            });
+            }));
         }
         if traversal != Traversal::Stackless {
             for n in [1, 4, 64] {

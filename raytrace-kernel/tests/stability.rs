@@ -27,8 +27,9 @@
 //! Image sizes are odd so that the centre row and column of a pinhole view have exactly zero direction
 //! components (`sx = 2 (x + 0.5) / w - 1` is 0 for `x = (w - 1) / 2`).
 
+mod common;
+
 use glam::DVec3;
-use lalo_backends::gpu::Gpu;
 use lalo_passes::lower::{Approach, Layout};
 use lalo_raytrace::bvh::Builder;
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, RenderOutcome, StackSize};
@@ -333,28 +334,9 @@ impl Case {
     }
 }
 
-/// A bumpy sheet of `2 n^2` triangles, `size` wide, centred at `at` (computed in f64).
+/// A bumpy sheet of `2 n^2` triangles, `size` wide, centred at `at` (`far-sheet`'s, as a scene).
 fn sheet(n: u32, size: f64, at: DVec3) -> Scene {
-    let mut p = Vec::new();
-    let mut t = Vec::new();
-    let step = size / f64::from(n);
-    for j in 0..=n {
-        for i in 0..=n {
-            let (x, z) = (
-                f64::from(i) * step - 0.5 * size,
-                f64::from(j) * step - 0.5 * size,
-            );
-            let y = 0.08 * size * (7.0 * x / size).sin() * (5.0 * z / size).cos();
-            p.push((at + DVec3::new(x, y, z)).to_array());
-        }
-    }
-    let at_ij = |i: u32, j: u32| j * (n + 1) + i;
-    for j in 0..n {
-        for i in 0..n {
-            t.push([at_ij(i, j), at_ij(i, j + 1), at_ij(i + 1, j + 1)]);
-            t.push([at_ij(i, j), at_ij(i + 1, j + 1), at_ij(i + 1, j)]);
-        }
-    }
+    let (p, t) = lalo_raytrace::builtin::bumpy_sheet(n, size, at);
     mesh(&format!("sheet of {} at {at}", t.len()), &p, t)
 }
 
@@ -663,18 +645,6 @@ fn render_with(
         .unwrap_or_else(|e| panic!("{}: {backend:?}: {e:#}", case.name))
 }
 
-/// Whether the GPU half runs: a Vulkan adapter opens, unless `LALO_SKIP_GPU_TESTS=1`.
-fn gpu() -> bool {
-    if std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1") {
-        eprintln!("LALO_SKIP_GPU_TESTS=1: the CPU targets only");
-        return false;
-    }
-    Gpu::new(None).unwrap_or_else(|e| {
-        panic!("no Vulkan adapter for the GPU half of the suite ({e}); set LALO_SKIP_GPU_TESTS=1 to skip it")
-    });
-    true
-}
-
 /// The f64 reference of a case.
 fn reference(case: &Case) -> Frame {
     let bvh = lalo_raytrace::bvh::build(&case.scene, &BUILDER).unwrap();
@@ -836,7 +806,7 @@ fn judge(case: &Case, reference: &Frame, out: &RenderOutcome) -> Verdict {
 
 #[test]
 fn stiff_and_extreme_cases_match_the_f64_reference() {
-    let gpu = gpu();
+    let gpu = common::gpu("the CPU targets");
     let cases = cases();
     let mut backends = vec![
         Backend::Kernel(&lalo_targets::INTERP),
@@ -932,7 +902,7 @@ fn stiff_and_extreme_cases_match_the_f64_reference() {
 /// A few hard cases under every lowering on both GPU backends (and in the interpreter without a GPU).
 #[test]
 fn a_subset_holds_under_every_lowering_and_backend() {
-    let gpu = gpu();
+    let gpu = common::gpu("the CPU targets");
     let backends: Vec<Backend> = if gpu {
         vec![
             Backend::Kernel(&lalo_targets::WGSL),
@@ -973,7 +943,7 @@ fn a_subset_holds_under_every_lowering_and_backend() {
 /// The suite can fail: each new feature, left out of `auto`'s choice, breaks a case that needs it.
 #[test]
 fn the_suite_fails_with_the_features_off() {
-    let gpu = gpu();
+    let gpu = common::gpu("the CPU targets");
     // Natively too: the features' code is the same IR, but each executor compiles it its own way.
     let backends = [
         if gpu {

@@ -12,8 +12,9 @@
 //! `cargo test --test tilted_ground -- --ignored --nocapture trace` prints the step-by-step replay of one
 //! ray that `paper/robust/tilted-ground-trace.md` records.
 
+mod common;
+
 use glam::{DQuat, DVec3};
-use lalo_backends::gpu::Gpu;
 use lalo_raytrace::bvh::{self, Builder};
 use lalo_raytrace::kernel::{self, KernelConfig, PLANE_WORDS};
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, RenderOutcome};
@@ -79,14 +80,7 @@ fn cube_on_tilted_ground(h: f64, g: f64) -> Case {
         p.push(centre + own * c);
     }
     let mut t = Vec::new();
-    for [a, b, c, d] in [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ] {
+    for [a, b, c, d] in lalo_raytrace::builtin::BOX_FACES.map(|f| f.map(|i| i as u32)) {
         t.push([a, b, c]);
         t.push([a, c, d]);
     }
@@ -126,18 +120,6 @@ fn tilted() -> Vec<Case> {
         builtin_case("tilted-ground:tilt=63:ground=2e5"),
         cube_on_tilted_ground(5e-4, 5e4),
     ]
-}
-
-/// Whether the GPU half runs: a Vulkan adapter opens, unless `LALO_SKIP_GPU_TESTS=1`.
-fn gpu() -> bool {
-    if std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1") {
-        eprintln!("LALO_SKIP_GPU_TESTS=1: interpreter only");
-        return false;
-    }
-    Gpu::new(None).unwrap_or_else(|e| {
-        panic!("no Vulkan adapter for the GPU half of the test ({e}); set LALO_SKIP_GPU_TESTS=1 to skip it")
-    });
-    true
 }
 
 /// The interpreter, native code (Cranelift) and, with a GPU, WGSL and SPIR-V.
@@ -273,7 +255,7 @@ fn failures(out: &RenderOutcome, v: &Verdict) -> Vec<String> {
 
 #[test]
 fn small_objects_on_tilted_grounds_match_the_f64_reference() {
-    let gpu = gpu();
+    let gpu = common::gpu("the interpreter");
     let mut table = vec![
         "| case | backend | ground px | object px | mismatch | ties | holes | worst depth (u / \\|n . d\\|) | depth RMSE / distance |"
             .to_string(),

@@ -338,16 +338,10 @@ fn kernel_config(
         );
     }
     let (r, why) = robust::resolve(cfg.robustness, scene, camera, cfg.width, cfg.height);
-    let kcfg = KernelConfig {
+    let kcfg = r.configure(KernelConfig {
         traversal: cfg.traversal,
-        stack,
-        robust_inverse: r.robust_inverse,
-        ize_padding: r.ize_padding,
-        watertight: r.watertight,
-        rebase: r.rebase,
-        exact_edges: r.exact_edges,
-        plane_distance: r.plane_distance,
         fused_fma: cfg.backend.target().is_some_and(|t| t.info().fused_fma),
-    };
+        ..KernelConfig::new(stack)
+    });
     Ok((kcfg, why))
 }

@@ -1,0 +1,16 @@
+//! What the raytrace tests share.
+
+use lalo_backends::gpu::Gpu;
+
+/// Whether the GPU half of a test runs: a Vulkan adapter opens (else the test fails saying how to skip),
+/// unless `LALO_SKIP_GPU_TESTS=1`; `cpu_half` names what runs without one.
+pub fn gpu(cpu_half: &str) -> bool {
+    if std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1") {
+        eprintln!("LALO_SKIP_GPU_TESTS=1: {cpu_half} only");
+        return false;
+    }
+    Gpu::new(None).unwrap_or_else(|e| {
+        panic!("no Vulkan adapter for the GPU half of the test ({e}); set LALO_SKIP_GPU_TESTS=1 to skip it")
+    });
+    true
+}
