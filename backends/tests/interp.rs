@@ -573,6 +573,37 @@ fn endless(b: &mut KernelBuilder, name: &str) -> Ex<u32> {
     )
 }
 
+/// `for k in 0..n { acc = body(acc, k) }`: a `while` named `name` over `(acc, k)`, evaluating to the
+/// last `acc`.
+fn counted_loop<T>(
+    b: &mut KernelBuilder,
+    name: &str,
+    acc: Ex<T>,
+    n: u32,
+    body: impl FnOnce(&mut KernelBuilder, Ex<T>, Ex<u32>) -> Ex<T>,
+) -> Ex<T> {
+    let zero = b.lit(0u32);
+    let init = b.tuple((acc, zero));
+    let r = b.while_(
+        name,
+        init,
+        |b, s| {
+            let k = b.get::<1, _>(s);
+            let n = b.lit(n);
+            b.lt(k, n)
+        },
+        |b, s| {
+            let acc = b.get::<0, _>(s);
+            let k = b.get::<1, _>(s);
+            let next = body(b, acc, k);
+            let one = b.lit(1u32);
+            let k1 = b.add(k, one);
+            b.tuple((next, k1))
+        },
+    );
+    b.get::<0, _>(r)
+}
+
 fn opts_with_fuel(fuel: u64) -> InterpOptions {
     InterpOptions {
         fuel,
@@ -955,26 +986,10 @@ fn access_kernel() -> Kernel {
     let zero = b.lit(0u32);
     let v0 = b.vec_fill::<u32, 16>(zero);
     // Fill element k with x + k.
-    let init = b.tuple((v0, zero));
-    let filled = b.while_(
-        "f",
-        init,
-        |b, s| {
-            let k = b.get::<1, _>(s);
-            let sixteen = b.lit(16u32);
-            b.lt(k, sixteen)
-        },
-        |b, s| {
-            let v = b.get::<0, _>(s);
-            let k = b.get::<1, _>(s);
-            let xk = b.add(x, k);
-            let v2 = b.vec_write(v, k, xk);
-            let one = b.lit(1u32);
-            let k1 = b.add(k, one);
-            b.tuple((v2, k1))
-        },
-    );
-    let v = b.get::<0, _>(filled);
+    let v = counted_loop(&mut b, "f", v0, 16, |b, v, k| {
+        let xk = b.add(x, k);
+        b.vec_write(v, k, xk)
+    });
     let r = b.let_("v", v, |b, v| {
         let ninety_nine = b.lit(99u32);
         let w = b.vec_write(v, j, ninety_nine);
@@ -1100,27 +1115,11 @@ fn a_vector_used_in_both_arms_and_after_a_loop_keeps_its_value() {
             },
         );
         // A loop that rewrites a copy of `v` three times without touching `v`.
-        let init = b.tuple((w, zero));
-        let looped = b.while_(
-            "l",
-            init,
-            |b, s| {
-                let k = b.get::<1, _>(s);
-                let three = b.lit(3u32);
-                b.lt(k, three)
-            },
-            |b, s| {
-                let u = b.get::<0, _>(s);
-                let k = b.get::<1, _>(s);
-                let two = b.lit(2u32);
-                let old = b.vec_index(v, two);
-                let u2 = b.vec_write(u, two, old);
-                let one = b.lit(1u32);
-                let k1 = b.add(k, one);
-                b.tuple((u2, k1))
-            },
-        );
-        let w = b.get::<0, _>(looped);
+        let w = counted_loop(b, "l", w, 3, |b, u, _| {
+            let two = b.lit(2u32);
+            let old = b.vec_index(v, two);
+            b.vec_write(u, two, old)
+        });
         let a = b.vec_index(v, zero);
         let bb = b.vec_index(v, one);
         let orig = b.add(a, bb);
@@ -1696,28 +1695,13 @@ fn a_shared_node_is_evaluated_once_per_binding() {
     let mut b = KernelBuilder::new("loop_dag", 1);
     b.output::<u32>("out");
     let zero = b.lit(0u32);
-    let init = b.tuple((zero, zero));
-    let r = b.while_(
-        "s",
-        init,
-        |b, s| {
-            let k = b.get::<1, _>(s);
-            let ten = b.lit(10u32);
-            b.lt(k, ten)
-        },
-        |b, s| {
-            let v = b.get::<0, _>(s);
-            let k = b.get::<1, _>(s);
-            let one = b.lit(1u32);
-            let v1 = b.add(v, one);
-            let sq = b.mul(v1, v1);
-            let m = b.lit(1000u32);
-            let next = b.rem(sq, m);
-            let k1 = b.add(k, one);
-            b.tuple((next, k1))
-        },
-    );
-    let v = b.get::<0, _>(r);
+    let v = counted_loop(&mut b, "s", zero, 10, |b, v, _| {
+        let one = b.lit(1u32);
+        let v1 = b.add(v, one);
+        let sq = b.mul(v1, v1);
+        let m = b.lit(1000u32);
+        b.rem(sq, m)
+    });
     let k = b.finish(v);
     let mut want = 0u32;
     for _ in 0..10 {
