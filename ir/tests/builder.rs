@@ -189,6 +189,14 @@ fn assert_verifies(k: &Kernel) {
     }
 }
 
+/// Checks that `k` verifies and that its printed body, line by line and trimmed, is `want`.
+fn assert_body(k: &Kernel, want: &[&str]) {
+    assert_verifies(k);
+    let text = print_kernel(k);
+    let body: Vec<&str> = text.lines().skip(3).map(str::trim).collect();
+    assert_eq!(body, want, "{text}");
+}
+
 #[test]
 fn bind_and_fields_build_what_closures_build() {
     let a = dfs_with_closures();
@@ -229,12 +237,9 @@ fn a_bind_in_an_arm_or_loop_stays_there() {
         },
     );
     let k = b.finish(r);
-    assert_verifies(&k);
-    let text = print_kernel(&k);
-    let body: Vec<&str> = text.lines().skip(3).map(str::trim).collect();
-    assert_eq!(
-        body,
-        [
+    assert_body(
+        &k,
+        &[
             "let x = global_id.x;",
             "if lt(x, 10u) {",
             "let double = add(x, x);",
@@ -250,7 +255,6 @@ fn a_bind_in_an_arm_or_loop_stays_there() {
             "}",
             "}",
         ],
-        "{text}"
     );
 }
 
@@ -379,12 +383,9 @@ fn a_block_keeps_its_binds_to_itself() {
     let z = b.mul(inner, x);
     let z = b.bind("z", z);
     let k = b.finish(z);
-    assert_verifies(&k);
-    let text = print_kernel(&k);
-    let body: Vec<&str> = text.lines().skip(3).map(str::trim).collect();
-    assert_eq!(
-        body,
-        [
+    assert_body(
+        &k,
+        &[
             "let x = global_id.x;",
             "let z = mul({",
             "let y = add(x, 1u);",
@@ -393,6 +394,5 @@ fn a_block_keeps_its_binds_to_itself() {
             "z",
             "}",
         ],
-        "{text}"
     );
 }
