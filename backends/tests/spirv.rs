@@ -651,34 +651,24 @@ fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
 
     // What the verifier lets through at stage `Lowered` but the emitter cannot compile names itself.
     let src = "kernel bad dims(1) {\n  output o: u32;\n  scratch_load<u32>(token_start, 0u)\n}";
+    let e = unsupported(src, "scratch_load");
+    assert!(e.to_string().starts_with("3:3: scratch_load:"), "{e}");
+}
+
+/// The emitter's error for the one kernel in `src`, which must be that it cannot compile `what`.
+fn unsupported(src: &str, what: &str) -> SpirvError {
     let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
     assert!(
-        matches!(
-            e,
-            SpirvError::Build(BuildError::Unsupported {
-                what: "scratch_load",
-                ..
-            })
-        ),
+        matches!(&e, SpirvError::Build(BuildError::Unsupported { what: w, .. }) if *w == what),
         "{e:?}"
     );
-    assert!(e.to_string().starts_with("3:3: scratch_load:"), "{e}");
+    e
 }
 
 #[test]
 fn a_loop_must_not_consume_a_token_made_outside_it() {
     let src = lowered::TOKEN_FROM_OUTSIDE_LOOP;
-    let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            SpirvError::Build(BuildError::Unsupported {
-                what: "scratch_store",
-                ..
-            })
-        ),
-        "{e:?}"
-    );
+    let e = unsupported(src, "scratch_store");
     assert!(e.to_string().starts_with("7:13:"), "{e}");
     assert!(e.to_string().contains("outside the enclosing loop"), "{e}");
     // The same chain carried by the loop's state is fine.
@@ -696,17 +686,8 @@ kernel stale dims(1) {
   let t1 = scratch_store(t0, 0u, 1u);
   add(scratch_load<u32>(t0, 0u), scratch_load<u32>(t1, 0u))
 }";
-    match emit(&parse_one(src), &SpirvOptions::default()) {
-        Err(
-            e @ SpirvError::Build(BuildError::Unsupported {
-                what: "scratch_load",
-                ..
-            }),
-        ) => {
-            assert!(e.to_string().starts_with("7:7: scratch_load:"), "{e}")
-        }
-        other => panic!("expected an error, got {other:?}"),
-    }
+    let e = unsupported(src, "scratch_load");
+    assert!(e.to_string().starts_with("7:7: scratch_load:"), "{e}");
 }
 
 #[test]
