@@ -1500,10 +1500,16 @@ fn check_inputs_names_what_is_wrong() {
         vec![BufferData::from_f32(&[1.0]), BufferData::from_i32(&[1])],
     );
     assert_eq!(check_inputs(&k, &good), Ok(()));
+    // The error for `good` with one thing changed.
+    let refused = |change: fn(&mut Inputs)| {
+        let mut bad = good.clone();
+        change(&mut bad);
+        check_inputs(&k, &bad).unwrap_err()
+    };
 
-    let mut bad = good.clone();
-    bad.params.pop();
-    let e = check_inputs(&k, &bad).unwrap_err();
+    let e = refused(|i| {
+        i.params.pop();
+    });
     assert!(matches!(
         e,
         InputError::ParamCount {
@@ -1514,17 +1520,15 @@ fn check_inputs_names_what_is_wrong() {
     ));
     assert!(e.to_string().contains("`scale`"), "{e}");
 
-    let mut bad = good.clone();
-    bad.params[1] = I(2);
-    let e = check_inputs(&k, &bad).unwrap_err();
+    let e = refused(|i| i.params[1] = I(2));
     assert!(
         matches!(e, InputError::ParamType { ref name, expected: Scalar::F32, found: Scalar::I32, .. } if name == "scale")
     );
     assert!(e.to_string().contains("`scale`"), "{e}");
 
-    let mut bad = good.clone();
-    bad.buffers.pop();
-    let e = check_inputs(&k, &bad).unwrap_err();
+    let e = refused(|i| {
+        i.buffers.pop();
+    });
     assert!(matches!(
         e,
         InputError::BufferCount {
@@ -1535,17 +1539,13 @@ fn check_inputs_names_what_is_wrong() {
     ));
     assert!(e.to_string().contains("`idx`"), "{e}");
 
-    let mut bad = good.clone();
-    bad.buffers[0] = BufferData::from_u32(&[1]);
-    let e = check_inputs(&k, &bad).unwrap_err();
+    let e = refused(|i| i.buffers[0] = BufferData::from_u32(&[1]));
     assert!(matches!(e, InputError::BufferType { ref name, .. } if name == "data"));
     assert!(e.to_string().contains("`data`"), "{e}");
 
-    let mut bad = good.clone();
-    bad.grid = (0, 1);
     assert!(matches!(
-        check_inputs(&k, &bad),
-        Err(InputError::ZeroGrid { .. })
+        refused(|i| i.grid = (0, 1)),
+        InputError::ZeroGrid { .. }
     ));
 
     let mut bad = good.clone();
