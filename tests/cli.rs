@@ -14,6 +14,15 @@ fn stderr_of(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// Runs `cmd`, checking that it exits 1 with `says` in its standard error; `what` leads the failure
+/// messages.
+fn assert_refused(cmd: &mut Command, what: &str, says: &str) {
+    let out = cmd.output().unwrap();
+    let err = stderr_of(&out);
+    assert_eq!(out.status.code(), Some(1), "{what}: {err}");
+    assert!(err.contains(says), "{what}: `{says}` missing from {err}");
+}
+
 #[test]
 fn help_lists_every_subcommand() {
     let out = lalo().arg("--help").output().unwrap();
@@ -128,15 +137,10 @@ fn run_with_random_inputs_is_deterministic_and_needs_inputs_otherwise() {
     };
     assert_eq!(run("7"), run("7"));
     assert_ne!(run("7"), run("8"));
-    let out = lalo()
-        .args(["run", &example("image.lalo")])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        stderr_of(&out).contains("parameter `scale: f32` needs a value"),
-        "{}",
-        stderr_of(&out)
+    assert_refused(
+        lalo().args(["run", &example("image.lalo")]),
+        "",
+        "parameter `scale: f32` needs a value",
     );
 }
 
@@ -219,28 +223,21 @@ fn run_rejects_unknown_kernel_grid_and_backend() {
         ),
     ];
     for (args, expected) in cases {
-        let out = lalo()
-            .args(["run", &example("collatz.lalo")])
-            .args(args)
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(1), "{args:?}");
-        assert!(
-            stderr_of(&out).contains(expected),
-            "{args:?}: {}",
-            stderr_of(&out)
+        assert_refused(
+            lalo().args(["run", &example("collatz.lalo")]).args(args),
+            &format!("{args:?}"),
+            expected,
         );
     }
 }
 
 #[test]
 fn a_module_with_several_kernels_needs_kernel() {
-    let out = lalo()
-        .args(["run", &example("tuples.lalo")])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    assert!(stderr_of(&out).contains("--kernel"), "{}", stderr_of(&out));
+    assert_refused(
+        lalo().args(["run", &example("tuples.lalo")]),
+        "",
+        "--kernel",
+    );
     let out = lalo()
         .args(["run", &example("tuples.lalo"), "--kernel", "swaps"])
         .output()
@@ -311,15 +308,10 @@ fn opt_time_passes_prints_one_table_and_bad_pipelines_exit_1() {
             "may appear only once",
         ),
     ] {
-        let out = lalo()
-            .args(["opt", &example("collatz.lalo"), "--passes", pipeline])
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(1), "{pipeline}");
-        assert!(
-            stderr_of(&out).contains(expected),
-            "{pipeline}: {}",
-            stderr_of(&out)
+        assert_refused(
+            lalo().args(["opt", &example("collatz.lalo"), "--passes", pipeline]),
+            pipeline,
+            expected,
         );
     }
 }
@@ -400,17 +392,13 @@ fn compile_names_the_formats_it_knows() {
             "unknown bounds policy `wrap`: restrict, read-zero-skip-write or unchecked",
         ),
     ] {
-        let out = lalo()
-            .current_dir(dir.path())
-            .args(["compile", &example("collatz.lalo")])
-            .args(&args)
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(1), "{args:?}");
-        assert!(
-            stderr_of(&out).contains(expected),
-            "{args:?}: {}",
-            stderr_of(&out)
+        assert_refused(
+            lalo()
+                .current_dir(dir.path())
+                .args(["compile", &example("collatz.lalo")])
+                .args(&args),
+            &format!("{args:?}"),
+            expected,
         );
     }
     // `lalo` is the IR's own extension, and `--emit lalo` its alias.
@@ -700,17 +688,10 @@ fn single_render_and_sweep_flags_name_the_bad_value() {
     ];
     for command in ["render", "view"] {
         for (args, says) in single {
-            let out = lalo()
-                .arg(command)
-                .args(args)
-                .env_remove("DISPLAY")
-                .output()
-                .unwrap();
-            assert_eq!(out.status.code(), Some(1), "{command} {args:?}");
-            assert!(
-                stderr_of(&out).contains(says),
-                "{command} {args:?}: {}",
-                stderr_of(&out)
+            assert_refused(
+                lalo().arg(command).args(args).env_remove("DISPLAY"),
+                &format!("{command} {args:?}"),
+                says,
             );
         }
     }
@@ -726,28 +707,17 @@ fn single_render_and_sweep_flags_name_the_bad_value() {
         ),
     ];
     for (args, says) in sweep {
-        let out = lalo()
-            .args(["bench", "render"])
-            .args(args)
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(1), "{args:?}");
-        assert!(
-            stderr_of(&out).contains(says),
-            "{args:?}: {}",
-            stderr_of(&out)
+        assert_refused(
+            lalo().args(["bench", "render"]).args(args),
+            &format!("{args:?}"),
+            says,
         );
     }
     // bench render's old spelling of the timeout still parses it, with the same check.
-    let out = lalo()
-        .args(["bench", "render", "--timeout-s", "0.0"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        stderr_of(&out).contains("--timeout `0.0`"),
-        "{}",
-        stderr_of(&out)
+    assert_refused(
+        lalo().args(["bench", "render", "--timeout-s", "0.0"]),
+        "",
+        "--timeout `0.0`",
     );
 }
 
