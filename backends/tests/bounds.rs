@@ -3,6 +3,8 @@
 //! without `simplify`. Under `unchecked` only in-range runs mean anything (the interpreter refuses the
 //! others on the unlowered kernel), so those are compared and the rest counted.
 
+mod examples;
+
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_backends::interp::{run_kernel, InterpError, InterpOptions};
 use lalo_ir::random::{random_kernel, RandomConfig};
@@ -92,24 +94,16 @@ fn compare(what: &str, source: &Kernel, inputs: &Inputs, tally: &mut Tally) {
 
 #[test]
 fn every_example_keeps_its_bounds_policy_under_every_lowering() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples");
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .expect("examples folder")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
-        .collect();
-    files.sort();
+    let modules = examples::example_modules();
     const SEEDS: u64 = 2;
     let mut tally = Tally::default();
-    for path in &files {
-        let src = std::fs::read_to_string(path).expect("example");
-        let m = lalo_ir::text::parse_module(&src).expect("example parses");
+    for (name, m) in &modules {
         for k in &m.kernels {
             // A few warps' worth of invocations: enough for every path, small enough for a debug build.
             let grid = if k.grid.dims == 2 { (8, 4) } else { (32, 1) };
             for seed in 0..SEEDS {
                 let inputs = random_inputs(k, seed, grid);
-                let what = format!("{} `{}` seed {seed}", path.display(), k.name);
+                let what = format!("{name} `{}` seed {seed}", k.name);
                 compare(&what, k, &inputs, &mut tally);
             }
         }
@@ -120,15 +114,7 @@ fn every_example_keeps_its_bounds_policy_under_every_lowering() {
         tally.compared, tally.out_of_range, tally.refused
     );
     // Every example x seed x lowering x policy, with and without simplify, bar unchecked's refusals.
-    let kernels: usize = files
-        .iter()
-        .map(|p| {
-            lalo_ir::text::parse_module(&std::fs::read_to_string(p).unwrap())
-                .unwrap()
-                .kernels
-                .len()
-        })
-        .sum();
+    let kernels: usize = modules.iter().map(|(_, m)| m.kernels.len()).sum();
     let expected = kernels * SEEDS as usize * Approach::ALL.len() * 2 * 3;
     assert!(
         tally.compared + tally.refused * 2 >= expected,

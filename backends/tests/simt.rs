@@ -6,6 +6,8 @@
 //! that returns lanes outside the grid (1): 8 instructions. A buffer read `a[i]` is the length (0), `len - 1`
 //! (1), the clamp (1), the load (1), `i < len` (1) and a select (1): 5. Each output write is 1.
 
+mod examples;
+
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_backends::interp::{run_kernel, InterpOptions};
 use lalo_backends::simt::model::{self, occupancy, STUDY_SM};
@@ -329,17 +331,7 @@ fn lower(m: &Module, a: Approach) -> Module {
 /// whatever the threads and on a second run.
 #[test]
 fn every_example_and_lowering_matches_the_interpreter() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples");
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .expect("examples folder")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
-        .collect();
-    files.sort();
-    assert!(files.len() >= 4);
-    for path in files {
-        let src = std::fs::read_to_string(&path).unwrap();
-        let m = parse_module(&src).unwrap();
+    for (name, m) in examples::example_modules() {
         let mut modules = vec![("as written".to_string(), m.clone())];
         modules.extend(Approach::ALL.iter().map(|a| (a.to_string(), lower(&m, *a))));
         for (what, m) in modules {
@@ -362,7 +354,7 @@ fn every_example_and_lowering_matches_the_interpreter() {
                         ..SimtOptions::default()
                     },
                 );
-                let name = format!("{} `{}` {what}", path.display(), k.name);
+                let name = format!("{name} `{}` {what}", k.name);
                 assert_eq!(one.outputs, want, "{name}");
                 assert_eq!(many, one, "{name}");
                 assert!(one.counters.instructions > 0, "{name}");
@@ -420,24 +412,15 @@ fn fuel_and_bad_widths_are_errors() {
         params: vec![],
         buffers: vec![],
     };
-    let e = simt::run_kernel(
-        &k,
-        &inputs,
-        &SimtOptions {
-            fuel: 100,
-            ..SimtOptions::default()
-        },
-    )
-    .unwrap_err();
+    let refused = |opts: SimtOptions| simt::run_kernel(&k, &inputs, &opts).unwrap_err();
+    let e = refused(SimtOptions {
+        fuel: 100,
+        ..SimtOptions::default()
+    });
     assert!(e.to_string().contains("loop fuel (100 iterations)"), "{e}");
-    let e = simt::run_kernel(
-        &k,
-        &inputs,
-        &SimtOptions {
-            warp_width: 65,
-            ..SimtOptions::default()
-        },
-    )
-    .unwrap_err();
+    let e = refused(SimtOptions {
+        warp_width: 65,
+        ..SimtOptions::default()
+    });
     assert!(e.to_string().contains("1 to 64 lanes"), "{e}");
 }

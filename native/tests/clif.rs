@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{example_modules, label, lower, parse};
+use common::{example_module, example_modules, label, lower, parse};
 use lalo_ir::BoundsPolicy;
 use lalo_passes::lower::Approach;
 
@@ -64,10 +64,7 @@ fn snapshot_of_a_register_vector() {
 /// The machine-code listing comes from Cranelift itself, with no disassembler.
 #[test]
 fn asm_lists_the_machine_code() {
-    let (_, m) = example_modules()
-        .into_iter()
-        .find(|(s, _)| s == "collatz")
-        .expect("collatz");
+    let m = example_module("collatz");
     let asm = lalo_native::emit_asm(&m.kernels[0], BoundsPolicy::Restrict).expect("asm");
     assert!(asm.lines().count() > 10, "{asm}");
     if cfg!(target_arch = "x86_64") {

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{example_modules, in_range, label, lower, parse, same_as_interpreter};
+use common::{example_module, example_modules, in_range, label, lower, parse, same_as_interpreter};
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::{BoundsPolicy, Kernel, Literal, Module};
@@ -310,10 +310,7 @@ fn an_endless_loop_with_fuel_stops_and_names_the_first_invocation() {
 
 #[test]
 fn thread_counts_and_repeats_give_the_same_outputs() {
-    let (_, m) = example_modules()
-        .into_iter()
-        .find(|(s, _)| s == "stack_dfs")
-        .expect("stack_dfs");
+    let m = example_module("stack_dfs");
     let m = lower(
         &m,
         Approach::ALL[Approach::ALL.len() - 1],

@@ -1,9 +1,8 @@
 //! The examples and random modules lowered by every approach, shared by the SPIR-V and WGSL tests.
 
 use lalo_ir::random::{random_module, RandomConfig};
-use lalo_ir::{Kernel, Module};
+use lalo_ir::{Expr, Kernel, Module};
 use lalo_passes::{parse_pipeline, run_pipeline, PipelineError, RunOptions};
-use std::path::Path;
 
 /// One way to lower `vec`s: a label for snapshot names and the pipeline that does it.
 #[derive(Clone, Copy, Debug)]
@@ -74,30 +73,9 @@ pub fn lower(m: &Module, l: &Lowering) -> Result<Module, PipelineError> {
     run_pipeline(&pipeline, m.clone(), &RunOptions::default(), &mut |_| {}).map(|(m, _)| m)
 }
 
-/// Parses `src`, failing the test with the rendered error.
-pub fn parse(src: &str) -> Module {
-    lalo_ir::text::parse_module(src)
-        .unwrap_or_else(|e| panic!("test source does not parse: {}", e.render("<test>", src)))
-}
-
-/// The modules of `examples/*.lalo`, by file stem, in name order.
-pub fn example_modules() -> Vec<(String, Module)> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .expect("examples/ exists")
-        .map(|e| e.expect("a readable directory entry").path())
-        .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
-        .collect();
-    files.sort();
-    assert!(files.len() >= 4, "expected the examples, found {files:?}");
-    files
-        .iter()
-        .map(|f| {
-            let stem = f.file_stem().unwrap().to_string_lossy().to_string();
-            (stem, parse(&std::fs::read_to_string(f).unwrap()))
-        })
-        .collect()
-}
+#[path = "../examples/mod.rs"]
+mod examples;
+pub use examples::{example_modules, parse};
 
 /// The example kernel called `name` (kernel names are unique across the examples).
 pub fn example(name: &str) -> Kernel {
@@ -198,4 +176,12 @@ pub fn token_carried_by_loop() -> String {
             "scratch_load<u32>(t, 0u)))",
             "scratch_load<u32>(t, 0u)), t)",
         )
+}
+
+/// Nodes of `k` reachable from its body for which `pred` holds.
+pub fn count_nodes(k: &Kernel, pred: impl Fn(&Expr) -> bool) -> usize {
+    k.reachable()
+        .into_iter()
+        .filter(|&e| pred(k.expr(e)))
+        .count()
 }

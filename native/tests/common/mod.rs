@@ -9,33 +9,10 @@ use lalo_ir::{BoundsPolicy, Kernel, Module};
 use lalo_native::{NativeKernel, NativeOptions, NativeRunOptions};
 use lalo_passes::lower::Approach;
 use lalo_passes::manager::{run_pipeline, RunOptions};
-use std::path::Path;
 
-/// The modules of `examples/*.lalo`, by file stem, in name order.
-pub fn example_modules() -> Vec<(String, Module)> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .expect("examples/ exists")
-        .map(|e| e.expect("a readable directory entry").path())
-        .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
-        .collect();
-    files.sort();
-    assert!(files.len() >= 4, "expected the examples, found {files:?}");
-    files
-        .iter()
-        .map(|f| {
-            let src = std::fs::read_to_string(f).unwrap();
-            let stem = f.file_stem().unwrap().to_string_lossy().to_string();
-            (stem, parse(&src))
-        })
-        .collect()
-}
-
-/// Parses `src`, failing the test with the rendered error.
-pub fn parse(src: &str) -> Module {
-    lalo_ir::text::parse_module(src)
-        .unwrap_or_else(|e| panic!("test source does not parse: {}", e.render("<test>", src)))
-}
+#[path = "../../../backends/tests/examples/mod.rs"]
+mod examples;
+pub use examples::{example_module, example_modules, parse};
 
 /// `m` after `a`'s pipeline under `bounds` (the lowering, then simplify).
 pub fn lower(m: &Module, a: Approach, bounds: BoundsPolicy) -> Result<Module, String> {
