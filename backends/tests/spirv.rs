@@ -222,20 +222,6 @@ fn umins(m: &dr::Module) -> usize {
         .count()
 }
 
-/// Nodes of `k` reachable from its body for which `pred` holds.
-fn count_nodes(k: &Kernel, pred: impl Fn(&Expr) -> bool) -> usize {
-    let mut seen = HashSet::new();
-    let mut stack = vec![k.body];
-    let mut n = 0;
-    while let Some(e) = stack.pop() {
-        if seen.insert(e) {
-            n += usize::from(pred(k.expr(e)));
-            stack.extend(k.expr(e).children());
-        }
-    }
-    n
-}
-
 /// `examples/stack_dfs.lalo` with a stack of `len` entries instead of 16.
 fn stack_dfs_with_len(len: u32) -> Module {
     let src = std::fs::read_to_string(repo_root().join("examples/stack_dfs.lalo")).unwrap();
@@ -359,8 +345,8 @@ fn vector_locals_above_four_index_a_function_array() {
 fn global_stack_loads_and_stores_the_scratch_buffer() {
     for label in ["global-stack-thread-major", "global-stack-interleaved"] {
         let k = lowered::lowered_example("stack_dfs", label);
-        let expect_loads = count_nodes(&k, |e| matches!(e, Expr::ScratchLoad { .. }));
-        let expect_stores = count_nodes(&k, |e| matches!(e, Expr::ScratchStore { .. }));
+        let expect_loads = lowered::count_nodes(&k, |e| matches!(e, Expr::ScratchLoad { .. }));
+        let expect_stores = lowered::count_nodes(&k, |e| matches!(e, Expr::ScratchStore { .. }));
         // The fill of 16 entries and the initial push, and the two pushes of the loop.
         assert_eq!((expect_loads, expect_stores), (1, 16 + 1 + 2), "{label}");
         let m = load(&compile_checked(&k, BoundsPolicy::Restrict, label));

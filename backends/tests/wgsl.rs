@@ -11,7 +11,6 @@ use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::text::parse_module;
 use lalo_ir::{BoundsPolicy, Expr, Kernel, Module};
 use naga::valid::{Capabilities, ValidationFlags, Validator};
-use std::collections::HashSet;
 use std::path::Path;
 
 fn opts(bounds: BoundsPolicy) -> WgslOptions {
@@ -114,20 +113,6 @@ fn global_accesses(m: &naga::Module, name: &str) -> (usize, usize) {
         .filter(|(_, e)| matches!(e, naga::Expression::Load { pointer } if on_global(*pointer)))
         .count();
     (n_stores, n_loads)
-}
-
-/// Nodes of `k` reachable from its body for which `pred` holds.
-fn count_nodes(k: &Kernel, pred: impl Fn(&Expr) -> bool) -> usize {
-    let mut seen = HashSet::new();
-    let mut stack = vec![k.body];
-    let mut n = 0;
-    while let Some(e) = stack.pop() {
-        if seen.insert(e) {
-            n += usize::from(pred(k.expr(e)));
-            stack.extend(k.expr(e).children());
-        }
-    }
-    n
 }
 
 fn examples_dir() -> std::path::PathBuf {
@@ -357,8 +342,8 @@ fn global_stack_loads_and_stores_the_scratch_buffer() {
             "{text}"
         );
         assert!(!text.contains("array<u32, "), "{text}");
-        let expect_loads = count_nodes(&k, |e| matches!(e, Expr::ScratchLoad { .. }));
-        let expect_stores = count_nodes(&k, |e| matches!(e, Expr::ScratchStore { .. }));
+        let expect_loads = lowered::count_nodes(&k, |e| matches!(e, Expr::ScratchLoad { .. }));
+        let expect_stores = lowered::count_nodes(&k, |e| matches!(e, Expr::ScratchStore { .. }));
         // The fill of 16 entries and the initial push, and the two pushes of the loop.
         assert_eq!((expect_loads, expect_stores), (1, 16 + 1 + 2), "{label}");
         let m = emit_module(&k, &WgslOptions::default()).unwrap();

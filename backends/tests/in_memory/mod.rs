@@ -181,14 +181,9 @@ impl Canon<'_> {
 /// How many nodes reachable from the body of `k` have more than one parent.
 pub fn shared_nodes(k: &Kernel) -> usize {
     let mut parents: HashMap<ExprId, usize> = HashMap::new();
-    let mut seen = std::collections::HashSet::new();
-    let mut stack = vec![k.body];
-    while let Some(e) = stack.pop() {
-        if seen.insert(e) {
-            for c in k.expr(e).children() {
-                *parents.entry(c).or_default() += 1;
-                stack.push(c);
-            }
+    for e in k.reachable() {
+        for c in k.expr(e).children() {
+            *parents.entry(c).or_default() += 1;
         }
     }
     parents.values().filter(|&&n| n > 1).count()
@@ -197,14 +192,9 @@ pub fn shared_nodes(k: &Kernel) -> usize {
 /// How many variables of `k` are bound by more than one binder reachable from its body.
 pub fn rebound_vars(k: &Kernel) -> usize {
     let mut binders: HashMap<VarId, usize> = HashMap::new();
-    let mut seen = std::collections::HashSet::new();
-    let mut stack = vec![k.body];
-    while let Some(e) = stack.pop() {
-        if seen.insert(e) {
-            if let Expr::Let { var: v, .. } | Expr::While { state: v, .. } = k.expr(e) {
-                *binders.entry(*v).or_default() += 1;
-            }
-            stack.extend(k.expr(e).children());
+    for e in k.reachable() {
+        if let Expr::Let { var: v, .. } | Expr::While { state: v, .. } = k.expr(e) {
+            *binders.entry(*v).or_default() += 1;
         }
     }
     binders.values().filter(|&&n| n > 1).count()
