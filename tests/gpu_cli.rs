@@ -4,11 +4,15 @@
 //! These tests fail when no Vulkan adapter is found, saying how to install lavapipe; set
 //! `LALO_SKIP_GPU_TESTS=1` to skip them on a machine that cannot have one.
 
+#[path = "../backends/tests/ulp/mod.rs"]
+mod ulp;
+
 use assert_cmd::Command;
 use lalo_backends::gpu::INSTALL_HINT;
 use lalo_passes::lower::Approach;
 use std::path::Path;
 use std::sync::Mutex;
+use ulp::ulp_distance;
 
 /// lavapipe uses every core: one GPU test at a time keeps the machine usable.
 static GPU_LOCK: Mutex<()> = Mutex::new(());
@@ -107,18 +111,6 @@ fn words(path: &Path) -> Vec<u32> {
         .collect()
 }
 
-/// Distance in units in the last place between two floats' bits (both non-NaN).
-fn ulps(a: u32, b: u32) -> u64 {
-    let key = |w: u32| -> i64 {
-        if w & 0x8000_0000 != 0 {
-            -i64::from(w & 0x7fff_ffff)
-        } else {
-            i64::from(w)
-        }
-    };
-    key(a).abs_diff(key(b))
-}
-
 #[test]
 fn image_matches_the_interpreter_within_vulkans_division_and_fma_precision() {
     // `filtered` (f32) has a `div` and an `fma`, which Vulkan does not round correctly (docs/ir.md: within
@@ -148,8 +140,9 @@ fn image_matches_the_interpreter_within_vulkans_division_and_fma_precision() {
                 for j in 0..f.len() {
                     let (g, w) = (f[j], want_f[j]);
                     let nan = |x: u32| f32::from_bits(x).is_nan();
-                    let close =
-                        g == w || (nan(g) && nan(w)) || (!nan(g) && !nan(w) && ulps(g, w) <= 4);
+                    let close = g == w
+                        || (nan(g) && nan(w))
+                        || (!nan(g) && !nan(w) && ulp_distance(g, w) <= 4);
                     let what = format!("{approach:?} {backend} at {j}");
                     assert!(close, "{what}: filtered {g:#010x}, interpreter {w:#010x}");
                     if g == w {
