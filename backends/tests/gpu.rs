@@ -17,7 +17,11 @@ use lalo_passes::lower::Approach;
 use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
 use std::sync::{LazyLock, Mutex};
 
+mod examples;
 mod in_memory;
+mod ulp;
+
+use ulp::ulp_distance;
 
 /// lavapipe uses every core: one GPU test at a time keeps the machine usable.
 static GPU_LOCK: Mutex<()> = Mutex::new(());
@@ -47,19 +51,6 @@ fn with_gpu(body: impl FnOnce(&Gpu)) {
 fn kernel(src: &str) -> Kernel {
     let m = parse_module(src).unwrap_or_else(|e| panic!("{}", e.render("test", src)));
     m.kernels.into_iter().next().expect("one kernel")
-}
-
-/// Distance in units in the last place between two non-NaN floats (0 for -0.0 and +0.0).
-fn ulp_distance(a: u32, b: u32) -> u64 {
-    // Map the bits to integers that are ordered like the floats.
-    let key = |w: u32| -> i64 {
-        if w & 0x8000_0000 != 0 {
-            -i64::from(w & 0x7fff_ffff)
-        } else {
-            i64::from(w)
-        }
-    };
-    key(a).abs_diff(key(b))
 }
 
 /// Whether a GPU float matches the interpreter's within `ulps`. Any NaN matches any NaN: Vulkan defines
@@ -894,24 +885,14 @@ fn main(@builtin(global_invocation_id) g: vec3<u32>) {
 #[test]
 fn every_example_and_lowering_matches_the_interpreter() {
     with_gpu(|g| {
-        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples");
-        let mut files: Vec<_> = std::fs::read_dir(dir)
-            .expect("examples folder")
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
-            .collect();
-        files.sort();
-        assert!(!files.is_empty());
-        for path in files {
-            let src = std::fs::read_to_string(&path).expect("example");
-            let m = parse_module(&src).unwrap_or_else(|e| panic!("{}", e.render("example", &src)));
+        for (name, m) in examples::example_modules() {
             for pipeline in PIPELINES.iter() {
-                let lowered = lower(&m, pipeline)
-                    .unwrap_or_else(|e| panic!("{}: {pipeline}: {e}", path.display()));
+                let lowered =
+                    lower(&m, pipeline).unwrap_or_else(|e| panic!("{name}: {pipeline}: {e}"));
                 for k in &lowered.kernels {
                     let grid = k.grid.default.unwrap_or((64, 1));
                     let inputs = random_inputs(k, 3, grid);
-                    let what = format!("{} `{}` {pipeline}", path.display(), k.name);
+                    let what = format!("{name} `{}` {pipeline}", k.name);
                     differential(g, &what, k, &inputs);
                 }
             }
@@ -1079,21 +1060,12 @@ fn an_endless_loop_with_fuel_terminates_and_is_reported() {
 #[test]
 fn examples_with_loop_fuel_in_memory_match_the_interpreter() {
     with_gpu(|g| {
-        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples");
-        let mut files: Vec<_> = std::fs::read_dir(dir)
-            .expect("examples folder")
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "lalo"))
-            .collect();
-        files.sort();
         let mut loops = 0;
-        for path in files {
-            let src = std::fs::read_to_string(&path).expect("example");
-            let m = parse_module(&src).unwrap_or_else(|e| panic!("{}", e.render("example", &src)));
+        for (name, m) in examples::example_modules() {
             let mut forms = vec![("source", m.clone())];
             for pipeline in PIPELINES.iter() {
-                let lowered = lower(&m, pipeline)
-                    .unwrap_or_else(|e| panic!("{}: {pipeline}: {e}", path.display()));
+                let lowered =
+                    lower(&m, pipeline).unwrap_or_else(|e| panic!("{name}: {pipeline}: {e}"));
                 forms.push((pipeline.as_str(), lowered));
             }
             for (form, lowered) in forms {
@@ -1103,7 +1075,7 @@ fn examples_with_loop_fuel_in_memory_match_the_interpreter() {
                     loops += in_memory::rebound_vars(&fuelled);
                     let grid = k.grid.default.unwrap_or((64, 1));
                     let inputs = random_inputs(&fuelled, 3, grid);
-                    let what = format!("{} `{}` {form} + add-loop-fuel", path.display(), k.name);
+                    let what = format!("{name} `{}` {form} + add-loop-fuel", k.name);
                     differential(g, &what, &fuelled, &inputs);
                     let words = spirv::emit(&fuelled, &spirv::SpirvOptions::default())
                         .unwrap_or_else(|e| panic!("{what}: SPIR-V backend: {e}"));
