@@ -12,6 +12,15 @@ use std::sync::Mutex;
 /// A view of builtin:small from above its front right corner; most pixels hit.
 const CAMERA: &str = "eye=24,19,30;target=-1.2,0,-2.4;fov=40";
 const SIZE: &str = "96x72";
+/// The scene, size and camera that `lalo view` and `lalo render` both get.
+const SCENE: [&str; 6] = [
+    "--scene",
+    "builtin:small",
+    "--size",
+    SIZE,
+    "--camera",
+    CAMERA,
+];
 
 fn skip() -> bool {
     let skip = std::env::var("LALO_SKIP_GPU_TESTS").is_ok_and(|v| v == "1");
@@ -31,14 +40,7 @@ fn view(args: &[&str]) -> Output {
         .args(["-a", "-s", "-screen 0 640x480x24"])
         .arg(cargo_bin("lalo"))
         .arg("view")
-        .args([
-            "--scene",
-            "builtin:small",
-            "--size",
-            SIZE,
-            "--camera",
-            CAMERA,
-        ])
+        .args(SCENE)
         .args(args)
         .output()
         .expect("xvfb-run must be installed (scripts/setup-debian installs the package xvfb)");
@@ -50,20 +52,30 @@ fn view(args: &[&str]) -> Output {
     out
 }
 
+/// Runs `lalo view` for `frames` frames, pressing `keys` one a frame and writing each frame to `shots`,
+/// with `more` flags.
+fn view_keys(frames: &str, keys: &str, shots: &Path, more: &[&str]) -> Output {
+    let shots = shots.to_str().unwrap();
+    let args = [
+        &["--frames", frames, "--keys", keys, "--screenshots", shots],
+        more,
+    ]
+    .concat();
+    view(&args)
+}
+
+/// The pixels of frame `i` as `--screenshots` wrote it to `shots`.
+fn screenshot(shots: &Path, i: usize) -> Vec<u8> {
+    pixels(&shots.join(format!("frame-{i:04}.png")))
+}
+
 /// `lalo render`'s image of the same scene and camera, and its report.
 fn render(dir: &Path, backend: &str) -> (Vec<u8>, serde_json::Value) {
     let png = dir.join(format!("render-{backend}.png"));
     let report = dir.join(format!("render-{backend}.json"));
     let out = Command::new(cargo_bin("lalo"))
         .arg("render")
-        .args([
-            "--scene",
-            "builtin:small",
-            "--size",
-            SIZE,
-            "--camera",
-            CAMERA,
-        ])
+        .args(SCENE)
         .args(["--backend", backend])
         .arg("--out")
         .arg(&png)
@@ -171,16 +183,7 @@ fn switching_lowering_and_backend_mid_run_keeps_the_image() {
     let shots = dir.path().join("shots");
     let rep = dir.path().join("view.json");
     // Five lowering switches, then SPIR-V, then the short stack: every frame a different kernel.
-    view(&[
-        "--frames",
-        "8",
-        "--keys",
-        "lllllbt",
-        "--screenshots",
-        shots.to_str().unwrap(),
-        "--report",
-        rep.to_str().unwrap(),
-    ]);
+    view_keys("8", "lllllbt", &shots, &["--report", rep.to_str().unwrap()]);
     let r = json(&rep);
     let frames = r["frames"].as_array().unwrap();
     assert_eq!(frames.len(), 8);
@@ -198,7 +201,7 @@ fn switching_lowering_and_backend_mid_run_keeps_the_image() {
             f["compile_ms"].as_f64().is_some(),
             "frame {i} recompiled: {f}"
         );
-        let got = pixels(&shots.join(format!("frame-{i:04}.png")));
+        let got = screenshot(&shots, i);
         assert_eq!(differing(&got, &want), 0, "frame {i}: {f}");
     }
 }
@@ -212,17 +215,13 @@ fn the_camera_moves_and_comes_back() {
     let (want, _) = render(dir.path(), "wgsl");
     let shots = dir.path().join("shots");
     let out_dir = dir.path().join("p");
-    view(&[
-        "--frames",
+    view_keys(
         "4",
-        "--keys",
         "drp",
-        "--screenshots",
-        shots.to_str().unwrap(),
-        "--out-dir",
-        out_dir.to_str().unwrap(),
-    ]);
-    let frame = |i: usize| pixels(&shots.join(format!("frame-{i:04}.png")));
+        &shots,
+        &["--out-dir", out_dir.to_str().unwrap()],
+    );
+    let frame = |i: usize| screenshot(&shots, i);
     // Orbited: a visibly different image (what was presented, not a stale buffer); reset: the same again.
     assert!(differing(&frame(1), &want) > 96 * 72 / 10);
     assert_eq!(differing(&frame(2), &want), 0);
