@@ -14,6 +14,16 @@ use lalo_raytrace::pipeline::{self, Shared};
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// The text of the error-vs-time figure among those `plot_all` draws from `data` into `fig`.
+fn error_vs_time_svg(data: &std::path::Path, fig: &std::path::Path) -> String {
+    let written = lalo_bench::plot::plot_all(data, fig, 10e3).unwrap();
+    let svg = written
+        .iter()
+        .find(|p| p.ends_with("error_vs_time.svg"))
+        .unwrap();
+    std::fs::read_to_string(svg).unwrap()
+}
+
 fn example(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../examples")
@@ -672,12 +682,7 @@ fn the_error_figure_takes_the_traversal_study_s_points() {
     assert_eq!(points[6].walk, Walk::ShortStack { bound: true, n: 14 });
     assert_eq!(points[6].walk.label(), "short-stack, N = bound");
     assert_eq!(points[0].ms, 2.0);
-    let written = plot::plot_all(&data, &dir.path().join("fig"), 10e3).unwrap();
-    let svg = written
-        .iter()
-        .find(|p| p.ends_with("error_vs_time.svg"))
-        .unwrap();
-    let text = std::fs::read_to_string(svg).unwrap();
+    let text = error_vs_time_svg(&data, &dir.path().join("fig"));
     for label in [
         "short-stack, N = 1",
         "short-stack, N = 8",
@@ -710,8 +715,7 @@ fn the_error_figure_takes_the_traversal_study_s_points() {
     assert_eq!(points[0].group, "far-sheet 16x10 (wgsl)");
     assert_eq!(points[0].mismatch, 0.1);
     assert_eq!(points[2].group, "ortho-cube 16x10 (native)");
-    plot::plot_all(&data, &dir.path().join("fig"), 10e3).unwrap();
-    let text = std::fs::read_to_string(svg).unwrap();
+    let text = error_vs_time_svg(&data, &dir.path().join("fig"));
     for label in [
         "robust.csv",
         "far-sheet 16x10 (wgsl)",
@@ -809,12 +813,7 @@ fn the_render_panel_marks_native_and_simt_points() {
 
     let dir = tempfile::tempdir().unwrap();
     t.write(&dir.path().join("data/render.csv")).unwrap();
-    let written = plot::plot_all(&dir.path().join("data"), &dir.path().join("fig"), 10e3).unwrap();
-    let svg = written
-        .iter()
-        .find(|p| p.ends_with("error_vs_time.svg"))
-        .unwrap();
-    let text = std::fs::read_to_string(svg).unwrap();
+    let text = error_vs_time_svg(&dir.path().join("data"), &dir.path().join("fig"));
     for label in [
         "native, Cranelift (measured)",
         "SIMT model, GeForce RTX 3070 Laptop GPU (modelled)",
