@@ -222,20 +222,6 @@ fn umins(m: &dr::Module) -> usize {
         .count()
 }
 
-/// Nodes of `k` reachable from its body for which `pred` holds.
-fn count_nodes(k: &Kernel, pred: impl Fn(&Expr) -> bool) -> usize {
-    let mut seen = HashSet::new();
-    let mut stack = vec![k.body];
-    let mut n = 0;
-    while let Some(e) = stack.pop() {
-        if seen.insert(e) {
-            n += usize::from(pred(k.expr(e)));
-            stack.extend(k.expr(e).children());
-        }
-    }
-    n
-}
-
 /// `examples/stack_dfs.lalo` with a stack of `len` entries instead of 16.
 fn stack_dfs_with_len(len: u32) -> Module {
     let src = std::fs::read_to_string(repo_root().join("examples/stack_dfs.lalo")).unwrap();
@@ -359,8 +345,8 @@ fn vector_locals_above_four_index_a_function_array() {
 fn global_stack_loads_and_stores_the_scratch_buffer() {
     for label in ["global-stack-thread-major", "global-stack-interleaved"] {
         let k = lowered::lowered_example("stack_dfs", label);
-        let expect_loads = count_nodes(&k, |e| matches!(e, Expr::ScratchLoad { .. }));
-        let expect_stores = count_nodes(&k, |e| matches!(e, Expr::ScratchStore { .. }));
+        let expect_loads = lowered::count_nodes(&k, |e| matches!(e, Expr::ScratchLoad { .. }));
+        let expect_stores = lowered::count_nodes(&k, |e| matches!(e, Expr::ScratchStore { .. }));
         // The fill of 16 entries and the initial push, and the two pushes of the loop.
         assert_eq!((expect_loads, expect_stores), (1, 16 + 1 + 2), "{label}");
         let m = load(&compile_checked(&k, BoundsPolicy::Restrict, label));
@@ -651,34 +637,24 @@ fn ill_typed_kernels_give_the_verifiers_errors_with_spans() {
 
     // What the verifier lets through at stage `Lowered` but the emitter cannot compile names itself.
     let src = "kernel bad dims(1) {\n  output o: u32;\n  scratch_load<u32>(token_start, 0u)\n}";
+    let e = unsupported(src, "scratch_load");
+    assert!(e.to_string().starts_with("3:3: scratch_load:"), "{e}");
+}
+
+/// The emitter's error for the one kernel in `src`, which must be that it cannot compile `what`.
+fn unsupported(src: &str, what: &str) -> SpirvError {
     let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
     assert!(
-        matches!(
-            e,
-            SpirvError::Build(BuildError::Unsupported {
-                what: "scratch_load",
-                ..
-            })
-        ),
+        matches!(&e, SpirvError::Build(BuildError::Unsupported { what: w, .. }) if *w == what),
         "{e:?}"
     );
-    assert!(e.to_string().starts_with("3:3: scratch_load:"), "{e}");
+    e
 }
 
 #[test]
 fn a_loop_must_not_consume_a_token_made_outside_it() {
     let src = lowered::TOKEN_FROM_OUTSIDE_LOOP;
-    let e = emit(&parse_one(src), &SpirvOptions::default()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            SpirvError::Build(BuildError::Unsupported {
-                what: "scratch_store",
-                ..
-            })
-        ),
-        "{e:?}"
-    );
+    let e = unsupported(src, "scratch_store");
     assert!(e.to_string().starts_with("7:13:"), "{e}");
     assert!(e.to_string().contains("outside the enclosing loop"), "{e}");
     // The same chain carried by the loop's state is fine.
@@ -696,17 +672,8 @@ kernel stale dims(1) {
   let t1 = scratch_store(t0, 0u, 1u);
   add(scratch_load<u32>(t0, 0u), scratch_load<u32>(t1, 0u))
 }";
-    match emit(&parse_one(src), &SpirvOptions::default()) {
-        Err(
-            e @ SpirvError::Build(BuildError::Unsupported {
-                what: "scratch_load",
-                ..
-            }),
-        ) => {
-            assert!(e.to_string().starts_with("7:7: scratch_load:"), "{e}")
-        }
-        other => panic!("expected an error, got {other:?}"),
-    }
+    let e = unsupported(src, "scratch_load");
+    assert!(e.to_string().starts_with("7:7: scratch_load:"), "{e}");
 }
 
 #[test]
