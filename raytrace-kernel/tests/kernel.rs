@@ -1,6 +1,8 @@
 //! The `raytrace` IR kernel: verification, agreement with the f64 reference in the interpreter, overflow
 //! handling, and agreement of every lowering with the unlowered kernel.
 
+mod common;
+
 use lalo_backends::inputs::Inputs;
 use lalo_backends::interp::{run_kernel, InterpOptions};
 use lalo_ir::verify::{verify_kernel, VerifyOptions};
@@ -77,24 +79,13 @@ fn cameras(scene: &Scene, r: f64) -> Vec<Camera> {
 #[test]
 fn kernel_verifies_in_every_configuration() {
     let robust = KernelConfig::new(15);
-    let configs = [
+    let mut configs = vec![
         robust,
         KernelConfig::new(0),
         KernelConfig::new(1),
         KernelConfig::new(1024),
-        KernelConfig {
-            robust_inverse: false,
-            ..robust
-        },
-        KernelConfig {
-            ize_padding: false,
-            ..robust
-        },
-        KernelConfig {
-            watertight: false,
-            ..robust
-        },
     ];
+    configs.extend(each_original_feature_off(robust));
     for cfg in configs {
         let k = traversal_kernel(&cfg).unwrap();
         let info = verify_kernel(&k, &VerifyOptions::default())
@@ -117,17 +108,7 @@ fn kernel_verifies_in_every_configuration() {
             .iter()
             .map(|o| (o.name.as_str(), o.elem))
             .collect();
-        assert_eq!(
-            outputs,
-            [
-                ("id", Scalar::U32),
-                ("t", Scalar::F32),
-                ("rgba", Scalar::U32),
-                ("overflow", Scalar::U32),
-                ("visits", Scalar::U32),
-                ("restarts", Scalar::U32)
-            ]
-        );
+        assert_eq!(outputs, common::KERNEL_OUTPUTS);
         // Exactly one stack vector type occurs: vec<u32, max(N, 1)>.
         let want = Type::Vec {
             elem: Scalar::U32,
@@ -326,20 +307,7 @@ fn each_robustness_measure_can_be_turned_off() {
     let cam = &cameras(&scene, 1.0)[2];
     let robust = KernelConfig::for_bvh(&bvh);
     let full = render(&robust, &bvh, cam);
-    for cfg in [
-        KernelConfig {
-            robust_inverse: false,
-            ..robust
-        },
-        KernelConfig {
-            ize_padding: false,
-            ..robust
-        },
-        KernelConfig {
-            watertight: false,
-            ..robust
-        },
-    ] {
+    for cfg in each_original_feature_off(robust) {
         let f = render(&cfg, &bvh, cam);
         let n = scene.triangles.len() as u32;
         assert!(f.ids.iter().all(|&i| i == MISS || i < n), "{cfg:?}");
@@ -442,4 +410,22 @@ fn every_lowering_gives_the_unlowered_kernels_ids() {
             );
         }
     }
+}
+
+/// `robust` with each of the original three features (safe inverse, Ize padding, watertight) off in turn.
+fn each_original_feature_off(robust: KernelConfig) -> [KernelConfig; 3] {
+    [
+        KernelConfig {
+            robust_inverse: false,
+            ..robust
+        },
+        KernelConfig {
+            ize_padding: false,
+            ..robust
+        },
+        KernelConfig {
+            watertight: false,
+            ..robust
+        },
+    ]
 }

@@ -66,15 +66,8 @@ fn add_box(p: &mut Vec<[f64; 3]>, t: &mut Vec<[u32; 3]>, lo: [f64; 3], hi: [f64;
         let pick = |k: usize| if i >> k & 1 == 0 { lo[k] } else { hi[k] };
         p.push([pick(0), pick(1), pick(2)]);
     }
-    for f in [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ] {
-        let [a, b, c, d] = f.map(|v| base + v);
+    for f in lalo_raytrace::builtin::BOX_FACES {
+        let [a, b, c, d] = f.map(|v| base + v as u32);
         t.push([a, b, c]);
         t.push([a, c, d]);
     }

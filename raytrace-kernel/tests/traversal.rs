@@ -2,6 +2,8 @@
 //! and the same closest hit as the full stack at every short-stack size, under every lowering, in the
 //! interpreter and on the Vulkan adapter (unless `LALO_SKIP_GPU_TESTS=1`).
 
+mod common;
+
 use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
 use lalo_backends::inputs::Inputs;
 use lalo_backends::interp::{run_kernel, InterpOptions};
@@ -56,17 +58,7 @@ fn every_traversal_builds_a_kernel_that_verifies() {
                 .iter()
                 .map(|o| (o.name.as_str(), o.elem))
                 .collect();
-            assert_eq!(
-                outputs,
-                [
-                    ("id", Scalar::U32),
-                    ("t", Scalar::F32),
-                    ("rgba", Scalar::U32),
-                    ("overflow", Scalar::U32),
-                    ("visits", Scalar::U32),
-                    ("restarts", Scalar::U32),
-                ]
-            );
+            assert_eq!(outputs, common::KERNEL_OUTPUTS);
             let vecs: std::collections::HashSet<Type> = k
                 .exprs
                 .iter()

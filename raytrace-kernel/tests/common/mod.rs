@@ -1,6 +1,19 @@
 //! What the raytrace tests share.
 
+#![allow(dead_code)]
+
 use lalo_backends::gpu::Gpu;
+use lalo_ir::Scalar;
+
+/// The traversal kernel's outputs, in order, as `lalo_raytrace::kernel`'s table gives them.
+pub const KERNEL_OUTPUTS: [(&str, Scalar); 6] = [
+    ("id", Scalar::U32),
+    ("t", Scalar::F32),
+    ("rgba", Scalar::U32),
+    ("overflow", Scalar::U32),
+    ("visits", Scalar::U32),
+    ("restarts", Scalar::U32),
+];
 
 /// Whether the GPU half of a test runs: a Vulkan adapter opens (else the test fails saying how to skip),
 /// unless `LALO_SKIP_GPU_TESTS=1`; `cpu_half` names what runs without one.
