@@ -1005,25 +1005,9 @@ fn assert_close(what: &str, k: &Kernel, got: &[BufferData], want: &[BufferData],
 /// Runs the real `spirv-val --target-env vulkan1.1` on `words`; fails the test if it is missing or rejects
 /// the module.
 fn spirv_val(words: &[u32], what: &str) {
-    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let path = std::env::temp_dir().join(format!("lalo-gpu-test-{}-{n}.spv", std::process::id()));
-    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-    std::fs::write(&path, bytes).expect("write a temporary SPIR-V file");
-    let out = std::process::Command::new("spirv-val")
-        .args(["--target-env", "vulkan1.1"])
-        .arg(&path)
-        .output();
-    let _ = std::fs::remove_file(&path);
-    let out = out.unwrap_or_else(|e| {
-        panic!("spirv-val could not be run ({e}): install SPIRV-Tools (Debian package spirv-tools)")
-    });
-    assert!(
-        out.status.success(),
-        "spirv-val rejects the module of {what}:\n{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    if let Err(e) = lalo_backends::spirv::spirv_val(words) {
+        panic!("{what}: {e}");
+    }
 }
 
 #[test]

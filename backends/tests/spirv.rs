@@ -15,7 +15,6 @@ use rspirv::dr;
 use rspirv::spirv::{Op, StorageClass};
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 // ----- helpers -----
 
@@ -43,30 +42,9 @@ fn options(bounds: BoundsPolicy) -> SpirvOptions {
 
 /// Runs the real `spirv-val`; fails the test if it is missing or rejects the module.
 fn spirv_val(words: &[u32], what: &str) {
-    let dir = std::env::temp_dir().join(format!("lalo-spirv-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    // Tests run in parallel and may validate modules of one name: a counter keeps the files apart.
-    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let name = what.replace(|c: char| !c.is_ascii_alphanumeric(), "_");
-    let path = dir.join(format!("{name}_{n}.spv"));
-    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-    std::fs::write(&path, bytes).unwrap();
-    let out = match Command::new("spirv-val").arg("--target-env").arg("vulkan1.1").arg(&path).output() {
-        Ok(out) => out,
-        Err(e) => panic!(
-            "spirv-val could not be run ({e}): install SPIRV-Tools (Debian package spirv-tools) so that \
-             `spirv-val` is on PATH; these tests validate every module with it"
-        ),
-    };
-    let _ = std::fs::remove_file(&path);
-    assert!(
-        out.status.success(),
-        "spirv-val rejects the module of {what}:\n{}{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr),
-        disassemble(words)
-    );
+    if let Err(e) = lalo_backends::spirv::spirv_val(words) {
+        panic!("{what}: {e}\n{}", disassemble(words));
+    }
 }
 
 /// Parses the module back with naga's SPIR-V frontend and validates it.
@@ -1053,5 +1031,17 @@ fn variables_bound_again_inside_their_own_scope_compile_and_validate() {
         for bounds in BoundsPolicy::ALL {
             compile_checked(&k, bounds, &k.name);
         }
+    }
+}
+
+#[test]
+fn spirv_val_rejects_a_module_that_is_only_a_header() {
+    // Magic, version 1.3, generator, id bound 1, schema: no capability, no entry point.
+    let header = [0x0723_0203, 0x0001_0300, 0, 1, 0];
+    match lalo_backends::spirv::spirv_val(&header) {
+        Err(lalo_backends::spirv::SpirvValError::Rejected(report)) => {
+            assert!(!report.trim().is_empty(), "a rejection says why")
+        }
+        other => panic!("expected a rejection, got {other:?}"),
     }
 }

@@ -11,30 +11,11 @@ use lalo_raytrace::builtin;
 use lalo_raytrace::bvh::{self, Builder};
 use lalo_raytrace::kernel::{traversal_kernel, KernelConfig, Traversal};
 use lalo_raytrace::robust::{Feature, Robustness};
-use std::process::Command;
 
 fn spirv_val(words: &[u32], what: &str) {
-    let path = std::env::temp_dir().join(format!(
-        "lalo-traversal-{}-{}.spv",
-        std::process::id(),
-        what.replace(|c: char| !c.is_ascii_alphanumeric(), "_")
-    ));
-    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-    std::fs::write(&path, bytes).unwrap();
-    let out = Command::new("spirv-val")
-        .args(["--target-env", "vulkan1.1"])
-        .arg(&path)
-        .output();
-    let _ = std::fs::remove_file(&path);
-    let out = out.unwrap_or_else(|e| {
-        panic!("spirv-val could not be run ({e}): install SPIRV-Tools (Debian package spirv-tools)")
-    });
-    assert!(
-        out.status.success(),
-        "spirv-val rejects the traversal kernel, {what}:\n{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    if let Err(e) = lalo_backends::spirv::spirv_val(words) {
+        panic!("the traversal kernel, {what}: {e}");
+    }
 }
 
 /// The kernel configurations the tests build: every traversal with each set of robustness features that

@@ -63,3 +63,40 @@ pub fn disassemble(words: &[u32]) -> String {
         Err(e) => format!("; not a SPIR-V module: {e}"),
     }
 }
+
+/// Why `spirv-val` did not accept a module.
+#[derive(Debug, thiserror::Error)]
+pub enum SpirvValError {
+    /// The validator could not be run.
+    #[error("spirv-val could not be run ({0}): install SPIRV-Tools (Debian package spirv-tools)")]
+    NotRun(#[source] std::io::Error),
+    /// The validator rejected the module; its report.
+    #[error("spirv-val rejects the module:\n{0}")]
+    Rejected(String),
+}
+
+/// Validates `words` with SPIRV-Tools' `spirv-val` under Vulkan 1.1 rules, the checks rspirv's builder
+/// does not make (an external program: the tests run it on every module they emit).
+pub fn spirv_val(words: &[u32]) -> Result<(), SpirvValError> {
+    // Tests validate in parallel: a counter keeps the temporary files apart.
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let path = std::env::temp_dir().join(format!("lalo-spirv-val-{}-{n}.spv", std::process::id()));
+    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+    std::fs::write(&path, bytes).map_err(SpirvValError::NotRun)?;
+    let out = std::process::Command::new("spirv-val")
+        .args(["--target-env", "vulkan1.1"])
+        .arg(&path)
+        .output();
+    let _ = std::fs::remove_file(&path);
+    let out = out.map_err(SpirvValError::NotRun)?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(SpirvValError::Rejected(format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )))
+    }
+}
