@@ -35,19 +35,11 @@ fn main() -> anyhow::Result<()> {
         bvh::validate(&bvh, &scene)?;
         let s = &bvh.stats;
         println!(
-            "{}: build {:.0} ms median of 3 ({:.0}..{:.0}); {} nodes, {} leaves, depth {}, leaf {}..{} mean {:.1}, \
-             SAH cost {:.1}, stack bound {}",
+            "{}: build {:.0} ms median of 3 ({:.0}..{:.0}); {s}, stack bound {}",
             builder.name(),
             median(builds.clone()),
             builds.iter().cloned().fold(f64::INFINITY, f64::min),
             builds.iter().cloned().fold(0.0, f64::max),
-            s.nodes,
-            s.leaves,
-            s.depth,
-            s.leaf_min,
-            s.leaf_max,
-            s.leaf_mean,
-            s.sah_cost,
             bvh.stack_bound()
         );
         reference::render(&scene, Accel::Bvh(&bvh), &camera, w, h)?; // warm-up

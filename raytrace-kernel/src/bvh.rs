@@ -137,6 +137,23 @@ pub struct BvhStats {
     pub build_ms: f64,
 }
 
+impl std::fmt::Display for BvhStats {
+    /// `N nodes, L leaves, depth D, a..b triangles per leaf (mean m), SAH cost c` (the build time apart).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} nodes, {} leaves, depth {}, {}..{} triangles per leaf (mean {:.1}), SAH cost {:.1}",
+            self.nodes,
+            self.leaves,
+            self.depth,
+            self.leaf_min,
+            self.leaf_max,
+            self.leaf_mean,
+            self.sah_cost
+        )
+    }
+}
+
 /// A built BVH in the flat layout described in the module documentation.
 #[derive(Clone, Debug)]
 pub struct Bvh {

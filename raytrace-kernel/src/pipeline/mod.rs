@@ -157,14 +157,7 @@ pub fn render_shared(
                 .context("the built BVH is invalid (a bug in the builder)")?;
             let s = &bvh.stats;
             progress(&format!(
-                "built: {} nodes, {} leaves, depth {}, {}..{} triangles per leaf (mean {:.1}), stack bound {}, \
-                 {:.1} ms",
-                s.nodes,
-                s.leaves,
-                s.depth,
-                s.leaf_min,
-                s.leaf_max,
-                s.leaf_mean,
+                "built: {s}, stack bound {}, {:.1} ms",
                 bvh.stack_bound(),
                 s.build_ms
             ));
