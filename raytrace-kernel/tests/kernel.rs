@@ -118,7 +118,7 @@ fn kernel_verifies_in_every_configuration() {
             .exprs
             .iter()
             .filter_map(|(e, _)| info.get(e))
-            .flat_map(vec_components)
+            .flat_map(common::vec_components)
             .collect();
         assert_eq!(vec_types.into_iter().collect::<Vec<_>>(), [want], "{cfg:?}");
     }
@@ -126,15 +126,6 @@ fn kernel_verifies_in_every_configuration() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("1025") && err.contains("1024"), "{err}");
-}
-
-/// The vector types inside `t`.
-fn vec_components(t: &Type) -> Vec<Type> {
-    match t {
-        Type::Vec { .. } => vec![t.clone()],
-        Type::Tuple(ts) => ts.iter().flat_map(vec_components).collect(),
-        _ => Vec::new(),
-    }
 }
 
 #[test]

@@ -63,7 +63,7 @@ fn every_traversal_builds_a_kernel_that_verifies() {
                 .exprs
                 .iter()
                 .filter_map(|(e, _)| info.get(e))
-                .flat_map(vec_components)
+                .flat_map(common::vec_components)
                 .collect();
             let want: Vec<Type> = if traversal.has_stack() {
                 vec![Type::Vec {
@@ -84,15 +84,6 @@ fn every_traversal_builds_a_kernel_that_verifies() {
         assert_eq!(t.name().parse::<Traversal>().unwrap(), t);
     }
     assert!("ring".parse::<Traversal>().is_err());
-}
-
-/// The vector types inside `t`.
-fn vec_components(t: &Type) -> Vec<Type> {
-    match t {
-        Type::Vec { .. } => vec![t.clone()],
-        Type::Tuple(ts) => ts.iter().flat_map(vec_components).collect(),
-        _ => Vec::new(),
-    }
 }
 
 #[test]

@@ -183,6 +183,17 @@ impl<'f> Printer<'f> {
         self.cur().push(s, SP);
     }
 
+    /// Closes the block opened for a loop's body and emits `loop { body }` (it leaves by `break`).
+    fn close_loop(&mut self) {
+        self.flush();
+        let body = self.blocks.pop().unwrap_or_default();
+        self.stmt(Statement::Loop {
+            body,
+            continuing: Block::new(),
+            break_if: None,
+        });
+    }
+
     /// `if condition { break; }`: leaves the enclosing loop.
     fn break_if(&mut self, condition: Handle<E>) {
         let mut brk = Block::new();
@@ -463,13 +474,7 @@ impl<'f> Printer<'f> {
                     });
                     self.break_if(stop);
                     self.block(body);
-                    self.flush();
-                    let body = self.blocks.pop().unwrap_or_default();
-                    self.stmt(Statement::Loop {
-                        body,
-                        continuing: Block::new(),
-                        break_if: None,
-                    });
+                    self.close_loop();
                 }
                 Stmt::Return => self.stmt(Statement::Return { value: None }),
             }
@@ -542,13 +547,7 @@ impl<'f> Printer<'f> {
                 right: one,
             });
             self.store(ip, next);
-            self.flush();
-            let body = self.blocks.pop().unwrap_or_default();
-            self.stmt(Statement::Loop {
-                body,
-                continuing: Block::new(),
-                break_if: None,
-            });
+            self.close_loop();
         }
     }
 

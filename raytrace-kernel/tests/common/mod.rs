@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use lalo_backends::gpu::Gpu;
-use lalo_ir::Scalar;
+use lalo_ir::{Scalar, Type};
 
 /// The traversal kernel's outputs, in order, as `lalo_raytrace::kernel`'s table gives them.
 pub const KERNEL_OUTPUTS: [(&str, Scalar); 6] = [
@@ -26,4 +26,13 @@ pub fn gpu(cpu_half: &str) -> bool {
         panic!("no Vulkan adapter for the GPU half of the test ({e}); set LALO_SKIP_GPU_TESTS=1 to skip it")
     });
     true
+}
+
+/// The vector types inside `t`.
+pub fn vec_components(t: &Type) -> Vec<Type> {
+    match t {
+        Type::Vec { .. } => vec![t.clone()],
+        Type::Tuple(ts) => ts.iter().flat_map(vec_components).collect(),
+        _ => Vec::new(),
+    }
 }
