@@ -103,12 +103,7 @@ fn kernel_verifies_in_every_configuration() {
                 ("triangle_ids", Scalar::U32)
             ]
         );
-        let outputs: Vec<(&str, Scalar)> = k
-            .outputs
-            .iter()
-            .map(|o| (o.name.as_str(), o.elem))
-            .collect();
-        assert_eq!(outputs, common::KERNEL_OUTPUTS);
+        common::assert_kernel_outputs(&k);
         // Exactly one stack vector type occurs: vec<u32, max(N, 1)>.
         let want = Type::Vec {
             elem: Scalar::U32,

@@ -53,12 +53,7 @@ fn every_traversal_builds_a_kernel_that_verifies() {
                 want.push("escapes");
             }
             assert_eq!(inputs, want, "{cfg:?}");
-            let outputs: Vec<(&str, Scalar)> = k
-                .outputs
-                .iter()
-                .map(|o| (o.name.as_str(), o.elem))
-                .collect();
-            assert_eq!(outputs, common::KERNEL_OUTPUTS);
+            common::assert_kernel_outputs(&k);
             let vecs: std::collections::HashSet<Type> = k
                 .exprs
                 .iter()

@@ -531,25 +531,21 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
             ),
             render_points(&t)?,
         )];
-        let traversal = data.join("traversal.csv");
-        if traversal.exists() {
-            let t = Table::read(&traversal)?;
-            panels.push((
+        panels.extend(optional_panel(
+            &data.join("traversal.csv"),
+            error_points,
+            |t| {
                 format!(
                     "traversals: stack, short stack per N, stackless ({}, traversal.csv)",
-                    render_size(&t)
-                ),
-                error_points(&t)?,
-            ));
-        }
-        let robust = data.join("robust.csv");
-        if robust.exists() {
-            let t = Table::read(&robust)?;
-            panels.push((
-                "each --robust choice per scene and executor (robust.csv)".to_string(),
-                robust_points(&t)?,
-            ));
-        }
+                    render_size(t)
+                )
+            },
+        )?);
+        panels.extend(optional_panel(
+            &data.join("robust.csv"),
+            robust_points,
+            |_| "each --robust choice per scene and executor (robust.csv)".to_string(),
+        )?);
         written.extend(both(
             out,
             "error_vs_time",
@@ -624,4 +620,17 @@ fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
         .label_font(("sans-serif", font_size))
         .draw()
         .map_err(|e| anyhow!("drawing: {e:?}"))
+}
+
+/// The error panel of the CSV at `path`, when there is one: its title and its points.
+fn optional_panel(
+    path: &Path,
+    points: fn(&Table) -> Result<Vec<ErrorPoint>>,
+    title: impl Fn(&Table) -> String,
+) -> Result<Option<(String, Vec<ErrorPoint>)>> {
+    if !path.exists() {
+        return Ok(None);
+    }
+    let t = Table::read(path)?;
+    Ok(Some((title(&t), points(&t)?)))
 }

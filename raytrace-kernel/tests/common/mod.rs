@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use lalo_backends::gpu::Gpu;
-use lalo_ir::{Scalar, Type};
+use lalo_ir::{Kernel, Scalar, Type};
 
 /// The traversal kernel's outputs, in order, as `lalo_raytrace::kernel`'s table gives them.
 pub const KERNEL_OUTPUTS: [(&str, Scalar); 6] = [
@@ -26,6 +26,16 @@ pub fn gpu(cpu_half: &str) -> bool {
         panic!("no Vulkan adapter for the GPU half of the test ({e}); set LALO_SKIP_GPU_TESTS=1 to skip it")
     });
     true
+}
+
+/// Asserts that `k` declares [`KERNEL_OUTPUTS`].
+pub fn assert_kernel_outputs(k: &Kernel) {
+    let outputs: Vec<(&str, Scalar)> = k
+        .outputs
+        .iter()
+        .map(|o| (o.name.as_str(), o.elem))
+        .collect();
+    assert_eq!(outputs, KERNEL_OUTPUTS);
 }
 
 /// The vector types inside `t`.
