@@ -129,6 +129,22 @@ impl Figure<'_> {
     }
 }
 
+/// [`both`] for a line figure.
+fn lines(
+    out: &Path,
+    name: &str,
+    title: &str,
+    series: &[Series],
+    y_label: &str,
+) -> Result<Vec<PathBuf>> {
+    let fig = Figure::Lines {
+        title,
+        series,
+        y_label,
+    };
+    both(out, name, fig)
+}
+
 /// Writes `name.svg` and `name.png` under `out`; returns the two paths.
 fn both(out: &Path, name: &str, fig: Figure) -> Result<Vec<PathBuf>> {
     register_font()?;
@@ -499,15 +515,7 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
             ),
         ] {
             let series = compile_series(&t, stage, budget_ms)?;
-            written.extend(both(
-                out,
-                name,
-                Figure::Lines {
-                    title,
-                    series: &series,
-                    y_label: y,
-                },
-            )?);
+            written.extend(lines(out, name, title, &series, y)?);
         }
     }
     if render.exists() {
@@ -575,15 +583,7 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
         ));
         for (column, name, title, y) in &figures {
             let series = simt_series(&t, column)?;
-            written.extend(both(
-                out,
-                name,
-                Figure::Lines {
-                    title,
-                    series: &series,
-                    y_label: y,
-                },
-            )?);
+            written.extend(lines(out, name, title, &series, y)?);
         }
     }
     Ok(written)
