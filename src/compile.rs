@@ -1,4 +1,4 @@
-//! `lalo compile`: lower a kernel and emit SPIR-V, its disassembly, WGSL, the lowered IR, or the native
+//! `lalo compile`: lower a kernel and emit SPIR-V, its disassembly, WGSL, PTX, the lowered IR, or the native
 //! backend's Cranelift IR and machine code.
 
 use crate::choice::{self, BoundsArg, BuilderArg, Choice};
@@ -6,7 +6,7 @@ use crate::lowering::ApproachArgs;
 use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::ValueEnum;
-use lalo_backends::{spirv, structured, wgsl};
+use lalo_backends::{ptx, spirv, structured, wgsl};
 use lalo_ir::BoundsPolicy;
 use lalo_passes::manager::RunOptions;
 use std::path::PathBuf;
@@ -40,13 +40,20 @@ pub struct CompileArgs {
     /// `--kernel raytrace`, whose stack accesses are all guarded).
     #[arg(long, value_parser = Choice::<BoundsArg>::new("bounds policy"))]
     bounds: Option<BoundsArg>,
-    /// Output format: spv (binary), spvasm (disassembly), wgsl, ir, structured, clif (Cranelift IR) or asm (native
-    /// machine code) (default: from the -o extension, else wgsl).
+    /// Output format: spv (binary), spvasm (disassembly), wgsl, ptx, ir, structured, clif (Cranelift IR) or asm
+    /// (native machine code) (default: from the -o extension, else wgsl).
     #[arg(long, value_parser = Choice::<Emit>::new("output format"))]
     emit: Option<Emit>,
     /// Write the output here instead of standard output (required for --emit spv).
     #[arg(short = 'o', long = "output", value_name = "OUT")]
     output: Option<PathBuf>,
+    /// `--emit ptx`: the NVIDIA architecture, as N of sm_N (86: GA10x such as the RTX 3070; 90: H100).
+    #[arg(long, default_value_t = 86, value_parser = clap::value_parser!(u32).range(50..=120))]
+    sm: u32,
+    /// `--emit ptx`: also assemble it with NVIDIA's ptxas and print its registers, stack frame and spills
+    /// on standard error (ptxas from `scripts/setup-ptxas`).
+    #[arg(long)]
+    ptxas: bool,
     /// Verify the IR after every lowering pass and validate the structured form before printing it (always
     /// on in debug builds).
     #[arg(long)]
@@ -63,6 +70,8 @@ enum Emit {
     SpvAsm,
     /// WGSL text.
     Wgsl,
+    /// NVIDIA PTX text (for `--sm`).
+    Ptx,
     /// The lowered IR in lalo's text format (`.lalo`).
     #[value(alias = "lalo")]
     Ir,
@@ -176,6 +185,18 @@ pub fn run(args: &CompileArgs) -> Result<()> {
             wgsl::emit_structured(k, &structured()?, &opts)
                 .with_context(|| file.clone())?
                 .into_bytes()
+        }
+        Emit::Ptx => {
+            let opts = ptx::PtxOptions { bounds, sm: args.sm };
+            let text = ptx::emit_structured(k, &structured()?, &opts);
+            if args.ptxas {
+                let s = ptx::ptxas(&text, args.sm).with_context(|| file.clone())?;
+                eprintln!(
+                    "ptxas sm_{}: {} registers, {} bytes stack frame, {} bytes spill stores, {} bytes spill loads",
+                    args.sm, s.registers, s.stack_frame_bytes, s.spill_store_bytes, s.spill_load_bytes
+                );
+            }
+            text.into_bytes()
         }
         Emit::Spv | Emit::SpvAsm => {
             let opts = spirv::SpirvOptions {

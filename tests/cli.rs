@@ -795,3 +795,40 @@ fn run_refuses_a_bad_grid_or_assignment_while_parsing() {
         assert!(!err.contains("no/such/file.lalo"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn compile_emits_ptx_that_ptxas_assembles_and_reports() {
+    let out = lalo()
+        .args([
+            "compile",
+            &example("stack_dfs.lalo"),
+            "--approach",
+            "vector-locals",
+        ])
+        .args(["--emit", "ptx", "--sm", "90", "--ptxas"])
+        .output()
+        .unwrap();
+    let err = stderr_of(&out);
+    assert!(out.status.success(), "{err}");
+    let ptx = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        ptx.contains(".target sm_90") && ptx.contains(".visible .entry"),
+        "{ptx}"
+    );
+    assert!(
+        err.contains("ptxas sm_90: ") && err.contains(" registers, "),
+        "{err}"
+    );
+    assert_refused(
+        lalo().args([
+            "compile",
+            &example("stack_dfs.lalo"),
+            "--emit",
+            "ptx",
+            "--sm",
+            "20",
+        ]),
+        "an architecture ptxas does not know",
+        "--sm",
+    );
+}

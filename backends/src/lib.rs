@@ -1,5 +1,5 @@
-//! lalo's backends: the reference interpreter (the oracle), the structured form that the SPIR-V (rspirv) and
-//! WGSL (naga) emitters print, a SIMT execution and cost model of it, the binding layout they share, kernel
+//! lalo's backends: the reference interpreter (the oracle), the structured form that the SPIR-V (rspirv),
+//! WGSL (naga) and PTX emitters print, a SIMT execution and cost model of it, the binding layout they share, kernel
 //! inputs and outputs, and the GPU runtime (Vulkan through wgpu).
 
 pub mod abi;
@@ -7,6 +7,7 @@ pub mod gpu;
 pub mod inputs;
 pub mod interp;
 pub mod layout;
+pub mod ptx;
 pub mod simt;
 pub mod spirv;
 pub mod structured;

@@ -1,4 +1,4 @@
-//! The examples and random modules lowered by every approach, shared by the SPIR-V and WGSL tests.
+//! The examples and random modules lowered by every approach, shared by the SPIR-V, WGSL and PTX tests.
 
 use lalo_ir::random::{random_module, RandomConfig};
 use lalo_ir::{Expr, Kernel, Module};

@@ -1,8 +1,10 @@
-//! The traversal kernel under every lowering passes `spirv-val --target-env vulkan1.1` (run for real): the
-//! stack, short-stack and stackless walks, each with every set of robustness features that changes the
-//! kernel's code, at the exact stack bound of a BVH and (stack, short stack) at N = 1, 4 and 64, with bounds
-//! checks on (`restrict`, the default) and off (`unchecked`, what `lalo render` compiles at `--stack auto`).
+//! The traversal kernel under every lowering passes `spirv-val --target-env vulkan1.1` and NVIDIA's `ptxas`
+//! for sm_86 and sm_90 (both run for real; ptxas from `scripts/setup-ptxas`): the stack, short-stack and
+//! stackless walks, each with every set of robustness features that changes the kernel's code, at the exact
+//! stack bound of a BVH and (stack, short stack) at N = 1, 4 and 64, with bounds checks on (`restrict`, the
+//! default) and off (`unchecked`, what `lalo render` compiles at `--stack auto`).
 
+use lalo_backends::ptx::{self, PtxOptions};
 use lalo_backends::spirv::{emit, SpirvOptions};
 use lalo_ir::{BoundsPolicy, Module};
 use lalo_passes::lower::Approach;
@@ -54,7 +56,7 @@ fn configs(bound: u32) -> Vec<KernelConfig> {
 }
 
 #[test]
-fn the_traversal_kernel_passes_spirv_val_under_every_lowering_and_size() {
+fn the_traversal_kernel_passes_spirv_val_and_ptxas_under_every_lowering_and_size() {
     let scene = builtin::scene("small").unwrap().0;
     let bvh = bvh::build(&scene, &Builder::Median { leaf_size: 30 }).unwrap();
     let bound = bvh.stack_bound();
@@ -85,6 +87,13 @@ fn the_traversal_kernel_passes_spirv_val_under_every_lowering_and_size() {
                 let what = format!("{cfg:?}, {a}, {}", bounds.name());
                 let words = emit(&m.kernels[0], &opts).unwrap_or_else(|e| panic!("{what}: {e}"));
                 spirv_val(&words, &what);
+                for sm in [86, 90] {
+                    let text = ptx::emit(&m.kernels[0], &PtxOptions { bounds, sm })
+                        .unwrap_or_else(|e| panic!("{what}: {e}"));
+                    if let Err(e) = ptx::ptxas(&text, sm) {
+                        panic!("the traversal kernel, {what}: {e}");
+                    }
+                }
                 modules += 1;
             }
         }

@@ -1,0 +1,58 @@
+//! The PTX backend: a printer of the structured form ([`crate::structured`]) into NVIDIA's PTX ISA (8.0, a
+//! `.visible .entry` for sm_86 by default), for NVIDIA's assembler `ptxas` to turn into SASS.
+//!
+//! The entry's parameters mirror [`crate::layout`]'s bindings: the uniform block (`params`), then per input
+//! buffer its address and element count (`NAME`, `NAME_len`), per output buffer its address, and the scratch
+//! buffer's address; every address is a global one. An invocation's coordinate along an axis is
+//! `ctaid * ntid + tid` (the structured form adds the grid offset and returns outside the grid itself).
+//!
+//! Mapping: every 32-bit value (bools as 0 or 1) is a `.b32` register, a register vector one register per
+//! element, dynamic element access a compare-and-select chain; array locals are `.local` arrays read and
+//! written with `ld.local`/`st.local`; `if` and `while` become labels and branches. Floats are IEEE without
+//! fast-math: `add`/`sub`/`mul` carry `.rn` (which keeps ptxas from contracting them into `fma`), `div.rn`,
+//! `sqrt.rn`, `fma.rn`, no `.ftz`. Every other numeric rule was made explicit by the structured form.
+
+mod emit;
+mod ptxas;
+
+pub use ptxas::{cache_path, find_ptxas, parse_report, ptxas, PtxasError, PtxasStats};
+
+use crate::structured::{self, BuildError};
+use lalo_ir::Kernel;
+
+/// How a kernel becomes PTX.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PtxOptions {
+    /// What an out-of-range `vec_index` / `vec_write` does.
+    pub bounds: lalo_ir::BoundsPolicy,
+    /// The `.target` architecture, as `sm_NN` without the prefix (86: GA10x such as the RTX 3070; 90: H100).
+    pub sm: u32,
+}
+
+impl Default for PtxOptions {
+    fn default() -> Self {
+        PtxOptions {
+            bounds: lalo_ir::BoundsPolicy::Restrict,
+            sm: 86,
+        }
+    }
+}
+
+/// Why a kernel could not be printed as PTX.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PtxError {
+    /// The structured form could not be built.
+    #[error(transparent)]
+    Build(#[from] BuildError),
+}
+
+/// PTX text for `k`.
+pub fn emit(k: &Kernel, o: &PtxOptions) -> Result<String, PtxError> {
+    let sf = structured::build(k, o.bounds)?;
+    Ok(emit_structured(k, &sf, o))
+}
+
+/// PTX text for `k` from its structured form `sf`, built under `o.bounds`.
+pub fn emit_structured(k: &Kernel, sf: &structured::Function, o: &PtxOptions) -> String {
+    emit::Printer::new(k, sf).print(o)
+}

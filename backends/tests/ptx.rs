@@ -1,0 +1,91 @@
+//! The PTX backend: every example under every lowering and bounds policy, and random kernels, assemble with
+//! NVIDIA's `ptxas` for sm_86 and sm_90 (as every SPIR-V module passes spirv-val); the printer's IEEE
+//! spellings; ptxas's report read.
+//!
+//! ptxas comes from `scripts/setup-ptxas` (or `LALO_PTXAS`, or `PATH`); these tests fail without it.
+
+#[allow(dead_code)] // shared with the SPIR-V and WGSL tests, which use the rest
+mod lowered;
+
+use lalo_backends::ptx::{emit, parse_report, ptxas, PtxOptions};
+use lalo_ir::random::{random_kernel, RandomConfig};
+use lalo_ir::{BoundsPolicy, Kernel};
+
+/// NVIDIA's GA10x (the seed's RTX 3070M) and H100.
+const SMS: [u32; 2] = [86, 90];
+
+fn assemble(k: &Kernel, bounds: BoundsPolicy, what: &str) {
+    for sm in SMS {
+        let ptx = emit(k, &PtxOptions { bounds, sm }).unwrap_or_else(|e| panic!("{what}: {e}"));
+        if let Err(e) = ptxas(&ptx, sm) {
+            panic!("{what}, {bounds:?}: {e}\n{ptx}");
+        }
+    }
+}
+
+#[test]
+fn every_example_under_every_lowering_and_policy_assembles() {
+    let mut n = 0;
+    for (name, l, k) in lowered::lowered_examples() {
+        for bounds in BoundsPolicy::ALL {
+            assemble(&k, bounds, &format!("{name} under {}", l.label));
+            n += 1;
+        }
+    }
+    assert!(n >= 5 * 6 * 3, "{n} configurations");
+}
+
+#[test]
+fn random_kernels_assemble() {
+    let cfg = RandomConfig {
+        max_vec_len: 12,
+        ..RandomConfig::default()
+    };
+    for seed in 0..60 {
+        let k = random_kernel(seed, &cfg);
+        assemble(&k, BoundsPolicy::Restrict, &format!("random kernel {seed}"));
+    }
+    for r in lowered::random_lowered(20, 12).kernels {
+        let (seed, l, k) = r;
+        assemble(
+            &k,
+            BoundsPolicy::Restrict,
+            &format!("random kernel {seed} under {}", l.label),
+        );
+    }
+}
+
+#[test]
+fn floats_are_ieee_without_fast_math() {
+    let m = lowered::parse(
+        "kernel f dims(1) {\n  param a: f32;\n  param b: f32;\n  output o: f32;\n  \
+         add(mul($a, $b), div(sqrt($a), $b))\n}",
+    );
+    let ptx = emit(&m.kernels[0], &PtxOptions::default()).unwrap();
+    for spelling in ["mul.rn.f32", "add.rn.f32", "div.rn.f32", "sqrt.rn.f32"] {
+        assert!(ptx.contains(spelling), "no `{spelling}` in\n{ptx}");
+    }
+    assert!(!ptx.contains(".ftz") && !ptx.contains(".approx"), "{ptx}");
+    // A separate multiply and add must stay two roundings: ptxas would fuse an unrounded pair.
+    assert!(!ptx.contains("fma"), "{ptx}");
+}
+
+#[test]
+fn ptxas_reports_are_read() {
+    let report = "ptxas info    : 0 bytes gmem\n\
+        ptxas info    : Compiling entry function 'raytrace' for 'sm_86'\n\
+        ptxas info    : Function properties for raytrace\n    \
+        64 bytes stack frame, 8 bytes spill stores, 12 bytes spill loads\n\
+        ptxas info    : Used 40 registers, used 0 barriers, 392 bytes cmem[0]\n";
+    let s = parse_report(report).unwrap();
+    assert_eq!(
+        (
+            s.registers,
+            s.stack_frame_bytes,
+            s.spill_store_bytes,
+            s.spill_load_bytes
+        ),
+        (40, 64, 8, 12)
+    );
+    assert!(parse_report("ptxas info    : 0 bytes gmem\n").is_err());
+}
