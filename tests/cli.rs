@@ -380,12 +380,12 @@ fn compile_names_the_formats_it_knows() {
     let dir = tempfile::tempdir().unwrap();
     for (args, expected) in [
         (
-            vec!["--emit", "ptx"],
-            "unknown output format `ptx`: spv, spvasm, wgsl, ir, structured, clif or asm",
+            vec!["--emit", "metal"],
+            "unknown output format `metal`: spv, spvasm, wgsl, ptx, ir, structured, clif or asm",
         ),
         (
             vec!["-o", "k.txt"],
-            "unknown output format `txt`: spv, spvasm, wgsl, ir, structured, clif or asm",
+            "unknown output format `txt`: spv, spvasm, wgsl, ptx, ir, structured, clif or asm",
         ),
         (
             vec!["--bounds", "wrap"],
