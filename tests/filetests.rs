@@ -9,7 +9,8 @@
 //! - `structured/`: lower the file with the lowering its `// lowering: NAME` line names (default
 //!   `vector-locals`) and `simplify`, under the policy its `// bounds: POLICY` line names (default
 //!   `restrict`), and build the structured form. The sections are `structured` (the form's text, then the validator's
-//!   verdict), `wgsl` (the WGSL text) and `spirv` (the SPIR-V disassembly), lines without trailing spaces;
+//!   verdict), `wgsl` (the WGSL text), `spirv` (the SPIR-V disassembly) and `ptx` (PTX for sm_86), lines
+//!   without trailing spaces;
 //!   or `error` where the lowering or the build fails.
 //!
 //! An expectation is a block of `//` comment lines opened by `// ==== expect ====` (or
@@ -153,10 +154,10 @@ fn header<'t>(text: &'t str, key: &str) -> Option<&'t str> {
         .map(str::trim)
 }
 
-/// The structured form of the file's kernel with the validator's verdict, and the WGSL and SPIR-V printed
-/// from it.
+/// The structured form of the file's kernel with the validator's verdict, and the WGSL, SPIR-V and PTX
+/// printed from it.
 fn structured_output(text: &str, source: &str) -> Result<Vec<Section>, String> {
-    use lalo_backends::{spirv, structured, wgsl};
+    use lalo_backends::{ptx, spirv, structured, wgsl};
     let lowering: Approach = header(source, "lowering")
         .unwrap_or("vector-locals")
         .parse()
@@ -209,10 +210,12 @@ fn structured_output(text: &str, source: &str) -> Result<Vec<Section>, String> {
         Ok(words) => lines(spirv::disassemble(&words)),
         Err(e) => format!("error: {e}\n"),
     };
+    let ptx = ptx::emit_structured(k, &sf, &ptx::PtxOptions { bounds, sm: 86 });
     Ok(vec![
         section("structured", format!("{sf}{verdict}\n")),
         section("wgsl", wgsl),
         section("spirv", spirv),
+        section("ptx", lines(ptx)),
     ])
 }
 
