@@ -1,0 +1,118 @@
+//! Runs a kernel's printed PTX on the test-only PTX interpreter (`lalo-ptx-interp`, which reads the text only),
+//! with the buffers and launch a CUDA runtime would give it: the uniform words (grid size, grid offset 0,
+//! scratch base 0, the parameters), each input with its length, zeroed outputs and scratch, and blocks of the
+//! shader backends' workgroup size over the grid.
+
+#![allow(dead_code)]
+
+use lalo_backends::inputs::{BufferData, Inputs};
+use lalo_backends::layout::{workgroup_for, PARAMS_HEADER_WORDS};
+use lalo_backends::ptx::{emit, PtxOptions};
+use lalo_ir::{BoundsPolicy, Kernel};
+use lalo_ptx_interp::{parse, run, Arg, Buffer, Launch, Memory, RunStats};
+
+/// Instructions one thread may run: far above any test kernel's, so only a loop that never ends reaches it.
+pub const THREAD_FUEL: u64 = 50_000_000;
+
+/// A kernel printed to PTX and parsed back by the interpreter.
+pub struct PtxKernel {
+    kernel: Kernel,
+    /// The printed text, for messages.
+    pub text: String,
+    module: lalo_ptx_interp::Module,
+}
+
+impl PtxKernel {
+    /// Prints `k` under `bounds` and parses the text.
+    pub fn new(k: &Kernel, bounds: BoundsPolicy) -> Result<PtxKernel, String> {
+        let text =
+            emit(k, &PtxOptions { bounds, sm: 86 }).map_err(|e| format!("PTX printer: {e}"))?;
+        let module = parse(&text)
+            .map_err(|e| format!("PTX interpreter cannot read the printed text: {e}"))?;
+        Ok(PtxKernel {
+            kernel: k.clone(),
+            text,
+            module,
+        })
+    }
+
+    /// Runs the kernel on `inputs`; the outputs, as the other backends return them.
+    pub fn run(&self, inputs: &Inputs) -> Result<(Vec<BufferData>, RunStats), String> {
+        let k = &self.kernel;
+        let entry = self
+            .module
+            .entry(&k.name)
+            .ok_or_else(|| format!("no entry `{}` in the printed module", k.name))?;
+        let mut mem = Memory::default();
+        let mut uniform = vec![inputs.grid.0, inputs.grid.1, 0, 0, 0];
+        assert_eq!(uniform.len() as u32, PARAMS_HEADER_WORDS);
+        uniform.extend(inputs.params.iter().map(|p| p.word()));
+        let mut args = vec![Arg::Buffer(mem.add(Buffer::from_words("params", &uniform)))];
+        for (i, b) in inputs.buffers.iter().enumerate() {
+            let name = &k.inputs[i].name;
+            args.push(Arg::Buffer(mem.add(Buffer::from_words(name, &b.words))));
+            args.push(Arg::U32(b.words.len() as u32));
+        }
+        let invocations = inputs.invocations();
+        let zeros = vec![0u32; invocations as usize];
+        let outputs: Vec<usize> = k
+            .outputs
+            .iter()
+            .map(|o| mem.add(Buffer::from_words(&o.name, &zeros)))
+            .collect();
+        args.extend(outputs.iter().map(|&b| Arg::Buffer(b)));
+        if let Some(s) = k.scratch {
+            let words = vec![0u32; (s.bytes(invocations) / 4) as usize];
+            args.push(Arg::Buffer(mem.add(Buffer::from_words("scratch", &words))));
+        }
+        let block = workgroup_for((0, 0, 0), k.grid.dims);
+        let launch = Launch {
+            grid: [
+                inputs.grid.0.div_ceil(block.0).max(1),
+                inputs.grid.1.div_ceil(block.1).max(1),
+                1,
+            ],
+            block: [block.0, block.1, block.2],
+            fuel: THREAD_FUEL,
+        };
+        let stats = run(entry, &launch, &args, &mut mem).map_err(|e| e.to_string())?;
+        let data = outputs
+            .iter()
+            .zip(&k.outputs)
+            .map(|(&b, o)| BufferData {
+                elem: o.elem,
+                words: mem.buffers[b].words(),
+            })
+            .collect();
+        Ok((data, stats))
+    }
+}
+
+/// Fails with the first differing element unless `got` and `want` hold the same bits, a NaN matching any NaN
+/// (the PTX ISA does not define NaN payloads).
+pub fn assert_same_bits(
+    what: &str,
+    k: &Kernel,
+    got: &[BufferData],
+    want: &[BufferData],
+    ptx: &str,
+) {
+    assert_eq!(got.len(), want.len(), "{what}: output count");
+    let nan = |b: &BufferData, w: u32| b.elem == lalo_ir::Scalar::F32 && f32::from_bits(w).is_nan();
+    for (o, (g, w)) in k.outputs.iter().zip(got.iter().zip(want)) {
+        assert_eq!(
+            g.words.len(),
+            w.words.len(),
+            "{what}: length of `{}`",
+            o.name
+        );
+        let differs =
+            |i: usize| g.words[i] != w.words[i] && !(nan(g, g.words[i]) && nan(w, w.words[i]));
+        if let Some(i) = (0..g.words.len()).find(|&i| differs(i)) {
+            panic!(
+                "{what}: output `{}` element {i}: PTX 0x{:08x}, interpreter 0x{:08x}\n{ptx}",
+                o.name, g.words[i], w.words[i]
+            );
+        }
+    }
+}

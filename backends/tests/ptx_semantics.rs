@@ -1,0 +1,142 @@
+//! What the printed PTX computes, checked without a GPU: every module runs on the test-only PTX interpreter
+//! (written from NVIDIA's PTX ISA manual, reading the text only) and must give the reference interpreter's
+//! bits, NaN for NaN: every example under every lowering and bounds policy, and 500 random kernels.
+
+mod examples;
+mod ptx_run;
+
+use examples::example_modules;
+use lalo_backends::inputs::{random_inputs, Inputs};
+use lalo_backends::interp::{self, InterpOptions};
+use lalo_ir::random::{random_kernel, RandomConfig};
+use lalo_ir::{BoundsPolicy, Kernel, Module};
+use lalo_passes::lower::Approach;
+use lalo_passes::manager::{run_pipeline, RunOptions};
+use ptx_run::{assert_same_bits, PtxKernel};
+
+fn lower(m: &Module, a: Approach, bounds: BoundsPolicy) -> Result<Module, String> {
+    run_pipeline(
+        &a.pipeline(bounds),
+        m.clone(),
+        &RunOptions::default(),
+        &mut |_| {},
+    )
+    .map(|(m, _)| m)
+    .map_err(|e| format!("{e:?}"))
+}
+
+fn interp_opts(bounds: BoundsPolicy) -> InterpOptions {
+    InterpOptions {
+        bounds,
+        threads: 1,
+        ..InterpOptions::default()
+    }
+}
+
+/// Whether the unlowered `source` keeps every vector access in range on `inputs`: an `unchecked` access
+/// means something only then (the interpreter refuses one that is not).
+fn in_range(source: &Kernel, inputs: &Inputs) -> bool {
+    interp::run_kernel(source, inputs, &interp_opts(BoundsPolicy::Unchecked)).is_ok()
+}
+
+/// Runs `k`'s PTX and the interpreter on `inputs` and fails unless they agree. Returns the PTX interpreter's
+/// instruction count, or `None` where the structured form refuses an `unchecked` constant index out of range
+/// (a broken promise the interpreter may never reach).
+fn same_as_interpreter(
+    what: &str,
+    k: &Kernel,
+    inputs: &Inputs,
+    bounds: BoundsPolicy,
+) -> Option<u64> {
+    let want = interp::run_kernel(k, inputs, &interp_opts(bounds))
+        .unwrap_or_else(|e| panic!("{what}: the interpreter failed: {e}"));
+    let ptx = match PtxKernel::new(k, bounds) {
+        Ok(p) => p,
+        Err(e) if bounds == BoundsPolicy::Unchecked && e.contains("out of range") => return None,
+        Err(e) => panic!("{what}: {e}"),
+    };
+    let (got, stats) = ptx
+        .run(inputs)
+        .unwrap_or_else(|e| panic!("{what}: the PTX interpreter: {e}\n{}", ptx.text));
+    assert_same_bits(what, k, &got, &want, &ptx.text);
+    assert_eq!(stats.threads % 64, 0, "{what}: whole blocks run");
+    Some(stats.instructions)
+}
+
+#[test]
+fn every_example_under_every_lowering_and_policy_computes_the_interpreters_bits() {
+    let mut ran = 0;
+    for (stem, m) in example_modules() {
+        for a in Approach::ALL {
+            for bounds in BoundsPolicy::ALL {
+                let lowered =
+                    lower(&m, a, bounds).unwrap_or_else(|e| panic!("{stem} under {a}: {e}"));
+                for (k, source) in lowered.kernels.iter().zip(&m.kernels) {
+                    let grid = k.grid.default.unwrap_or((64, 1));
+                    for seed in 0..2 {
+                        let inputs = random_inputs(k, seed, grid);
+                        if bounds == BoundsPolicy::Unchecked && !in_range(source, &inputs) {
+                            continue;
+                        }
+                        let what = format!(
+                            "examples/{stem}.lalo `{}` under {a}, {}, seed {seed}",
+                            k.name,
+                            bounds.name()
+                        );
+                        let instructions = same_as_interpreter(&what, k, &inputs, bounds);
+                        assert!(instructions.is_none_or(|n| n > 0), "{what}");
+                        ran += usize::from(instructions.is_some());
+                    }
+                }
+            }
+        }
+    }
+    // Five example files, six lowerings, three policies, two input seeds; `unchecked` runs only in range.
+    assert!(ran >= 5 * 6 * 2 * 2, "only {ran} runs");
+}
+
+/// Random kernels, each under one lowering and one bounds policy in turn; 500 must run.
+#[test]
+fn five_hundred_random_kernels_compute_the_interpreters_bits() {
+    let cfg = RandomConfig {
+        kernels: 1,
+        ..RandomConfig::default()
+    };
+    let (mut ran, mut rejected, mut refused) = (0, 0, 0);
+    let mut seed = 0u64;
+    while ran < 500 {
+        assert!(seed < 1500, "only {ran} of {seed} random kernels ran");
+        let k = random_kernel(seed, &cfg);
+        let a = Approach::ALL[seed as usize % Approach::ALL.len()];
+        let bounds = BoundsPolicy::ALL[(seed / 7) as usize % BoundsPolicy::ALL.len()];
+        let what = format!("random seed {seed} under {a}, {}", bounds.name());
+        seed += 1;
+        let source = k.clone();
+        let m = match lower(&Module { kernels: vec![k] }, a, bounds) {
+            Ok(m) => m,
+            Err(e) => {
+                // global-stack needs a linear program; the others take every kernel.
+                assert!(a.family() == "global-stack", "{what}: {e}");
+                rejected += 1;
+                continue;
+            }
+        };
+        let k = &m.kernels[0];
+        let grid = if k.grid.dims == 2 { (7, 5) } else { (33, 1) };
+        let inputs = random_inputs(k, seed, grid);
+        if bounds == BoundsPolicy::Unchecked && !in_range(&source, &inputs) {
+            refused += 1;
+            continue;
+        }
+        match same_as_interpreter(&what, k, &inputs, bounds) {
+            Some(_) => ran += 1,
+            None => refused += 1,
+        }
+    }
+    eprintln!("{ran} random kernels bit-identical on PTX; {rejected} not linear (global-stack), {refused} out of range under unchecked");
+    // Most kernels are linear and in range: a generator change that made most of them skip would hide bugs.
+    assert!(
+        ran * 2 > (ran + rejected + refused),
+        "{ran} ran, {rejected} rejected, {refused} refused"
+    );
+}

@@ -1,0 +1,284 @@
+//! The manual's semantics on small hand-written modules; expected values are worked out here by hand.
+
+use super::*;
+
+/// A module whose one thread runs `body` (which leaves its result in `%r1`) and stores `%r1` to `out[0]`.
+fn module(body: &str) -> String {
+    format!(
+        ".version 8.0\n.target sm_86\n.address_size 64\n\
+         .visible .entry k(\n\t.param .u64 p_out\n)\n{{\n\
+         \t.reg .b32 %r<8>;\n\t.reg .b64 %rd<4>;\n\t.reg .pred %p<4>;\n\t.local .align 4 .b32 arr[4];\n\
+         {body}\n\tld.param.u64 %rd1, [p_out];\n\tcvta.to.global.u64 %rd1, %rd1;\n\
+         \tst.global.b32 [%rd1], %r1;\n\tret;\n}}\n"
+    )
+}
+
+fn try_eval(body: &str) -> Result<u32, String> {
+    let m = parse(&module(body)).map_err(|e| e.to_string())?;
+    let mut mem = Memory::default();
+    let out = mem.add(Buffer::from_words("out", &[0]));
+    let launch = Launch {
+        grid: [1, 1, 1],
+        block: [1, 1, 1],
+        fuel: 10_000,
+    };
+    run(&m.entries[0], &launch, &[Arg::Buffer(out)], &mut mem).map_err(|e| e.to_string())?;
+    Ok(mem.buffers[out].words()[0])
+}
+
+fn eval(body: &str) -> u32 {
+    try_eval(body).unwrap_or_else(|e| panic!("{e}\n{body}"))
+}
+
+fn f32_of(body: &str) -> f32 {
+    f32::from_bits(eval(body))
+}
+
+#[test]
+fn shifts_clamp_the_amount_to_the_width() {
+    assert_eq!(eval("mov.b32 %r2, 1;\nshl.b32 %r1, %r2, 33;"), 0);
+    assert_eq!(eval("mov.b32 %r2, 1;\nshl.b32 %r1, %r2, 31;"), 0x8000_0000);
+    assert_eq!(eval("mov.b32 %r2, 0x80000000;\nshr.u32 %r1, %r2, 32;"), 0);
+    // An arithmetic shift by the width or more fills with the sign.
+    assert_eq!(eval("mov.b32 %r2, -8;\nshr.s32 %r1, %r2, 40;"), u32::MAX);
+    assert_eq!(
+        eval("mov.b32 %r2, -8;\nshr.s32 %r1, %r2, 1;"),
+        (-4i32) as u32
+    );
+    assert_eq!(eval("mov.b32 %r2, -8;\nshr.b32 %r1, %r2, 1;"), 0x7fff_fffc);
+}
+
+#[test]
+fn float_comparisons_are_ordered_unless_suffixed_u() {
+    let nan = "mov.b32 %r2, 0f7FC00000;\nmov.b32 %r3, 0f3F800000;\n";
+    let cmp = |c: &str| {
+        eval(&format!(
+            "{nan}setp.{c}.f32 %p1, %r2, %r3;\nselp.u32 %r1, 1, 0, %p1;"
+        ))
+    };
+    assert_eq!(cmp("ne"), 0);
+    assert_eq!(cmp("neu"), 1);
+    assert_eq!(cmp("lt"), 0);
+    assert_eq!(cmp("geu"), 1);
+    assert_eq!(cmp("nan"), 1);
+    assert_eq!(cmp("num"), 0);
+    // -0 == +0.
+    let zeros = "mov.b32 %r2, 0f80000000;\nmov.b32 %r3, 0f00000000;\nsetp.eq.f32 %p1, %r2, %r3;\n";
+    assert_eq!(eval(&format!("{zeros}selp.u32 %r1, 1, 0, %p1;")), 1);
+}
+
+#[test]
+fn integer_comparisons_follow_the_type_signedness() {
+    let cmp = |t: &str| {
+        eval(&format!(
+            "mov.b32 %r2, -1;\nsetp.lt.{t} %p1, %r2, 1;\nselp.u32 %r1, 1, 0, %p1;"
+        ))
+    };
+    assert_eq!(cmp("s32"), 1);
+    assert_eq!(cmp("u32"), 0);
+    assert!(
+        try_eval("mov.b32 %r2, 1;\nsetp.lt.b32 %p1, %r2, 1;\nselp.u32 %r1, 1, 0, %p1;").is_err()
+    );
+}
+
+#[test]
+fn float_to_integer_conversions_saturate_and_send_nan_to_zero() {
+    let cvt = |to: &str, x: &str| eval(&format!("mov.b32 %r2, {x};\ncvt.rzi.{to}.f32 %r1, %r2;"));
+    assert_eq!(cvt("s32", "0f4F32D05E"), i32::MAX as u32); // 3e9
+    assert_eq!(cvt("s32", "0fCF32D05E"), i32::MIN as u32); // -3e9
+    assert_eq!(cvt("s32", "0f7FC00000"), 0);
+    assert_eq!(cvt("s32", "0fBFC00000"), (-1i32) as u32); // -1.5 toward zero
+    assert_eq!(cvt("u32", "0fBF800000"), 0); // -1
+    assert_eq!(cvt("u32", "0f7F800000"), u32::MAX); // +inf
+                                                    // Integral roundings of a float keep the sign of zero and NaN.
+    let floor = |x: &str| f32_of(&format!("mov.b32 %r2, {x};\ncvt.rmi.f32.f32 %r1, %r2;"));
+    assert_eq!(floor("0fBF000000"), -1.0);
+    assert_eq!(floor("0f80000000").to_bits(), 0x8000_0000);
+    assert!(floor("0f7FC00000").is_nan());
+    let nearest = f32_of("mov.b32 %r2, 0f40200000;\ncvt.rni.f32.f32 %r1, %r2;"); // 2.5
+    assert_eq!(nearest, 2.0);
+    // Integer to float rounds to nearest even: 2^24 + 1 is not representable.
+    assert_eq!(
+        f32_of("mov.b32 %r2, 16777217;\ncvt.rn.f32.u32 %r1, %r2;"),
+        16_777_216.0
+    );
+    assert_eq!(f32_of("mov.b32 %r2, -3;\ncvt.rn.f32.s32 %r1, %r2;"), -3.0);
+    assert!(
+        try_eval("mov.b32 %r2, 1;\ncvt.f32.u32 %r1, %r2;").is_err(),
+        "int to float needs a rounding"
+    );
+}
+
+#[test]
+fn rounded_float_operations_are_ieee_and_keep_subnormals() {
+    // The smallest normal halved is a subnormal, not zero (no .ftz).
+    let half =
+        f32_of("mov.b32 %r2, 0f00800000;\nmov.b32 %r3, 0f40000000;\ndiv.rn.f32 %r1, %r2, %r3;");
+    assert_eq!(half.to_bits(), 0x0040_0000);
+    assert_eq!(
+        f32_of("mov.b32 %r2, 0f40000000;\nsqrt.rn.f32 %r1, %r2;"),
+        2f32.sqrt()
+    );
+    // fma rounds once: (1 + 2^-12)^2 - 1 keeps the 2^-24 term that mul.rn then add.rn lose.
+    let a = "mov.b32 %r2, 0f3F800800;\nmov.b32 %r3, 0fBF800000;\n";
+    let fused = f32_of(&format!("{a}fma.rn.f32 %r1, %r2, %r2, %r3;"));
+    let split = f32_of(&format!(
+        "{a}mul.rn.f32 %r4, %r2, %r2;\nadd.rn.f32 %r1, %r4, %r3;"
+    ));
+    let x = f32::from_bits(0x3F80_0800);
+    assert_eq!(fused, x.mul_add(x, -1.0));
+    assert_eq!(split, x * x - 1.0);
+    assert_ne!(fused, split);
+    assert_eq!(
+        eval("mov.b32 %r2, 0f3F800000;\nneg.f32 %r1, %r2;"),
+        0xBF80_0000
+    );
+}
+
+#[test]
+fn unrounded_float_arithmetic_is_refused() {
+    let e = try_eval("mov.b32 %r2, 0f3F800000;\nadd.f32 %r1, %r2, %r2;").unwrap_err();
+    assert!(e.contains("contracted into an fma"), "{e}");
+    assert!(e.starts_with("13:1:"), "{e}");
+}
+
+#[test]
+fn integer_arithmetic_wraps_and_widens() {
+    assert_eq!(eval("mov.b32 %r2, 0xffffffff;\nadd.u32 %r1, %r2, 2;"), 1);
+    assert_eq!(eval("mov.b32 %r2, 0x10000;\nmul.lo.u32 %r1, %r2, %r2;"), 0);
+    assert_eq!(eval("mov.b32 %r2, 0x10000;\nmul.hi.u32 %r1, %r2, %r2;"), 1);
+    assert_eq!(eval("mov.b32 %r2, -2;\nmul.hi.s32 %r1, %r2, 3;"), u32::MAX);
+    let wide = "mov.b32 %r2, -2;\nmul.wide.s32 %rd2, %r2, 3;\ncvt.u32.u64 %r1, %rd2;\n";
+    assert_eq!(eval(wide), (-6i32) as u32);
+    let high = "mov.b32 %r2, -2;\nmul.wide.u32 %rd2, %r2, 3;\nshr.u64 %rd2, %rd2, 32;\ncvt.u32.u64 %r1, %rd2;";
+    assert_eq!(eval(high), 2); // (2^32 - 2) * 3 = 2 * 2^32 + ...
+    assert_eq!(eval("mov.b32 %r2, 7;\nmad.lo.u32 %r1, %r2, %r2, 1;"), 50);
+    assert_eq!(
+        eval("mov.b32 %r2, -7;\ndiv.s32 %r1, %r2, 2;"),
+        (-3i32) as u32
+    );
+    assert_eq!(
+        eval("mov.b32 %r2, -7;\nrem.s32 %r1, %r2, 2;"),
+        (-1i32) as u32
+    );
+    assert_eq!(
+        eval("mov.b32 %r2, -7;\ndiv.u32 %r1, %r2, 2;"),
+        (u32::MAX - 6) / 2
+    );
+    assert_eq!(
+        eval("mov.b32 %r2, -7;\nmin.s32 %r1, %r2, 2;"),
+        (-7i32) as u32
+    );
+    assert_eq!(eval("mov.b32 %r2, -7;\nmin.u32 %r1, %r2, 2;"), 2);
+    assert_eq!(eval("mov.b32 %r2, 5;\nneg.s32 %r1, %r2;"), (-5i32) as u32);
+    assert_eq!(eval("mov.b32 %r2, 5;\nnot.b32 %r1, %r2;"), !5);
+}
+
+#[test]
+fn undefined_results_are_errors() {
+    let zero = try_eval("mov.b32 %r2, 1;\nmov.b32 %r3, 0;\ndiv.u32 %r1, %r2, %r3;").unwrap_err();
+    assert!(zero.contains("divides by zero"), "{zero}");
+    let overflow = try_eval("mov.b32 %r2, 0x80000000;\ndiv.s32 %r1, %r2, -1;").unwrap_err();
+    assert!(overflow.contains("most negative"), "{overflow}");
+    let unwritten = try_eval("add.u32 %r1, %r5, 1;").unwrap_err();
+    assert!(
+        unwritten.contains("reads `%r5` before anything wrote it"),
+        "{unwritten}"
+    );
+    let local = try_eval("mov.u64 %rd2, arr;\nld.local.b32 %r1, [%rd2+4];").unwrap_err();
+    assert!(local.contains("reads local byte 4 before"), "{local}");
+}
+
+#[test]
+fn local_arrays_are_bounded_and_addressed_by_symbol() {
+    let body = "mov.b32 %r2, 2;\nmov.u64 %rd2, arr;\nmul.wide.u32 %rd3, %r2, 4;\nadd.s64 %rd2, %rd2, %rd3;\n\
+                st.local.b32 [%rd2], 42;\nld.local.b32 %r1, [arr+8];";
+    assert_eq!(eval(body), 42);
+    let past =
+        try_eval("mov.b32 %r2, 7;\nst.local.b32 [arr+16], %r2;\nmov.b32 %r1, 0;").unwrap_err();
+    assert!(past.contains("outside every `.local` array"), "{past}");
+    // Generic addressing of a local array through cvta.local.
+    let generic =
+        "mov.u64 %rd2, arr;\ncvta.local.u64 %rd2, %rd2;\nmov.b32 %r2, 9;\nst.b32 [%rd2+12], %r2;\n\
+                   ld.local.b32 %r1, [arr+12];";
+    assert_eq!(eval(generic), 9);
+}
+
+#[test]
+fn global_accesses_are_bounded() {
+    let e = try_eval("mov.b32 %r1, 1;\nld.param.u64 %rd2, [p_out];\nst.global.b32 [%rd2+4], %r1;")
+        .unwrap_err();
+    assert!(
+        e.contains("byte 4 of buffer `out`, which has 4 bytes"),
+        "{e}"
+    );
+    let mis =
+        try_eval("mov.b32 %r1, 1;\nld.param.u64 %rd2, [p_out];\nst.global.b32 [%rd2+2], %r1;")
+            .unwrap_err();
+    assert!(mis.contains("aligned"), "{mis}");
+}
+
+#[test]
+fn guarded_branches_loop_and_fuel_stops_a_loop_that_never_ends() {
+    // Sums 1..=10.
+    let body =
+        "mov.b32 %r1, 0;\nmov.b32 %r2, 1;\n$L_1:\nsetp.gt.u32 %p1, %r2, 10;\n@%p1 bra $L_2;\n\
+                add.u32 %r1, %r1, %r2;\nadd.u32 %r2, %r2, 1;\nbra $L_1;\n$L_2:";
+    assert_eq!(eval(body), 55);
+    let forever = try_eval("mov.b32 %r1, 0;\n$L_1:\n@!%p0 bra $L_1;").unwrap_err();
+    assert!(forever.contains("before anything wrote it"), "{forever}");
+    let spin =
+        try_eval("mov.b32 %r1, 0;\nsetp.eq.u32 %p1, %r1, 0;\n$L_1:\n@%p1 bra $L_1;").unwrap_err();
+    assert!(spin.contains("fuel"), "{spin}");
+}
+
+#[test]
+fn every_thread_runs_with_its_own_ids() {
+    let src = ".version 8.0\n.target sm_90\n.address_size 64\n.visible .entry k(.param .u64 p_out, .param .u32 n)\n{\n\
+               .reg .b32 %r<8>;\n.reg .b64 %rd<4>;\n.reg .pred %p<2>;\n\
+               mov.u32 %r1, %ctaid.x;\nmov.u32 %r2, %ntid.x;\nmov.u32 %r3, %tid.x;\nmad.lo.u32 %r4, %r1, %r2, %r3;\n\
+               ld.param.u32 %r5, [n];\nsetp.ge.u32 %p1, %r4, %r5;\n@%p1 ret;\n\
+               ld.param.u64 %rd1, [p_out];\ncvta.to.global.u64 %rd1, %rd1;\nmul.wide.u32 %rd2, %r4, 4;\n\
+               add.s64 %rd3, %rd1, %rd2;\nmul.lo.u32 %r6, %r4, %r4;\nst.global.u32 [%rd3], %r6;\nret;\n}\n";
+    let m = parse(src).unwrap();
+    let mut mem = Memory::default();
+    let out = mem.add(Buffer::from_words("out", &[7; 10]));
+    let launch = Launch {
+        grid: [3, 1, 1],
+        block: [4, 1, 1],
+        fuel: 100,
+    };
+    let stats = run(
+        &m.entries[0],
+        &launch,
+        &[Arg::Buffer(out), Arg::U32(10)],
+        &mut mem,
+    )
+    .unwrap();
+    assert_eq!(
+        mem.buffers[out].words(),
+        (0..10).map(|i| i * i).collect::<Vec<u32>>()
+    );
+    assert_eq!(stats.threads, 12);
+    let wrong = run(
+        &m.entries[0],
+        &launch,
+        &[Arg::Buffer(out), Arg::U64(10)],
+        &mut mem,
+    )
+    .unwrap_err();
+    assert!(wrong.to_string().contains("parameter `n`"), "{wrong}");
+}
+
+#[test]
+fn text_outside_the_subset_is_refused_with_its_place() {
+    let e = parse(&module("\tatom.global.add.u32 %r1, [%rd1], 1;")).unwrap_err();
+    assert!(e.message.contains("outside the PTX subset"), "{e}");
+    assert_eq!((e.line, e.col), (12, 2));
+    let e = parse(&module("mov.b64 %r1, %rd1;")).unwrap_err();
+    assert!(e.message.contains("W32, the instruction needs W64"), "{e}");
+    let e = parse(&module("bra $nowhere;")).unwrap_err();
+    assert!(e.message.contains("unknown name `$nowhere`"), "{e}");
+    let e = parse(&module(".shared .b32 s[4];")).unwrap_err();
+    assert!(e.message.contains("`.shared` is outside the subset"), "{e}");
+}
