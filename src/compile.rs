@@ -40,20 +40,27 @@ pub struct CompileArgs {
     /// `--kernel raytrace`, whose stack accesses are all guarded).
     #[arg(long, value_parser = Choice::<BoundsArg>::new("bounds policy"))]
     bounds: Option<BoundsArg>,
-    /// Output format: spv (binary), spvasm (disassembly), wgsl, ptx, ir, structured, clif (Cranelift IR) or asm
-    /// (native machine code) (default: from the -o extension, else wgsl).
+    /// Output format: spv (binary), spvasm (disassembly), wgsl, ptx, cubin (ptxas's binary), sass (nvdisasm's
+    /// listing), ir, structured, clif (Cranelift IR) or asm (native machine code) (default: from the -o
+    /// extension, else wgsl).
     #[arg(long, value_parser = Choice::<Emit>::new("output format"))]
     emit: Option<Emit>,
-    /// Write the output here instead of standard output (required for --emit spv).
+    /// Write the output here instead of standard output (required for --emit spv and cubin).
     #[arg(short = 'o', long = "output", value_name = "OUT")]
     output: Option<PathBuf>,
-    /// `--emit ptx`: the NVIDIA architecture, as N of sm_N (86: GA10x such as the RTX 3070; 90: H100).
+    /// `--emit ptx|cubin|sass`: the NVIDIA architecture, as N of sm_N (86: GA10x such as the RTX 3070; 90:
+    /// H100).
     #[arg(long, default_value_t = 86, value_parser = clap::value_parser!(u32).range(50..=120))]
     sm: u32,
-    /// `--emit ptx`: also assemble it with NVIDIA's ptxas and print its registers, stack frame and spills
-    /// on standard error (ptxas from `scripts/setup-ptxas`).
+    /// `--emit ptx|cubin|sass`: also print on standard error what NVIDIA's tools made of it: ptxas's
+    /// registers, stack frame and spills, the SASS instructions by kind (nvdisasm) and the occupancy (ptxas and
+    /// nvdisasm from `scripts/setup-ptxas`).
     #[arg(long)]
     ptxas: bool,
+    /// `--emit cubin|sass` and `--ptxas`: ptxas's register limit per thread (`--maxrregcount`; above it, it
+    /// spills).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(16..=255))]
+    maxrregcount: Option<u32>,
     /// Verify the IR after every lowering pass and validate the structured form before printing it (always
     /// on in debug builds).
     #[arg(long)]
@@ -72,6 +79,10 @@ enum Emit {
     Wgsl,
     /// NVIDIA PTX text (for `--sm`).
     Ptx,
+    /// The PTX assembled by ptxas for `--sm` (an ELF cubin).
+    Cubin,
+    /// The cubin's SASS, as nvdisasm lists it.
+    Sass,
     /// The lowered IR in lalo's text format (`.lalo`).
     #[value(alias = "lalo")]
     Ir,
@@ -186,17 +197,23 @@ pub fn run(args: &CompileArgs) -> Result<()> {
                 .with_context(|| file.clone())?
                 .into_bytes()
         }
-        Emit::Ptx => {
+        Emit::Ptx | Emit::Cubin | Emit::Sass => {
             let opts = ptx::PtxOptions { bounds, sm: args.sm };
             let text = ptx::emit_structured(k, &structured()?, &opts);
+            let assembled = || {
+                ptx::assemble(&text, args.sm, args.maxrregcount).with_context(|| file.clone())
+            };
             if args.ptxas {
-                let s = ptx::ptxas(&text, args.sm).with_context(|| file.clone())?;
-                eprintln!(
-                    "ptxas sm_{}: {} registers, {} bytes stack frame, {} bytes spill stores, {} bytes spill loads",
-                    args.sm, s.registers, s.stack_frame_bytes, s.spill_store_bytes, s.spill_load_bytes
-                );
+                let r = ptx::report(&text, args.sm, args.maxrregcount).with_context(|| file.clone())?;
+                eprintln!("ptxas {r}");
             }
-            text.into_bytes()
+            match format {
+                Emit::Ptx => text.into_bytes(),
+                Emit::Cubin => assembled()?.cubin,
+                _ => ptx::disassemble(&assembled()?.cubin)
+                    .with_context(|| file.clone())?
+                    .into_bytes(),
+            }
         }
         Emit::Spv | Emit::SpvAsm => {
             let opts = spirv::SpirvOptions {
@@ -217,6 +234,9 @@ pub fn run(args: &CompileArgs) -> Result<()> {
             .with_context(|| format!("cannot write `{}`", path.display()))?,
         None if format == Emit::Spv => {
             bail!("--emit spv writes a binary: give -o OUT.spv (or use --emit spvasm)")
+        }
+        None if format == Emit::Cubin => {
+            bail!("--emit cubin writes a binary: give -o OUT.cubin (or use --emit sass)")
         }
         None => {
             use std::io::Write;

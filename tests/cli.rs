@@ -381,11 +381,11 @@ fn compile_names_the_formats_it_knows() {
     for (args, expected) in [
         (
             vec!["--emit", "metal"],
-            "unknown output format `metal`: spv, spvasm, wgsl, ptx, ir, structured, clif or asm",
+            "unknown output format `metal`: spv, spvasm, wgsl, ptx, cubin, sass, ir, structured, clif or asm",
         ),
         (
             vec!["-o", "k.txt"],
-            "unknown output format `txt`: spv, spvasm, wgsl, ptx, ir, structured, clif or asm",
+            "unknown output format `txt`: spv, spvasm, wgsl, ptx, cubin, sass, ir, structured, clif or asm",
         ),
         (
             vec!["--bounds", "wrap"],
@@ -831,4 +831,97 @@ fn compile_emits_ptx_that_ptxas_assembles_and_reports() {
         "an architecture ptxas does not know",
         "--sm",
     );
+}
+
+/// A 64-entry stack: ptxas keeps a dynamically indexed array that large in local memory.
+fn deep_stack_dfs(dir: &std::path::Path) -> String {
+    let src = std::fs::read_to_string(example("stack_dfs.lalo")).unwrap();
+    let path = dir.join("dfs64.lalo");
+    std::fs::write(&path, src.replace("vec_fill<16>", "vec_fill<64>")).unwrap();
+    path.to_string_lossy().into_owned()
+}
+
+#[test]
+fn compile_emits_sass_and_cubin_with_local_memory_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let dfs = deep_stack_dfs(dir.path());
+    let out = lalo()
+        .args(["compile", &dfs, "--approach", "vector-locals"])
+        .args(["--emit", "sass", "--ptxas"])
+        .output()
+        .unwrap();
+    let err = stderr_of(&out);
+    assert!(out.status.success(), "{err}");
+    let sass = String::from_utf8(out.stdout).unwrap();
+    assert!(sass.contains("STL") && sass.contains("LDL"), "{sass}");
+    // The report counts what the listing shows: 64 words of stack frame, local stores and loads.
+    assert!(
+        err.contains("ptxas sm_86: ") && err.contains("256 bytes stack frame"),
+        "{err}"
+    );
+    let stores = sass.lines().filter(|l| l.contains(" STL")).count();
+    assert!(
+        err.contains(&format!(" {stores} local stores")),
+        "{stores} STL in the listing; {err}"
+    );
+    assert!(err.contains("occupancy "), "{err}");
+
+    let cubin = dir.path().join("k.cubin");
+    let out = lalo()
+        .args([
+            "compile",
+            &dfs,
+            "--approach",
+            "vector-locals",
+            "--sm",
+            "90",
+            "-o",
+        ])
+        .arg(&cubin)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    assert!(std::fs::read(&cubin).unwrap().starts_with(b"\x7fELF"));
+    let binary_to_terminal = lalo()
+        .args(["compile", &dfs, "--emit", "cubin"])
+        .output()
+        .unwrap();
+    assert_eq!(binary_to_terminal.status.code(), Some(1));
+    assert!(stderr_of(&binary_to_terminal).contains("-o OUT.cubin"));
+}
+
+#[test]
+fn compile_maxrregcount_makes_ptxas_spill() {
+    let dir = tempfile::tempdir().unwrap();
+    let dfs = deep_stack_dfs(dir.path());
+    let spills = |limit: Option<&str>| {
+        let mut cmd = lalo();
+        cmd.args([
+            "compile",
+            &dfs,
+            "--approach",
+            "expand-tuples",
+            "--emit",
+            "ptx",
+            "--ptxas",
+        ]);
+        if let Some(n) = limit {
+            cmd.args(["--maxrregcount", n]);
+        }
+        let out = cmd.output().unwrap();
+        let err = stderr_of(&out);
+        assert!(out.status.success(), "{err}");
+        let at = err
+            .find(" bytes spill stores")
+            .unwrap_or_else(|| panic!("{err}"));
+        err[..at]
+            .rsplit(' ')
+            .next()
+            .unwrap()
+            .parse::<u32>()
+            .unwrap()
+    };
+    // 64 words of stack as registers: unlimited, ptxas keeps them all; at 32 registers it must spill.
+    assert_eq!(spills(None), 0);
+    assert!(spills(Some("32")) > 0);
 }

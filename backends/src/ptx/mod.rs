@@ -1,5 +1,6 @@
 //! The PTX backend: a printer of the structured form ([`crate::structured`]) into NVIDIA's PTX ISA (8.0, a
-//! `.visible .entry` for sm_86 by default), for NVIDIA's assembler `ptxas` to turn into SASS.
+//! `.visible .entry` for sm_86 by default), for NVIDIA's assembler `ptxas` to turn into SASS, which NVIDIA's
+//! `nvdisasm` lists and [`report`] counts.
 //!
 //! The entry's parameters mirror [`crate::layout`]'s bindings: the uniform block (`params`), then per input
 //! buffer its address and element count (`NAME`, `NAME_len`), per output buffer its address, and the scratch
@@ -14,8 +15,15 @@
 
 mod emit;
 mod ptxas;
+mod sass;
 
-pub use ptxas::{cache_path, find_ptxas, parse_report, ptxas, PtxasError, PtxasStats};
+pub use ptxas::{
+    assemble, cache_path, find_ptxas, parse_report, ptxas, Assembled, PtxasError, PtxasStats,
+};
+pub use sass::{
+    classify, disassemble, find_nvdisasm, nvdisasm_cache_path, occupancy, opcodes, report,
+    sass_stats, sm_limits, Occupancy, PtxReport, SassKind, SassStats, SmLimits,
+};
 
 use crate::structured::{self, BuildError};
 use lalo_ir::Kernel;

@@ -26,6 +26,15 @@ pub enum PtxasError {
         cache = cache_path().display()
     )]
     NotFound,
+    /// No nvdisasm was found.
+    #[error(
+        "nvdisasm not found (looked at LALO_NVDISASM, PATH and {cache}): install it with `scripts/setup-ptxas`",
+        cache = super::sass::nvdisasm_cache_path().display()
+    )]
+    NvdisasmNotFound,
+    /// nvdisasm failed on the cubin.
+    #[error("nvdisasm failed: {0}")]
+    Nvdisasm(String),
     /// ptxas could not be started or its input written.
     #[error("ptxas could not be run: {0}")]
     Io(#[from] std::io::Error),
@@ -42,46 +51,65 @@ pub enum PtxasError {
     Report(String),
 }
 
-/// Where `scripts/setup-ptxas` installs ptxas.
-pub fn cache_path() -> PathBuf {
+/// lalo's cache folder: `${XDG_CACHE_HOME:-~/.cache}/lalo`.
+pub(super) fn cache_dir() -> PathBuf {
     let cache = std::env::var_os("XDG_CACHE_HOME")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
         .unwrap_or_else(|| PathBuf::from(".cache"));
-    cache.join("lalo/cuda-nvcc-12.9/nvidia/cuda_nvcc/bin/ptxas")
+    cache.join("lalo")
+}
+
+/// Where `scripts/setup-ptxas` installs ptxas.
+pub fn cache_path() -> PathBuf {
+    cache_dir().join("cuda-nvcc-12.9/nvidia/cuda_nvcc/bin/ptxas")
+}
+
+/// A tool to run: the path in the environment variable `var`, else `name` on `PATH`, else `cached`.
+pub(super) fn find_tool(var: &str, name: &str, cached: PathBuf) -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os(var) {
+        return Some(PathBuf::from(p));
+    }
+    let on_path = std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|d| d.join(name))
+            .find(|p| p.is_file())
+    });
+    on_path.or_else(|| Some(cached).filter(|p| p.is_file()))
 }
 
 /// The ptxas to run: `LALO_PTXAS`, else `ptxas` on `PATH`, else the one `scripts/setup-ptxas` installs.
 pub fn find_ptxas() -> Result<PathBuf, PtxasError> {
-    if let Some(p) = std::env::var_os("LALO_PTXAS") {
-        return Ok(PathBuf::from(p));
-    }
-    let on_path = std::env::var_os("PATH").and_then(|paths| {
-        std::env::split_paths(&paths)
-            .map(|d| d.join("ptxas"))
-            .find(|p| p.is_file())
-    });
-    on_path
-        .or_else(|| Some(cache_path()).filter(|p| p.is_file()))
-        .ok_or(PtxasError::NotFound)
+    find_tool("LALO_PTXAS", "ptxas", cache_path()).ok_or(PtxasError::NotFound)
+}
+
+/// What ptxas made of a module: its report read, and the cubin.
+#[derive(Clone, Debug)]
+pub struct Assembled {
+    /// `ptxas -v`'s statistics.
+    pub stats: PtxasStats,
+    /// The SASS binary (an ELF cubin), for `nvdisasm`.
+    pub cubin: Vec<u8>,
 }
 
 /// Assembles `ptx` for `sm_{sm}` with `ptxas -v` and reads the statistics of its one entry point.
 pub fn ptxas(ptx: &str, sm: u32) -> Result<PtxasStats, PtxasError> {
+    assemble(ptx, sm, None).map(|a| a.stats)
+}
+
+/// Assembles `ptx` for `sm_{sm}` with `ptxas -v` (and `--maxrregcount` when `max_registers` is given): the
+/// statistics of its one entry point and the cubin.
+pub fn assemble(ptx: &str, sm: u32, max_registers: Option<u32>) -> Result<Assembled, PtxasError> {
     let exe = find_ptxas()?;
-    // Parallel callers: a counter keeps the temporary files apart.
-    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let stem = std::env::temp_dir().join(format!("lalo-ptxas-{}-{n}", std::process::id()));
-    let (src, cubin) = (stem.with_extension("ptx"), stem.with_extension("cubin"));
+    let (src, cubin) = (temp_file("ptx"), temp_file("cubin"));
     std::fs::write(&src, ptx)?;
-    let out = Command::new(&exe)
-        .arg(format!("-arch=sm_{sm}"))
-        .arg("-v")
-        .arg(&src)
-        .arg("-o")
-        .arg(&cubin)
-        .output();
+    let mut cmd = Command::new(&exe);
+    cmd.arg(format!("-arch=sm_{sm}")).arg("-v");
+    if let Some(n) = max_registers {
+        cmd.arg(format!("--maxrregcount={n}"));
+    }
+    let out = cmd.arg(&src).arg("-o").arg(&cubin).output();
+    let binary = std::fs::read(&cubin);
     let _ = std::fs::remove_file(&src);
     let _ = std::fs::remove_file(&cubin);
     let out = out?;
@@ -93,7 +121,19 @@ pub fn ptxas(ptx: &str, sm: u32) -> Result<PtxasStats, PtxasError> {
     if !out.status.success() {
         return Err(PtxasError::Rejected { sm, report });
     }
-    parse_report(&report)
+    Ok(Assembled {
+        stats: parse_report(&report)?,
+        cubin: binary?,
+    })
+}
+
+/// A fresh temporary path with extension `ext`; parallel callers get different ones.
+pub(super) fn temp_file(ext: &str) -> PathBuf {
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    std::env::temp_dir()
+        .join(format!("lalo-ptx-{}-{n}", std::process::id()))
+        .with_extension(ext)
 }
 
 /// The statistics in a `ptxas -v` report of one entry point.
