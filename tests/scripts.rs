@@ -148,7 +148,7 @@ fn python(args: &[&str]) -> String {
 fn the_committed_tables_come_from_the_committed_csvs() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let tool = "paper/tools/tables.py";
-    let cases: [(&str, Vec<&str>); 7] = [
+    let cases: [(&str, Vec<&str>); 8] = [
         (
             "paper/compile-time/tables.md",
             vec![
@@ -178,6 +178,21 @@ fn the_committed_tables_come_from_the_committed_csvs() {
         (
             "paper/beyond/tables.md",
             vec![tool, "beyond", "paper/beyond/data"],
+        ),
+        (
+            "paper/ptx/tables.md",
+            vec![
+                tool,
+                "ptx",
+                "paper/ptx/data/ptx.csv",
+                "paper/ptx/data/ptx_maxrregcount.csv",
+                "paper/ptx/data/ptx_node.csv",
+                "paper/ptx/data/ptx_stack_dfs.csv",
+                "paper/ptx/data/ptx_knn.csv",
+                "paper/ptx/data/ptx_median.csv",
+                "paper/ptx/data/ptx_histogram.csv",
+                "paper/ptx/data/ptx_rpn.csv",
+            ],
         ),
         (
             "paper/robust/README.md",

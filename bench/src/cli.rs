@@ -25,6 +25,8 @@ pub enum BenchCommand {
     Render(RenderArgs),
     /// Time a kernel per lowering, size N and backend on the same inputs, checked against the interpreter.
     Run(crate::run::RunArgs),
+    /// What NVIDIA's ptxas does with each lowering: registers, spills and SASS by kind per lowering x N x sm.
+    Ptx(PtxArgs),
     /// Draw the figures (SVG and PNG) from the CSV files.
     Plot(PlotArgs),
     /// Run one compile cell and print its stage events as JSON lines (used by `compile`).
@@ -88,6 +90,43 @@ pub struct CompileArgs {
     /// records, as acc-bvh; `--kernel raytrace` only).
     #[arg(long)]
     pub stack_element: Option<String>,
+}
+
+/// Arguments of `lalo bench ptx`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct PtxArgs {
+    /// Kernels: `raytrace` (the BVH traversal kernel, compiled `unchecked` as `lalo render` does),
+    /// `raytrace-node` (its stack of 9-scalar node records on acc-bvh's nested-tuple pile) or .lalo files whose
+    /// `vec_fill<L>` lengths become N (compiled `restrict`), comma-separated.
+    #[arg(long, default_value = "raytrace", value_delimiter = ',')]
+    pub kernel: Vec<String>,
+    /// Stack sizes N.
+    #[arg(long, default_value = "1,2,4,8,10,12,16,24,32,48,64")]
+    pub stack: String,
+    /// Lowerings: `all`, an approach (all its variants) or APPROACH/VARIANT, comma-separated.
+    #[arg(long, default_value = "all")]
+    pub approach: String,
+    /// Architectures, as N of sm_N, comma-separated (86: the seed's RTX 3070M; 90: H100).
+    #[arg(long, default_value = "86,90", value_delimiter = ',')]
+    pub sm: Vec<u32>,
+    /// ptxas register limits per thread (`--maxrregcount`), comma-separated; `none` for ptxas's own choice.
+    #[arg(long, default_value = "none", value_delimiter = ',',
+          value_parser = FlagParser::new(parse_maxrregcount))]
+    pub maxrregcount: Vec<Option<u32>>,
+    /// Write the table as CSV here.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+}
+
+/// `none` or a register limit from 16 to 255.
+fn parse_maxrregcount(s: &str) -> Result<Option<u32>> {
+    match s {
+        "none" => Ok(None),
+        n => match n.parse::<u32>() {
+            Ok(v) if (16..=255).contains(&v) => Ok(Some(v)),
+            _ => bail!("`{n}` is not `none` or a register count from 16 to 255"),
+        },
+    }
 }
 
 /// Arguments of `lalo bench render`: lists of what `lalo render` takes one of, each configuration a row.
@@ -193,6 +232,7 @@ pub fn run(cmd: &BenchCommand, cell_prefix: &[&str]) -> Result<()> {
         BenchCommand::Compile(a) => run_compile(a, cell_prefix),
         BenchCommand::Render(a) => run_render(a),
         BenchCommand::Run(a) => crate::run::run_main(a),
+        BenchCommand::Ptx(a) => run_ptx(a),
         BenchCommand::Plot(a) => {
             let written = crate::plot::plot_all(&a.data, &a.out, a.budget_s * 1e3)?;
             for p in written {
@@ -260,6 +300,50 @@ fn run_compile(a: &CompileArgs, cell_prefix: &[&str]) -> Result<()> {
     if let Some(path) = &a.csv {
         compile::table(&cfg.kernel, &results).write(path)?;
         println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn run_ptx(a: &PtxArgs) -> Result<()> {
+    let cfg = crate::ptx::PtxSweep {
+        kernels: a
+            .kernel
+            .iter()
+            .map(|k| crate::ptx::PtxKernel::parse(k))
+            .collect(),
+        lowerings: compile::parse_lowerings(&a.approach)?,
+        stacks: compile::parse_stacks(&a.stack)?,
+        sms: distinct(&a.sm),
+        maxrregcounts: distinct(&a.maxrregcount),
+    };
+    // Fail early on a missing tool or a kernel that cannot be built, rather than once per cell.
+    lalo_backends::ptx::find_ptxas()?;
+    lalo_backends::ptx::find_nvdisasm()?;
+    for k in &cfg.kernels {
+        k.build(cfg.stacks[0])?;
+    }
+    let cells = cfg.kernels.len()
+        * cfg.lowerings.len()
+        * cfg.stacks.len()
+        * cfg.sms.len()
+        * cfg.maxrregcounts.len();
+    let pb = bar(cells as u64);
+    let rows = crate::ptx::sweep(&cfg, &|r| {
+        pb.inc(1);
+        pb.suspend(|| println!("{}", crate::ptx::format_row(r)));
+    });
+    pb.finish_and_clear();
+    let rows = rows?;
+    let failed = rows.iter().filter(|r| r.report.is_err()).count();
+    if let Some(path) = &a.csv {
+        crate::ptx::table(&rows).write(path)?;
+        println!("wrote {}", path.display());
+    }
+    if failed > 0 {
+        bail!(
+            "ptxas or nvdisasm failed on {failed} of {} cells: see the error column",
+            rows.len()
+        );
     }
     Ok(())
 }

@@ -4,6 +4,8 @@
 //!   acc-bvh's nested-tuple stack, with work counts and fitted growth.
 //! - [`compile_time`]: the compile-time study: lowering, simplify and the emissions per approach, variant
 //!   and stack size, each cell run in a child process under a time budget.
+//! - [`ptx`]: what NVIDIA's `ptxas` does with each lowering: registers, spills, local memory and the SASS by
+//!   kind, per kernel, lowering, stack size and architecture (no GPU needed).
 //! - [`render`]: run time and error against the f64 reference per approach, variant, backend, stack size
 //!   and BVH builder, on lavapipe or whatever adapter is chosen.
 //! - [`run`]: run time of a kernel per lowering, size and backend, on the same inputs, checked against
@@ -22,6 +24,7 @@ pub mod compile_time;
 pub mod csv;
 pub mod peers;
 pub mod plot;
+pub mod ptx;
 pub mod render;
 pub mod run;
 pub mod schema;

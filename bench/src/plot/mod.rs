@@ -16,6 +16,10 @@
 //!   render sweep on the SIMT model): modelled frame time per GPU profile and sectors per ray against the
 //!   stack size `N`, one line per lowering.
 //!
+//! - `ptx_registers_vs_n_smNN` and `ptx_local_vs_n_smNN` per architecture, from `ptx.csv` (`lalo bench ptx`):
+//!   ptxas's registers per thread and the local-memory instructions (`LDL` + `STL`) of the SASS against the
+//!   stack size `N`, one line per lowering, for the traversal kernel.
+//!
 //! Text is drawn with DejaVu Sans, shipped in `bench/fonts/` (no system fonts are needed).
 
 use crate::csv::Table;
@@ -29,9 +33,11 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 mod errors;
+mod ptx;
 
 use errors::draw_errors;
 pub use errors::{error_points, render_points, robust_points, ErrorPoint, Executor, Walk};
+pub use ptx::ptx_series;
 
 const FONT: &[u8] = include_bytes!("../../fonts/DejaVuSans.ttf");
 const SIZE: (u32, u32) = (960, 600);
@@ -84,6 +90,12 @@ enum Figure<'a> {
         title: &'a str,
         bars: &'a [Bar],
     },
+    /// Lines over a logarithmic N axis and a linear y axis from zero (counts that may be zero).
+    CountLines {
+        title: &'a str,
+        series: &'a [Series],
+        y_label: &'a str,
+    },
     /// One panel per entry: its title and points.
     Errors {
         panels: &'a [(String, Vec<ErrorPoint>)],
@@ -102,6 +114,11 @@ impl Figure<'_> {
                 y_label,
             } => draw_lines(root, title, series, y_label),
             Figure::Bars { title, bars } => draw_bars(root, title, bars),
+            Figure::CountLines {
+                title,
+                series,
+                y_label,
+            } => ptx::draw_count_lines(root, title, series, y_label),
             Figure::Errors { panels } => {
                 root.fill(&WHITE).map_err(|e| anyhow!("drawing: {e:?}"))?;
                 // One colour per group across the panels.
@@ -308,6 +325,19 @@ where
         .y_label_formatter(&|v| format!("{v}"))
         .draw()
         .map_err(err)?;
+    draw_series(&mut chart, series)?;
+    legend(&mut chart, SeriesLabelPosition::UpperLeft, 14)?;
+    Ok(())
+}
+
+/// Draws each series as a line with dots (crosses for points over budget), in its colour, with a legend
+/// entry.
+fn draw_series<'a, DB, CT>(chart: &mut ChartContext<'a, DB, CT>, series: &[Series]) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    CT: plotters::coord::CoordTranslate<From = (f64, f64)>,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
     for (i, s) in series.iter().enumerate() {
         let c = colour(i);
         chart
@@ -322,7 +352,6 @@ where
             .draw_series(s.over.iter().map(|&p| Cross::new(p, 6, c.stroke_width(2))))
             .map_err(err)?;
     }
-    legend(&mut chart, SeriesLabelPosition::UpperLeft, 14)?;
     Ok(())
 }
 
@@ -492,11 +521,15 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
     let compile = data.join("compile.csv");
     let render = data.join("render.csv");
     let simt = data.join("simt.csv");
-    if !compile.exists() && !render.exists() && !simt.exists() {
+    let ptx_csv = data.join("ptx.csv");
+    if !compile.exists() && !render.exists() && !simt.exists() && !ptx_csv.exists() {
         bail!(
-            "{}: none of compile.csv, render.csv and simt.csv is there",
+            "{}: none of compile.csv, render.csv, simt.csv and ptx.csv is there",
             data.display()
         );
+    }
+    if ptx_csv.exists() {
+        written.extend(ptx::figures(&Table::read(&ptx_csv)?, out)?);
     }
     if compile.exists() {
         let t = Table::read(&compile)?;

@@ -1,0 +1,144 @@
+//! The PTX study's figures: what ptxas decided per lowering against the stack size.
+
+use super::{both, draw_series, legend, log_range, num, Figure, Series};
+use crate::csv::Table;
+use anyhow::{anyhow, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// A row's value for a figure.
+type Column = fn(&Table, &[String]) -> Option<f64>;
+
+/// The series of a PTX CSV's rows of `kernel` on `sm_{sm}` (ptxas's own register choice), one per
+/// lowering, of `y` against the stack size.
+pub fn ptx_series(t: &Table, kernel: &str, sm: u32, y: Column) -> Result<Vec<Series>> {
+    for c in [
+        "kernel",
+        "approach",
+        "variant",
+        "stack",
+        "sm",
+        "maxrregcount",
+        "status",
+    ] {
+        t.column(c)?;
+    }
+    let sm = sm.to_string();
+    let mut out: Vec<Series> = Vec::new();
+    for row in &t.rows {
+        if t.get(row, "kernel") != kernel
+            || t.get(row, "sm") != sm
+            || !t.get(row, "maxrregcount").is_empty()
+            || t.get(row, "status") != "ok"
+        {
+            continue;
+        }
+        let label = match t.get(row, "variant") {
+            "-" | "" => t.get(row, "approach").to_string(),
+            v => format!("{}/{v}", t.get(row, "approach")),
+        };
+        let (Some(n), Some(v)) = (num(t.get(row, "stack")), y(t, row)) else {
+            continue;
+        };
+        match out.iter_mut().find(|s| s.label == label) {
+            Some(s) => s.points.push((n, v)),
+            None => out.push(Series {
+                label,
+                points: vec![(n, v)],
+                over: Vec::new(),
+            }),
+        }
+    }
+    for s in &mut out {
+        s.points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    Ok(out)
+}
+
+/// The registers and local-memory figures of the traversal kernel for each architecture in the CSV.
+pub(super) fn figures(t: &Table, out: &Path) -> Result<Vec<PathBuf>> {
+    let mut sms: Vec<u32> = t
+        .rows
+        .iter()
+        .filter_map(|r| t.get(r, "sm").parse().ok())
+        .collect();
+    sms.sort_unstable();
+    sms.dedup();
+    let registers: Column = |t, r| num(t.get(r, "registers"));
+    let local: Column =
+        |t, r| Some(num(t.get(r, "sass_local_loads"))? + num(t.get(r, "sass_local_stores"))?);
+    let mut written = Vec::new();
+    for sm in sms {
+        for (name, title, y_label, column) in [
+            (
+                "registers",
+                "ptxas: registers per thread",
+                "registers per thread",
+                registers,
+            ),
+            (
+                "local",
+                "ptxas: local-memory instructions in the SASS (LDL + STL)",
+                "LDL + STL instructions",
+                local,
+            ),
+        ] {
+            let series = ptx_series(t, "raytrace", sm, column)?;
+            if series.is_empty() {
+                continue;
+            }
+            let title = format!("{title}, traversal kernel, sm_{sm}, against stack size");
+            written.extend(both(
+                out,
+                &format!("ptx_{name}_vs_n_sm{sm}"),
+                Figure::CountLines {
+                    title: &title,
+                    series: &series,
+                    y_label,
+                },
+            )?);
+        }
+    }
+    Ok(written)
+}
+
+/// Lines over a logarithmic N axis and a linear y axis from zero.
+pub(super) fn draw_count_lines<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    series: &[Series],
+    y_label: &str,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let (x0, x1) = log_range(series.iter().flat_map(|s| &s.points).map(|p| p.0), 1.2);
+    let y1 = series
+        .iter()
+        .flat_map(|s| &s.points)
+        .map(|p| p.1)
+        .fold(1.0f64, f64::max)
+        * 1.1;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(70)
+        .build_cartesian_2d((x0..x1).log_scale(), 0.0..y1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("stack size N")
+        .y_desc(y_label)
+        .label_style(("sans-serif", 14))
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .draw()
+        .map_err(err)?;
+    draw_series(&mut chart, series)?;
+    legend(&mut chart, SeriesLabelPosition::UpperLeft, 14)?;
+    Ok(())
+}
