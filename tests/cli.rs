@@ -596,7 +596,11 @@ fn targets_lists_every_target_and_run_takes_each_name() {
         .lines()
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(names, ["wgsl", "spv", "interp", "native", "simt"], "{text}");
+    assert_eq!(
+        names,
+        ["wgsl", "spv", "interp", "native", "simt", "cuda"],
+        "{text}"
+    );
     let out = lalo()
         .args(["run", &example("collatz.lalo"), "--backend", "cuda-nope"])
         .output()
@@ -605,6 +609,47 @@ fn targets_lists_every_target_and_run_takes_each_name() {
     let err = stderr_of(&out);
     for name in &names {
         assert!(err.contains(name), "the refusal lists `{name}`: {err}");
+    }
+}
+
+/// The CUDA target loads the driver when it runs: where there is none, `--backend cuda` is a clear error (exit
+/// 1, no panic); where there is one, the collatz example runs and agrees with the interpreter.
+#[test]
+fn the_cuda_target_runs_where_a_driver_is_and_says_so_where_none_is() {
+    let run = |backend: &str| {
+        lalo()
+            .args(["run", &example("collatz.lalo"), "--backend", backend])
+            .output()
+            .unwrap()
+    };
+    let out = run("cuda");
+    let err = stderr_of(&out);
+    let has_driver = [
+        "/usr/lib/x86_64-linux-gnu/libcuda.so.1",
+        "/usr/lib64/libcuda.so.1",
+    ]
+    .iter()
+    .any(|p| std::path::Path::new(p).exists());
+    if has_driver {
+        assert!(out.status.success(), "{err}");
+        // The first line names the device and its times; the rest are the outputs' checksums and values.
+        let outputs = |o: &std::process::Output| -> Vec<String> {
+            String::from_utf8_lossy(&o.stdout)
+                .lines()
+                .skip(1)
+                .map(str::to_string)
+                .collect()
+        };
+        assert_eq!(
+            outputs(&out),
+            outputs(&run("interp")),
+            "cuda against the interpreter"
+        );
+    } else {
+        eprintln!("no CUDA driver here: only the refusal is checked");
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(err.contains("no CUDA driver on this machine"), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
     }
 }
 

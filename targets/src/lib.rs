@@ -2,6 +2,8 @@
 //! pipeline and the viewer choose from [`TARGETS`] and print its names. A target is one file here behind
 //! [`Target`]; adding one touches its file and one entry of the list.
 
+#[cfg(feature = "cuda")]
+mod cuda;
 mod interp;
 #[cfg(feature = "native")]
 mod native;
@@ -16,6 +18,8 @@ pub use lalo_backends::target::{
     Device, PrepareOptions, Prepared, RunOptions, Target, TargetError, TargetInfo, TargetRun,
 };
 
+#[cfg(feature = "cuda")]
+pub use cuda::CUDA;
 pub use interp::INTERP;
 #[cfg(feature = "native")]
 pub use native::NATIVE;
@@ -30,6 +34,8 @@ pub static TARGETS: &[&dyn Target] = &[
     #[cfg(feature = "native")]
     &NATIVE,
     &SIMT,
+    #[cfg(feature = "cuda")]
+    &CUDA,
 ];
 
 /// Targets this build leaves out, with the cargo feature that brings each in (they cost build time
@@ -37,6 +43,8 @@ pub static TARGETS: &[&dyn Target] = &[
 pub static LEFT_OUT: &[(&str, &str)] = &[
     #[cfg(not(feature = "native"))]
     ("native", "native"),
+    #[cfg(not(feature = "cuda"))]
+    ("cuda", "cuda"),
 ];
 
 /// The target called `name`.
