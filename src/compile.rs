@@ -57,6 +57,11 @@ pub struct CompileArgs {
     /// nvdisasm from `scripts/setup-ptxas`).
     #[arg(long)]
     ptxas: bool,
+    /// `--emit ptx|cubin|sass`: where the vecs that lalo puts in `.local` arrays (longer than 4) go: `local`
+    /// (as lalo decided) or `registers` (one per element, compare-and-select access), to see what ptxas does
+    /// with each.
+    #[arg(long, default_value = "local", value_parser = Choice::<ArraysArg>::new("array storage"))]
+    arrays: ArraysArg,
     /// `--emit cubin|sass` and `--ptxas`: ptxas's register limit per thread (`--maxrregcount`; above it, it
     /// spills).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(16..=255))]
@@ -65,6 +70,15 @@ pub struct CompileArgs {
     /// on in debug builds).
     #[arg(long)]
     verify_each: bool,
+}
+
+/// `--arrays`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ArraysArg {
+    /// `.local` arrays.
+    Local,
+    /// Registers.
+    Registers,
 }
 
 /// The formats `lalo compile` writes.
@@ -198,7 +212,14 @@ pub fn run(args: &CompileArgs) -> Result<()> {
                 .into_bytes()
         }
         Emit::Ptx | Emit::Cubin | Emit::Sass => {
-            let opts = ptx::PtxOptions { bounds, sm: args.sm };
+            let opts = ptx::PtxOptions {
+                bounds,
+                sm: args.sm,
+                arrays: match args.arrays {
+                    ArraysArg::Local => ptx::ArrayStorage::Local,
+                    ArraysArg::Registers => ptx::ArrayStorage::Registers,
+                },
+            };
             let text = ptx::emit_structured(k, &structured()?, &opts);
             let assembled = || {
                 ptx::assemble(&text, args.sm, args.maxrregcount).with_context(|| file.clone())

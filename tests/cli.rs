@@ -911,6 +911,27 @@ fn compile_emits_sass_and_cubin_with_local_memory_counted() {
     );
     assert!(err.contains("occupancy "), "{err}");
 
+    // The same stack as registers: no local memory, no stack frame.
+    let out = lalo()
+        .args([
+            "compile",
+            &dfs,
+            "--approach",
+            "vector-locals",
+            "--arrays",
+            "registers",
+        ])
+        .args(["--emit", "sass", "--ptxas"])
+        .output()
+        .unwrap();
+    let err = stderr_of(&out);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains(" 0 bytes stack frame") && err.contains(" 0 local stores"),
+        "{err}"
+    );
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("STL"));
+
     let cubin = dir.path().join("k.cubin");
     let out = lalo()
         .args([

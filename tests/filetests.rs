@@ -210,7 +210,15 @@ fn structured_output(text: &str, source: &str) -> Result<Vec<Section>, String> {
         Ok(words) => lines(spirv::disassemble(&words)),
         Err(e) => format!("error: {e}\n"),
     };
-    let ptx = ptx::emit_structured(k, &sf, &ptx::PtxOptions { bounds, sm: 86 });
+    let ptx = ptx::emit_structured(
+        k,
+        &sf,
+        &ptx::PtxOptions {
+            bounds,
+            sm: 86,
+            ..Default::default()
+        },
+    );
     Ok(vec![
         section("structured", format!("{sf}{verdict}\n")),
         section("wgsl", wgsl),

@@ -7,7 +7,7 @@
 #[allow(dead_code)] // shared with the SPIR-V and WGSL tests, which use the rest
 mod lowered;
 
-use lalo_backends::ptx::{emit, parse_report, ptxas, PtxOptions};
+use lalo_backends::ptx::{emit, parse_report, ptxas, ArrayStorage, PtxOptions};
 use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::{BoundsPolicy, Kernel};
 
@@ -16,9 +16,12 @@ const SMS: [u32; 2] = [86, 90];
 
 fn assemble(k: &Kernel, bounds: BoundsPolicy, what: &str) {
     for sm in SMS {
-        let ptx = emit(k, &PtxOptions { bounds, sm }).unwrap_or_else(|e| panic!("{what}: {e}"));
-        if let Err(e) = ptxas(&ptx, sm) {
-            panic!("{what}, {bounds:?}: {e}\n{ptx}");
+        for arrays in [ArrayStorage::Local, ArrayStorage::Registers] {
+            let opts = PtxOptions { bounds, sm, arrays };
+            let ptx = emit(k, &opts).unwrap_or_else(|e| panic!("{what}: {e}"));
+            if let Err(e) = ptxas(&ptx, sm) {
+                panic!("{what}, {bounds:?}, arrays {arrays:?}: {e}\n{ptx}");
+            }
         }
     }
 }

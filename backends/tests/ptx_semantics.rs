@@ -1,6 +1,7 @@
 //! What the printed PTX computes, checked without a GPU: every module runs on the test-only PTX interpreter
 //! (written from NVIDIA's PTX ISA manual, reading the text only) and must give the reference interpreter's
-//! bits, NaN for NaN: every example under every lowering and bounds policy, and 500 random kernels.
+//! bits, NaN for NaN: every example under every lowering and bounds policy (array locals as `.local` arrays
+//! and as registers), and 500 random kernels.
 
 mod examples;
 mod ptx_run;
@@ -8,6 +9,7 @@ mod ptx_run;
 use examples::example_modules;
 use lalo_backends::inputs::{random_inputs, Inputs};
 use lalo_backends::interp::{self, InterpOptions};
+use lalo_backends::ptx::ArrayStorage;
 use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::{BoundsPolicy, Kernel, Module};
 use lalo_passes::lower::Approach;
@@ -39,18 +41,19 @@ fn in_range(source: &Kernel, inputs: &Inputs) -> bool {
     interp::run_kernel(source, inputs, &interp_opts(BoundsPolicy::Unchecked)).is_ok()
 }
 
-/// Runs `k`'s PTX and the interpreter on `inputs` and fails unless they agree. Returns the PTX interpreter's
-/// instruction count, or `None` where the structured form refuses an `unchecked` constant index out of range
-/// (a broken promise the interpreter may never reach).
-fn same_as_interpreter(
+/// Runs `k`'s PTX (array locals stored as `arrays` says) and the interpreter on `inputs` and fails unless
+/// they agree. Returns the PTX interpreter's instruction count, or `None` where the structured form refuses an
+/// `unchecked` constant index out of range (a broken promise the interpreter may never reach).
+fn same_with_arrays(
     what: &str,
     k: &Kernel,
     inputs: &Inputs,
     bounds: BoundsPolicy,
+    arrays: ArrayStorage,
 ) -> Option<u64> {
     let want = interp::run_kernel(k, inputs, &interp_opts(bounds))
         .unwrap_or_else(|e| panic!("{what}: the interpreter failed: {e}"));
-    let ptx = match PtxKernel::new(k, bounds) {
+    let ptx = match PtxKernel::with_arrays(k, bounds, arrays) {
         Ok(p) => p,
         Err(e) if bounds == BoundsPolicy::Unchecked && e.contains("out of range") => return None,
         Err(e) => panic!("{what}: {e}"),
@@ -83,19 +86,23 @@ fn every_example_under_every_lowering_and_policy_computes_the_interpreters_bits(
                             k.name,
                             bounds.name()
                         );
-                        let instructions = same_as_interpreter(&what, k, &inputs, bounds);
-                        assert!(instructions.is_none_or(|n| n > 0), "{what}");
-                        ran += usize::from(instructions.is_some());
+                        for arrays in [ArrayStorage::Local, ArrayStorage::Registers] {
+                            let what = format!("{what}, arrays {arrays:?}");
+                            let instructions = same_with_arrays(&what, k, &inputs, bounds, arrays);
+                            assert!(instructions.is_none_or(|n| n > 0), "{what}");
+                            ran += usize::from(instructions.is_some());
+                        }
                     }
                 }
             }
         }
     }
-    // Five example files, six lowerings, three policies, two input seeds; `unchecked` runs only in range.
-    assert!(ran >= 5 * 6 * 2 * 2, "only {ran} runs");
+    // Five example files, six lowerings, three policies, two input seeds, two array storages; `unchecked`
+    // runs only in range.
+    assert!(ran >= 5 * 6 * 2 * 2 * 2, "only {ran} runs");
 }
 
-/// Random kernels, each under one lowering and one bounds policy in turn; 500 must run.
+/// Random kernels, each under one lowering, one bounds policy and one array storage in turn; 500 must run.
 #[test]
 fn five_hundred_random_kernels_compute_the_interpreters_bits() {
     let cfg = RandomConfig {
@@ -128,7 +135,15 @@ fn five_hundred_random_kernels_compute_the_interpreters_bits() {
             refused += 1;
             continue;
         }
-        match same_as_interpreter(&what, k, &inputs, bounds) {
+        // Every other kernel with its array locals as registers.
+        let arrays = [ArrayStorage::Local, ArrayStorage::Registers][(seed / 3) as usize % 2];
+        match same_with_arrays(
+            &format!("{what}, arrays {arrays:?}"),
+            k,
+            &inputs,
+            bounds,
+            arrays,
+        ) {
             Some(_) => ran += 1,
             None => refused += 1,
         }

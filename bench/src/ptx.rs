@@ -190,7 +190,15 @@ pub fn sweep(cfg: &PtxSweep, progress: &(dyn Fn(&PtxRow) + Sync)) -> Result<Vec<
                 let estimate = simt::registers(&sf);
                 let mut out = Vec::new();
                 for &sm in &cfg.sms {
-                    let text = ptx::emit_structured(&k, &sf, &PtxOptions { bounds, sm });
+                    let text = ptx::emit_structured(
+                        &k,
+                        &sf,
+                        &PtxOptions {
+                            bounds,
+                            sm,
+                            ..Default::default()
+                        },
+                    );
                     let (local_arrays, local_words) = local_arrays(&text);
                     for &maxrreg in &cfg.maxrregcounts {
                         let row = PtxRow {

@@ -24,7 +24,15 @@ fn the_traversal_kernels_ptx_under_each_lowering_is_the_reviewed_one() {
             &mut |_| {},
         )
         .unwrap_or_else(|e| panic!("{a}: {e}"));
-        let text = emit(&m.kernels[0], &PtxOptions { bounds, sm: 86 }).unwrap();
+        let text = emit(
+            &m.kernels[0],
+            &PtxOptions {
+                bounds,
+                sm: 86,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         // What the snapshot must show for each representation.
         let locals = text.matches(".local").count();
         match a.family() {

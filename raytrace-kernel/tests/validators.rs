@@ -88,8 +88,15 @@ fn the_traversal_kernel_passes_spirv_val_and_ptxas_under_every_lowering_and_size
                 let words = emit(&m.kernels[0], &opts).unwrap_or_else(|e| panic!("{what}: {e}"));
                 spirv_val(&words, &what);
                 for sm in [86, 90] {
-                    let text = ptx::emit(&m.kernels[0], &PtxOptions { bounds, sm })
-                        .unwrap_or_else(|e| panic!("{what}: {e}"));
+                    let text = ptx::emit(
+                        &m.kernels[0],
+                        &PtxOptions {
+                            bounds,
+                            sm,
+                            ..Default::default()
+                        },
+                    )
+                    .unwrap_or_else(|e| panic!("{what}: {e}"));
                     if let Err(e) = ptx::ptxas(&text, sm) {
                         panic!("the traversal kernel, {what}: {e}");
                     }

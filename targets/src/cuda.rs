@@ -72,6 +72,7 @@ impl Target for Cuda {
             &PtxOptions {
                 bounds: o.bounds,
                 sm,
+                ..PtxOptions::default()
             },
         )
         .map_err(|e| format!("PTX: {e}"))?;

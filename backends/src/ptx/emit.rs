@@ -1,6 +1,6 @@
 //! The printer: registers for values and locals, one instruction sequence per [`Inst`] and [`Stmt`].
 
-use super::PtxOptions;
+use super::{ArrayStorage, PtxOptions};
 use crate::structured::{BinOp, Block, Function, Inst, LocalId, Stmt, Ty, UnOp, ValueId};
 use lalo_ir::{Axis, Kernel, Scalar};
 use std::fmt::Write;
@@ -37,6 +37,8 @@ pub(super) struct Printer<'a> {
     inputs: Vec<(String, String)>,
     outputs: Vec<String>,
     scratch: Option<String>,
+    /// Array locals as per-element registers ([`ArrayStorage::Registers`]).
+    arrays_in_registers: bool,
 }
 
 /// The PTX type of arithmetic and comparisons on `s` (bools are `.b32` 0 or 1).
@@ -74,11 +76,13 @@ impl<'a> Printer<'a> {
             inputs: Vec::new(),
             outputs: Vec::new(),
             scratch: None,
+            arrays_in_registers: false,
         }
     }
 
     /// The whole module.
     pub(super) fn print(mut self, o: &PtxOptions) -> String {
+        self.arrays_in_registers = o.arrays == ArrayStorage::Registers;
         let mut params = vec![".param .u64 p_params".to_string()];
         for i in 0..self.k.inputs.len() {
             params.push(format!(".param .u64 p_in{i}"));
@@ -175,7 +179,7 @@ impl<'a> Printer<'a> {
         for l in 0..self.f.locals.len() {
             let local = &self.f.locals[l];
             let repr = match local.ty {
-                Ty::Array(_, len) => {
+                Ty::Array(_, len) if !self.arrays_in_registers => {
                     let name = local.name.clone();
                     LocalRepr::Array {
                         sym: self.local_array(&name, len),
@@ -253,12 +257,21 @@ impl<'a> Printer<'a> {
             Stmt::Def(v) => self.def(*v),
             Stmt::Store(l, v) => self.store(*l, *v),
             Stmt::StoreElem(l, i, x) => {
-                let LocalRepr::Array { sym, .. } = self.locals[l.index()].clone() else {
-                    unreachable!("element stores go to array locals")
-                };
                 let (i, x) = (self.r(*i), self.r(*x));
-                let a = self.local_addr(&sym, &i);
-                self.line(&format!("st.local.b32 [{a}], {x};"));
+                match self.locals[l.index()].clone() {
+                    LocalRepr::Array { sym, .. } => {
+                        let a = self.local_addr(&sym, &i);
+                        self.line(&format!("st.local.b32 [{a}], {x};"));
+                    }
+                    // Every element keeps its value but the one at `i`.
+                    LocalRepr::Regs(rs) => {
+                        for (e, r) in rs.iter().enumerate() {
+                            let p = self.pred();
+                            self.line(&format!("setp.eq.u32 {p}, {i}, {e};"));
+                            self.line(&format!("selp.b32 {r}, {x}, {r}, {p};"));
+                        }
+                    }
+                }
             }
             Stmt::Fill(l, x) => {
                 let x = self.r(*x);
@@ -422,14 +435,7 @@ impl<'a> Printer<'a> {
             }
             Inst::Extract(v, i) => {
                 let (xs, i) = (self.regs_of(v), self.r(i));
-                let d = self.reg();
-                self.line(&format!("mov.b32 {d}, {};", xs[xs.len() - 1]));
-                for e in (0..xs.len() - 1).rev() {
-                    let p = self.pred();
-                    self.line(&format!("setp.eq.u32 {p}, {i}, {e};"));
-                    self.line(&format!("selp.b32 {d}, {}, {d}, {p};", xs[e]));
-                }
-                vec![d]
+                vec![self.select_elem(&xs, &i)]
             }
             Inst::Insert(v, i, x) => {
                 let (xs, i, x) = (self.regs_of(v), self.r(i), self.r(x));
@@ -444,14 +450,16 @@ impl<'a> Printer<'a> {
                 ds
             }
             Inst::LoadElem(l, i) => {
-                let LocalRepr::Array { sym, .. } = self.locals[l.index()].clone() else {
-                    unreachable!("element loads read array locals")
-                };
                 let i = self.r(i);
-                let a = self.local_addr(&sym, &i);
-                let d = self.reg();
-                self.line(&format!("ld.local.b32 {d}, [{a}];"));
-                vec![d]
+                match self.locals[l.index()].clone() {
+                    LocalRepr::Array { sym, .. } => {
+                        let a = self.local_addr(&sym, &i);
+                        let d = self.reg();
+                        self.line(&format!("ld.local.b32 {d}, [{a}];"));
+                        vec![d]
+                    }
+                    LocalRepr::Regs(rs) => vec![self.select_elem(&rs, &i)],
+                }
             }
             Inst::InputLen(b) => {
                 let d = self.reg();
@@ -501,6 +509,19 @@ impl<'a> Printer<'a> {
                 vec![d]
             }
         }
+    }
+
+    /// Element `i` of the registers `xs`: the last one unless a compare-and-select picks an earlier one (the
+    /// structured form has made `i` in range where the bounds policy asks for it).
+    fn select_elem(&mut self, xs: &[String], i: &str) -> String {
+        let d = self.reg();
+        self.line(&format!("mov.b32 {d}, {};", xs[xs.len() - 1]));
+        for e in (0..xs.len() - 1).rev() {
+            let p = self.pred();
+            self.line(&format!("setp.eq.u32 {p}, {i}, {e};"));
+            self.line(&format!("selp.b32 {d}, {}, {d}, {p};", xs[e]));
+        }
+        d
     }
 
     /// One instruction per element of `a`, each writing a fresh register.

@@ -35,6 +35,19 @@ pub struct PtxOptions {
     pub bounds: lalo_ir::BoundsPolicy,
     /// The `.target` architecture, as `sm_NN` without the prefix (86: GA10x such as the RTX 3070; 90: H100).
     pub sm: u32,
+    /// Where the structured form's array locals (the vecs it did not put in registers) go.
+    pub arrays: ArrayStorage,
+}
+
+/// Where array locals go in the PTX: the structured form's decision, or registers regardless.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ArrayStorage {
+    /// A `.local` array, read and written with `ld.local`/`st.local` (what the structured form decided).
+    #[default]
+    Local,
+    /// One register per element, a dynamic element access a compare-and-select over all of them (what lalo
+    /// does for a vec of up to four elements), so that ptxas is shown both forms at every size.
+    Registers,
 }
 
 impl Default for PtxOptions {
@@ -42,6 +55,7 @@ impl Default for PtxOptions {
         PtxOptions {
             bounds: lalo_ir::BoundsPolicy::Restrict,
             sm: 86,
+            arrays: ArrayStorage::Local,
         }
     }
 }

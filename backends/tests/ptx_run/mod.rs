@@ -7,7 +7,7 @@
 
 use lalo_backends::inputs::{BufferData, Inputs};
 use lalo_backends::layout::{workgroup_for, PARAMS_HEADER_WORDS};
-use lalo_backends::ptx::{emit, PtxOptions};
+use lalo_backends::ptx::{emit, ArrayStorage, PtxOptions};
 use lalo_ir::{BoundsPolicy, Kernel};
 use lalo_ptx_interp::{parse, run, Arg, Buffer, Launch, Memory, RunStats};
 
@@ -25,8 +25,21 @@ pub struct PtxKernel {
 impl PtxKernel {
     /// Prints `k` under `bounds` and parses the text.
     pub fn new(k: &Kernel, bounds: BoundsPolicy) -> Result<PtxKernel, String> {
-        let text =
-            emit(k, &PtxOptions { bounds, sm: 86 }).map_err(|e| format!("PTX printer: {e}"))?;
+        PtxKernel::with_arrays(k, bounds, ArrayStorage::Local)
+    }
+
+    /// Prints `k` under `bounds` with its array locals stored as `arrays` says, and parses the text.
+    pub fn with_arrays(
+        k: &Kernel,
+        bounds: BoundsPolicy,
+        arrays: ArrayStorage,
+    ) -> Result<PtxKernel, String> {
+        let opts = PtxOptions {
+            bounds,
+            sm: 86,
+            arrays,
+        };
+        let text = emit(k, &opts).map_err(|e| format!("PTX printer: {e}"))?;
         let module = parse(&text)
             .map_err(|e| format!("PTX interpreter cannot read the printed text: {e}"))?;
         Ok(PtxKernel {
