@@ -249,23 +249,36 @@ pub fn simt_series(t: &Table, column: &str) -> Result<Vec<Series>> {
     ] {
         t.column(c)?;
     }
+    Ok(series_per_lowering(
+        t,
+        |r| t.get(r, "backend") == "simt" && t.get(r, "status") == "ok",
+        "stack_size",
+        |r| num(t.get(r, column)),
+    ))
+}
+
+/// One series per lowering (`approach/variant`) of the rows `keep` accepts: `y` of each row against its
+/// column `x`, in increasing `x`.
+fn series_per_lowering(
+    t: &Table,
+    keep: impl Fn(&[String]) -> bool,
+    x: &str,
+    y: impl Fn(&[String]) -> Option<f64>,
+) -> Vec<Series> {
     let mut out: Vec<Series> = Vec::new();
-    for row in &t.rows {
-        if t.get(row, "backend") != "simt" || t.get(row, "status") != "ok" {
-            continue;
-        }
+    for row in t.rows.iter().filter(|r| keep(r)) {
         let label = match t.get(row, "variant") {
             "-" | "" => t.get(row, "approach").to_string(),
             v => format!("{}/{v}", t.get(row, "approach")),
         };
-        let (Some(n), Some(y)) = (num(t.get(row, "stack_size")), num(t.get(row, column))) else {
+        let (Some(n), Some(v)) = (num(t.get(row, x)), y(row)) else {
             continue;
         };
         match out.iter_mut().find(|s| s.label == label) {
-            Some(s) => s.points.push((n, y)),
+            Some(s) => s.points.push((n, v)),
             None => out.push(Series {
                 label,
-                points: vec![(n, y)],
+                points: vec![(n, v)],
                 over: Vec::new(),
             }),
         }
@@ -273,7 +286,7 @@ pub fn simt_series(t: &Table, column: &str) -> Result<Vec<Series>> {
     for s in &mut out {
         s.points.sort_by(|a, b| a.0.total_cmp(&b.0));
     }
-    Ok(out)
+    out
 }
 
 fn log_range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {

@@ -1,6 +1,6 @@
 //! The PTX study's figures: what ptxas decided per lowering against the stack size.
 
-use super::{both, draw_series, legend, log_range, num, Figure, Series};
+use super::{both, draw_series, legend, log_range, num, series_per_lowering, Figure, Series};
 use crate::csv::Table;
 use anyhow::{anyhow, Result};
 use plotters::coord::Shift;
@@ -25,35 +25,13 @@ pub fn ptx_series(t: &Table, kernel: &str, sm: u32, y: Column) -> Result<Vec<Ser
         t.column(c)?;
     }
     let sm = sm.to_string();
-    let mut out: Vec<Series> = Vec::new();
-    for row in &t.rows {
-        if t.get(row, "kernel") != kernel
-            || t.get(row, "sm") != sm
-            || !t.get(row, "maxrregcount").is_empty()
-            || t.get(row, "status") != "ok"
-        {
-            continue;
-        }
-        let label = match t.get(row, "variant") {
-            "-" | "" => t.get(row, "approach").to_string(),
-            v => format!("{}/{v}", t.get(row, "approach")),
-        };
-        let (Some(n), Some(v)) = (num(t.get(row, "stack")), y(t, row)) else {
-            continue;
-        };
-        match out.iter_mut().find(|s| s.label == label) {
-            Some(s) => s.points.push((n, v)),
-            None => out.push(Series {
-                label,
-                points: vec![(n, v)],
-                over: Vec::new(),
-            }),
-        }
-    }
-    for s in &mut out {
-        s.points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    }
-    Ok(out)
+    let keep = |r: &[String]| {
+        t.get(r, "kernel") == kernel
+            && t.get(r, "sm") == sm
+            && t.get(r, "maxrregcount").is_empty()
+            && t.get(r, "status") == "ok"
+    };
+    Ok(series_per_lowering(t, keep, "stack", |r| y(t, r)))
 }
 
 /// The registers and local-memory figures of the traversal kernel for each architecture in the CSV.
