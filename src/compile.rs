@@ -6,7 +6,7 @@ use crate::lowering::ApproachArgs;
 use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::ValueEnum;
-use lalo_backends::{ptx, spirv, structured, wgsl};
+use lalo_backends::{llvm, ptx, spirv, structured, wgsl};
 use lalo_ir::BoundsPolicy;
 use lalo_passes::manager::RunOptions;
 use std::path::PathBuf;
@@ -40,9 +40,9 @@ pub struct CompileArgs {
     /// `--kernel raytrace`, whose stack accesses are all guarded).
     #[arg(long, value_parser = Choice::<BoundsArg>::new("bounds policy"))]
     bounds: Option<BoundsArg>,
-    /// Output format: spv (binary), spvasm (disassembly), wgsl, ptx, cubin (ptxas's binary), sass (nvdisasm's
-    /// listing), ir, structured, clif (Cranelift IR) or asm (native machine code) (default: from the -o
-    /// extension, else wgsl).
+    /// Output format: spv (binary), spvasm (disassembly), wgsl, ptx, llvm (LLVM IR for NVPTX), cubin (ptxas's
+    /// binary), sass (nvdisasm's listing), ir, structured, clif (Cranelift IR) or asm (native machine code)
+    /// (default: from the -o extension, else wgsl).
     #[arg(long, value_parser = Choice::<Emit>::new("output format"))]
     emit: Option<Emit>,
     /// Write the output here instead of standard output (required for --emit spv and cubin).
@@ -62,6 +62,10 @@ pub struct CompileArgs {
     /// with each.
     #[arg(long, default_value = "local", value_parser = Choice::<ArraysArg>::new("array storage"))]
     arrays: ArraysArg,
+    /// `--emit ptx|cubin|sass`: who writes the PTX: `lalo` (its PTX printer) or `llvm` (its LLVM IR printer,
+    /// then Debian's `opt-16 -O3` and `llc-16` for NVPTX, as accelerate-llvm-ptx goes).
+    #[arg(long, default_value = "lalo", value_parser = Choice::<PtxFrom>::new("PTX producer"))]
+    ptx_from: PtxFrom,
     /// `--emit cubin|sass` and `--ptxas`: ptxas's register limit per thread (`--maxrregcount`; above it, it
     /// spills).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(16..=255))]
@@ -70,6 +74,15 @@ pub struct CompileArgs {
     /// on in debug builds).
     #[arg(long)]
     verify_each: bool,
+}
+
+/// `--ptx-from`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum PtxFrom {
+    /// lalo's PTX printer.
+    Lalo,
+    /// lalo's LLVM IR printer and LLVM's NVPTX backend.
+    Llvm,
 }
 
 /// `--arrays`.
@@ -91,8 +104,11 @@ enum Emit {
     SpvAsm,
     /// WGSL text.
     Wgsl,
-    /// NVIDIA PTX text (for `--sm`).
+    /// NVIDIA PTX text (for `--sm`), from lalo's printer or LLVM's (`--ptx-from`).
     Ptx,
+    /// LLVM IR text for the NVPTX target (the seed's path to the GPU).
+    #[value(alias = "ll")]
+    Llvm,
     /// The PTX assembled by ptxas for `--sm` (an ELF cubin).
     Cubin,
     /// The cubin's SASS, as nvdisasm lists it.
@@ -189,6 +205,7 @@ pub fn run(args: &CompileArgs) -> Result<()> {
             lalo_ir::text::print_module(&single).into_bytes()
         }
         Emit::Structured => structured()?.to_string().into_bytes(),
+        Emit::Llvm => llvm::emit_structured(k, &structured()?).into_bytes(),
         #[cfg(not(feature = "native"))]
         Emit::Clif | Emit::Asm => anyhow::bail!(
             "`--emit clif|asm` prints Cranelift's code, which this build leaves out; build lalo with \
@@ -220,7 +237,16 @@ pub fn run(args: &CompileArgs) -> Result<()> {
                     ArraysArg::Registers => ptx::ArrayStorage::Registers,
                 },
             };
-            let text = ptx::emit_structured(k, &structured()?, &opts);
+            let text = match args.ptx_from {
+                PtxFrom::Lalo => ptx::emit_structured(k, &structured()?, &opts),
+                PtxFrom::Llvm => {
+                    if args.arrays == ArraysArg::Registers {
+                        bail!("--arrays registers is lalo's PTX printer's choice; LLVM decides for itself");
+                    }
+                    let ll = llvm::emit_structured(k, &structured()?);
+                    llvm::to_ptx(&ll, args.sm).with_context(|| file.clone())?
+                }
+            };
             let assembled = || {
                 ptx::assemble(&text, args.sm, args.maxrregcount).with_context(|| file.clone())
             };

@@ -7,6 +7,7 @@ pub mod gpu;
 pub mod inputs;
 pub mod interp;
 pub mod layout;
+pub mod llvm;
 pub mod ptx;
 pub mod simt;
 pub mod spirv;

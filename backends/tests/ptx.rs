@@ -38,6 +38,30 @@ fn every_example_under_every_lowering_and_policy_assembles() {
     assert!(n >= 5 * 6 * 3, "{n} configurations");
 }
 
+/// LLVM's PTX of every example under every lowering (lalo's LLVM IR through `opt-16` and `llc-16`) assembles
+/// too, and keeps floats IEEE: every f32 add, sub and mul is `.rn` (none that ptxas could fuse).
+#[test]
+fn llvms_ptx_of_every_example_assembles_and_keeps_floats_ieee() {
+    let mut n = 0;
+    for (name, l, k) in lowered::lowered_examples() {
+        let ll = lalo_backends::llvm::emit(&k, BoundsPolicy::Restrict).unwrap();
+        let ptx = lalo_backends::llvm::to_ptx(&ll, 86)
+            .unwrap_or_else(|e| panic!("{name} under {}: {e}", l.label));
+        for line in ptx.lines().map(str::trim) {
+            for op in ["add.f32", "sub.f32", "mul.f32", ".ftz", ".approx"] {
+                assert!(!line.contains(op), "{name} under {}: `{line}`", l.label);
+            }
+        }
+        for sm in SMS {
+            if let Err(e) = lalo_backends::ptx::ptxas(&ptx, sm) {
+                panic!("{name} under {}, LLVM's PTX: {e}\n{ptx}", l.label);
+            }
+        }
+        n += 1;
+    }
+    assert!(n >= 5 * 6, "{n} modules");
+}
+
 #[test]
 fn random_kernels_assemble() {
     let cfg = RandomConfig {

@@ -1,7 +1,8 @@
 //! What the printed PTX computes, checked without a GPU: every module runs on the test-only PTX interpreter
 //! (written from NVIDIA's PTX ISA manual, reading the text only) and must give the reference interpreter's
-//! bits, NaN for NaN: every example under every lowering and bounds policy (array locals as `.local` arrays
-//! and as registers), and 500 random kernels.
+//! bits, NaN for NaN: every example under every lowering and bounds policy as lalo's PTX (array locals as
+//! `.local` arrays and as registers) and as LLVM's (lalo's LLVM IR through `opt-16` and `llc-16`), and 500
+//! random kernels as lalo's PTX.
 
 mod examples;
 mod ptx_run;
@@ -41,19 +42,23 @@ fn in_range(source: &Kernel, inputs: &Inputs) -> bool {
     interp::run_kernel(source, inputs, &interp_opts(BoundsPolicy::Unchecked)).is_ok()
 }
 
-/// Runs `k`'s PTX (array locals stored as `arrays` says) and the interpreter on `inputs` and fails unless
-/// they agree. Returns the PTX interpreter's instruction count, or `None` where the structured form refuses an
+/// Runs `k`'s PTX (lalo's with array locals stored as `arrays` says, or LLVM's for `None`) and the
+/// interpreter on `inputs` and fails unless they agree. Returns the PTX interpreter's instruction count, or `None` where the structured form refuses an
 /// `unchecked` constant index out of range (a broken promise the interpreter may never reach).
 fn same_with_arrays(
     what: &str,
     k: &Kernel,
     inputs: &Inputs,
     bounds: BoundsPolicy,
-    arrays: ArrayStorage,
+    arrays: Option<ArrayStorage>,
 ) -> Option<u64> {
     let want = interp::run_kernel(k, inputs, &interp_opts(bounds))
         .unwrap_or_else(|e| panic!("{what}: the interpreter failed: {e}"));
-    let ptx = match PtxKernel::with_arrays(k, bounds, arrays) {
+    let ptx = match arrays {
+        None => PtxKernel::from_llvm(k, bounds),
+        Some(arrays) => PtxKernel::with_arrays(k, bounds, arrays),
+    };
+    let ptx = match ptx {
         Ok(p) => p,
         Err(e) if bounds == BoundsPolicy::Unchecked && e.contains("out of range") => return None,
         Err(e) => panic!("{what}: {e}"),
@@ -86,7 +91,11 @@ fn every_example_under_every_lowering_and_policy_computes_the_interpreters_bits(
                             k.name,
                             bounds.name()
                         );
-                        for arrays in [ArrayStorage::Local, ArrayStorage::Registers] {
+                        for arrays in [
+                            Some(ArrayStorage::Local),
+                            Some(ArrayStorage::Registers),
+                            None,
+                        ] {
                             let what = format!("{what}, arrays {arrays:?}");
                             let instructions = same_with_arrays(&what, k, &inputs, bounds, arrays);
                             assert!(instructions.is_none_or(|n| n > 0), "{what}");
@@ -97,9 +106,9 @@ fn every_example_under_every_lowering_and_policy_computes_the_interpreters_bits(
             }
         }
     }
-    // Five example files, six lowerings, three policies, two input seeds, two array storages; `unchecked`
-    // runs only in range.
-    assert!(ran >= 5 * 6 * 2 * 2 * 2, "only {ran} runs");
+    // Five example files, six lowerings, three policies, two input seeds, three producers; `unchecked` runs
+    // only in range.
+    assert!(ran >= 5 * 6 * 2 * 2 * 3, "only {ran} runs");
 }
 
 /// Random kernels, each under one lowering, one bounds policy and one array storage in turn; 500 must run.
@@ -142,7 +151,7 @@ fn five_hundred_random_kernels_compute_the_interpreters_bits() {
             k,
             &inputs,
             bounds,
-            arrays,
+            Some(arrays),
         ) {
             Some(_) => ran += 1,
             None => refused += 1,

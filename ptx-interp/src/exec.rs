@@ -74,6 +74,10 @@ pub struct Launch {
     pub block: [u32; 3],
     /// Instructions one thread may execute before the run fails (a loop that never ends).
     pub fuel: u64,
+    /// Whether reading a local byte before it is written fails the run (else it reads as 0 and is counted
+    /// in [`RunStats::unwritten_local_reads`]): LLVM's code may read a stack slot's bytes it never wrote and
+    /// then discard them, lalo's printer never does.
+    pub strict_local: bool,
 }
 
 /// What a run did.
@@ -82,6 +86,8 @@ pub struct RunStats {
     pub threads: u64,
     /// Instructions executed over all threads (a guarded-off instruction counts).
     pub instructions: u64,
+    /// Local loads that read a byte nothing had written (only without [`Launch::strict_local`]).
+    pub unwritten_local_reads: u64,
 }
 
 struct Thread<'a> {
@@ -94,6 +100,7 @@ struct Thread<'a> {
     tid: [u32; 3],
     ctaid: [u32; 3],
     launch: &'a Launch,
+    unwritten_local_reads: u64,
 }
 
 /// Runs `e` over `launch` with `args` (one per parameter) on `mem`.
@@ -146,8 +153,10 @@ pub fn run(
                                 tid: [tx, ty, tz],
                                 ctaid: [cx, cy, cz],
                                 launch,
+                                unwritten_local_reads: 0,
                             };
                             stats.instructions += t.run(mem)?;
+                            stats.unwritten_local_reads += t.unwritten_local_reads;
                             stats.threads += 1;
                         }
                     }
@@ -169,6 +178,7 @@ fn bits(x: f32) -> u64 {
 /// Sign-extends the low `w` bits of `v`.
 fn sext(v: u64, w: Width) -> i64 {
     match w {
+        Width::W16 => v as u16 as i16 as i64,
         Width::W32 => v as u32 as i32 as i64,
         _ => v as i64,
     }
@@ -315,6 +325,14 @@ impl Thread<'_> {
                 };
                 self.write(inst, v);
             }
+            Op::Abs(t) => {
+                let a = self.src(inst, 1, t.width())?;
+                let v = match t {
+                    Ty::F32 => a & 0x7fff_ffff,
+                    _ => sext(a, t.width()).wrapping_abs() as u64,
+                };
+                self.write(inst, v);
+            }
             Op::Not(t) => {
                 let a = self.src(inst, 1, t.width())?;
                 self.write(inst, if t == Ty::Pred { u64::from(a == 0) } else { !a });
@@ -355,6 +373,30 @@ impl Thread<'_> {
                 };
                 self.write(inst, bits(v));
             }
+            Op::FMinMax { max, nan } => {
+                let (a, b) = (
+                    f(self.src(inst, 1, Width::W32)?),
+                    f(self.src(inst, 2, Width::W32)?),
+                );
+                let v = match (a.is_nan(), b.is_nan()) {
+                    (true, true) => 0x7fff_ffff,
+                    (true, false) | (false, true) if nan => 0x7fff_ffff,
+                    (true, false) => bits(b),
+                    (false, true) => bits(a),
+                    // Equal values: the same bits, or zeros of both signs, where -0 is the smaller.
+                    _ if a == b => {
+                        let (na, nb) = (a.is_sign_negative(), b.is_sign_negative());
+                        match (max, na && nb, na || nb) {
+                            (true, false, _) => bits(a.abs()),
+                            (false, _, true) => bits(-a.abs()),
+                            _ => bits(a),
+                        }
+                    }
+                    _ if (a < b) != max => bits(a),
+                    _ => bits(b),
+                };
+                self.write(inst, v);
+            }
             Op::Fma => {
                 let w = Width::W32;
                 let (a, b, c) = (
@@ -363,6 +405,10 @@ impl Thread<'_> {
                     f(self.src(inst, 3, w)?),
                 );
                 self.write(inst, bits(a.mul_add(b, c)));
+            }
+            Op::Rcp => {
+                let a = f(self.src(inst, 1, Width::W32)?);
+                self.write(inst, bits(1.0 / a));
             }
             Op::Sqrt => {
                 let a = f(self.src(inst, 1, Width::W32)?);
@@ -512,7 +558,7 @@ impl Thread<'_> {
         })
     }
 
-    fn load(&self, inst: &Inst, space: Space, t: Ty, mem: &Memory) -> Result<u64, ExecError> {
+    fn load(&mut self, inst: &Inst, space: Space, t: Ty, mem: &Memory) -> Result<u64, ExecError> {
         let (base, addr) = self.address(inst, 1)?;
         let size = (t.width().bits() / 8) as u64;
         if space == Space::Param {
@@ -532,10 +578,13 @@ impl Thread<'_> {
             Place::Local(o) => {
                 let o = o as usize;
                 if let Some(i) = (o..o + size as usize).find(|&i| !self.local_written[i]) {
-                    return Err(self.fail(
-                        inst,
-                        format!("reads local byte {i} before anything wrote it"),
-                    ));
+                    if self.launch.strict_local {
+                        return Err(self.fail(
+                            inst,
+                            format!("reads local byte {i} before anything wrote it"),
+                        ));
+                    }
+                    self.unwritten_local_reads += 1;
                 }
                 self.local[o..o + size as usize].to_vec()
             }

@@ -3,6 +3,9 @@
 /// A type of a register or of an instruction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Ty {
+    B16,
+    U16,
+    S16,
     B32,
     U32,
     S32,
@@ -17,6 +20,9 @@ impl Ty {
     /// The type called `s` (without its dot).
     pub(crate) fn parse(s: &str) -> Option<Ty> {
         Some(match s {
+            "b16" => Ty::B16,
+            "u16" => Ty::U16,
+            "s16" => Ty::S16,
             "b32" => Ty::B32,
             "u32" => Ty::U32,
             "s32" => Ty::S32,
@@ -32,6 +38,7 @@ impl Ty {
     /// The register width that holds a value of this type.
     pub(crate) fn width(self) -> Width {
         match self {
+            Ty::B16 | Ty::U16 | Ty::S16 => Width::W16,
             Ty::B32 | Ty::U32 | Ty::S32 | Ty::F32 => Width::W32,
             Ty::B64 | Ty::U64 | Ty::S64 => Width::W64,
             Ty::Pred => Width::Pred,
@@ -40,7 +47,7 @@ impl Ty {
 
     /// Whether arithmetic on this type is signed.
     pub(crate) fn signed(self) -> bool {
-        matches!(self, Ty::S32 | Ty::S64)
+        matches!(self, Ty::S16 | Ty::S32 | Ty::S64)
     }
 
     /// Whether this is an integer (or untyped bits) type.
@@ -52,6 +59,7 @@ impl Ty {
 /// What a register holds: 32 or 64 bits, or a predicate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Width {
+    W16,
     W32,
     W64,
     Pred,
@@ -61,6 +69,7 @@ impl Width {
     /// Bits of a value of this width (1 for a predicate).
     pub(crate) fn bits(self) -> u32 {
         match self {
+            Width::W16 => 16,
             Width::W32 => 32,
             Width::W64 => 64,
             Width::Pred => 1,
@@ -162,14 +171,24 @@ pub enum Op {
     },
     Int(IntOp, Ty),
     Neg(Ty),
+    /// `abs`: of a two's-complement integer (the most negative one is its own), or an f32's sign cleared.
+    Abs(Ty),
     Not(Ty),
     /// `mul.wide.{u32,s32}`: the full 64-bit product.
     MulWide(Ty),
     /// `mad.lo`: `a * b + c`, low bits.
     MadLo(Ty),
     Float(FloatOp),
+    /// `min.f32`/`max.f32`: a NaN operand yields the other, two NaNs the canonical NaN; with `.NaN`, any NaN
+    /// operand yields the canonical NaN.
+    FMinMax {
+        max: bool,
+        nan: bool,
+    },
     Fma,
     Sqrt,
+    /// `rcp.rn.f32`: the correctly rounded `1 / x`.
+    Rcp,
     Setp(Cmp, Ty),
     Selp(Ty),
     Cvt {
@@ -287,12 +306,30 @@ pub(crate) fn decode(opcode: &str) -> Result<Op, String> {
         ["xor", t] => Op::Int(IntOp::Xor, ty(t)?),
         ["shl", t] => Op::Int(IntOp::Shl, int_ty(t)?),
         ["shr", t] => Op::Int(IntOp::Shr, int_ty(t)?),
+        ["min", "f32"] => Op::FMinMax {
+            max: false,
+            nan: false,
+        },
+        ["max", "f32"] => Op::FMinMax {
+            max: true,
+            nan: false,
+        },
+        ["min", "NaN", "f32"] => Op::FMinMax {
+            max: false,
+            nan: true,
+        },
+        ["max", "NaN", "f32"] => Op::FMinMax {
+            max: true,
+            nan: true,
+        },
         ["min", t] => Op::Int(IntOp::Min, int_ty(t)?),
         ["max", t] => Op::Int(IntOp::Max, int_ty(t)?),
         ["neg", t] if matches!(*t, "s32" | "s64" | "f32") => Op::Neg(ty(t)?),
+        ["abs", t] if matches!(*t, "s32" | "s64" | "f32") => Op::Abs(ty(t)?),
         ["not", t] => Op::Not(ty(t)?),
         ["fma", "rn", "f32"] => Op::Fma,
         ["sqrt", "rn", "f32"] => Op::Sqrt,
+        ["rcp", "rn", "f32"] => Op::Rcp,
         ["setp", c, t] => Op::Setp(
             cmp(c).ok_or_else(|| format!("unknown comparison in `{opcode}`"))?,
             ty(t)?,
@@ -389,7 +426,7 @@ impl Op {
         use Width::*;
         let w = |t: Ty| Some(t.width());
         match self {
-            Op::Mov(t) | Op::Neg(t) | Op::Not(t) => vec![w(t), w(t)],
+            Op::Mov(t) | Op::Neg(t) | Op::Abs(t) | Op::Not(t) => vec![w(t), w(t)],
             Op::Ld(_, t) => vec![w(t), None],
             Op::St(_, t) => vec![None, w(t)],
             Op::Cvta { .. } => vec![Some(W64), Some(W64)],
@@ -397,9 +434,9 @@ impl Op {
             Op::Int(_, t) => vec![w(t), w(t), w(t)],
             Op::MulWide(_) => vec![Some(W64), Some(W32), Some(W32)],
             Op::MadLo(t) => vec![w(t), w(t), w(t), w(t)],
-            Op::Float(_) => vec![Some(W32); 3],
+            Op::Float(_) | Op::FMinMax { .. } => vec![Some(W32); 3],
             Op::Fma => vec![Some(W32); 4],
-            Op::Sqrt => vec![Some(W32); 2],
+            Op::Sqrt | Op::Rcp => vec![Some(W32); 2],
             Op::Setp(_, t) => vec![Some(Pred), w(t), w(t)],
             Op::Selp(t) => vec![w(t), w(t), w(t), Some(Pred)],
             Op::Cvt { to, from, .. } => vec![w(to), w(from)],

@@ -66,6 +66,25 @@ pub(crate) fn lex(src: &str) -> Result<Vec<Token>, ParseError> {
                     advance(&mut i, &mut line, &mut col, ch);
                 }
             }
+        } else if c == '"' {
+            // A string (of a `.pragma`): one word, quotes included.
+            let start = i;
+            loop {
+                let ch = chars[i];
+                advance(&mut i, &mut line, &mut col, ch);
+                if i >= chars.len() {
+                    return Err(ParseError::at(l0, c0, "unterminated string"));
+                }
+                if chars[i] == '"' {
+                    advance(&mut i, &mut line, &mut col, '"');
+                    break;
+                }
+            }
+            out.push(Token {
+                tok: Tok::Word(chars[start..i].iter().collect()),
+                line: l0,
+                col: c0,
+            });
         } else if c.is_ascii_digit() {
             let start = i;
             while i < chars.len() && (chars[i].is_ascii_alphanumeric() || chars[i] == '.') {

@@ -5,7 +5,8 @@
 //! The subset: `.entry` functions with 32- and 64-bit integer parameters; `.reg` registers of `.b32`, `.u32`,
 //! `.s32`, `.f32`, `.b64`, `.u64`, `.s64` and `.pred`; `.local` arrays; `mov`, `ld`/`st` on the param, global,
 //! local and generic spaces, `cvta`; integer `add`, `sub`, `mul.lo|hi|wide`, `mad.lo`, `div`, `rem`, `and`,
-//! `or`, `xor`, `not`, `shl`, `shr`, `min`, `max`, `neg`; f32 `add|sub|mul|div.rn`, `fma.rn`, `sqrt.rn`;
+//! `or`, `xor`, `not`, `shl`, `shr`, `min`, `max`, `neg`, `abs`; f32 `add|sub|mul|div.rn`, `fma.rn`, `sqrt.rn`,
+//! `min`, `max`, `neg`, `abs`;
 //! `setp` with every comparison, `selp`, `cvt`; `bra` and `ret`, each with an optional guard.
 //!
 //! It is stricter than hardware where hardware's answer is not defined: reading a register or local byte

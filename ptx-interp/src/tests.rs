@@ -21,6 +21,7 @@ fn try_eval(body: &str) -> Result<u32, String> {
         grid: [1, 1, 1],
         block: [1, 1, 1],
         fuel: 10_000,
+        strict_local: true,
     };
     run(&m.entries[0], &launch, &[Arg::Buffer(out)], &mut mem).map_err(|e| e.to_string())?;
     Ok(mem.buffers[out].words()[0])
@@ -136,6 +137,25 @@ fn rounded_float_operations_are_ieee_and_keep_subnormals() {
 }
 
 #[test]
+fn float_min_and_max_return_the_number_beside_a_nan_and_order_the_zeros() {
+    let op = |o: &str, a: &str, b: &str| {
+        eval(&format!(
+            "mov.b32 %r2, {a};\nmov.b32 %r3, {b};\n{o}.f32 %r1, %r2, %r3;"
+        ))
+    };
+    let (nan, one, two) = ("0f7FC00000", "0f3F800000", "0f40000000");
+    assert_eq!(op("min", nan, one), 0x3F80_0000);
+    assert_eq!(op("max", one, nan), 0x3F80_0000);
+    assert_eq!(op("min", nan, nan), 0x7fff_ffff);
+    assert_eq!(op("min", one, two), 0x3F80_0000);
+    assert_eq!(op("max", one, two), 0x4000_0000);
+    assert_eq!(op("min", "0f00000000", "0f80000000"), 0x8000_0000);
+    assert_eq!(op("max", "0f80000000", "0f00000000"), 0);
+    assert_eq!(op("max.NaN", one, nan), 0x7fff_ffff);
+    assert_eq!(op("min.NaN", one, two), 0x3F80_0000);
+}
+
+#[test]
 fn unrounded_float_arithmetic_is_refused() {
     let e = try_eval("mov.b32 %r2, 0f3F800000;\nadd.f32 %r1, %r2, %r2;").unwrap_err();
     assert!(e.contains("contracted into an fma"), "{e}");
@@ -172,6 +192,20 @@ fn integer_arithmetic_wraps_and_widens() {
     assert_eq!(eval("mov.b32 %r2, -7;\nmin.u32 %r1, %r2, 2;"), 2);
     assert_eq!(eval("mov.b32 %r2, 5;\nneg.s32 %r1, %r2;"), (-5i32) as u32);
     assert_eq!(eval("mov.b32 %r2, 5;\nnot.b32 %r1, %r2;"), !5);
+    assert_eq!(eval("mov.b32 %r2, -5;\nabs.s32 %r1, %r2;"), 5);
+    // 16-bit registers: truncation, sign extension, 16-bit wrapping.
+    let b16 = ".reg .b16 %rs<3>;\nmov.b32 %r2, 0x1ffff;\ncvt.u16.u32 %rs1, %r2;\nadd.s16 %rs2, %rs1, 2;\n";
+    assert_eq!(eval(&format!("{b16}cvt.u32.u16 %r1, %rs2;")), 1);
+    assert_eq!(eval(&format!("{b16}cvt.s32.s16 %r1, %rs1;")), u32::MAX);
+    assert_eq!(
+        f32_of("mov.b32 %r2, 0f40000000;\nrcp.rn.f32 %r1, %r2;"),
+        0.5
+    );
+    // The most negative integer is its own absolute value.
+    assert_eq!(
+        eval("mov.b32 %r2, 0x80000000;\nabs.s32 %r1, %r2;"),
+        0x8000_0000
+    );
 }
 
 #[test]
@@ -247,6 +281,7 @@ fn every_thread_runs_with_its_own_ids() {
         grid: [3, 1, 1],
         block: [4, 1, 1],
         fuel: 100,
+        strict_local: true,
     };
     let stats = run(
         &m.entries[0],

@@ -17,6 +17,8 @@ pub const THREAD_FUEL: u64 = 50_000_000;
 /// A kernel printed to PTX and parsed back by the interpreter.
 pub struct PtxKernel {
     kernel: Kernel,
+    /// Whether the text is LLVM's (which may read stack bytes it never wrote; lalo's printer must not).
+    llvm: bool,
     /// The printed text, for messages.
     pub text: String,
     module: lalo_ptx_interp::Module,
@@ -26,6 +28,32 @@ impl PtxKernel {
     /// Prints `k` under `bounds` and parses the text.
     pub fn new(k: &Kernel, bounds: BoundsPolicy) -> Result<PtxKernel, String> {
         PtxKernel::with_arrays(k, bounds, ArrayStorage::Local)
+    }
+
+    /// `k` printed as LLVM IR under `bounds`, compiled to PTX by LLVM's NVPTX backend (`opt-16`, `llc-16`), and
+    /// parsed.
+    pub fn from_llvm(k: &Kernel, bounds: BoundsPolicy) -> Result<PtxKernel, String> {
+        let ll = lalo_backends::llvm::emit(k, bounds).map_err(|e| format!("LLVM printer: {e}"))?;
+        let text = lalo_backends::llvm::to_ptx(&ll, 86).map_err(|e| format!("{e}\n{ll}"))?;
+        let module = parse(&text)
+            .map_err(|e| format!("PTX interpreter cannot read LLVM's PTX: {e}\n{text}"))?;
+        Ok(PtxKernel {
+            kernel: k.clone(),
+            llvm: true,
+            text,
+            module,
+        })
+    }
+
+    /// PTX `text` of `k`, parsed (lenient on local memory, as for LLVM's).
+    pub fn from_text(k: &Kernel, text: String) -> PtxKernel {
+        let module = parse(&text).unwrap_or_else(|e| panic!("{e}"));
+        PtxKernel {
+            kernel: k.clone(),
+            llvm: true,
+            text,
+            module,
+        }
     }
 
     /// Prints `k` under `bounds` with its array locals stored as `arrays` says, and parses the text.
@@ -44,6 +72,7 @@ impl PtxKernel {
             .map_err(|e| format!("PTX interpreter cannot read the printed text: {e}"))?;
         Ok(PtxKernel {
             kernel: k.clone(),
+            llvm: false,
             text,
             module,
         })
@@ -87,6 +116,7 @@ impl PtxKernel {
             ],
             block: [block.0, block.1, block.2],
             fuel: THREAD_FUEL,
+            strict_local: !self.llvm,
         };
         let stats = run(entry, &launch, &args, &mut mem).map_err(|e| e.to_string())?;
         let data = outputs
