@@ -164,3 +164,41 @@ fn five_hundred_random_kernels_compute_the_interpreters_bits() {
         "{ran} ran, {rejected} rejected, {refused} refused"
     );
 }
+
+/// What the interpreter found on the random kernels through LLVM, pinned: LLVM 16's NVPTX backend turns
+/// `select(fcmp ogt x, -0.0), x, -0.0` (lalo's `max` of floats) into `max.f32` (it does so at `-O0` too),
+/// which does not keep the IR's choice between zeros of both signs: for x = +0.0 the IR, and lalo's PTX, give
+/// -0.0; `max.f32` of +0.0 and -0.0 gives +0.0 in the interpreter (which orders -0 below +0, as IEEE 754-2019
+/// does; where a zero's sign is left open, as IEEE 754-2008's maxNum leaves it, the result is no longer
+/// defined at all), so `1 / max(x, -0.0)` is +inf where it should be -inf. Where LLVM stops doing this, this
+/// test fails, and the random kernels can run through LLVM too.
+#[test]
+fn llvm_16_turns_a_select_of_an_ordered_compare_into_max_f32_and_flips_a_signed_zero() {
+    let m = lalo_ir::text::parse_module(
+        "kernel m dims(1) grid(1) {\n  param a: f32;\n  output o: f32;\n  div(1.0, max($a, -0.0))\n}\n",
+    )
+    .unwrap();
+    let k = &m.kernels[0];
+    let inputs = Inputs {
+        grid: (1, 1),
+        params: vec![lalo_ir::Literal::f32(0.0)],
+        buffers: vec![],
+    };
+    let bounds = BoundsPolicy::Restrict;
+    let want = interp::run_kernel(k, &inputs, &interp_opts(bounds)).unwrap();
+    assert_eq!(f32::from_bits(want[0].words[0]), f32::NEG_INFINITY);
+    let lalo = PtxKernel::new(k, bounds).unwrap().run(&inputs).unwrap().0;
+    assert_eq!(
+        lalo[0].words, want[0].words,
+        "lalo's PTX keeps the IR's -0.0"
+    );
+    let llvm = PtxKernel::from_llvm(k, bounds).unwrap();
+    assert!(llvm.text.contains("max.f32"), "{}", llvm.text);
+    let got = llvm.run(&inputs).unwrap().0;
+    assert_eq!(
+        f32::from_bits(got[0].words[0]),
+        f32::INFINITY,
+        "{}",
+        llvm.text
+    );
+}

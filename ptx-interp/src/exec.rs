@@ -383,7 +383,8 @@ impl Thread<'_> {
                     (true, false) | (false, true) if nan => 0x7fff_ffff,
                     (true, false) => bits(b),
                     (false, true) => bits(a),
-                    // Equal values: the same bits, or zeros of both signs, where -0 is the smaller.
+                    // Equal values: the same bits, or zeros of both signs, where -0 is taken as the smaller (IEEE
+                    // 754-2019's minimumNumber/maximumNumber; the manual does not say which zero comes out).
                     _ if a == b => {
                         let (na, nb) = (a.is_sign_negative(), b.is_sign_negative());
                         match (max, na && nb, na || nb) {
