@@ -57,7 +57,8 @@ p(f"The traversal kernel (`vector-locals`, `--stack auto`, median BVH, leaves of
      f"{' or '.join(runs)} timed frames after one warm-up per pass; min-max over all frames)" if passes > 1
      else f"the median (min-max) of {' or '.join(runs)} timed frames after one warm-up")
   + f", on lavapipe ({adapter}) and on lalo's native "
-  f"backend, on one 2-core machine shared with other builds: the range of the passes' medians says how far a "
+  f"backend, on one 2-core machine in the one run of `paper/regenerate` that [paper/README.md](../README.md) "
+  f"describes (machine, load): the range of the passes' medians says how far a "
   f"median moves from pass to pass, and a difference within it is noise. Mismatch is "
   f"the pixels whose triangle id differs from the f64 reference, holes the reference's hits that are misses "
   f"here. Features: inv = safe-inverse, ize, wt = watertight, reb = rebase, edge = exact-edges, plane = "

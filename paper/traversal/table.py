@@ -227,8 +227,8 @@ if rel_less:
     p(f"- The stackless walk is the slowest traversal for {len(slowest)} of the {len(rel_less)} lowering x "
       f"executor pairs (SIMT profiles counted apart): {100 * min(rel_less):+.0f}% to "
       f"{100 * max(rel_less):+.0f}% against the fastest short stack.")
-p("- The lavapipe and native times are of one 2-core machine shared with other builds while the sweep ran: "
-  "a median can move by tens of percent from pass to pass (see the min-max columns and the passes' ranges "
+p("- The lavapipe and native times are of one 2-core machine, in the one run of `paper/regenerate` that "
+  "[paper/README.md](../README.md) describes (machine, load): a median can move by tens of percent from pass to pass (see the min-max columns and the passes' ranges "
   "in the CSV), so only differences beyond that range are findings. The SIMT model's times are modelled "
   "from exact counters, not measured on a GPU.\n")
 
