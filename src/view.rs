@@ -50,10 +50,10 @@ fn parse_keys(s: &str) -> Result<Keys> {
 /// The options the flags describe.
 fn options(args: &ViewArgs) -> Result<ViewOptions> {
     let backend = args.scene.backend.0;
-    if !backend.is_gpu() {
+    if !backend.target().is_some_and(|t| t.info().vulkan) {
         bail!(
-            "--backend {}: lalo view runs the kernel on the GPU (wgsl or spv); `lalo render --backend {}` \
-             writes that backend's image",
+            "--backend {}: lalo view runs the kernel on the Vulkan adapter (wgsl or spv); `lalo render --backend \
+             {}` writes that backend's image",
             backend.name(),
             backend.name()
         );

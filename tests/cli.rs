@@ -201,8 +201,8 @@ fn run_rejects_unknown_kernel_grid_and_backend() {
         (&["--grid", "0"], "bad --grid"),
         (&["--grid", "4x2"], "1D grid"),
         (
-            &["--backend", "cuda"],
-            "unknown backend `cuda`: wgsl, spv, interp, native or simt",
+            &["--backend", "metal"],
+            "unknown backend `metal`: wgsl, spv, interp, native, simt or cuda",
         ),
         (
             &["--bounds", "loose"],
@@ -725,7 +725,7 @@ fn single_render_and_sweep_flags_name_the_bad_value() {
             "--max-dropped `2`: expected a fraction from 0 to 1",
         ),
         (&["--camera", "eye=0,0,1"], "--camera `eye=0,0,1`"),
-        (&["--backend", "cuda"], "unknown backend `cuda`"),
+        (&["--backend", "metal"], "unknown backend `metal`"),
         (
             &["--builder", "kd"],
             "unknown BVH builder `kd`: median or sah",

@@ -254,7 +254,14 @@ fn without_a_display_it_says_what_to_do() {
 fn bad_flags_are_refused_before_a_window_opens() {
     for (args, says) in [
         (vec!["--keys", "lk"], "`k` at position 2"),
-        (vec!["--backend", "interp"], "runs the kernel on the GPU"),
+        (
+            vec!["--backend", "interp"],
+            "runs the kernel on the Vulkan adapter",
+        ),
+        (
+            vec!["--backend", "cuda"],
+            "runs the kernel on the Vulkan adapter",
+        ),
         (vec!["--screenshot", "x.png"], "give --frames"),
         (vec!["--frames", "0"], "at least 1"),
     ] {

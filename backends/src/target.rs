@@ -34,6 +34,8 @@ pub struct TargetInfo {
     pub fused_fma: bool,
     /// Whether it runs the IR without compiling it, so that a warm-up run measures nothing.
     pub interpreted: bool,
+    /// Whether it runs a shader on the Vulkan adapter (what `lalo view` can show in its window).
+    pub vulkan: bool,
 }
 
 /// How a kernel is prepared.

@@ -26,6 +26,7 @@ static INFO: TargetInfo = TargetInfo {
     device: Device::Cpu,
     fused_fma: true,
     interpreted: true,
+    vulkan: false,
 };
 
 struct PtxInterp;

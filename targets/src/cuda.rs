@@ -27,6 +27,7 @@ static INFO: TargetInfo = TargetInfo {
     device: Device::Gpu,
     fused_fma: false,
     interpreted: false,
+    vulkan: false,
 };
 
 /// The CUDA driver as a target.

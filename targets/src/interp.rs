@@ -13,6 +13,7 @@ static INFO: TargetInfo = TargetInfo {
     device: lalo_backends::target::Device::Cpu,
     fused_fma: true,
     interpreted: true,
+    vulkan: false,
 };
 
 /// The reference interpreter as a target.

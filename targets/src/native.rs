@@ -16,6 +16,7 @@ static INFO: TargetInfo = TargetInfo {
     device: lalo_backends::target::Device::Cpu,
     fused_fma: false,
     interpreted: false,
+    vulkan: false,
 };
 
 /// Cranelift-compiled native code as a target.

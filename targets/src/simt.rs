@@ -13,6 +13,7 @@ static INFO: TargetInfo = TargetInfo {
     device: lalo_backends::target::Device::Cpu,
     fused_fma: false,
     interpreted: true,
+    vulkan: false,
 };
 
 /// The SIMT model as a target.

@@ -20,6 +20,7 @@ pub static WGSL: Vulkan = Vulkan {
         device: Device::Gpu,
         fused_fma: false,
         interpreted: false,
+        vulkan: true,
     },
     spirv: false,
 };
@@ -32,6 +33,7 @@ pub static SPV: Vulkan = Vulkan {
         device: Device::Gpu,
         fused_fma: false,
         interpreted: false,
+        vulkan: true,
     },
     spirv: true,
 };

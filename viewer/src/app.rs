@@ -142,9 +142,14 @@ pub fn run(opts: ViewOptions) -> Result<ViewReport> {
     if opts.screenshot.is_some() && opts.frames.is_none() {
         bail!("--screenshot writes the last of --frames K frames; give --frames");
     }
-    if !opts.render.backend.is_gpu() {
+    if !opts
+        .render
+        .backend
+        .target()
+        .is_some_and(|t| t.info().vulkan)
+    {
         bail!(
-            "lalo view runs the kernel on the GPU: --backend wgsl or spv, not {}",
+            "lalo view runs the kernel on the Vulkan adapter: --backend wgsl or spv, not {}",
             opts.render.backend.name()
         );
     }
@@ -380,7 +385,7 @@ impl App {
                 // The next GPU target of the target list.
                 let gpus: Vec<Backend> = lalo_targets::TARGETS
                     .iter()
-                    .filter(|t| t.info().device == lalo_targets::Device::Gpu)
+                    .filter(|t| t.info().vulkan)
                     .map(|&t| Backend::Kernel(t))
                     .collect();
                 let i = gpus.iter().position(|&b| b == s.backend).unwrap_or(0);

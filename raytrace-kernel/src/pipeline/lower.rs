@@ -49,19 +49,22 @@ pub fn gpu_kernel(
     camera: &Camera,
 ) -> Result<GpuKernel> {
     ensure!(
-        cfg.backend.is_gpu(),
-        "the {} backend does not run on a GPU",
+        cfg.backend.target().is_some_and(|t| t.info().vulkan),
+        "the {} backend does not run a shader on the Vulkan adapter (the window shows wgsl or spv)",
         cfg.backend.name()
     );
     let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
     let compiled = lower_kernel(cfg, &config, &mut |_| {})?;
     check_scratch(&compiled.kernel, config.stack, cfg.width, cfg.height)?;
     let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
-    let target = cfg.backend.target().expect("checked above: a GPU target");
+    let target = cfg
+        .backend
+        .target()
+        .expect("checked above: a Vulkan target");
     let t = Instant::now();
     let shader = target
         .shader(&compiled.kernel, &prepare_options(cfg))
-        .expect("a GPU target writes a shader")
+        .ok_or_else(|| anyhow!("the {} target writes no shader", cfg.backend.name()))?
         .map_err(|e| anyhow!("{}: {e}", target.info().name))?;
     let emit = ms_since(t);
     Ok(GpuKernel {
