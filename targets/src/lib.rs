@@ -152,8 +152,8 @@ mod tests {
         }
         assert_eq!(
             TARGETS.len() + LEFT_OUT.len(),
-            5,
-            "wgsl, spv, interp, native and simt"
+            6,
+            "wgsl, spv, interp, native, simt and cuda"
         );
         let e = find("ptx").map(|_| ()).expect_err("unknown").to_string();
         assert!(
