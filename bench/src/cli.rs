@@ -109,6 +109,15 @@ pub struct PtxArgs {
     /// Architectures, as N of sm_N, comma-separated (86: the seed's RTX 3070M; 90: H100).
     #[arg(long, default_value = "86,90", value_delimiter = ',')]
     pub sm: Vec<u32>,
+    /// Who writes the PTX, comma-separated: `lalo` (its PTX printer) and `llvm` (its LLVM IR printer, then
+    /// Debian's `opt-16 -O3` and `llc-16` for NVPTX, the seed's path).
+    #[arg(long, default_value = "lalo", value_delimiter = ',')]
+    pub ptx_from: Vec<String>,
+    /// For `--ptx-from lalo`: where the vecs longer than four go, comma-separated: `local` (a `.local` array,
+    /// lalo's decision) and `registers` (one register per element).
+    #[arg(long, default_value = "local", value_delimiter = ',',
+          value_parser = FlagParser::new(parse_arrays))]
+    pub arrays: Vec<lalo_backends::ptx::ArrayStorage>,
     /// ptxas register limits per thread (`--maxrregcount`), comma-separated; `none` for ptxas's own choice.
     #[arg(long, default_value = "none", value_delimiter = ',',
           value_parser = FlagParser::new(parse_maxrregcount))]
@@ -116,6 +125,15 @@ pub struct PtxArgs {
     /// Write the table as CSV here.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+}
+
+/// `local` or `registers`.
+fn parse_arrays(s: &str) -> Result<lalo_backends::ptx::ArrayStorage> {
+    match s {
+        "local" => Ok(lalo_backends::ptx::ArrayStorage::Local),
+        "registers" => Ok(lalo_backends::ptx::ArrayStorage::Registers),
+        other => bail!("unknown array storage `{other}` (local, registers)"),
+    }
 }
 
 /// `none` or a register limit from 16 to 255.
@@ -313,21 +331,26 @@ fn run_ptx(a: &PtxArgs) -> Result<()> {
             .collect(),
         lowerings: compile::parse_lowerings(&a.approach)?,
         stacks: compile::parse_stacks(&a.stack)?,
+        producers: crate::ptx::Producer::all(
+            &distinct(&a.ptx_from)
+                .iter()
+                .map(String::as_str)
+                .collect::<Vec<_>>(),
+            &distinct(&a.arrays),
+        )?,
         sms: distinct(&a.sm),
         maxrregcounts: distinct(&a.maxrregcount),
     };
     // Fail early on a missing tool or a kernel that cannot be built, rather than once per cell.
     lalo_backends::ptx::find_ptxas()?;
     lalo_backends::ptx::find_nvdisasm()?;
+    if cfg.producers.contains(&crate::ptx::Producer::Llvm) {
+        lalo_backends::llvm::find_tools()?;
+    }
     for k in &cfg.kernels {
         k.build(cfg.stacks[0])?;
     }
-    let cells = cfg.kernels.len()
-        * cfg.lowerings.len()
-        * cfg.stacks.len()
-        * cfg.sms.len()
-        * cfg.maxrregcounts.len();
-    let pb = bar(cells as u64);
+    let pb = bar(cfg.rows() as u64);
     let rows = crate::ptx::sweep(&cfg, &|r| {
         pb.inc(1);
         pb.suspend(|| println!("{}", crate::ptx::format_row(r)));

@@ -7,16 +7,20 @@
 //! Nothing is timed: ptxas's decisions depend on the PTX and on ptxas's version only, so cells run in
 //! parallel on rayon's threads.
 //!
-//! Who decides where a vector lives is recorded (`storage_by`): lalo's structured form puts a `vec` of up to
-//! four elements in registers and a longer one in a `.local` array (`ptx_local_arrays`, `ptx_local_words`
-//! count those); ptxas may then keep a `.local` array in registers after all (a zero stack frame) or spill
+//! Two producers write the PTX (`producer`): lalo's PTX printer and the seed's path, lalo's LLVM IR printer
+//! compiled by LLVM 16's `opt` and `llc` for NVPTX ([`lalo_backends::llvm`]). Who decides where a vector
+//! lives is recorded (`storage_by`): `lalo` (the structured form puts a `vec` of up to four elements in
+//! registers and a longer one in a `.local` array), `registers` (lalo's printer told to keep every `vec` in
+//! registers, [`ArrayStorage::Registers`]) or `llvm` (LLVM vectors, which LLVM's passes keep in registers
+//! or put in a local-memory depot); `ptx_local_arrays` and `ptx_local_words` count the `.local` arrays of
+//! the PTX. ptxas may then keep a `.local` array in registers after all (a zero stack frame) or spill
 //! registers to local memory.
 
 use crate::compile_time::{KernelSource, Lowering};
 use crate::csv::{self, Table};
 use anyhow::{anyhow, Result};
-use lalo_backends::ptx::{self, PtxOptions, PtxReport};
-use lalo_backends::{simt, structured};
+use lalo_backends::ptx::{self, ArrayStorage, PtxOptions, PtxReport};
+use lalo_backends::{llvm, simt, structured};
 use lalo_ir::{BoundsPolicy, Kernel, Module};
 use lalo_passes::manager::{run_pipeline, RunOptions};
 use rayon::prelude::*;
@@ -43,6 +47,8 @@ pub const COLUMNS: &[&str] = &[
     "sass_local_stores",
     "sass_global_loads",
     "sass_global_stores",
+    "sass_generic_loads",
+    "sass_generic_stores",
     "sass_other_memory",
     "sass_branches",
     "sass_float",
@@ -104,15 +110,70 @@ impl PtxKernel {
     }
 }
 
-/// A PTX sweep: every kernel x lowering x N x architecture x register limit.
+/// Who writes the PTX of a cell, and so who decides where its vectors live.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Producer {
+    /// lalo's PTX printer, with array locals where it is told.
+    Lalo(ArrayStorage),
+    /// lalo's LLVM IR printer, then LLVM 16's `opt -O3` and `llc -O3` for NVPTX.
+    Llvm,
+}
+
+impl Producer {
+    /// The producers of `ptx_from` (`lalo`, `llvm`) x `arrays` (which only lalo's printer takes).
+    pub fn all(ptx_from: &[&str], arrays: &[ArrayStorage]) -> Result<Vec<Producer>> {
+        let mut out = Vec::new();
+        for &from in ptx_from {
+            match from {
+                "lalo" => out.extend(arrays.iter().map(|&a| Producer::Lalo(a))),
+                "llvm" => out.push(Producer::Llvm),
+                other => return Err(anyhow!("unknown PTX producer `{other}` (lalo, llvm)")),
+            }
+        }
+        Ok(out)
+    }
+
+    /// The `producer` column: `lalo` or `llvm`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Producer::Lalo(_) => "lalo",
+            Producer::Llvm => "llvm",
+        }
+    }
+
+    /// The `storage_by` column: `lalo` (its threshold of four), `registers` (every vec in registers) or
+    /// `llvm`.
+    pub fn storage_by(self) -> &'static str {
+        match self {
+            Producer::Lalo(ArrayStorage::Local) => "lalo",
+            Producer::Lalo(ArrayStorage::Registers) => "registers",
+            Producer::Llvm => "llvm",
+        }
+    }
+}
+
+/// A PTX sweep: every kernel x lowering x N x producer x architecture x register limit.
 #[derive(Clone, Debug)]
 pub struct PtxSweep {
     pub kernels: Vec<PtxKernel>,
     pub lowerings: Vec<Lowering>,
     pub stacks: Vec<u32>,
+    pub producers: Vec<Producer>,
     pub sms: Vec<u32>,
     /// `None` for ptxas's own choice.
     pub maxrregcounts: Vec<Option<u32>>,
+}
+
+impl PtxSweep {
+    /// The rows the sweep makes.
+    pub fn rows(&self) -> usize {
+        self.kernels.len()
+            * self.lowerings.len()
+            * self.stacks.len()
+            * self.producers.len()
+            * self.sms.len()
+            * self.maxrregcounts.len()
+    }
 }
 
 /// One cell's result.
@@ -124,16 +185,18 @@ pub struct PtxRow {
     pub bounds: BoundsPolicy,
     pub sm: u32,
     pub maxrregcount: Option<u32>,
+    pub producer: Producer,
     /// `.local` arrays in the printed PTX and their words.
     pub local_arrays: usize,
     pub local_words: u64,
     pub simt: Option<simt::Registers>,
-    /// ptxas's and nvdisasm's findings, or why there are none.
+    /// ptxas's and nvdisasm's findings, or why there are none (LLVM's messages where it made no PTX).
     pub report: Result<PtxReport, String>,
 }
 
-/// `.local` arrays of a PTX module and their 32-bit words.
-fn local_arrays(ptx: &str) -> (usize, u64) {
+/// `.local` arrays of a PTX module and their 32-bit words: lalo's `.local .align 4 .b32 a0[N];` and LLVM's
+/// `.local .align 16 .b8 __local_depot0[BYTES];`.
+pub fn local_arrays(ptx: &str) -> (usize, u64) {
     let mut n = (0, 0);
     for line in ptx.lines().filter(|l| l.trim_start().starts_with(".local")) {
         let len = line
@@ -141,10 +204,35 @@ fn local_arrays(ptx: &str) -> (usize, u64) {
             .and_then(|(_, r)| r.split_once(']'))
             .and_then(|(l, _)| l.parse::<u64>().ok())
             .unwrap_or(0);
+        let bits = [".b8", ".b16", ".b32", ".b64"]
+            .iter()
+            .zip([8, 16, 32, 64])
+            .find(|(t, _)| line.split_whitespace().any(|w| w == **t))
+            .map_or(32, |(_, b)| b);
         n.0 += 1;
-        n.1 += len;
+        n.1 += (len * bits).div_ceil(32);
     }
     n
+}
+
+/// The PTX of one cell for `sm_{sm}`, or why there is none.
+fn produce(
+    k: &Kernel,
+    sf: &structured::Function,
+    bounds: BoundsPolicy,
+    producer: Producer,
+    sm: u32,
+) -> Result<String, String> {
+    match producer {
+        Producer::Lalo(arrays) => Ok(ptx::emit_structured(
+            k,
+            sf,
+            &PtxOptions { bounds, sm, arrays },
+        )),
+        Producer::Llvm => {
+            llvm::to_ptx(&llvm::emit_structured(k, sf), sm).map_err(|e| e.to_string())
+        }
+    }
 }
 
 /// The lowered kernel of one cell.
@@ -189,17 +277,14 @@ pub fn sweep(cfg: &PtxSweep, progress: &(dyn Fn(&PtxRow) + Sync)) -> Result<Vec<
                     structured::build(&k, bounds).map_err(|e| anyhow!("{}: {e}", kernel.name()))?;
                 let estimate = simt::registers(&sf);
                 let mut out = Vec::new();
-                for &sm in &cfg.sms {
-                    let text = ptx::emit_structured(
-                        &k,
-                        &sf,
-                        &PtxOptions {
-                            bounds,
-                            sm,
-                            ..Default::default()
-                        },
-                    );
-                    let (local_arrays, local_words) = local_arrays(&text);
+                for (&producer, &sm) in cfg
+                    .producers
+                    .iter()
+                    .flat_map(|p| cfg.sms.iter().map(move |s| (p, s)))
+                {
+                    let text = produce(&k, &sf, bounds, producer, sm);
+                    let (local_arrays, local_words) =
+                        text.as_deref().map_or((0, 0), local_arrays);
                     for &maxrreg in &cfg.maxrregcounts {
                         let row = PtxRow {
                             kernel: kernel.name(),
@@ -208,10 +293,13 @@ pub fn sweep(cfg: &PtxSweep, progress: &(dyn Fn(&PtxRow) + Sync)) -> Result<Vec<
                             bounds,
                             sm,
                             maxrregcount: maxrreg,
+                            producer,
                             local_arrays,
                             local_words,
                             simt: Some(estimate),
-                            report: ptx::report(&text, sm, maxrreg).map_err(|e| e.to_string()),
+                            report: text.as_deref().map_err(Clone::clone).and_then(|t| {
+                                ptx::report(t, sm, maxrreg).map_err(|e| e.to_string())
+                            }),
                         };
                         progress(&row);
                         out.push(row);
@@ -246,8 +334,8 @@ pub fn table(rows: &[PtxRow]) -> Table {
             r.bounds.name().to_string(),
             r.sm.to_string(),
             csv::int(r.maxrregcount),
-            "lalo".to_string(),
-            "lalo".to_string(),
+            r.producer.name().to_string(),
+            r.producer.storage_by().to_string(),
             r.local_arrays.to_string(),
             r.local_words.to_string(),
         ];
@@ -262,6 +350,8 @@ pub fn table(rows: &[PtxRow]) -> Table {
                 s.map(|s| s.local_stores),
                 s.map(|s| s.global_loads),
                 s.map(|s| s.global_stores),
+                s.map(|s| s.generic_loads),
+                s.map(|s| s.generic_stores),
                 s.map(|s| s.other_memory),
                 s.map(|s| s.branches),
                 s.map(|s| s.float),
@@ -288,10 +378,11 @@ pub fn table(rows: &[PtxRow]) -> Table {
 /// One line per row, for the terminal.
 pub fn format_row(r: &PtxRow) -> String {
     let cell = format!(
-        "{} {} N={} sm_{}{}",
+        "{} {} N={} {} sm_{}{}",
         r.kernel,
         r.lowering,
         r.stack,
+        r.producer.storage_by(),
         r.sm,
         r.maxrregcount
             .map_or(String::new(), |n| format!(" maxrreg {n}"))

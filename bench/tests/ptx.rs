@@ -2,7 +2,8 @@
 //! holds them (ptxas and nvdisasm from `scripts/setup-ptxas`).
 
 use lalo_bench::compile_time::{parse_lowerings, KernelSource};
-use lalo_bench::ptx::{sweep, table, PtxKernel, PtxSweep, COLUMNS};
+use lalo_backends::ptx::ArrayStorage;
+use lalo_bench::ptx::{local_arrays, sweep, table, Producer, PtxKernel, PtxSweep, COLUMNS};
 
 #[test]
 fn the_sweep_reports_what_ptxas_decided_per_lowering_and_n() {
@@ -10,6 +11,7 @@ fn the_sweep_reports_what_ptxas_decided_per_lowering_and_n() {
         kernels: vec![PtxKernel::Source(KernelSource::Raytrace)],
         lowerings: parse_lowerings("expand-tuples/linear,vector-locals").unwrap(),
         stacks: vec![4, 64],
+        producers: vec![Producer::Lalo(ArrayStorage::Local)],
         sms: vec![86],
         maxrregcounts: vec![None],
     };
@@ -80,4 +82,57 @@ fn the_sweep_reports_what_ptxas_decided_per_lowering_and_n() {
         pile("5"),
         pile("10")
     );
+}
+
+#[test]
+fn each_producer_decides_where_the_stack_lives() {
+    let cfg = PtxSweep {
+        kernels: vec![PtxKernel::Source(KernelSource::Raytrace)],
+        lowerings: parse_lowerings("vector-locals").unwrap(),
+        stacks: vec![64],
+        producers: Producer::all(
+            &["lalo", "llvm"],
+            &[ArrayStorage::Local, ArrayStorage::Registers],
+        )
+        .unwrap(),
+        sms: vec![86],
+        maxrregcounts: vec![None],
+    };
+    assert_eq!(cfg.producers.len(), 3);
+    let rows = sweep(&cfg, &|_| {}).unwrap();
+    assert_eq!(rows.len(), cfg.rows());
+    let t = table(&rows);
+    let cell = |storage_by: &str, column: &str| -> u32 {
+        let row = t
+            .rows
+            .iter()
+            .find(|r| t.get(r, "storage_by") == storage_by)
+            .unwrap_or_else(|| panic!("no row stored by {storage_by}"));
+        assert_eq!(t.get(row, "status"), "ok", "{row:?}");
+        t.get(row, column).parse().unwrap()
+    };
+    // lalo's decision: a .local array of 64 words, read and written with LDL/STL.
+    assert_eq!(cell("lalo", "ptx_local_words"), 64);
+    assert!(cell("lalo", "sass_local_loads") > 0);
+    // Every element in a register: no local memory at all, and many more registers.
+    assert_eq!(cell("registers", "ptx_local_words"), 0);
+    assert_eq!(cell("registers", "stack_frame_bytes"), 0);
+    assert!(cell("registers", "registers") > cell("lalo", "registers") + 40);
+    // LLVM's vector goes to a local depot of at least the vector's size.
+    assert!(cell("llvm", "ptx_local_words") >= 64);
+    assert!(cell("llvm", "stack_frame_bytes") >= 256);
+    assert_eq!(
+        t.rows
+            .iter()
+            .map(|r| t.get(r, "producer"))
+            .collect::<Vec<_>>(),
+        ["lalo", "lalo", "llvm"]
+    );
+}
+
+#[test]
+fn local_arrays_are_counted_in_words_for_both_producers() {
+    let ptx = "\t.local .align 4 .b32 a0[14];\n\t.local .align 16 .b8 __local_depot0[512];\n\tld.local.u32 %r1, [a0];\n";
+    assert_eq!(local_arrays(ptx), (2, 14 + 128));
+    assert!(Producer::all(&["nvcc"], &[ArrayStorage::Local]).is_err());
 }

@@ -96,10 +96,14 @@ fn pipe(
     Ok(out.stdout)
 }
 
+/// The `opt` and `llc` that [`to_ptx`] runs, or which of them is missing.
+pub fn find_tools() -> Result<(PathBuf, PathBuf), LlvmError> {
+    Ok((find("opt", "LALO_OPT")?, find("llc", "LALO_LLC")?))
+}
+
 /// PTX for `sm_{sm}` from LLVM IR text: `opt-16 -O3`, then `llc-16 -O3` for NVPTX without FMA contraction.
 pub fn to_ptx(ll: &str, sm: u32) -> Result<String, LlvmError> {
-    let opt = find("opt", "LALO_OPT")?;
-    let llc = find("llc", "LALO_LLC")?;
+    let (opt, llc) = find_tools()?;
     let optimised = pipe("opt", opt, &["-O3".into(), "-S".into()], ll.as_bytes())?;
     let args = [
         "-O3".to_string(),

@@ -44,7 +44,11 @@ pub enum SassKind {
     GlobalLoad,
     /// `STG`.
     GlobalStore,
-    /// Other memory: constant, shared and generic accesses, atomics.
+    /// `LD`: a load through a generic address (LLVM's PTX uses these where it cannot prove the state space).
+    GenericLoad,
+    /// `ST`.
+    GenericStore,
+    /// Other memory: constant and shared accesses, atomics.
     OtherMemory,
     /// Control flow: branches, exits, reconvergence.
     Branch,
@@ -72,7 +76,9 @@ pub fn classify(op: &str) -> SassKind {
         "STL" => SassKind::LocalStore,
         "LDG" => SassKind::GlobalLoad,
         "STG" => SassKind::GlobalStore,
-        "LD" | "ST" | "LDS" | "STS" | "LDC" | "ULDC" | "ATOM" | "ATOMG" | "ATOMS" | "RED"
+        "LD" => SassKind::GenericLoad,
+        "ST" => SassKind::GenericStore,
+        "LDS" | "STS" | "LDC" | "ULDC" | "ATOM" | "ATOMG" | "ATOMS" | "RED"
         | "LDSM" => SassKind::OtherMemory,
         "BRA" | "BRX" | "JMP" | "JMX" | "EXIT" | "RET" | "CALL" | "BSSY" | "BSYNC" | "BREAK"
         | "WARPSYNC" | "BMOV" | "BPT" | "KILL" | "YIELD" => SassKind::Branch,
@@ -97,6 +103,8 @@ pub struct SassStats {
     pub local_stores: u32,
     pub global_loads: u32,
     pub global_stores: u32,
+    pub generic_loads: u32,
+    pub generic_stores: u32,
     pub other_memory: u32,
     pub branches: u32,
     pub float: u32,
@@ -134,6 +142,8 @@ pub fn sass_stats(sass: &str) -> SassStats {
             SassKind::LocalStore => &mut s.local_stores,
             SassKind::GlobalLoad => &mut s.global_loads,
             SassKind::GlobalStore => &mut s.global_stores,
+            SassKind::GenericLoad => &mut s.generic_loads,
+            SassKind::GenericStore => &mut s.generic_stores,
             SassKind::OtherMemory => &mut s.other_memory,
             SassKind::Branch => &mut s.branches,
             SassKind::Float => &mut s.float,
@@ -239,7 +249,8 @@ impl std::fmt::Display for PtxReport {
         write!(
             f,
             "sm_{}: {} registers, {} bytes stack frame, {} bytes spill stores, {} bytes spill loads; SASS {} \
-             instructions: {} local loads, {} local stores, {} global loads, {} global stores, {} other memory, \
+             instructions: {} local loads, {} local stores, {} global loads, {} global stores, {} generic loads, \
+             {} generic stores, {} other memory, \
              {} branches, {} float, {} integer, {} conversions, {} other",
             self.sm,
             p.registers,
@@ -251,6 +262,8 @@ impl std::fmt::Display for PtxReport {
             s.local_stores,
             s.global_loads,
             s.global_stores,
+            s.generic_loads,
+            s.generic_stores,
             s.other_memory,
             s.branches,
             s.float,
@@ -288,10 +301,12 @@ mod tests {
             \x20       /*0060*/                   F2I.TRUNC.NTZ R6, R3 ;\n\
             \x20       /*0070*/                   UIADD3 UR4, UR4, 0x1, URZ ;\n\
             \x20       /*0080*/                   STG.E [R8.64], R6 ;\n\
+            \x20       /*0088*/                   LD.E R7, [R4.64] ;\n\
             \x20       /*0090*/                   BRA 0x90;\n\
             \x20       /*00a0*/                   NOP;\n";
         let s = sass_stats(listing);
-        assert_eq!(s.instructions, 10);
+        assert_eq!(s.instructions, 11);
+        assert_eq!((s.generic_loads, s.generic_stores, s.other_memory), (1, 0, 0));
         assert_eq!(
             (
                 s.local_loads,
