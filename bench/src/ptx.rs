@@ -283,8 +283,7 @@ pub fn sweep(cfg: &PtxSweep, progress: &(dyn Fn(&PtxRow) + Sync)) -> Result<Vec<
                     .flat_map(|p| cfg.sms.iter().map(move |s| (p, s)))
                 {
                     let text = produce(&k, &sf, bounds, producer, sm);
-                    let (local_arrays, local_words) =
-                        text.as_deref().map_or((0, 0), local_arrays);
+                    let (local_arrays, local_words) = text.as_deref().map_or((0, 0), local_arrays);
                     for &maxrreg in &cfg.maxrregcounts {
                         let row = PtxRow {
                             kernel: kernel.name(),

@@ -1,8 +1,8 @@
 //! `lalo bench ptx` on the traversal kernel: each row's statistics are ptxas's and nvdisasm's, and the CSV
 //! holds them (ptxas and nvdisasm from `scripts/setup-ptxas`).
 
-use lalo_bench::compile_time::{parse_lowerings, KernelSource};
 use lalo_backends::ptx::ArrayStorage;
+use lalo_bench::compile_time::{parse_lowerings, KernelSource};
 use lalo_bench::ptx::{local_arrays, sweep, table, Producer, PtxKernel, PtxSweep, COLUMNS};
 
 #[test]
@@ -127,6 +127,25 @@ fn each_producer_decides_where_the_stack_lives() {
             .map(|r| t.get(r, "producer"))
             .collect::<Vec<_>>(),
         ["lalo", "lalo", "llvm"]
+    );
+    // The storage figures have one line per decider; the per-lowering figures keep lalo's decision only.
+    let dir = tempfile::tempdir().unwrap();
+    t.write(&dir.path().join("ptx.csv")).unwrap();
+    let written = lalo_bench::plot::plot_all(dir.path(), dir.path(), 1.0).unwrap();
+    assert!(written
+        .iter()
+        .any(|p| p.ends_with("ptx_storage_memory_sm86.svg")));
+    let storage =
+        lalo_bench::plot::storage_series(&t, 86, |t, r| t.get(r, "registers").parse().ok());
+    assert_eq!(storage.len(), 3);
+    let per_lowering = lalo_bench::plot::ptx_series(&t, "raytrace", 86, |t, r| {
+        t.get(r, "registers").parse().ok()
+    })
+    .unwrap();
+    assert_eq!(per_lowering.len(), 1);
+    assert_eq!(
+        per_lowering[0].points,
+        [(64.0, f64::from(cell("lalo", "registers")))]
     );
 }
 

@@ -78,8 +78,9 @@ pub fn classify(op: &str) -> SassKind {
         "STG" => SassKind::GlobalStore,
         "LD" => SassKind::GenericLoad,
         "ST" => SassKind::GenericStore,
-        "LDS" | "STS" | "LDC" | "ULDC" | "ATOM" | "ATOMG" | "ATOMS" | "RED"
-        | "LDSM" => SassKind::OtherMemory,
+        "LDS" | "STS" | "LDC" | "ULDC" | "ATOM" | "ATOMG" | "ATOMS" | "RED" | "LDSM" => {
+            SassKind::OtherMemory
+        }
         "BRA" | "BRX" | "JMP" | "JMX" | "EXIT" | "RET" | "CALL" | "BSSY" | "BSYNC" | "BREAK"
         | "WARPSYNC" | "BMOV" | "BPT" | "KILL" | "YIELD" => SassKind::Branch,
         "F2I" | "I2F" | "F2F" | "FRND" | "I2I" | "F2FP" | "I2FP" => SassKind::Conversion,
@@ -306,7 +307,10 @@ mod tests {
             \x20       /*00a0*/                   NOP;\n";
         let s = sass_stats(listing);
         assert_eq!(s.instructions, 11);
-        assert_eq!((s.generic_loads, s.generic_stores, s.other_memory), (1, 0, 0));
+        assert_eq!(
+            (s.generic_loads, s.generic_stores, s.other_memory),
+            (1, 0, 0)
+        );
         assert_eq!(
             (
                 s.local_loads,

@@ -18,7 +18,10 @@
 //!
 //! - `ptx_registers_vs_n_smNN` and `ptx_local_vs_n_smNN` per architecture, from `ptx.csv` (`lalo bench ptx`):
 //!   ptxas's registers per thread and the local-memory instructions (`LDL` + `STL`) of the SASS against the
-//!   stack size `N`, one line per lowering, for the traversal kernel.
+//!   stack size `N`, one line per lowering, for the traversal kernel with the storage lalo decided; and
+//!   `ptx_storage_registers_smNN`, `ptx_storage_memory_smNN`: its vector-locals stack stored as each
+//!   producer decides (lalo, every element in registers, LLVM), one line per decider, registers and the
+//!   stack's memory instructions (`LDL` + `STL` + generic `LD` + `ST`).
 //!
 //! Text is drawn with DejaVu Sans, shipped in `bench/fonts/` (no system fonts are needed).
 
@@ -37,7 +40,7 @@ mod ptx;
 
 use errors::draw_errors;
 pub use errors::{error_points, render_points, robust_points, ErrorPoint, Executor, Walk};
-pub use ptx::ptx_series;
+pub use ptx::{ptx_series, storage_series};
 
 const FONT: &[u8] = include_bytes!("../../fonts/DejaVuSans.ttf");
 const SIZE: (u32, u32) = (960, 600);
@@ -265,12 +268,25 @@ fn series_per_lowering(
     x: &str,
     y: impl Fn(&[String]) -> Option<f64>,
 ) -> Vec<Series> {
+    let label = |row: &[String]| match t.get(row, "variant") {
+        "-" | "" => t.get(row, "approach").to_string(),
+        v => format!("{}/{v}", t.get(row, "approach")),
+    };
+    series_by(t, keep, label, x, y)
+}
+
+/// One series per `label` of the rows `keep` accepts, in order of first appearance: `y` of each row against
+/// its column `x`, in increasing `x`.
+fn series_by(
+    t: &Table,
+    keep: impl Fn(&[String]) -> bool,
+    label: impl Fn(&[String]) -> String,
+    x: &str,
+    y: impl Fn(&[String]) -> Option<f64>,
+) -> Vec<Series> {
     let mut out: Vec<Series> = Vec::new();
     for row in t.rows.iter().filter(|r| keep(r)) {
-        let label = match t.get(row, "variant") {
-            "-" | "" => t.get(row, "approach").to_string(),
-            v => format!("{}/{v}", t.get(row, "approach")),
-        };
+        let label = label(row);
         let (Some(n), Some(v)) = (num(t.get(row, x)), y(row)) else {
             continue;
         };

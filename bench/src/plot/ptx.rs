@@ -1,6 +1,8 @@
 //! The PTX study's figures: what ptxas decided per lowering against the stack size.
 
-use super::{both, draw_series, legend, log_range, num, series_per_lowering, Figure, Series};
+use super::{
+    both, draw_series, legend, log_range, num, series_by, series_per_lowering, Figure, Series,
+};
 use crate::csv::Table;
 use anyhow::{anyhow, Result};
 use plotters::coord::Shift;
@@ -10,8 +12,14 @@ use std::path::{Path, PathBuf};
 /// A row's value for a figure.
 type Column = fn(&Table, &[String]) -> Option<f64>;
 
-/// The series of a PTX CSV's rows of `kernel` on `sm_{sm}` (ptxas's own register choice), one per
-/// lowering, of `y` against the stack size.
+/// Whether a row's storage was lalo's decision (data written before the sweep had a `storage_by` column
+/// have only lalo's).
+fn stored_by(t: &Table, r: &[String], by: &str) -> bool {
+    t.column("storage_by").is_err() || t.get(r, "storage_by") == by
+}
+
+/// The series of a PTX CSV's rows of `kernel` on `sm_{sm}` (ptxas's own register choice, the storage lalo
+/// decided), one per lowering, of `y` against the stack size.
 pub fn ptx_series(t: &Table, kernel: &str, sm: u32, y: Column) -> Result<Vec<Series>> {
     for c in [
         "kernel",
@@ -30,8 +38,32 @@ pub fn ptx_series(t: &Table, kernel: &str, sm: u32, y: Column) -> Result<Vec<Ser
             && t.get(r, "sm") == sm
             && t.get(r, "maxrregcount").is_empty()
             && t.get(r, "status") == "ok"
+            && stored_by(t, r, "lalo")
     };
     Ok(series_per_lowering(t, keep, "stack", |r| y(t, r)))
+}
+
+/// The series of the traversal kernel's vector-locals rows on `sm_{sm}`, one per storage decider
+/// (`storage_by`), of `y` against the stack size; empty for data without the column.
+pub fn storage_series(t: &Table, sm: u32, y: Column) -> Vec<Series> {
+    if t.column("storage_by").is_err() {
+        return Vec::new();
+    }
+    let sm = sm.to_string();
+    let keep = |r: &[String]| {
+        t.get(r, "kernel") == "raytrace"
+            && t.get(r, "approach") == "vector-locals"
+            && t.get(r, "sm") == sm
+            && t.get(r, "maxrregcount").is_empty()
+            && t.get(r, "status") == "ok"
+    };
+    let label = |r: &[String]| match t.get(r, "storage_by") {
+        "lalo" => "lalo: registers up to 4, .local above".to_string(),
+        "registers" => "lalo: every element in a register".to_string(),
+        "llvm" => "LLVM 16: vector, opt + llc decide".to_string(),
+        other => other.to_string(),
+    };
+    series_by(t, keep, label, "stack", |r| y(t, r))
 }
 
 /// The registers and local-memory figures of the traversal kernel for each architecture in the CSV.
@@ -46,8 +78,19 @@ pub(super) fn figures(t: &Table, out: &Path) -> Result<Vec<PathBuf>> {
     let registers: Column = |t, r| num(t.get(r, "registers"));
     let local: Column =
         |t, r| Some(num(t.get(r, "sass_local_loads"))? + num(t.get(r, "sass_local_stores"))?);
+    let memory: Column = |t, r| {
+        [
+            "sass_local_loads",
+            "sass_local_stores",
+            "sass_generic_loads",
+            "sass_generic_stores",
+        ]
+        .iter()
+        .map(|c| num(t.get(r, c)))
+        .sum()
+    };
     let mut written = Vec::new();
-    for sm in sms {
+    for &sm in &sms {
         for (name, title, y_label, column) in [
             (
                 "registers",
@@ -66,10 +109,39 @@ pub(super) fn figures(t: &Table, out: &Path) -> Result<Vec<PathBuf>> {
             if series.is_empty() {
                 continue;
             }
-            let title = format!("{title}, traversal kernel, sm_{sm}, against stack size");
+            let title = format!("{title}, traversal kernel, sm_{sm}, storage by lalo");
             written.extend(both(
                 out,
                 &format!("ptx_{name}_vs_n_sm{sm}"),
+                Figure::CountLines {
+                    title: &title,
+                    series: &series,
+                    y_label,
+                },
+            )?);
+        }
+        for (name, title, y_label, column) in [
+            (
+                "registers",
+                "ptxas: registers per thread",
+                "registers per thread",
+                registers,
+            ),
+            (
+                "memory",
+                "ptxas: LDL + STL + LD + ST in the SASS",
+                "memory instructions",
+                memory,
+            ),
+        ] {
+            let series = storage_series(t, sm, column);
+            if series.is_empty() {
+                continue;
+            }
+            let title = format!("{title}, vector-locals, sm_{sm}, by storage");
+            written.extend(both(
+                out,
+                &format!("ptx_storage_{name}_sm{sm}"),
                 Figure::CountLines {
                     title: &title,
                     series: &series,
