@@ -7,7 +7,7 @@
 mod summary;
 
 use anyhow::{bail, Context, Result};
-use lalo_cli::{parse_repeat, BoundsArg, Choice, FlagParser, SceneArgs};
+use lalo_cli::{parse_repeat, BoundsArg, Choice, FlagParser, SceneArgs, SimtRegistersArg};
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, RobustChoice, Robustness};
 use lalo_raytrace::robust::Feature;
 use std::io::IsTerminal;
@@ -41,6 +41,11 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = lalo_backends::simt::DEFAULT_WARP_WIDTH,
           value_parser = clap::value_parser!(u32).range(1..=64))]
     warp_width: u32,
+    /// `--backend simt`: where the model's registers per thread come from: `ptxas` (NVIDIA's assembler on
+    /// lalo's PTX for each profile's architecture, from `scripts/setup-ptxas`; the estimate where it is
+    /// absent, and the report says so) or `estimate` (the model's liveness estimate).
+    #[arg(long, default_value = "ptxas", value_parser = Choice::<SimtRegistersArg>::new("register source"))]
+    simt_registers: SimtRegistersArg,
     /// cpu-ref only: test every triangle for every ray instead of traversing a BVH (small scenes only).
     #[arg(long)]
     brute_force: bool,
@@ -69,6 +74,7 @@ fn config(args: &RenderArgs) -> Result<RenderConfig> {
     cfg.reference = args.reference;
     cfg.bounds = args.bounds.map(|b| b.0);
     cfg.warp_width = args.warp_width;
+    cfg.simt_registers = args.simt_registers.0;
     cfg.robustness = robust_choice(args);
     Ok(cfg)
 }

@@ -4,7 +4,7 @@ use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::inputs::{self, BufferData, Inputs};
 use lalo_backends::interp::InterpOptions;
-use lalo_cli::{ApproachArgs, BoundsArg, Choice, FlagParser, TargetArg};
+use lalo_cli::{ApproachArgs, BoundsArg, Choice, FlagParser, SimtRegistersArg, TargetArg};
 use lalo_ir::{Kernel, Scalar};
 use lalo_targets::{PrepareOptions, RunOptions, Target};
 use std::path::PathBuf;
@@ -43,6 +43,11 @@ pub struct RunArgs {
     /// Lanes per warp of the SIMT model (`--backend simt`), 1 to 64.
     #[arg(long, default_value_t = lalo_backends::simt::DEFAULT_WARP_WIDTH)]
     warp_width: u32,
+    /// `--backend simt`: where the model's registers per thread come from: `ptxas` (NVIDIA's assembler on
+    /// lalo's PTX for each profile's architecture, from `scripts/setup-ptxas`; the estimate where it is
+    /// absent, and the report says so) or `estimate` (the model's liveness estimate).
+    #[arg(long, default_value = "ptxas", value_parser = Choice::<SimtRegistersArg>::new("register source"))]
+    simt_registers: SimtRegistersArg,
     /// Timed repetitions (after one untimed warm-up when more than one); the timing goes to standard error.
     #[arg(long, default_value_t = 1)]
     repeat: u32,
@@ -198,6 +203,7 @@ fn run_on(
         bounds: args.bounds.0,
         fuel: Some(args.fuel),
         warp_width: args.warp_width,
+        simt_registers: args.simt_registers.0,
         adapter: None,
     };
     let prepared = target.prepare(k, &opts).map_err(|e| anyhow!("{e}"))?;
@@ -257,11 +263,28 @@ fn print_simt(run: &lalo_backends::simt::SimtRun) {
         occ.regs_per_thread,
         occ.fraction,
     );
-    for p in &model::PROFILES {
-        let e = model::estimate(c, &run.registers, p);
+    for (p, r, e) in run.modelled() {
+        let source = match (r.source, &r.note) {
+            (lalo_backends::simt::RegistersFrom::Ptxas, _) => format!(
+                "{} registers from ptxas for sm_{} ({} B spilled; the estimate: {})",
+                r.registers, r.sm, r.spill_store_bytes, r.estimate
+            ),
+            (_, Some(note)) => format!(
+                "{} registers estimated (ptxas: {})",
+                r.registers,
+                note.lines().next().unwrap_or("")
+            ),
+            (_, None) => format!("{} registers estimated", r.registers),
+        };
         eprintln!(
-            "simt: modelled on {}: {:.4} ms (issue {:.4}, memory {:.4})",
-            p.key, e.ms, e.issue_ms, e.memory_ms
+            "simt: modelled on {}: {:.4} ms (issue {:.4}, memory {:.4}); occupancy {:.3} with {source}; \
+             registers_source: {}",
+            p.key,
+            e.ms,
+            e.issue_ms,
+            e.memory_ms,
+            e.occupancy.fraction,
+            r.source.name()
         );
     }
 }

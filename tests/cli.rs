@@ -145,6 +145,59 @@ fn run_with_random_inputs_is_deterministic_and_needs_inputs_otherwise() {
 }
 
 #[test]
+fn the_simt_model_says_where_each_profiles_registers_come_from() {
+    let run = |extra: &[&str]| {
+        let out = lalo()
+            .args([
+                "run",
+                &example("knn.lalo"),
+                "--random-inputs",
+                "1",
+                "--backend",
+                "simt",
+            ])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr_of(&out));
+        (
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            stderr_of(&out),
+        )
+    };
+    // ptxas (scripts/setup-ptxas) is the default; the outputs do not depend on it.
+    let (out, err) = run(&[]);
+    for sm in ["sm_86", "sm_90"] {
+        assert!(
+            err.contains(&format!("registers from ptxas for {sm}")),
+            "{err}"
+        );
+    }
+    assert_eq!(err.matches("registers_source: ptxas").count(), 2, "{err}");
+    let (estimated, err) = run(&["--simt-registers", "estimate"]);
+    assert_eq!(out, estimated);
+    assert_eq!(
+        err.matches("registers_source: estimate").count(),
+        2,
+        "{err}"
+    );
+    assert_refused(
+        lalo().args([
+            "run",
+            &example("knn.lalo"),
+            "--random-inputs",
+            "1",
+            "--backend",
+            "simt",
+            "--simt-registers",
+            "nvcc",
+        ]),
+        "--simt-registers nvcc",
+        "unknown register source `nvcc`",
+    );
+}
+
+#[test]
 fn run_with_explicit_params_and_inputs() {
     let dir = tempfile::tempdir().unwrap();
     let image: Vec<u8> = (0..64 * 32)

@@ -49,6 +49,8 @@ pub struct PrepareOptions {
     pub fuel: Option<u64>,
     /// Lanes per warp (the SIMT model).
     pub warp_width: u32,
+    /// Where the SIMT model's registers per thread come from.
+    pub simt_registers: crate::simt::RegistersFrom,
     /// A substring of the Vulkan adapter's name (`None`: `LALO_ADAPTER`, else the best adapter).
     pub adapter: Option<String>,
 }
@@ -59,6 +61,7 @@ impl Default for PrepareOptions {
             bounds: BoundsPolicy::Restrict,
             fuel: None,
             warp_width: crate::simt::DEFAULT_WARP_WIDTH,
+            simt_registers: crate::simt::RegistersFrom::Estimate,
             adapter: None,
         }
     }

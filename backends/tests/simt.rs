@@ -424,3 +424,49 @@ fn fuel_and_bad_widths_are_errors() {
     });
     assert!(e.to_string().contains("1 to 64 lanes"), "{e}");
 }
+
+/// With ptxas installed (`scripts/setup-ptxas`), each profile is modelled with ptxas's registers of lalo's PTX
+/// for its architecture, and its occupancy follows them; the estimate stays beside them.
+#[test]
+fn profiles_are_modelled_with_the_registers_ptxas_gives_lalos_ptx() {
+    let src = include_str!("../../examples/knn.lalo");
+    let m = lower(&parse_module(src).unwrap(), Approach::VectorLocals);
+    let k = &m.kernels[0];
+    let inputs = random_inputs(k, 3, (64, 1));
+    let estimate = simt_run(k, &inputs, &SimtOptions::default());
+    let calibrated = simt_run(
+        k,
+        &inputs,
+        &SimtOptions {
+            registers: simt::RegistersFrom::Ptxas,
+            ..SimtOptions::default()
+        },
+    );
+    assert_eq!(calibrated.outputs, estimate.outputs);
+    assert_eq!(calibrated.counters, estimate.counters);
+    assert_eq!(calibrated.profiles.len(), model::PROFILES.len());
+    for (p, r) in model::PROFILES.iter().zip(&calibrated.profiles) {
+        let text = lalo_backends::ptx::emit(
+            k,
+            &lalo_backends::ptx::PtxOptions {
+                sm: p.sm_arch,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let ptxas = lalo_backends::ptx::ptxas(&text, p.sm_arch).unwrap();
+        assert_eq!(
+            (r.profile, r.source, r.registers, r.note.as_deref()),
+            (p.key, simt::RegistersFrom::Ptxas, ptxas.registers, None)
+        );
+        assert_eq!(r.estimate, estimate.registers.live_words);
+    }
+    for ((p, r, e), (_, er, ee)) in calibrated.modelled().into_iter().zip(estimate.modelled()) {
+        assert_eq!(er.source, simt::RegistersFrom::Estimate);
+        assert_eq!(er.registers, estimate.registers.live_words);
+        assert_eq!(e.occupancy, model::occupancy_of(r.registers, &p.sm));
+        assert_eq!(ee.occupancy, model::occupancy_of(er.registers, &p.sm));
+    }
+    // knn's estimate (its stack costs no register in local memory) is well under what ptxas allocates.
+    assert!(calibrated.profiles[0].registers > calibrated.profiles[0].estimate);
+}

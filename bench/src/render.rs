@@ -273,9 +273,14 @@ impl Row {
                 .iter()
                 .map(|c| s.map_or(String::new(), c.field)),
         );
-        out.extend(PROFILES.iter().map(|p| {
-            csv::float(s.and_then(|s| s.modelled.iter().find(|m| m.profile == p.key).map(|m| m.ms)))
-        }));
+        for p in &PROFILES {
+            let m = s.and_then(|s| s.modelled.iter().find(|m| m.profile == p.key));
+            out.extend([
+                csv::float(m.map(|m| m.ms)),
+                csv::int(m.map(|m| m.registers)),
+                m.map_or(String::new(), |m| m.registers_source.to_string()),
+            ]);
+        }
         out.extend([self.status.clone(), self.error.clone()]);
         out
     }
@@ -454,6 +459,8 @@ fn configuration(
         adapter: cfg.adapter.clone(),
         timeout: cfg.timeout,
         warp_width: lalo_backends::simt::DEFAULT_WARP_WIDTH,
+        // The study's model runs on ptxas's registers where ptxas is installed (the row says which).
+        simt_registers: lalo_backends::simt::RegistersFrom::Ptxas,
     };
     let shared = Shared {
         bvh: Some(&prep.bvh),

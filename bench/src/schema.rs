@@ -3,8 +3,8 @@
 //!
 //! A row is the pipeline's report flattened (`compile_ms.lower` is `compile_ms_lower`), with a few columns
 //! of the sweep's own ([`HEAD_EXTRA`]), a pair of columns per robustness feature (sorted by name), the
-//! `--robust` choice, the SIMT model's columns ([`SIMT_COUNTERS`], then `simt_ms_KEY` per profile of
-//! [`PROFILES`]) and `status` and `error`.
+//! `--robust` choice, the SIMT model's columns ([`SIMT_COUNTERS`], then per profile of [`PROFILES`]
+//! `simt_ms_KEY`, `simt_registers_KEY` and `simt_registers_source_KEY`) and `status` and `error`.
 
 use lalo_backends::simt::model::PROFILES;
 use lalo_raytrace::pipeline::SimtReport;
@@ -109,13 +109,27 @@ pub fn robust_features() -> Vec<&'static str> {
     names
 }
 
-/// The SIMT model's columns (backend `simt`; empty otherwise): its counters, then the modelled ms of
-/// each profile of [`PROFILES`], in order.
+/// The per-profile columns of a profile with key `key`: the modelled ms, the registers per thread it was
+/// modelled with and where they came from (`ptxas` or `estimate`).
+pub fn simt_profile_columns(key: &str) -> [String; 3] {
+    [
+        simt_ms_column(key),
+        format!("simt_registers_{key}"),
+        format!("simt_registers_source_{key}"),
+    ]
+}
+
+/// The SIMT model's columns (backend `simt`; empty otherwise): its counters, then the columns of each
+/// profile of [`PROFILES`] ([`simt_profile_columns`]), in order.
 pub static SIMT_COLUMNS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
     SIMT_COUNTERS
         .iter()
         .map(|c| c.name)
-        .chain(PROFILES.iter().map(|p| name(simt_ms_column(p.key))))
+        .chain(
+            PROFILES
+                .iter()
+                .flat_map(|p| simt_profile_columns(p.key).map(name)),
+        )
         .collect()
 });
 

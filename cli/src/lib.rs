@@ -130,6 +130,12 @@ named_arg!(
     |v| v
 );
 named_arg!(
+    /// `--simt-registers`: where the SIMT model's registers per thread come from.
+    SimtRegistersArg(lalo_backends::simt::RegistersFrom),
+    lalo_backends::simt::RegistersFrom::ALL,
+    lalo_backends::simt::RegistersFrom::name
+);
+named_arg!(
     /// `--bounds`: a bounds policy.
     BoundsArg(BoundsPolicy),
     BoundsPolicy::ALL,

@@ -25,12 +25,16 @@ impl Target for Simt {
     }
 
     fn prepare(&self, k: &Kernel, o: &PrepareOptions) -> Result<Box<dyn Prepared>, TargetError> {
+        if o.simt_registers == simt::RegistersFrom::Ptxas {
+            simt::calibrate::prepare(k, o.bounds);
+        }
         Ok(Box::new(Interpreted {
             kernel: k.clone(),
             opts: SimtOptions {
                 warp_width: o.warp_width,
                 bounds: o.bounds,
                 fuel: o.fuel.unwrap_or(lalo_backends::interp::DEFAULT_FUEL),
+                registers: o.simt_registers,
                 ..SimtOptions::default()
             },
             run: |k, inputs, opts| {

@@ -34,12 +34,15 @@
 //! vectors, arrays indexed only by constants) is in registers and moves no sectors.
 //!
 //! **Registers** ([`registers`]): the most 32-bit words live at once per lane, by liveness over the
-//! structured form. **Time** ([`model`]): a roofline over named GPU profiles.
+//! structured form, or ptxas's count of lalo's PTX where asked and installed ([`calibrate`]). **Time**
+//! ([`model`]): a roofline over named GPU profiles.
 
+pub mod calibrate;
 mod exec;
 pub mod model;
 mod regs;
 
+pub use calibrate::{ProfileRegisters, RegistersFrom};
 pub use regs::{registers, Registers};
 
 use crate::inputs::{check_inputs, BufferData, InputError, Inputs};
@@ -63,6 +66,8 @@ pub struct SimtOptions {
     pub bounds: BoundsPolicy,
     /// Worker threads: 0 uses rayon's global pool, 1 runs sequentially (kernels with scratch always do).
     pub threads: usize,
+    /// Where each profile's registers per thread come from.
+    pub registers: RegistersFrom,
 }
 
 impl Default for SimtOptions {
@@ -72,6 +77,7 @@ impl Default for SimtOptions {
             fuel: crate::interp::DEFAULT_FUEL,
             bounds: BoundsPolicy::Restrict,
             threads: 0,
+            registers: RegistersFrom::Estimate,
         }
     }
 }
@@ -184,8 +190,21 @@ pub struct SimtRun {
     pub outputs: Vec<BufferData>,
     /// What the warps did.
     pub counters: Counters,
-    /// Live registers per lane.
+    /// Live registers per lane (the liveness estimate).
     pub registers: Registers,
+    /// The registers each profile is modelled with, in [`model::PROFILES`] order.
+    pub profiles: Vec<ProfileRegisters>,
+}
+
+impl SimtRun {
+    /// The modelled time on each profile, with the registers [`SimtRun::profiles`] gives it.
+    pub fn modelled(&self) -> Vec<(&'static model::Profile, &ProfileRegisters, model::Estimate)> {
+        model::PROFILES
+            .iter()
+            .zip(&self.profiles)
+            .map(|(p, r)| (p, r, model::estimate_with(&self.counters, r.registers, p)))
+            .collect()
+    }
 }
 
 /// Why a SIMT run failed.
@@ -235,9 +254,11 @@ pub fn run_kernel(k: &Kernel, inputs: &Inputs, opts: &SimtOptions) -> Result<Sim
     let f = structured::build(k, opts.bounds)?;
     let registers = registers(&f);
     let (outputs, counters) = exec::run(k, &f, inputs, opts)?;
+    let profiles = calibrate::profile_registers(k, &f, opts.bounds, &registers, opts.registers);
     Ok(SimtRun {
         outputs,
         counters,
         registers,
+        profiles,
     })
 }

@@ -61,7 +61,12 @@ pub struct Occupancy {
 
 /// The occupancy `regs` allows on `sm` with warps of 32 threads.
 pub fn occupancy(regs: &Registers, sm: &Sm) -> Occupancy {
-    let live = regs.live_words.max(1);
+    occupancy_of(regs.live_words, sm)
+}
+
+/// The occupancy of `registers` per thread (live words or ptxas's count) on `sm`.
+pub fn occupancy_of(registers: u32, sm: &Sm) -> Occupancy {
+    let live = registers.max(1);
     let spills = live > MAX_REGS_PER_THREAD;
     let per_thread = (live.min(MAX_REGS_PER_THREAD)).div_ceil(REG_GRANULE) * REG_GRANULE;
     let by_regs = sm.registers / (per_thread * WORKGROUP_THREADS);
@@ -93,6 +98,8 @@ pub struct Profile {
     pub dram_gb_s: f64,
     /// The SM's registers and thread limit.
     pub sm: Sm,
+    /// The architecture lalo's PTX is assembled for when ptxas gives the registers, as N of sm_N.
+    pub sm_arch: u32,
     /// Assumed cycles from a memory instruction to its data (DRAM, no cache hit).
     pub mem_latency_cycles: f64,
     /// Assumed cycles between dependent arithmetic instructions.
@@ -114,6 +121,7 @@ pub const PROFILES: [Profile; 2] = [
             registers: 65_536,
             max_threads: 1_536,
         },
+        sm_arch: 86,
         mem_latency_cycles: 500.0,
         alu_latency_cycles: 4.0,
         source: "NVIDIA GeForce RTX 30 Series laptop specifications (5,120 CUDA cores = 40 SMs of 128, \
@@ -132,6 +140,7 @@ pub const PROFILES: [Profile; 2] = [
             registers: 65_536,
             max_threads: 2_048,
         },
+        sm_arch: 90,
         mem_latency_cycles: 500.0,
         alu_latency_cycles: 4.0,
         source: "NVIDIA H100 Tensor Core GPU datasheet (SXM: 3.35 TB/s HBM3, 67 TFLOPS FP32 = 132 SMs x 128 \
@@ -162,7 +171,12 @@ pub struct Estimate {
 
 /// Models the run `c` of a kernel with registers `regs` on profile `p`.
 pub fn estimate(c: &Counters, regs: &Registers, p: &Profile) -> Estimate {
-    let occ = occupancy(regs, &p.sm);
+    estimate_with(c, regs.live_words, p)
+}
+
+/// Models the run `c` of a kernel of `registers` per thread (the estimate's or ptxas's) on profile `p`.
+pub fn estimate_with(c: &Counters, registers: u32, p: &Profile) -> Estimate {
+    let occ = occupancy_of(registers, &p.sm);
     let clock = p.clock_mhz * 1e6;
     let sms = f64::from(p.sms);
     // A grid smaller than the machine cannot fill every SM to its occupancy.

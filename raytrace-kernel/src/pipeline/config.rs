@@ -124,6 +124,8 @@ pub struct RenderConfig {
     pub timeout: Duration,
     /// Lanes per warp of the SIMT model (backend `simt`).
     pub warp_width: u32,
+    /// Where the SIMT model's registers per thread come from (backend `simt`).
+    pub simt_registers: simt::RegistersFrom,
 }
 
 impl RenderConfig {
@@ -155,6 +157,7 @@ impl RenderConfig {
             adapter: None,
             timeout: Duration::from_secs(120),
             warp_width: simt::DEFAULT_WARP_WIDTH,
+            simt_registers: simt::RegistersFrom::Estimate,
         }
     }
 }

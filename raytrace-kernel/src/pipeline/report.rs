@@ -130,6 +130,13 @@ pub struct ModelledReport {
     pub memory_ms: f64,
     /// The occupancy on this profile's SM.
     pub occupancy: f64,
+    /// Registers per thread the profile is modelled with.
+    pub registers: u32,
+    /// Where they come from: `ptxas` (lalo's PTX for the profile's architecture) or `estimate`.
+    pub registers_source: &'static str,
+    /// Why the estimate was used where ptxas was asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub registers_note: Option<String>,
 }
 
 /// What the SIMT model counted over one frame ([`lalo_backends::simt`] states the rules).
@@ -190,17 +197,18 @@ impl SimtReport {
             registers: run.registers.live_words,
             local_words: run.registers.local_words,
             occupancy: model::occupancy(&run.registers, &model::STUDY_SM).fraction,
-            modelled: model::PROFILES
-                .iter()
-                .map(|p| {
-                    let e = model::estimate(c, &run.registers, p);
-                    ModelledReport {
-                        profile: p.key,
-                        ms: e.ms,
-                        issue_ms: e.issue_ms,
-                        memory_ms: e.memory_ms,
-                        occupancy: e.occupancy.fraction,
-                    }
+            modelled: run
+                .modelled()
+                .into_iter()
+                .map(|(p, r, e)| ModelledReport {
+                    profile: p.key,
+                    ms: e.ms,
+                    issue_ms: e.issue_ms,
+                    memory_ms: e.memory_ms,
+                    occupancy: e.occupancy.fraction,
+                    registers: r.registers,
+                    registers_source: r.source.name(),
+                    registers_note: r.note.clone(),
                 })
                 .collect(),
         }

@@ -74,6 +74,7 @@ pub(super) fn prepare_options(cfg: &RenderConfig) -> PrepareOptions {
         bounds: cfg.bounds_policy(),
         fuel: None,
         warp_width: cfg.warp_width,
+        simt_registers: cfg.simt_registers,
         adapter: cfg.adapter.clone(),
     }
 }
