@@ -154,11 +154,13 @@ fn compile_sweep_rows_hold_every_stage_and_total() {
         t.header,
         COLUMNS.iter().map(|s| s.to_string()).collect::<Vec<_>>()
     );
-    assert_eq!(t.rows.len(), 4 * 6);
+    // Six measured stages, the total and ptxas (scripts/setup-ptxas installs it for the tests).
+    assert_eq!(t.rows.len(), 4 * 8);
     for r in &results {
         assert_eq!(r.status, CellStatus::Ok);
-        // Warm-up plus two runs of five stages.
-        assert_eq!(r.events.len(), 3 * 5);
+        // Warm-up plus two runs of six stages, then ptxas once.
+        assert_eq!(r.events.len(), 3 * 6 + 1);
+        assert_eq!(r.samples(Stage::Ptxas).len(), 1);
         for stage in Stage::MEASURED {
             assert_eq!(r.samples(stage).len(), 2, "{stage:?}");
         }
@@ -183,6 +185,24 @@ fn compile_sweep_rows_hold_every_stage_and_total() {
         );
         assert!(r.wgsl_bytes().unwrap() > 0);
         assert!(r.native_bytes().unwrap() > 0);
+        assert!(r.ptx_bytes().unwrap() > 0);
+        // What ptxas decided is the PTX study's cell of the same PTX.
+        let k = cfg.kernel.build(r.stack).unwrap();
+        let (m, _) = lalo_passes::manager::run_pipeline(
+            &r.lowering.pipeline(lalo_ir::BoundsPolicy::Restrict),
+            lalo_ir::Module { kernels: vec![k] },
+            &Default::default(),
+            &mut |_| {},
+        )
+        .unwrap();
+        let text = lalo_backends::ptx::emit(&m.kernels[0], &Default::default()).unwrap();
+        let want = lalo_backends::ptx::report(&text, compile::PTX_SM, None).unwrap();
+        assert_eq!(
+            r.ptx(),
+            Some(compile::PtxDecision::of(&want)),
+            "{}",
+            r.lowering
+        );
     }
     // expand-tuples leaves no vector: more nodes after lowering at N = 3 than at N = 1.
     let et: Vec<_> = results
@@ -191,8 +211,10 @@ fn compile_sweep_rows_hold_every_stage_and_total() {
         .collect();
     assert!(et[1].nodes_lowered() > et[0].nodes_lowered());
     let csv = Table::parse(&t.to_csv()).unwrap();
-    let row = &csv.rows[5];
+    let row = &csv.rows[6];
     assert_eq!(csv.get(row, "stage"), "total");
+    assert_eq!(csv.get(&csv.rows[7], "stage"), "ptxas");
+    assert!(csv.get(row, "ptx_registers").parse::<u32>().unwrap() > 0);
     assert_eq!(csv.get(row, "runs"), "2");
     assert_eq!(csv.get(row, "over_budget"), "false");
 }

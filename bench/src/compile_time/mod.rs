@@ -32,7 +32,7 @@ pub use kernel::*;
 use crate::csv::{self, Table};
 use crate::stats::Summary;
 use anyhow::{anyhow, bail, Context, Result};
-use lalo_backends::{spirv, wgsl};
+use lalo_backends::{ptx, spirv, wgsl};
 use lalo_ir::{BoundsPolicy, Module};
 use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
 use serde::{Deserialize, Serialize};
@@ -62,6 +62,13 @@ pub const COLUMNS: &[&str] = &[
     "spirv_words",
     "wgsl_bytes",
     "native_bytes",
+    "ptx_bytes",
+    "ptx_registers",
+    "ptx_stack_frame_bytes",
+    "ptx_spill_store_bytes",
+    "ptx_local_loads",
+    "ptx_local_stores",
+    "ptx_occupancy_warps",
     "over_budget",
     "status",
     "error",
@@ -79,19 +86,24 @@ pub enum Stage {
     EmitSpv,
     /// WGSL emission (naga module, validation and text).
     EmitWgsl,
+    /// PTX emission for sm_86 (structured form and lalo's PTX printer).
+    EmitPtx,
     /// Native code: the structured form, its CLIF and Cranelift's compilation (lalo-native).
     EmitNative,
     /// The sum of the GPU path's four stages ([`Stage::GPU_PATH`]), per run.
     Total,
+    /// ptxas and nvdisasm on the last run's PTX, once (where they are installed).
+    Ptxas,
 }
 
 impl Stage {
-    /// The stages that are measured, in order.
-    pub const MEASURED: [Stage; 5] = [
+    /// The stages that are measured every run, in order.
+    pub const MEASURED: [Stage; 6] = [
         Stage::Lower,
         Stage::Simplify,
         Stage::EmitSpv,
         Stage::EmitWgsl,
+        Stage::EmitPtx,
         Stage::EmitNative,
     ];
 
@@ -110,8 +122,10 @@ impl Stage {
             Stage::Simplify => "simplify",
             Stage::EmitSpv => "emit-spv",
             Stage::EmitWgsl => "emit-wgsl",
+            Stage::EmitPtx => "emit-ptx",
             Stage::EmitNative => "emit-native",
             Stage::Total => "total",
+            Stage::Ptxas => "ptxas",
         }
     }
 }
@@ -131,10 +145,47 @@ pub struct StageEvent {
     /// IR nodes after the stage (passes only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub nodes_after: Option<usize>,
-    /// SPIR-V words, WGSL bytes or native code bytes (emissions only).
+    /// SPIR-V words, WGSL or PTX bytes or native code bytes (emissions only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub size: Option<usize>,
+    /// What ptxas decided (stage `ptxas` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ptx: Option<PtxDecision>,
 }
+
+/// What ptxas decided for sm_86 and what nvdisasm lists, as the `ptx_*` columns hold it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PtxDecision {
+    /// Registers per thread.
+    pub registers: u32,
+    /// Stack frame bytes per thread.
+    pub stack_frame_bytes: u32,
+    /// Spill stores in bytes.
+    pub spill_store_bytes: u32,
+    /// `LDL` instructions in the SASS.
+    pub local_loads: u32,
+    /// `STL` instructions in the SASS.
+    pub local_stores: u32,
+    /// Resident warps per SM in blocks of 64 threads.
+    pub occupancy_warps: u32,
+}
+
+impl PtxDecision {
+    /// The decision of a [`ptx::PtxReport`].
+    pub fn of(r: &ptx::PtxReport) -> PtxDecision {
+        PtxDecision {
+            registers: r.ptxas.registers,
+            stack_frame_bytes: r.ptxas.stack_frame_bytes,
+            spill_store_bytes: r.ptxas.spill_store_bytes,
+            local_loads: r.sass.local_loads,
+            local_stores: r.sass.local_stores,
+            occupancy_warps: r.occupancy.map_or(0, |o| o.warps),
+        }
+    }
+}
+
+/// The architecture of the `ptx_*` columns: the seed's RTX 3070M.
+pub const PTX_SM: u32 = 86;
 
 /// What one cell is.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -156,6 +207,16 @@ pub fn run_cell(spec: &CellSpec, report: &mut dyn FnMut(StageEvent)) -> Result<(
     let lower = spec.lowering.lower_pipeline(BoundsPolicy::Restrict);
     let simplify = parse_pipeline("simplify").map_err(|e| anyhow!("{e}"))?;
     let opts = RunOptions::default();
+    let mut last_ptx = String::new();
+    let emitted = |run, stage, started: Instant, size| StageEvent {
+        run,
+        stage,
+        ms: started.elapsed().as_secs_f64() * 1e3,
+        nodes_before: None,
+        nodes_after: None,
+        size: Some(size),
+        ptx: None,
+    };
     for run in 0..=spec.runs {
         let module = Module {
             kernels: vec![kernel.clone()],
@@ -171,6 +232,7 @@ pub fn run_cell(spec: &CellSpec, report: &mut dyn FnMut(StageEvent)) -> Result<(
                 nodes_before: Some(t.nodes_before),
                 nodes_after: Some(t.nodes_after),
                 size: None,
+                ptx: None,
             });
             Ok(m)
         };
@@ -181,35 +243,38 @@ pub fn run_cell(spec: &CellSpec, report: &mut dyn FnMut(StageEvent)) -> Result<(
         let started = Instant::now();
         let words =
             spirv::emit(k, &spirv::SpirvOptions::default()).map_err(|e| anyhow!("SPIR-V: {e}"))?;
-        report(StageEvent {
-            run,
-            stage: Stage::EmitSpv,
-            ms: started.elapsed().as_secs_f64() * 1e3,
-            nodes_before: None,
-            nodes_after: None,
-            size: Some(words.len()),
-        });
+        report(emitted(run, Stage::EmitSpv, started, words.len()));
         let started = Instant::now();
         let text =
             wgsl::emit(k, &wgsl::WgslOptions::default()).map_err(|e| anyhow!("WGSL: {e}"))?;
-        report(StageEvent {
-            run,
-            stage: Stage::EmitWgsl,
-            ms: started.elapsed().as_secs_f64() * 1e3,
-            nodes_before: None,
-            nodes_after: None,
-            size: Some(text.len()),
-        });
+        report(emitted(run, Stage::EmitWgsl, started, text.len()));
+        let started = Instant::now();
+        last_ptx = ptx::emit(
+            k,
+            &ptx::PtxOptions {
+                sm: PTX_SM,
+                ..Default::default()
+            },
+        )
+        .map_err(|e| anyhow!("PTX: {e}"))?;
+        report(emitted(run, Stage::EmitPtx, started, last_ptx.len()));
         let started = Instant::now();
         let native = lalo_native::NativeKernel::compile(k, &lalo_native::NativeOptions::default())
             .map_err(|e| anyhow!("native: {e}"))?;
-        report(StageEvent {
+        report(emitted(
             run,
-            stage: Stage::EmitNative,
-            ms: started.elapsed().as_secs_f64() * 1e3,
-            nodes_before: None,
-            nodes_after: None,
-            size: Some(native.code_bytes()),
+            Stage::EmitNative,
+            started,
+            native.code_bytes(),
+        ));
+    }
+    if ptx::find_ptxas().is_ok() && ptx::find_nvdisasm().is_ok() {
+        let started = Instant::now();
+        let r = ptx::report(&last_ptx, PTX_SM, None).map_err(|e| anyhow!("ptxas: {e}"))?;
+        report(StageEvent {
+            ptx: Some(PtxDecision::of(&r)),
+            size: None,
+            ..emitted(spec.runs, Stage::Ptxas, started, 0)
         });
     }
     Ok(())
@@ -395,6 +460,16 @@ impl CellResult {
     pub fn native_bytes(&self) -> Option<usize> {
         self.first(Stage::EmitNative).and_then(|e| e.size)
     }
+
+    /// Bytes of the PTX.
+    pub fn ptx_bytes(&self) -> Option<usize> {
+        self.first(Stage::EmitPtx).and_then(|e| e.size)
+    }
+
+    /// What ptxas decided, where it ran.
+    pub fn ptx(&self) -> Option<PtxDecision> {
+        self.first(Stage::Ptxas).and_then(|e| e.ptx)
+    }
 }
 
 /// Runs the sweep, calling `progress` after each cell.
@@ -464,8 +539,9 @@ fn collect(
         let wait = deadline.saturating_duration_since(Instant::now());
         match rx.recv_timeout(wait) {
             Ok(Msg::Event(e)) => {
+                // After the last run, one more budget for ptxas.
                 if e.stage == Stage::MEASURED[Stage::MEASURED.len() - 1] {
-                    run = (e.run + 1).min(runs);
+                    run = (e.run + 1).min(runs + 1);
                 }
                 events.push(e);
             }
@@ -593,8 +669,16 @@ pub fn table(kernel: &KernelSource, results: &[CellResult]) -> Table {
     let mut t = Table::new(COLUMNS);
     let name = kernel.name();
     for r in results {
-        for stage in Stage::MEASURED.iter().copied().chain([Stage::Total]) {
+        let p = r.ptx();
+        for stage in Stage::MEASURED
+            .iter()
+            .copied()
+            .chain([Stage::Total, Stage::Ptxas])
+        {
             let s = r.summary(stage);
+            if stage == Stage::Ptxas && s.is_none() {
+                continue;
+            }
             t.push(vec![
                 name.clone(),
                 r.lowering.family().to_string(),
@@ -611,6 +695,13 @@ pub fn table(kernel: &KernelSource, results: &[CellResult]) -> Table {
                 csv::int(r.spirv_words()),
                 csv::int(r.wgsl_bytes()),
                 csv::int(r.native_bytes()),
+                csv::int(r.ptx_bytes()),
+                csv::int(p.map(|p| p.registers)),
+                csv::int(p.map(|p| p.stack_frame_bytes)),
+                csv::int(p.map(|p| p.spill_store_bytes)),
+                csv::int(p.map(|p| p.local_loads)),
+                csv::int(p.map(|p| p.local_stores)),
+                csv::int(p.map(|p| p.occupancy_warps)),
                 matches!(r.status, CellStatus::OverBudget | CellStatus::Skipped).to_string(),
                 r.status.name().to_string(),
                 match &r.status {
@@ -636,36 +727,40 @@ pub fn format_results(results: &[CellResult]) -> String {
         .max()
         .unwrap_or(8);
     let mut out = format!(
-        "{:<width$} {:>4} {:>10} {:>10} {:>10} {:>10} {:>11} {:>10} {:>8} {:>8} {:>8} {:>8}  status\n",
+        "{:<width$} {:>4} {:>10} {:>10} {:>10} {:>10} {:>10} {:>11} {:>10} {:>8} {:>8} {:>8} {:>8} {:>8}  status\n",
         "lowering",
         "N",
         "lower ms",
         "simplify",
         "emit-spv",
         "emit-wgsl",
+        "emit-ptx",
         "emit-native",
         "total",
         "nodes",
         "after",
         "words",
-        "wgsl B"
+        "wgsl B",
+        "ptx regs"
     );
     for r in results {
         let opt = |v: Option<usize>| v.map_or("-".into(), |v| v.to_string());
         out.push_str(&format!(
-            "{:<width$} {:>4} {:>10} {:>10} {:>10} {:>10} {:>11} {:>10} {:>8} {:>8} {:>8} {:>8}  {}\n",
+            "{:<width$} {:>4} {:>10} {:>10} {:>10} {:>10} {:>10} {:>11} {:>10} {:>8} {:>8} {:>8} {:>8} {:>8}  {}\n",
             r.lowering.to_string(),
             r.stack,
             ms(r.summary(Stage::Lower)),
             ms(r.summary(Stage::Simplify)),
             ms(r.summary(Stage::EmitSpv)),
             ms(r.summary(Stage::EmitWgsl)),
+            ms(r.summary(Stage::EmitPtx)),
             ms(r.summary(Stage::EmitNative)),
             ms(r.summary(Stage::Total)),
             opt(r.nodes_before()),
             opt(r.nodes_after()),
             opt(r.spirv_words()),
             opt(r.wgsl_bytes()),
+            opt(r.ptx().map(|p| p.registers as usize)),
             match &r.status {
                 CellStatus::Error(e) => format!("error: {}", e.lines().next().unwrap_or("")),
                 s => s.name().to_string(),
