@@ -10,9 +10,12 @@ KIND is one of
   simt        the SIMT model's counters and modelled ms per lowering and N (rows of backend `simt`);
   accelerate  a simplifier sweep (`lalo bench compile --simplifier ...`); `--stacks 2,5,10` keeps those N;
   beyond      the "Beyond raytracing" tables from a folder holding compile_NAME.csv and run_NAME.csv;
-  ptx         what ptxas and nvdisasm report per lowering, N and sm (`lalo bench ptx`); `--stacks` keeps those N.
+  ptx         what ptxas and nvdisasm report per lowering, N, producer and sm (`lalo bench ptx`); `--stacks`
+              keeps those N;
+  ptx-model   the SIMT model's register estimate against ptxas's registers per lowering and N (sm_86, the
+              storage lalo decides, ptxas's own register choice), with the estimate's error.
 
-compile, render, simt and ptx print a `### \\`NAME.csv\\`` section per CSV; accelerate and beyond print the table
+compile, render, simt, ptx and ptx-model print a `### \\`NAME.csv\\`` section per CSV; accelerate and beyond print the table
 alone. Every table of paper/ is made here, by paper/robust/table.py or by paper/traversal/table.py."""
 import csv
 import sys
@@ -216,23 +219,62 @@ def ptx_table(path, stacks=None):
                         "sass_local_loads", "sass_local_stores", "occupancy_warps", "occupancy_max_warps",
                         "occupancy_limit", "simt_live_words", "simt_local_words", "ptx_local_words", "status"])
     limited = any(r["maxrregcount"] for r in rows)
-    out = [f"| kernel | lowering | N | sm |{' maxrregcount |' if limited else ''} registers | model live words | "
-           ".local words (lalo) | stack frame B | spill st/ld B | SASS | LDL | STL | LDG | STG | warps/SM | status |",
-           f"|---|---|---:|---:|{'---:|' if limited else ''}---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    # Data written before the sweep had producers hold lalo's PTX only.
+    stored = "storage_by" in header and len({r["storage_by"] for r in rows}) > 1
+    generic = "sass_generic_loads" in header
+    out = [f"| kernel | lowering | N | sm |{' maxrregcount |' if limited else ''}{' stored by |' if stored else ''}"
+           " registers | model live words | .local words | stack frame B | spill st/ld B | SASS | LDL | STL |"
+           f" LDG | STG |{' LD | ST |' if generic else ''} warps/SM | status |",
+           f"|---|---|---:|---:|{'---:|' if limited else ''}{'---|' if stored else ''}---:|---:|---:|---:|---:|"
+           f"---:|---:|---:|---:|---:|{'---:|---:|' if generic else ''}---:|---|"]
     for r in rows:
         if stacks and r["stack"] not in stacks:
             continue
+        lead = (f"| {r['kernel']} | {label(r)} | {r['stack']} | {r['sm']} |"
+                f"{' ' + dash(r['maxrregcount']) + ' |' if limited else ''}"
+                f"{' ' + r['storage_by'] + ' |' if stored else ''}")
         if r["status"] != "ok":
-            out.append(f"| {r['kernel']} | {label(r)} | {r['stack']} | {r['sm']} |{' ' + dash(r['maxrregcount']) + ' |' if limited else ''}"
-                       + " - |" * 11 + f" {r['status']} |")
+            out.append(lead + " - |" * (13 if generic else 11) + f" {r['status']} |")
             continue
         warps = f"{r['occupancy_warps']}/{r['occupancy_max_warps']} ({r['occupancy_limit']})"
-        out.append(f"| {r['kernel']} | {label(r)} | {r['stack']} | {r['sm']} |"
-                   f"{' ' + dash(r['maxrregcount']) + ' |' if limited else ''} {r['registers']} | "
+        ld_st = f" {r['sass_generic_loads']} | {r['sass_generic_stores']} |" if generic else ""
+        out.append(lead + f" {r['registers']} | "
                    f"{r['simt_live_words']} | {r['ptx_local_words']} | {r['stack_frame_bytes']} | "
                    f"{r['spill_store_bytes']}/{r['spill_load_bytes']} | {r['sass_instructions']} | "
                    f"{r['sass_local_loads']} | {r['sass_local_stores']} | {r['sass_global_loads']} | "
-                   f"{r['sass_global_stores']} | {warps} | ok |")
+                   f"{r['sass_global_stores']} |{ld_st} {warps} | ok |")
+    return out
+
+
+def ptx_model_table(path):
+    """The model's live words against ptxas's registers, one row per kernel and lowering, one column per N."""
+    header, rows = rows_of(path)
+    need(header, path, ["kernel", "approach", "variant", "stack", "sm", "maxrregcount", "registers",
+                        "simt_live_words", "status"])
+    keep = [r for r in rows if r["sm"] == "86" and not r["maxrregcount"] and r["status"] == "ok"
+            and r.get("storage_by", "lalo") == "lalo"]
+    stacks = sorted({int(r["stack"]) for r in keep})
+    lines = []
+    for r in keep:
+        key = (r["kernel"], label(r))
+        if key not in lines:
+            lines.append(key)
+    out = ["| kernel | lowering | " + " | ".join(f"N = {n}" for n in stacks) + " | mean abs. error |",
+           "|---|---|" + "---:|" * (len(stacks) + 1)]
+    for kernel, lowering in lines:
+        cells, errors = [], []
+        for n in stacks:
+            r = next((r for r in keep if (r["kernel"], label(r)) == (kernel, lowering) and int(r["stack"]) == n),
+                     None)
+            if r is None:
+                cells.append("-")
+                continue
+            model, regs = int(r["simt_live_words"]), int(r["registers"])
+            err = (model - regs) / regs
+            errors.append(abs(err))
+            cells.append(f"{model} / {regs} ({100 * err:+.0f}%)")
+        mean = f"{100 * sum(errors) / len(errors):.0f}%" if errors else "-"
+        out.append(f"| {kernel} | {lowering} | " + " | ".join(cells) + f" | {mean} |")
     return out
 
 
@@ -245,7 +287,8 @@ def main(argv):
         i = args.index("--stacks")
         stacks, args = args[i + 1].split(","), args[:i] + args[i + 2:]
     sections = {"compile": lambda p: compile_table(p, stacks or (10, 64)), "render": render_table,
-                "simt": simt_table, "ptx": lambda p: ptx_table(p, set(stacks) if stacks else None)}
+                "simt": simt_table, "ptx": lambda p: ptx_table(p, set(stacks) if stacks else None),
+                "ptx-model": ptx_model_table}
     if kind in sections:
         out = [f"<!-- generated by paper/tools/tables.py {kind} from the CSV files; do not edit -->"]
         for path in args:
