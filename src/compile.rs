@@ -66,6 +66,11 @@ pub struct CompileArgs {
     /// then Debian's `opt-16 -O3` and `llc-16` for NVPTX, as accelerate-llvm-ptx goes).
     #[arg(long, default_value = "lalo", value_parser = Choice::<PtxFrom>::new("PTX producer"))]
     ptx_from: PtxFrom,
+    /// `--emit ptx|cubin|sass` with `--ptx-from lalo`: a `.loc` line per statement of the structured form (its
+    /// number in preorder, plus one, as `--emit structured` lists them), so that `--emit sass` shows which
+    /// statement each SASS instruction came from.
+    #[arg(long)]
+    line_info: bool,
     /// `--emit cubin|sass` and `--ptxas`: ptxas's register limit per thread (`--maxrregcount`; above it, it
     /// spills).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(16..=255))]
@@ -236,6 +241,7 @@ pub fn run(args: &CompileArgs) -> Result<()> {
                     ArraysArg::Local => ptx::ArrayStorage::Local,
                     ArraysArg::Registers => ptx::ArrayStorage::Registers,
                 },
+                line_info: args.line_info,
             };
             let text = match args.ptx_from {
                 PtxFrom::Lalo => ptx::emit_structured(k, &structured()?, &opts),
@@ -257,7 +263,7 @@ pub fn run(args: &CompileArgs) -> Result<()> {
             match format {
                 Emit::Ptx => text.into_bytes(),
                 Emit::Cubin => assembled()?.cubin,
-                _ => ptx::disassemble(&assembled()?.cubin)
+                _ => ptx::disassemble_with(&assembled()?.cubin, args.line_info)
                     .with_context(|| file.clone())?
                     .into_bytes(),
             }

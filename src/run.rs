@@ -286,6 +286,26 @@ fn print_simt(run: &lalo_backends::simt::SimtRun) {
             e.occupancy.fraction,
             r.source.name()
         );
+        if let Some(w) = r.sass {
+            let ratio = |a: u64, b: u64| {
+                if b == 0 {
+                    "-".to_string()
+                } else {
+                    format!("{:.2}", a as f64 / b as f64)
+                }
+            };
+            eprintln!(
+                "simt: ptxas's SASS for sm_{} on this run: {} warp instructions (model {}, ratio {}), {} \
+                 local-memory ones (model {}, ratio {})",
+                r.sm,
+                w.instructions,
+                c.instructions,
+                ratio(w.instructions, c.instructions),
+                w.local,
+                c.local_instructions,
+                ratio(w.local, c.local_instructions)
+            );
+        }
     }
 }
 

@@ -174,6 +174,9 @@ fn the_simt_model_says_where_each_profiles_registers_come_from() {
         );
     }
     assert_eq!(err.matches("registers_source: ptxas").count(), 2, "{err}");
+    // ptxas's SASS weighted by the model's statement counts, beside the model's own count.
+    assert_eq!(err.matches("ptxas's SASS for sm_").count(), 2, "{err}");
+    assert!(err.contains("warp instructions (model "), "{err}");
     let (estimated, err) = run(&["--simt-registers", "estimate"]);
     assert_eq!(out, estimated);
     assert_eq!(

@@ -17,7 +17,12 @@ const SMS: [u32; 2] = [86, 90];
 fn assemble(k: &Kernel, bounds: BoundsPolicy, what: &str) {
     for sm in SMS {
         for arrays in [ArrayStorage::Local, ArrayStorage::Registers] {
-            let opts = PtxOptions { bounds, sm, arrays };
+            let opts = PtxOptions {
+                bounds,
+                sm,
+                arrays,
+                line_info: false,
+            };
             let ptx = emit(k, &opts).unwrap_or_else(|e| panic!("{what}: {e}"));
             if let Err(e) = ptxas(&ptx, sm) {
                 panic!("{what}, {bounds:?}, arrays {arrays:?}: {e}\n{ptx}");

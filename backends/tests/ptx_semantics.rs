@@ -2,7 +2,7 @@
 //! (written from NVIDIA's PTX ISA manual, reading the text only) and must give the reference interpreter's
 //! bits, NaN for NaN: every example under every lowering and bounds policy as lalo's PTX (array locals as
 //! `.local` arrays and as registers) and as LLVM's (lalo's LLVM IR through `opt-16` and `llc-16`), and 500
-//! random kernels as lalo's PTX.
+//! random kernels as lalo's PTX and as LLVM's.
 
 mod examples;
 mod ptx_run;
@@ -15,7 +15,7 @@ use lalo_ir::random::{random_kernel, RandomConfig};
 use lalo_ir::{BoundsPolicy, Kernel, Module};
 use lalo_passes::lower::Approach;
 use lalo_passes::manager::{run_pipeline, RunOptions};
-use ptx_run::{assert_same_bits, PtxKernel};
+use ptx_run::{assert_same_bits, same_bits, PtxKernel};
 
 fn lower(m: &Module, a: Approach, bounds: BoundsPolicy) -> Result<Module, String> {
     run_pipeline(
@@ -163,6 +163,87 @@ fn five_hundred_random_kernels_compute_the_interpreters_bits() {
         ran * 2 > (ran + rejected + refused),
         "{ran} ran, {rejected} rejected, {refused} refused"
     );
+}
+
+/// 500 random kernels through LLVM (lalo's LLVM IR, `opt-16`, `llc-16`), each under one lowering and bounds
+/// policy in turn, must give the interpreter's bits. Two kinds are counted apart (and do not count towards
+/// the 500): a kernel whose outputs differ must have a `max.f32` or `min.f32` in LLVM's PTX and lalo's own PTX
+/// of it must be exact (the finding pinned below); and LLVM's PTX may use instructions outside the
+/// interpreter's subset (vector loads and stores of bytes, `st.v2.u8`), which the interpreter refuses by
+/// name: at most one kernel in five may be refused so.
+#[test]
+fn five_hundred_random_kernels_through_llvm_compute_the_interpreters_bits() {
+    let cfg = RandomConfig {
+        kernels: 1,
+        ..RandomConfig::default()
+    };
+    let (mut exact, mut flipped, mut skipped, mut outside) = (0, 0, 0, 0);
+    let mut seed = 10_000u64;
+    while exact < 500 {
+        assert!(
+            seed < 11_500,
+            "only {exact} of {} random kernels ran",
+            seed - 10_000
+        );
+        let k = random_kernel(seed, &cfg);
+        let a = Approach::ALL[seed as usize % Approach::ALL.len()];
+        let bounds = BoundsPolicy::ALL[(seed / 7) as usize % BoundsPolicy::ALL.len()];
+        let what = format!(
+            "random seed {seed} under {a}, {} through LLVM",
+            bounds.name()
+        );
+        seed += 1;
+        let source = k.clone();
+        let Ok(m) = lower(&Module { kernels: vec![k] }, a, bounds) else {
+            skipped += 1;
+            continue;
+        };
+        let k = &m.kernels[0];
+        let grid = if k.grid.dims == 2 { (7, 5) } else { (33, 1) };
+        let inputs = random_inputs(k, seed, grid);
+        if bounds == BoundsPolicy::Unchecked && !in_range(&source, &inputs) {
+            skipped += 1;
+            continue;
+        }
+        let want = interp::run_kernel(k, &inputs, &interp_opts(bounds))
+            .unwrap_or_else(|e| panic!("{what}: the interpreter failed: {e}"));
+        let llvm = match PtxKernel::from_llvm(k, bounds) {
+            Ok(p) => p,
+            Err(e) if bounds == BoundsPolicy::Unchecked && e.contains("out of range") => {
+                skipped += 1;
+                continue;
+            }
+            Err(e) if e.contains("outside the PTX subset") || e.contains("outside the subset") => {
+                outside += 1;
+                continue;
+            }
+            Err(e) => panic!("{what}: {e}"),
+        };
+        let (got, _) = llvm
+            .run(&inputs)
+            .unwrap_or_else(|e| panic!("{what}: the PTX interpreter: {e}\n{}", llvm.text));
+        if same_bits(&got, &want) {
+            exact += 1;
+            continue;
+        }
+        let minmax = llvm.text.contains("max.f32") || llvm.text.contains("min.f32");
+        if !minmax {
+            assert_same_bits(&what, k, &got, &want, &llvm.text);
+        }
+        let lalo = PtxKernel::new(k, bounds).unwrap().run(&inputs).unwrap().0;
+        assert_same_bits(&format!("{what}, lalo's PTX"), k, &lalo, &want, "");
+        flipped += 1;
+    }
+    eprintln!(
+        "{exact} random kernels bit-identical through LLVM; {flipped} differ where LLVM made max.f32/min.f32; \
+         {outside} use instructions outside the interpreter's subset; {skipped} skipped (not linear for \
+         global-stack, out of range under unchecked)"
+    );
+    assert!(
+        flipped * 20 < exact,
+        "{flipped} kernels differ through LLVM"
+    );
+    assert!(outside * 5 < exact, "{outside} kernels outside the subset");
 }
 
 /// What the interpreter found on the random kernels through LLVM, pinned: LLVM 16's NVPTX backend turns

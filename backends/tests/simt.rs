@@ -470,3 +470,98 @@ fn profiles_are_modelled_with_the_registers_ptxas_gives_lalos_ptx() {
     // knn's estimate (its stack costs no register in local memory) is well under what ptxas allocates.
     assert!(calibrated.profiles[0].registers > calibrated.profiles[0].estimate);
 }
+
+/// The model counts each statement's warp executions; ptxas's SASS per statement (`.loc` line info and
+/// `nvdisasm -g`), weighted by them, is what NVIDIA's code would issue on the same run.
+#[test]
+fn statements_are_counted_and_weigh_ptxas_sass() {
+    // One workgroup of two warps; lane x loops `x mod 4` times: in each warp the loop's condition is
+    // evaluated 4 times.
+    let k = kernel(
+        "kernel k dims(1) { output o: u32; let x = global_id.x; \
+         while s = 0u { lt(s, rem(x, 4u)) } do { add(s, 1u) } }",
+    );
+    let inputs = Inputs {
+        grid: (64, 1),
+        params: vec![],
+        buffers: vec![],
+    };
+    let f = lalo_backends::structured::build(&k, BoundsPolicy::Restrict).unwrap();
+    let ids = lalo_backends::structured::StatementIds::of(&f);
+    let run = simt_run(
+        &k,
+        &inputs,
+        &SimtOptions {
+            registers: simt::RegistersFrom::Ptxas,
+            ..SimtOptions::default()
+        },
+    );
+    let c = &run.counters;
+    assert_eq!(c.statements.len(), ids.len());
+    // Every top-level statement runs once per warp; the loop's condition 4 times per warp.
+    assert_eq!(c.warps, 2);
+    let mut whiles = 0;
+    for s in &f.body {
+        let n = c.statements[ids.id(s) as usize];
+        match s {
+            lalo_backends::structured::Stmt::While { .. } => {
+                whiles += 1;
+                assert_eq!(n, 2 * 4);
+            }
+            _ => assert_eq!(n, 2),
+        }
+    }
+    assert_eq!(whiles, 1);
+    // Weighting: line 0 once per warp, line L by statement L - 1.
+    let mut by_line = std::collections::BTreeMap::new();
+    let stats = |instructions, local_loads| lalo_backends::ptx::SassStats {
+        instructions,
+        local_loads,
+        ..Default::default()
+    };
+    by_line.insert(0, stats(5, 0));
+    let loop_line = 1 + f
+        .body
+        .iter()
+        .find(|s| matches!(s, lalo_backends::structured::Stmt::While { .. }))
+        .map(|s| ids.id(s))
+        .unwrap();
+    by_line.insert(loop_line, stats(3, 1));
+    let w = simt::calibrate::weigh(&by_line, c);
+    assert_eq!((w.instructions, w.local), (5 * 2 + 3 * 8, 8));
+    // With ptxas: every profile has its SASS weighted, at least one instruction per statement executed.
+    for r in &run.profiles {
+        let sass = r.sass.expect("ptxas and nvdisasm are installed");
+        assert!(sass.instructions >= c.statements.iter().filter(|&&n| n > 0).count() as u64);
+        assert_eq!(sass.local, 0);
+    }
+}
+
+/// Line info changes nothing ptxas decides.
+#[test]
+fn line_info_leaves_ptxas_decisions_as_they_are() {
+    for (name, src) in [
+        ("knn", include_str!("../../examples/knn.lalo")),
+        ("median", include_str!("../../examples/median.lalo")),
+    ] {
+        for a in Approach::ALL {
+            let m = lower(&parse_module(src).unwrap(), a);
+            let k = &m.kernels[0];
+            let report = |line_info| {
+                let o = lalo_backends::ptx::PtxOptions {
+                    line_info,
+                    ..Default::default()
+                };
+                let text = lalo_backends::ptx::emit(k, &o).unwrap();
+                assert_eq!(lalo_backends::ptx::has_line_info(&text), line_info);
+                lalo_backends::ptx::report(&text, 86, None).unwrap()
+            };
+            let (plain, lines) = (report(false), report(true));
+            assert_eq!(plain.ptxas, lines.ptxas, "{name} {a}");
+            assert_eq!(
+                plain.sass.instructions, lines.sass.instructions,
+                "{name} {a}"
+            );
+        }
+    }
+}

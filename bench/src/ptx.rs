@@ -227,7 +227,12 @@ fn produce(
         Producer::Lalo(arrays) => Ok(ptx::emit_structured(
             k,
             sf,
-            &PtxOptions { bounds, sm, arrays },
+            &PtxOptions {
+                bounds,
+                sm,
+                arrays,
+                line_info: false,
+            },
         )),
         Producer::Llvm => {
             llvm::to_ptx(&llvm::emit_structured(k, sf), sm).map_err(|e| e.to_string())

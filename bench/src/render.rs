@@ -279,6 +279,8 @@ impl Row {
                 csv::float(m.map(|m| m.ms)),
                 csv::int(m.map(|m| m.registers)),
                 m.map_or(String::new(), |m| m.registers_source.to_string()),
+                csv::float(m.and_then(|m| m.sass_instructions_per_ray)),
+                csv::float(m.and_then(|m| m.sass_local_per_ray)),
             ]);
         }
         out.extend([self.status.clone(), self.error.clone()]);

@@ -81,6 +81,9 @@ pub const SIMT_COUNTERS: &[SimtColumn] = &[
         float(s.instructions_per_ray)
     }),
     SimtColumn::new("simt_efficiency", |s| float(s.efficiency)),
+    SimtColumn::new("simt_local_instructions_per_ray", |s| {
+        float(s.local_instructions_per_ray)
+    }),
     SimtColumn::new("simt_sectors_nodes", |s| float(s.sectors_per_ray.nodes)),
     SimtColumn::new("simt_sectors_triangles", |s| {
         float(s.sectors_per_ray.triangles)
@@ -110,12 +113,15 @@ pub fn robust_features() -> Vec<&'static str> {
 }
 
 /// The per-profile columns of a profile with key `key`: the modelled ms, the registers per thread it was
-/// modelled with and where they came from (`ptxas` or `estimate`).
-pub fn simt_profile_columns(key: &str) -> [String; 3] {
+/// modelled with and where they came from (`ptxas` or `estimate`), and ptxas's SASS on the run per ray
+/// (warp instructions and local-memory ones, each statement's SASS times the model's count of it).
+pub fn simt_profile_columns(key: &str) -> [String; 5] {
     [
         simt_ms_column(key),
         format!("simt_registers_{key}"),
         format!("simt_registers_source_{key}"),
+        format!("simt_sass_instructions_per_ray_{key}"),
+        format!("simt_sass_local_per_ray_{key}"),
     ]
 }
 

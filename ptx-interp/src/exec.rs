@@ -358,6 +358,33 @@ impl Thread<'_> {
                 );
                 self.write(inst, a.wrapping_mul(b).wrapping_add(c));
             }
+            Op::Bfe(t) => {
+                let w = t.width();
+                let (a, pos, len) = (
+                    self.src(inst, 1, w)?,
+                    self.src(inst, 2, Width::W32)? & 0xff,
+                    self.src(inst, 3, Width::W32)? & 0xff,
+                );
+                let msb = u64::from(w.bits() - 1);
+                let bit = |i: u64| (a >> i) & 1;
+                // The manual's definition, bit by bit: bits past the field (or past the msb) are the sign bit
+                // of the field for a signed type, else zero.
+                let sbit = if t.signed() && len > 0 {
+                    bit((pos + len - 1).min(msb))
+                } else {
+                    0
+                };
+                let mut d = 0u64;
+                for i in 0..=msb {
+                    let b = if i < len && pos + i <= msb {
+                        bit(pos + i)
+                    } else {
+                        sbit
+                    };
+                    d |= b << i;
+                }
+                self.write(inst, d);
+            }
             Op::Float(op) => {
                 let (a, b) = (
                     f(self.src(inst, 1, Width::W32)?),

@@ -178,6 +178,8 @@ pub enum Op {
     MulWide(Ty),
     /// `mad.lo`: `a * b + c`, low bits.
     MadLo(Ty),
+    /// `bfe`: `len = c & 0xff` bits of `a` from bit `pos = b & 0xff`, zero- or sign-extended.
+    Bfe(Ty),
     Float(FloatOp),
     /// `min.f32`/`max.f32`: a NaN operand yields the other, two NaNs the canonical NaN; with `.NaN`, any NaN
     /// operand yields the canonical NaN.
@@ -299,6 +301,7 @@ pub(crate) fn decode(opcode: &str) -> Result<Op, String> {
         ["mul", "hi", t] => Op::Int(IntOp::MulHi, int_ty(t)?),
         ["mul", "wide", t] if matches!(*t, "u32" | "s32") => Op::MulWide(ty(t)?),
         ["mad", "lo", t] => Op::MadLo(int_ty(t)?),
+        ["bfe", t] if matches!(*t, "u32" | "s32" | "u64" | "s64") => Op::Bfe(ty(t)?),
         ["div", t] => Op::Int(IntOp::Div, int_ty(t)?),
         ["rem", t] => Op::Int(IntOp::Rem, int_ty(t)?),
         ["and", t] => Op::Int(IntOp::And, ty(t)?),
@@ -434,6 +437,7 @@ impl Op {
             Op::Int(_, t) => vec![w(t), w(t), w(t)],
             Op::MulWide(_) => vec![Some(W64), Some(W32), Some(W32)],
             Op::MadLo(t) => vec![w(t), w(t), w(t), w(t)],
+            Op::Bfe(t) => vec![w(t), w(t), Some(W32), Some(W32)],
             Op::Float(_) | Op::FMinMax { .. } => vec![Some(W32); 3],
             Op::Fma => vec![Some(W32); 4],
             Op::Sqrt | Op::Rcp => vec![Some(W32); 2],

@@ -317,3 +317,23 @@ fn text_outside_the_subset_is_refused_with_its_place() {
     let e = parse(&module(".shared .b32 s[4];")).unwrap_err();
     assert!(e.message.contains("`.shared` is outside the subset"), "{e}");
 }
+
+#[test]
+fn bit_field_extract_zero_or_sign_extends_the_field() {
+    let bfe = |t: &str, a: &str, pos: u32, len: u32| {
+        eval(&format!(
+            "mov.b32 %r2, {a};\nbfe.{t} %r1, %r2, {pos}, {len};"
+        ))
+    };
+    // 0xF0 from bit 4, 4 bits: 0xF; signed, the field's top bit (1) fills the rest.
+    assert_eq!(bfe("u32", "0xF0", 4, 4), 0xF);
+    assert_eq!(bfe("s32", "0xF0", 4, 4), u32::MAX);
+    assert_eq!(bfe("s32", "0x70", 4, 4), 0x7);
+    // A zero length gives zero, whatever the type.
+    assert_eq!(bfe("s32", "-1", 3, 0), 0);
+    // A field past the msb stops there: its sign is bit 31.
+    assert_eq!(bfe("u32", "0x80000000", 28, 8), 0x8);
+    assert_eq!(bfe("s32", "0x80000000", 28, 8), 0xFFFF_FFF8);
+    // Only the low 8 bits of the position and length count.
+    assert_eq!(bfe("u32", "0xF0", 0x104, 0x204), 0xF);
+}

@@ -1,7 +1,9 @@
 //! The printer: registers for values and locals, one instruction sequence per [`Inst`] and [`Stmt`].
 
 use super::{ArrayStorage, PtxOptions};
-use crate::structured::{BinOp, Block, Function, Inst, LocalId, Stmt, Ty, UnOp, ValueId};
+use crate::structured::{
+    BinOp, Block, Function, Inst, LocalId, StatementIds, Stmt, Ty, UnOp, ValueId,
+};
 use lalo_ir::{Axis, Kernel, Scalar};
 use std::fmt::Write;
 
@@ -39,6 +41,8 @@ pub(super) struct Printer<'a> {
     scratch: Option<String>,
     /// Array locals as per-element registers ([`ArrayStorage::Registers`]).
     arrays_in_registers: bool,
+    /// With line info: each statement's `.loc` line is its number plus one.
+    lines: Option<StatementIds>,
 }
 
 /// The PTX type of arithmetic and comparisons on `s` (bools are `.b32` 0 or 1).
@@ -77,12 +81,16 @@ impl<'a> Printer<'a> {
             outputs: Vec::new(),
             scratch: None,
             arrays_in_registers: false,
+            lines: None,
         }
     }
 
     /// The whole module.
     pub(super) fn print(mut self, o: &PtxOptions) -> String {
         self.arrays_in_registers = o.arrays == ArrayStorage::Registers;
+        if o.line_info {
+            self.lines = Some(StatementIds::of(self.f));
+        }
         let mut params = vec![".param .u64 p_params".to_string()];
         for i in 0..self.k.inputs.len() {
             params.push(format!(".param .u64 p_in{i}"));
@@ -105,6 +113,10 @@ impl<'a> Printer<'a> {
             self.k.name
         );
         let _ = writeln!(out, ".version 8.0\n.target sm_{}\n.address_size 64\n", o.sm);
+        if o.line_info {
+            // One line per statement of the structured form, in preorder (`StatementIds`).
+            let _ = writeln!(out, ".file 1 \"{}.structured\"\n", self.k.name);
+        }
         let _ = writeln!(out, ".visible .entry {}(", self.k.name);
         let _ = writeln!(out, "\t{}\n)\n{{", params.join(",\n\t"));
         let _ = writeln!(out, "\t.reg .b32 %r<{}>;", self.regs + 1);
@@ -252,7 +264,16 @@ impl<'a> Printer<'a> {
         }
     }
 
+    /// The `.loc` of statement `s`, with line info.
+    fn loc(&mut self, s: &Stmt) {
+        if let Some(ids) = &self.lines {
+            let line = ids.id(s) + 1;
+            self.line(&format!(".loc 1 {line} 0"));
+        }
+    }
+
     fn stmt(&mut self, s: &Stmt) {
+        self.loc(s);
         match s {
             Stmt::Def(v) => self.def(*v),
             Stmt::Store(l, v) => self.store(*l, *v),
@@ -313,6 +334,7 @@ impl<'a> Printer<'a> {
                 let (else_l, end_l) = (self.label(), self.label());
                 self.line(&format!("@!{p} bra {else_l};"));
                 self.block(then);
+                self.loc(s);
                 self.line(&format!("bra {end_l};"));
                 self.body.push_str(&format!("{else_l}:\n"));
                 self.block(els);
@@ -322,10 +344,12 @@ impl<'a> Printer<'a> {
                 let (head_l, end_l) = (self.label(), self.label());
                 self.body.push_str(&format!("{head_l}:\n"));
                 self.block(header);
+                self.loc(s);
                 let c = self.r(*cond);
                 let p = self.test(&c);
                 self.line(&format!("@!{p} bra {end_l};"));
                 self.block(body);
+                self.loc(s);
                 self.line(&format!("bra {head_l};"));
                 self.body.push_str(&format!("{end_l}:\n"));
             }

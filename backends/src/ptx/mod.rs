@@ -18,11 +18,13 @@ mod ptxas;
 mod sass;
 
 pub use ptxas::{
-    assemble, cache_path, find_ptxas, parse_report, ptxas, Assembled, PtxasError, PtxasStats,
+    assemble, cache_path, find_ptxas, has_line_info, parse_report, ptxas, Assembled, PtxasError,
+    PtxasStats,
 };
 pub use sass::{
-    classify, disassemble, find_nvdisasm, nvdisasm_cache_path, occupancy, opcodes, report,
-    sass_stats, sm_limits, Occupancy, PtxReport, SassKind, SassStats, SmLimits,
+    classify, disassemble, disassemble_with, find_nvdisasm, nvdisasm_cache_path, occupancy,
+    opcodes, report, sass_by_line, sass_stats, sm_limits, Occupancy, PtxReport, SassKind,
+    SassStats, SmLimits,
 };
 
 use crate::structured::{self, BuildError};
@@ -37,6 +39,9 @@ pub struct PtxOptions {
     pub sm: u32,
     /// Where the structured form's array locals (the vecs it did not put in registers) go.
     pub arrays: ArrayStorage,
+    /// Line info: a `.loc` per statement of the structured form, its line the statement's number plus one
+    /// ([`crate::structured::StatementIds`]), so that `nvdisasm -g` attributes each SASS instruction to one.
+    pub line_info: bool,
 }
 
 /// Where array locals go in the PTX: the structured form's decision, or registers regardless.
@@ -56,6 +61,7 @@ impl Default for PtxOptions {
             bounds: lalo_ir::BoundsPolicy::Restrict,
             sm: 86,
             arrays: ArrayStorage::Local,
+            line_info: false,
         }
     }
 }

@@ -97,14 +97,22 @@ pub fn ptxas(ptx: &str, sm: u32) -> Result<PtxasStats, PtxasError> {
     assemble(ptx, sm, None).map(|a| a.stats)
 }
 
-/// Assembles `ptx` for `sm_{sm}` with `ptxas -v` (and `--maxrregcount` when `max_registers` is given): the
-/// statistics of its one entry point and the cubin.
+/// Whether `ptx` carries line info (`.loc` directives), which ptxas keeps in the cubin with `-lineinfo`.
+pub fn has_line_info(ptx: &str) -> bool {
+    ptx.lines().any(|l| l.trim_start().starts_with(".loc "))
+}
+
+/// Assembles `ptx` for `sm_{sm}` with `ptxas -v` (and `--maxrregcount` when `max_registers` is given, and
+/// `-lineinfo` when the PTX has line info): the statistics of its one entry point and the cubin.
 pub fn assemble(ptx: &str, sm: u32, max_registers: Option<u32>) -> Result<Assembled, PtxasError> {
     let exe = find_ptxas()?;
     let (src, cubin) = (temp_file("ptx"), temp_file("cubin"));
     std::fs::write(&src, ptx)?;
     let mut cmd = Command::new(&exe);
     cmd.arg(format!("-arch=sm_{sm}")).arg("-v");
+    if has_line_info(ptx) {
+        cmd.arg("-lineinfo");
+    }
     if let Some(n) = max_registers {
         cmd.arg(format!("--maxrregcount={n}"));
     }

@@ -19,10 +19,21 @@ pub fn find_nvdisasm() -> Result<PathBuf, PtxasError> {
 
 /// The SASS of `cubin`, as `nvdisasm -c` prints it.
 pub fn disassemble(cubin: &[u8]) -> Result<String, PtxasError> {
+    disassemble_with(cubin, false)
+}
+
+/// The SASS of `cubin`, as `nvdisasm -c` prints it, with `-g` (`//## File "...", line N` before the
+/// instructions of each source line) when `lines` is set and the cubin has line info.
+pub fn disassemble_with(cubin: &[u8], lines: bool) -> Result<String, PtxasError> {
     let exe = find_nvdisasm()?;
     let path = temp_file("cubin");
     std::fs::write(&path, cubin)?;
-    let out = Command::new(exe).arg("-c").arg(&path).output();
+    let mut cmd = Command::new(exe);
+    cmd.arg("-c");
+    if lines {
+        cmd.arg("-g");
+    }
+    let out = cmd.arg(&path).output();
     let _ = std::fs::remove_file(&path);
     let out = out?;
     if !out.status.success() {
@@ -114,6 +125,25 @@ pub struct SassStats {
     pub other: u32,
 }
 
+impl SassStats {
+    /// Adds `o`'s counts to these.
+    pub fn add(&mut self, o: &SassStats) {
+        self.instructions += o.instructions;
+        self.local_loads += o.local_loads;
+        self.local_stores += o.local_stores;
+        self.global_loads += o.global_loads;
+        self.global_stores += o.global_stores;
+        self.generic_loads += o.generic_loads;
+        self.generic_stores += o.generic_stores;
+        self.other_memory += o.other_memory;
+        self.branches += o.branches;
+        self.float += o.float;
+        self.integer += o.integer;
+        self.conversions += o.conversions;
+        self.other += o.other;
+    }
+}
+
 /// The opcodes of a listing of `nvdisasm -c`, in order (guards dropped).
 pub fn opcodes(sass: &str) -> Vec<&str> {
     sass.lines()
@@ -155,6 +185,41 @@ pub fn sass_stats(sass: &str) -> SassStats {
         *n += 1;
     }
     s
+}
+
+/// The instructions of a listing of `nvdisasm -c -g` by kind per source line (the line of the last
+/// `//## File ..., line N` comment before them); instructions before any such comment are under line 0.
+pub fn sass_by_line(sass: &str) -> std::collections::BTreeMap<u32, SassStats> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut line = 0u32;
+    let mut chunk = String::new();
+    let mut flush = |line: u32, chunk: &mut String| {
+        if !chunk.is_empty() {
+            let s = sass_stats(chunk);
+            let e: &mut SassStats = out.entry(line).or_default();
+            e.add(&s);
+            chunk.clear();
+        }
+    };
+    for l in sass.lines() {
+        if let Some(rest) = l.trim_start().strip_prefix("//##") {
+            let n = rest.rsplit_once("line ").and_then(|(_, n)| {
+                n.trim()
+                    .trim_end_matches(|c: char| !c.is_ascii_digit())
+                    .parse()
+                    .ok()
+            });
+            if let Some(n) = n {
+                flush(line, &mut chunk);
+                line = n;
+            }
+            continue;
+        }
+        chunk.push_str(l);
+        chunk.push('\n');
+    }
+    flush(line, &mut chunk);
+    out
 }
 
 /// The limits of one SM that bound occupancy, per compute capability (CUDA C++ Programming Guide, table
@@ -324,6 +389,30 @@ mod tests {
             (s.branches, s.float, s.integer, s.conversions, s.other),
             (2, 1, 2, 1, 0)
         );
+    }
+
+    #[test]
+    fn line_info_attributes_each_instruction_to_the_last_line_named() {
+        let listing = "k:\n\
+            \x20       /*0000*/                   IMAD.MOV.U32 R1, RZ, RZ, c[0x0][0x28] ;\n\
+            \t//## File \"k.structured\", line 3\n\
+            \x20       /*0010*/                   LDL R3, [R1+0x8] ;\n\
+            \x20       /*0020*/                   FADD R3, R3, R3 ;\n\
+            \t//## File \"k.structured\", line 1\n\
+            \x20       /*0030*/                   STL [R1+0x4], R2 ;\n\
+            \t//## File \"k.structured\", line 3\n\
+            \x20       /*0040*/                   EXIT ;\n\
+            \x20       /*0050*/                   NOP;\n";
+        let by = sass_by_line(listing);
+        assert_eq!(by.keys().copied().collect::<Vec<_>>(), [0, 1, 3]);
+        assert_eq!((by[&0].instructions, by[&0].integer), (1, 1));
+        assert_eq!((by[&1].instructions, by[&1].local_stores), (1, 1));
+        assert_eq!(
+            (by[&3].instructions, by[&3].local_loads, by[&3].branches),
+            (3, 1, 1)
+        );
+        let total: u32 = by.values().map(|s| s.instructions).sum();
+        assert_eq!(total, sass_stats(listing).instructions);
     }
 
     #[test]

@@ -3,15 +3,21 @@
 //! architecture ([`super::model::Profile::sm_arch`]) instead of the liveness estimate ([`super::registers`]),
 //! which is reported beside them.
 //!
+//! The model's dynamic counts are set against NVIDIA's code the same way: the PTX carries a `.loc` per
+//! statement of the structured form, `nvdisasm -g` attributes each SASS instruction to one, and the SASS of
+//! each statement weighted by the warp executions the model counted for it ([`super::Counters::statements`];
+//! the entry's code before the first statement once per warp) gives the warp instructions, and the
+//! local-memory instructions (`LDL`, `STL`), ptxas's code would issue on the model's run ([`WeightedSass`]).
+//!
 //! ptxas's decision depends only on the PTX text and the architecture, so results are kept for the life of
 //! the process: a kernel run many times is assembled once per architecture.
 
 use super::model::{Profile, PROFILES};
-use super::Registers;
-use crate::ptx::{self, PtxOptions, PtxasStats};
+use super::{Counters, Registers};
+use crate::ptx::{self, PtxOptions, PtxasStats, SassStats};
 use crate::structured::Function;
 use lalo_ir::{BoundsPolicy, Kernel};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::{Mutex, OnceLock};
 
 /// Where the model's registers per thread come from.
@@ -54,15 +60,42 @@ pub struct ProfileRegisters {
     pub spill_store_bytes: u32,
     /// Why the estimate is used where ptxas was asked for.
     pub note: Option<String>,
+    /// ptxas's SASS weighted by the model's statement counts (where ptxas and nvdisasm ran).
+    pub sass: Option<WeightedSass>,
 }
 
-/// The registers per profile ([`PROFILES`] order) for `k` (structured form `f`, built under `bounds`).
+/// ptxas's code on the model's run: each statement's SASS times the warp executions the model counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct WeightedSass {
+    /// Warp instructions (padding `NOP`s left out).
+    pub instructions: u64,
+    /// Warp local-memory instructions (`LDL`, `STL`: `.local` arrays and spills).
+    pub local: u64,
+}
+
+/// The weighting of `by_line` (SASS per `.loc` line; line 0 before the first) by the counts of `c`.
+pub fn weigh(by_line: &BTreeMap<u32, SassStats>, c: &Counters) -> WeightedSass {
+    let mut w = WeightedSass::default();
+    for (&line, s) in by_line {
+        let runs = match line {
+            0 => c.warps,
+            n => c.statements.get(n as usize - 1).copied().unwrap_or(0),
+        };
+        w.instructions += u64::from(s.instructions) * runs;
+        w.local += u64::from(s.local_loads + s.local_stores) * runs;
+    }
+    w
+}
+
+/// The registers per profile ([`PROFILES`] order) for `k` (structured form `f`, built under `bounds`), and
+/// with ptxas the SASS weighted by the counts `c` of the model's run.
 pub fn profile_registers(
     k: &Kernel,
     f: &Function,
     bounds: BoundsPolicy,
     estimate: &Registers,
     from: RegistersFrom,
+    c: &Counters,
 ) -> Vec<ProfileRegisters> {
     PROFILES
         .iter()
@@ -75,18 +108,20 @@ pub fn profile_registers(
                 estimate: estimate.live_words,
                 spill_store_bytes: 0,
                 note,
+                sass: None,
             };
             match from {
                 RegistersFrom::Estimate => by_estimate(None),
                 RegistersFrom::Ptxas => match ptxas_stats(k, f, bounds, p) {
-                    Ok(s) => ProfileRegisters {
+                    Ok(a) => ProfileRegisters {
                         profile: p.key,
                         sm: p.sm_arch,
-                        registers: s.registers,
+                        registers: a.stats.registers,
                         source: RegistersFrom::Ptxas,
                         estimate: estimate.live_words,
-                        spill_store_bytes: s.spill_store_bytes,
+                        spill_store_bytes: a.stats.spill_store_bytes,
                         note: None,
+                        sass: a.by_line.as_ref().map(|b| weigh(b, c)),
                     },
                     Err(e) => by_estimate(Some(e)),
                 },
@@ -105,16 +140,24 @@ pub fn prepare(k: &Kernel, bounds: BoundsPolicy) {
     }
 }
 
-type Cache = Mutex<HashMap<(String, u32), Result<PtxasStats, String>>>;
+/// What ptxas made of a kernel's PTX with line info.
+#[derive(Clone, Debug)]
+struct Assembled {
+    stats: PtxasStats,
+    /// The SASS per `.loc` line; `None` where nvdisasm is absent or failed.
+    by_line: Option<BTreeMap<u32, SassStats>>,
+}
 
-/// ptxas's statistics of lalo's PTX of `k` for `p`'s architecture, from the process's cache when it was
-/// assembled before.
+type Cache = Mutex<HashMap<(String, u32), Result<Assembled, String>>>;
+
+/// ptxas's statistics of lalo's PTX of `k` (with line info) for `p`'s architecture and its SASS per
+/// statement, from the process's cache when it was assembled before.
 fn ptxas_stats(
     k: &Kernel,
     f: &Function,
     bounds: BoundsPolicy,
     p: &Profile,
-) -> Result<PtxasStats, String> {
+) -> Result<Assembled, String> {
     static CACHE: OnceLock<Cache> = OnceLock::new();
     let text = ptx::emit_structured(
         k,
@@ -122,6 +165,7 @@ fn ptxas_stats(
         &PtxOptions {
             bounds,
             sm: p.sm_arch,
+            line_info: true,
             ..Default::default()
         },
     );
@@ -130,7 +174,14 @@ fn ptxas_stats(
     if let Some(hit) = cache.lock().expect("the cache is not poisoned").get(&key) {
         return hit.clone();
     }
-    let got = ptx::ptxas(&key.0, p.sm_arch).map_err(|e| e.to_string());
+    let got = ptx::assemble(&key.0, p.sm_arch, None)
+        .map(|a| Assembled {
+            stats: a.stats,
+            by_line: ptx::disassemble_with(&a.cubin, true)
+                .ok()
+                .map(|l| ptx::sass_by_line(&l)),
+        })
+        .map_err(|e| e.to_string());
     cache
         .lock()
         .expect("the cache is not poisoned")

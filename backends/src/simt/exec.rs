@@ -4,7 +4,9 @@
 use super::{Counters, SimtError, SimtOptions};
 use crate::inputs::{BufferData, Inputs};
 use crate::layout::{workgroup_for, PARAMS_HEADER_WORDS};
-use crate::structured::{BinOp, Block, Function, Inst, LocalId, Stmt, Ty, UnOp, ValueId};
+use crate::structured::{
+    BinOp, Block, Function, Inst, LocalId, StatementIds, Stmt, Ty, UnOp, ValueId,
+};
 use lalo_ir::{Axis, Kernel, Literal, Scalar};
 use rayon::prelude::*;
 
@@ -66,6 +68,7 @@ struct Plan<'a> {
     workgroup: (u32, u32),
     groups: (u32, u32),
     grid: (u32, u32),
+    ids: StatementIds,
 }
 
 /// Which kind of memory an access touches.
@@ -133,6 +136,7 @@ pub(super) fn run(
         workgroup: (wx, wy),
         groups,
         grid: inputs.grid,
+        ids: StatementIds::of(f),
     };
     let total_groups = groups.0 as usize * groups.1 as usize;
     let total = inputs.grid.0 as usize * inputs.grid.1 as usize;
@@ -170,6 +174,7 @@ pub(super) fn run(
             inputs: vec![0; k.inputs.len()],
             ..Default::default()
         },
+        statements: vec![0; plan.ids.len()],
         ..Default::default()
     };
     let mut outputs: Vec<BufferData> = k
@@ -204,6 +209,7 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
                 inputs: vec![0; p.k.inputs.len()],
                 ..Default::default()
             },
+            statements: vec![0; p.ids.len()],
             ..Default::default()
         },
         writes: Vec::new(),
@@ -279,6 +285,9 @@ impl Warp<'_, '_> {
             Kind::LocalLoad => sec.local_load += n,
             Kind::LocalStore => sec.local_store += n,
         }
+        if matches!(kind, Kind::LocalLoad | Kind::LocalStore) {
+            self.c.local_instructions += 1;
+        }
     }
 
     #[inline]
@@ -326,6 +335,10 @@ impl Warp<'_, '_> {
         for s in b {
             if m == 0 {
                 break;
+            }
+            let id = self.p.ids.id(s) as usize;
+            if !matches!(s, Stmt::While { .. }) {
+                self.c.statements[id] += 1;
             }
             match s {
                 Stmt::Def(v) => self.def(*v, m, scratch)?,
@@ -403,6 +416,7 @@ impl Warp<'_, '_> {
                             break;
                         }
                         self.issue(h, 1);
+                        self.c.statements[id] += 1;
                         let go = self.true_lanes(*cond, h);
                         left |= h & !go;
                         if go == 0 {

@@ -42,7 +42,7 @@ mod exec;
 pub mod model;
 mod regs;
 
-pub use calibrate::{ProfileRegisters, RegistersFrom};
+pub use calibrate::{ProfileRegisters, RegistersFrom, WeightedSass};
 pub use regs::{registers, Registers};
 
 use crate::inputs::{check_inputs, BufferData, InputError, Inputs};
@@ -150,8 +150,13 @@ pub struct Counters {
     pub lane_instructions: u64,
     /// Warp memory instructions (each element of a buffer, scratch, local-memory or output access).
     pub memory_instructions: u64,
+    /// Of them, to local memory.
+    pub local_instructions: u64,
     /// Sectors moved by kind.
     pub sectors: Sectors,
+    /// Warp executions (with an active lane) of each statement, by its number
+    /// ([`crate::structured::StatementIds`]); a `While` counts each evaluation of its condition.
+    pub statements: Vec<u64>,
 }
 
 impl Counters {
@@ -179,7 +184,14 @@ impl Counters {
         self.instructions += o.instructions;
         self.lane_instructions += o.lane_instructions;
         self.memory_instructions += o.memory_instructions;
+        self.local_instructions += o.local_instructions;
         self.sectors.add(&o.sectors);
+        if self.statements.len() < o.statements.len() {
+            self.statements.resize(o.statements.len(), 0);
+        }
+        for (a, b) in self.statements.iter_mut().zip(&o.statements) {
+            *a += b;
+        }
     }
 }
 
@@ -254,7 +266,8 @@ pub fn run_kernel(k: &Kernel, inputs: &Inputs, opts: &SimtOptions) -> Result<Sim
     let f = structured::build(k, opts.bounds)?;
     let registers = registers(&f);
     let (outputs, counters) = exec::run(k, &f, inputs, opts)?;
-    let profiles = calibrate::profile_registers(k, &f, opts.bounds, &registers, opts.registers);
+    let profiles =
+        calibrate::profile_registers(k, &f, opts.bounds, &registers, opts.registers, &counters);
     Ok(SimtRun {
         outputs,
         counters,

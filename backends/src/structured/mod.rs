@@ -267,6 +267,92 @@ pub enum Stmt {
 /// A list of statements.
 pub type Block = Vec<Stmt>;
 
+/// Every statement of a function numbered 0, 1, ... in preorder (an `If` or `While` before the statements of
+/// its blocks, a `While`'s header before its body): the key by which the PTX printer's line info (`.loc`) and
+/// the SIMT model's per-statement counts meet.
+#[derive(Clone, Debug, Default)]
+pub struct StatementIds {
+    /// By the statement's address (the function is not changed while the numbering is in use).
+    ids: std::collections::HashMap<usize, u32, PtrHash>,
+}
+
+/// A hash of addresses for [`StatementIds`], which the SIMT model looks up once per statement executed.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PtrHash;
+
+impl std::hash::BuildHasher for PtrHash {
+    type Hasher = PtrHasher;
+    fn build_hasher(&self) -> PtrHasher {
+        PtrHasher(0)
+    }
+}
+
+/// The hasher of [`PtrHash`]: a multiplicative hash of the one address written.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PtrHasher(u64);
+
+impl std::hash::Hasher for PtrHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 << 8 | u64::from(b)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        }
+    }
+    fn write_usize(&mut self, n: usize) {
+        self.0 = (n as u64)
+            .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            .rotate_left(29);
+    }
+}
+
+impl StatementIds {
+    /// The numbering of `f`'s statements.
+    pub fn of(f: &Function) -> StatementIds {
+        type Ids = std::collections::HashMap<usize, u32, PtrHash>;
+        fn walk(b: &Block, ids: &mut Ids) {
+            // Nested `if`s (a cond-tree lowering) recurse once per level.
+            lalo_ir::stack::with_room(|| walk_inner(b, ids));
+        }
+        fn walk_inner(b: &Block, ids: &mut Ids) {
+            for s in b {
+                let n = ids.len() as u32;
+                ids.insert(s as *const Stmt as usize, n);
+                match s {
+                    Stmt::If { then, els, .. } => {
+                        walk(then, ids);
+                        walk(els, ids);
+                    }
+                    Stmt::While { header, body, .. } => {
+                        walk(header, ids);
+                        walk(body, ids);
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let mut ids = Ids::default();
+        walk(&f.body, &mut ids);
+        StatementIds { ids }
+    }
+
+    /// The number of `s`, a statement of the function this numbering was made of.
+    pub fn id(&self, s: &Stmt) -> u32 {
+        self.ids[&(s as *const Stmt as usize)]
+    }
+
+    /// How many statements the function has.
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Whether it has none.
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+}
+
 /// A value's definition.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ValueDef {

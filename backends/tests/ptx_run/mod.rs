@@ -66,6 +66,7 @@ impl PtxKernel {
             bounds,
             sm: 86,
             arrays,
+            line_info: false,
         };
         let text = emit(k, &opts).map_err(|e| format!("PTX printer: {e}"))?;
         let module = parse(&text)
@@ -133,6 +134,19 @@ impl PtxKernel {
 
 /// Fails with the first differing element unless `got` and `want` hold the same bits, a NaN matching any NaN
 /// (the PTX ISA does not define NaN payloads).
+/// Whether `got` has `want`'s bits, NaN for NaN.
+pub fn same_bits(got: &[BufferData], want: &[BufferData]) -> bool {
+    let nan = |b: &BufferData, w: u32| b.elem == lalo_ir::Scalar::F32 && f32::from_bits(w).is_nan();
+    got.len() == want.len()
+        && got.iter().zip(want).all(|(g, w)| {
+            g.words.len() == w.words.len()
+                && g.words
+                    .iter()
+                    .zip(&w.words)
+                    .all(|(&a, &b)| a == b || (nan(g, a) && nan(w, b)))
+        })
+}
+
 pub fn assert_same_bits(
     what: &str,
     k: &Kernel,

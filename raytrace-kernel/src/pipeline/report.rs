@@ -137,6 +137,11 @@ pub struct ModelledReport {
     /// Why the estimate was used where ptxas was asked for.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub registers_note: Option<String>,
+    /// ptxas's SASS on this run (each statement's instructions times the model's count of it), in warp
+    /// instructions per ray (`null` without ptxas).
+    pub sass_instructions_per_ray: Option<f64>,
+    /// Of them, local-memory ones (`LDL` + `STL`) per ray.
+    pub sass_local_per_ray: Option<f64>,
 }
 
 /// What the SIMT model counted over one frame ([`lalo_backends::simt`] states the rules).
@@ -154,6 +159,8 @@ pub struct SimtReport {
     pub efficiency: f64,
     /// Warp memory instructions.
     pub memory_instructions: u64,
+    /// Of them, to local memory, per ray.
+    pub local_instructions_per_ray: f64,
     /// Sectors per ray by kind.
     pub sectors_per_ray: SectorsReport,
     /// Live 32-bit registers per lane (the liveness estimate).
@@ -186,6 +193,7 @@ impl SimtReport {
             instructions_per_ray: per(c.instructions as f64),
             efficiency: c.efficiency(),
             memory_instructions: c.memory_instructions,
+            local_instructions_per_ray: per(c.local_instructions as f64),
             sectors_per_ray: SectorsReport {
                 nodes: per(input("nodes")),
                 triangles: per(input("triangles") + input("triangle_ids")),
@@ -209,6 +217,8 @@ impl SimtReport {
                     registers: r.registers,
                     registers_source: r.source.name(),
                     registers_note: r.note.clone(),
+                    sass_instructions_per_ray: r.sass.map(|w| per(w.instructions as f64)),
+                    sass_local_per_ray: r.sass.map(|w| per(w.local as f64)),
                 })
                 .collect(),
         }
