@@ -128,6 +128,32 @@ def simt_table(path):
                    f"{g('sectors_nodes', 1)} | {g('sectors_triangles', 1)} | {g('sectors_scratch', 1)} | "
                    f"{g('sectors_local', 1)} | {g('sectors_total', 1)} | {r.get('simt_registers', '')} | "
                    f"{g('occupancy', 3)} | {g('ms_rtx3070_laptop', 3)} | {g('ms_h100_sxm', 3)} |")
+    # Data with ptxas's registers and SASS (`--simt-registers ptxas`): the model against NVIDIA's code.
+    if "simt_registers_source_rtx3070_laptop" not in header:
+        return out
+    out += ["", "The model against ptxas's code for sm_86 (RTX 3070 Laptop profile) and sm_90 (H100): registers "
+            "the profile is modelled with (and where they come from) beside the model's estimate; warp "
+            "instructions and local-memory instructions per ray, the model's own and ptxas's SASS of each "
+            "statement weighted by the model's count of it.", "",
+            "| lowering | N | model live words | sm_86 registers | sm_90 registers | model instr/ray | "
+            "SASS instr/ray sm_86 (ratio) | SASS instr/ray sm_90 (ratio) | model local/ray | SASS LDL+STL/ray sm_86 "
+            "(ratio) |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+
+    def ratio(a, b, digits=0):
+        a, b = num(a), num(b)
+        return "-" if a is None or not b else f"{a:.{digits}f} ({a / b:.2f})"
+
+    for r in rows:
+        if r["backend"] != "simt" or r["status"] != "ok":
+            continue
+        regs = lambda k: f"{r[f'simt_registers_{k}']} ({r[f'simt_registers_source_{k}']})"
+        model_i, model_l = r["simt_instructions_per_ray"], r["simt_local_instructions_per_ray"]
+        out.append(f"| {label(r)} | {r['stack_size']} | {r['simt_registers']} | {regs('rtx3070_laptop')} | "
+                   f"{regs('h100_sxm')} | {fixed(model_i, 0)} | "
+                   f"{ratio(r['simt_sass_instructions_per_ray_rtx3070_laptop'], num(model_i))} | "
+                   f"{ratio(r['simt_sass_instructions_per_ray_h100_sxm'], num(model_i))} | {fixed(model_l, 1)} | "
+                   f"{ratio(r['simt_sass_local_per_ray_rtx3070_laptop'], num(model_l), 1)} |")
     return out
 
 
