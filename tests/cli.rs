@@ -146,19 +146,10 @@ fn run_with_random_inputs_is_deterministic_and_needs_inputs_otherwise() {
 
 #[test]
 fn the_simt_model_says_where_each_profiles_registers_come_from() {
+    let knn = example("knn.lalo");
+    let simt = ["run", &knn, "--random-inputs", "1", "--backend", "simt"];
     let run = |extra: &[&str]| {
-        let out = lalo()
-            .args([
-                "run",
-                &example("knn.lalo"),
-                "--random-inputs",
-                "1",
-                "--backend",
-                "simt",
-            ])
-            .args(extra)
-            .output()
-            .unwrap();
+        let out = lalo().args(simt).args(extra).output().unwrap();
         assert!(out.status.success(), "{}", stderr_of(&out));
         (
             String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -185,16 +176,7 @@ fn the_simt_model_says_where_each_profiles_registers_come_from() {
         "{err}"
     );
     assert_refused(
-        lalo().args([
-            "run",
-            &example("knn.lalo"),
-            "--random-inputs",
-            "1",
-            "--backend",
-            "simt",
-            "--simt-registers",
-            "nvcc",
-        ]),
+        lalo().args(simt).args(["--simt-registers", "nvcc"]),
         "--simt-registers nvcc",
         "unknown register source `nvcc`",
     );
