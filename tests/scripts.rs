@@ -148,7 +148,7 @@ fn python(args: &[&str]) -> String {
 fn the_committed_tables_come_from_the_committed_csvs() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let tool = "paper/tools/tables.py";
-    let cases: [(&str, Vec<&str>); 8] = [
+    let cases: [(&str, Vec<&str>); 7] = [
         (
             "paper/compile-time/tables.md",
             vec![
@@ -180,21 +180,6 @@ fn the_committed_tables_come_from_the_committed_csvs() {
             vec![tool, "beyond", "paper/beyond/data"],
         ),
         (
-            "paper/ptx/tables.md",
-            vec![
-                tool,
-                "ptx",
-                "paper/ptx/data/ptx.csv",
-                "paper/ptx/data/ptx_maxrregcount.csv",
-                "paper/ptx/data/ptx_node.csv",
-                "paper/ptx/data/ptx_stack_dfs.csv",
-                "paper/ptx/data/ptx_knn.csv",
-                "paper/ptx/data/ptx_median.csv",
-                "paper/ptx/data/ptx_histogram.csv",
-                "paper/ptx/data/ptx_rpn.csv",
-            ],
-        ),
-        (
             "paper/robust/README.md",
             vec!["paper/robust/table.py", "paper/robust/data/robust.csv"],
         ),
@@ -213,6 +198,32 @@ fn the_committed_tables_come_from_the_committed_csvs() {
             "{committed} differs from `python3 {args:?}`"
         );
     }
+    // The PTX study's tables: the model against ptxas, a blank line, then every row (paper/ptx/regenerate).
+    let data = |names: &[&str]| -> Vec<String> {
+        names
+            .iter()
+            .map(|n| format!("paper/ptx/data/ptx{n}.csv"))
+            .collect()
+    };
+    let workloads = ["_stack_dfs", "_knn", "_median", "_histogram", "_rpn"];
+    let model: Vec<String> = [tool.to_string(), "ptx-model".into()]
+        .into_iter()
+        .chain(data(&["", "_node"]))
+        .chain(data(&workloads))
+        .collect();
+    let rows: Vec<String> = [tool.to_string(), "ptx".into()]
+        .into_iter()
+        .chain(data(&["", "_maxrregcount", "_node"]))
+        .chain(data(&workloads))
+        .collect();
+    fn as_strs(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+    let want = std::fs::read_to_string(root.join("paper/ptx/tables.md")).unwrap();
+    assert!(
+        python(&as_strs(&model)) + "\n" + &python(&as_strs(&rows)) == want,
+        "paper/ptx/tables.md differs from tables.py ptx-model and ptx"
+    );
     // The accelerate study's README quotes its node-stack table whole.
     let readme = std::fs::read_to_string(root.join("paper/accelerate/README.md")).unwrap();
     let node = python(&[
