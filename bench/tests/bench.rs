@@ -154,13 +154,15 @@ fn compile_sweep_rows_hold_every_stage_and_total() {
         t.header,
         COLUMNS.iter().map(|s| s.to_string()).collect::<Vec<_>>()
     );
-    // Six measured stages, the total and ptxas (scripts/setup-ptxas installs it for the tests).
-    assert_eq!(t.rows.len(), 4 * 8);
+    // Six measured stages, the total, ptxas and LLVM (scripts/setup-ptxas and scripts/setup-debian install
+    // them for the tests).
+    assert_eq!(t.rows.len(), 4 * 9);
     for r in &results {
         assert_eq!(r.status, CellStatus::Ok);
-        // Warm-up plus two runs of six stages, then ptxas once.
-        assert_eq!(r.events.len(), 3 * 6 + 1);
+        // Warm-up plus two runs of six stages, then ptxas and LLVM once.
+        assert_eq!(r.events.len(), 3 * 6 + 2);
         assert_eq!(r.samples(Stage::Ptxas).len(), 1);
+        assert_eq!(r.samples(Stage::LlvmPtxas).len(), 1);
         for stage in Stage::MEASURED {
             assert_eq!(r.samples(stage).len(), 2, "{stage:?}");
         }
@@ -203,6 +205,15 @@ fn compile_sweep_rows_hold_every_stage_and_total() {
             "{}",
             r.lowering
         );
+        let ll = lalo_backends::llvm::emit(&m.kernels[0], lalo_ir::BoundsPolicy::Restrict).unwrap();
+        let text = lalo_backends::llvm::to_ptx(&ll, compile::PTX_SM).unwrap();
+        let want = lalo_backends::ptx::report(&text, compile::PTX_SM, None).unwrap();
+        assert_eq!(
+            r.ptx_llvm(),
+            Some(compile::PtxDecision::of(&want)),
+            "{}",
+            r.lowering
+        );
     }
     // expand-tuples leaves no vector: more nodes after lowering at N = 3 than at N = 1.
     let et: Vec<_> = results
@@ -214,6 +225,8 @@ fn compile_sweep_rows_hold_every_stage_and_total() {
     let row = &csv.rows[6];
     assert_eq!(csv.get(row, "stage"), "total");
     assert_eq!(csv.get(&csv.rows[7], "stage"), "ptxas");
+    assert_eq!(csv.get(&csv.rows[8], "stage"), "llvm-ptxas");
+    assert!(csv.get(row, "ptx_llvm_registers").parse::<u32>().unwrap() > 0);
     assert!(csv.get(row, "ptx_registers").parse::<u32>().unwrap() > 0);
     assert_eq!(csv.get(row, "runs"), "2");
     assert_eq!(csv.get(row, "over_budget"), "false");

@@ -1,11 +1,18 @@
 //! The compile-time study (`lalo bench compile`): what each lowering costs at compile time, per stack size.
 //!
 //! A *cell* is one lowering (approach and variant) at one stack size `N`. It builds the kernel with a
-//! `vec<u32, N>` stack, then times five stages: `lower` (the `lower-locals` pass), `simplify`, `emit-spv`,
-//! `emit-wgsl` and `emit-native` (structured form, CLIF and Cranelift's compilation to machine code), once
-//! as a warm-up and then `runs` times; `total` is the sum of the GPU path's four (all but `emit-native`)
-//! per run. It records the IR nodes before lowering, after lowering and after simplify, the SPIR-V words,
-//! the WGSL bytes and the bytes of native code.
+//! `vec<u32, N>` stack, then times six stages: `lower` (the `lower-locals` pass), `simplify`, `emit-spv`,
+//! `emit-wgsl`, `emit-ptx` (lalo's PTX for sm_86) and `emit-native` (structured form, CLIF and Cranelift's
+//! compilation to machine code), once as a warm-up and then `runs` times; `total` is the sum of the GPU
+//! path's four (lower, simplify, emit-spv, emit-wgsl) per run. It records the IR nodes before lowering, after
+//! lowering and after simplify, the SPIR-V words, the WGSL and PTX bytes and the bytes of native code.
+//!
+//! Where ptxas and nvdisasm are installed (`scripts/setup-ptxas`), the last run's PTX is then assembled once
+//! (stage `ptxas`) and the `ptx_*` columns hold what ptxas decided for sm_86: registers, stack frame, spill
+//! stores, local (`LDL`/`STL`) and generic (`LD`/`ST`) loads and stores in the SASS, and the occupancy; where
+//! LLVM 16 is installed too, the same kernel through lalo's LLVM IR printer, `opt-16` and `llc-16` (stage
+//! `llvm-ptxas`) fills the `ptx_llvm_*` columns. Both come after the timed runs, with two more `budget`s
+//! between them; a cell whose timed runs finished is not over budget for them (their columns stay empty).
 //!
 //! # Budget
 //!
@@ -68,7 +75,17 @@ pub const COLUMNS: &[&str] = &[
     "ptx_spill_store_bytes",
     "ptx_local_loads",
     "ptx_local_stores",
+    "ptx_generic_loads",
+    "ptx_generic_stores",
     "ptx_occupancy_warps",
+    "ptx_llvm_registers",
+    "ptx_llvm_stack_frame_bytes",
+    "ptx_llvm_spill_store_bytes",
+    "ptx_llvm_local_loads",
+    "ptx_llvm_local_stores",
+    "ptx_llvm_generic_loads",
+    "ptx_llvm_generic_stores",
+    "ptx_llvm_occupancy_warps",
     "over_budget",
     "status",
     "error",
@@ -94,6 +111,8 @@ pub enum Stage {
     Total,
     /// ptxas and nvdisasm on the last run's PTX, once (where they are installed).
     Ptxas,
+    /// The same kernel through LLVM (`opt-16`, `llc-16`), then ptxas and nvdisasm, once (where installed).
+    LlvmPtxas,
 }
 
 impl Stage {
@@ -126,6 +145,7 @@ impl Stage {
             Stage::EmitNative => "emit-native",
             Stage::Total => "total",
             Stage::Ptxas => "ptxas",
+            Stage::LlvmPtxas => "llvm-ptxas",
         }
     }
 }
@@ -166,6 +186,10 @@ pub struct PtxDecision {
     pub local_loads: u32,
     /// `STL` instructions in the SASS.
     pub local_stores: u32,
+    /// Generic `LD` instructions in the SASS.
+    pub generic_loads: u32,
+    /// Generic `ST` instructions in the SASS.
+    pub generic_stores: u32,
     /// Resident warps per SM in blocks of 64 threads.
     pub occupancy_warps: u32,
 }
@@ -179,6 +203,8 @@ impl PtxDecision {
             spill_store_bytes: r.ptxas.spill_store_bytes,
             local_loads: r.sass.local_loads,
             local_stores: r.sass.local_stores,
+            generic_loads: r.sass.generic_loads,
+            generic_stores: r.sass.generic_stores,
             occupancy_warps: r.occupancy.map_or(0, |o| o.warps),
         }
     }
@@ -208,6 +234,7 @@ pub fn run_cell(spec: &CellSpec, report: &mut dyn FnMut(StageEvent)) -> Result<(
     let simplify = parse_pipeline("simplify").map_err(|e| anyhow!("{e}"))?;
     let opts = RunOptions::default();
     let mut last_ptx = String::new();
+    let mut last_kernel = None;
     let emitted = |run, stage, started: Instant, size| StageEvent {
         run,
         stage,
@@ -267,14 +294,31 @@ pub fn run_cell(spec: &CellSpec, report: &mut dyn FnMut(StageEvent)) -> Result<(
             started,
             native.code_bytes(),
         ));
+        if run == spec.runs {
+            last_kernel = Some(k.clone());
+        }
     }
-    if ptx::find_ptxas().is_ok() && ptx::find_nvdisasm().is_ok() {
+    if ptx::find_ptxas().is_err() || ptx::find_nvdisasm().is_err() {
+        return Ok(());
+    }
+    let started = Instant::now();
+    let r = ptx::report(&last_ptx, PTX_SM, None).map_err(|e| anyhow!("ptxas: {e}"))?;
+    report(StageEvent {
+        ptx: Some(PtxDecision::of(&r)),
+        size: None,
+        ..emitted(spec.runs, Stage::Ptxas, started, 0)
+    });
+    if let (Ok(_), Some(k)) = (lalo_backends::llvm::find_tools(), &last_kernel) {
         let started = Instant::now();
-        let r = ptx::report(&last_ptx, PTX_SM, None).map_err(|e| anyhow!("ptxas: {e}"))?;
+        let ll = lalo_backends::llvm::emit(k, BoundsPolicy::Restrict)
+            .map_err(|e| anyhow!("LLVM IR: {e}"))?;
+        let text = lalo_backends::llvm::to_ptx(&ll, PTX_SM).map_err(|e| anyhow!("LLVM: {e}"))?;
+        let r =
+            ptx::report(&text, PTX_SM, None).map_err(|e| anyhow!("ptxas on LLVM's PTX: {e}"))?;
         report(StageEvent {
             ptx: Some(PtxDecision::of(&r)),
             size: None,
-            ..emitted(spec.runs, Stage::Ptxas, started, 0)
+            ..emitted(spec.runs, Stage::LlvmPtxas, started, 0)
         });
     }
     Ok(())
@@ -466,6 +510,11 @@ impl CellResult {
         self.first(Stage::EmitPtx).and_then(|e| e.size)
     }
 
+    /// What ptxas decided on the LLVM path's PTX, where LLVM and ptxas ran.
+    pub fn ptx_llvm(&self) -> Option<PtxDecision> {
+        self.first(Stage::LlvmPtxas).and_then(|e| e.ptx)
+    }
+
     /// What ptxas decided, where it ran.
     pub fn ptx(&self) -> Option<PtxDecision> {
         self.first(Stage::Ptxas).and_then(|e| e.ptx)
@@ -539,13 +588,17 @@ fn collect(
         let wait = deadline.saturating_duration_since(Instant::now());
         match rx.recv_timeout(wait) {
             Ok(Msg::Event(e)) => {
-                // After the last run, one more budget for ptxas.
+                // After the last timed run, two more budgets for ptxas and LLVM.
                 if e.stage == Stage::MEASURED[Stage::MEASURED.len() - 1] {
-                    run = (e.run + 1).min(runs + 1);
+                    run = if e.run >= runs { runs + 2 } else { e.run + 1 };
                 }
                 events.push(e);
             }
             Ok(Msg::Done(r)) => return (events, Some(r)),
+            // Only the extras after the timed runs were left: the cell is done (its worker is stopped).
+            Err(RecvTimeoutError::Timeout) if run > runs => {
+                return (events, Some(Err(EXTRAS_CUT.into())))
+            }
             Err(RecvTimeoutError::Timeout) => return (events, None),
             Err(RecvTimeoutError::Disconnected) => {
                 return (
@@ -557,9 +610,14 @@ fn collect(
     }
 }
 
+/// What [`collect`] reports for a cell whose timed runs finished but whose ptxas or LLVM stage did not.
+const EXTRAS_CUT: &str =
+    "the ptxas and LLVM stages after the timed runs took more than two budgets";
+
 fn status_of(done: Option<Result<(), String>>) -> CellStatus {
     match done {
         None => CellStatus::OverBudget,
+        Some(Err(e)) if e == EXTRAS_CUT => CellStatus::Ok,
         Some(Ok(())) => CellStatus::Ok,
         Some(Err(e)) => CellStatus::Error(e),
     }
@@ -641,7 +699,8 @@ fn run_in_process(
         s
     });
     let (events, done) = collect(&rx, spec.runs, budget);
-    if done.is_none() {
+    let cut = matches!(&done, Some(Err(e)) if e == EXTRAS_CUT);
+    if done.is_none() || cut {
         // Over budget: kill the cell; its pipes close, which ends both readers.
         let _ = child.kill();
     }
@@ -650,6 +709,7 @@ fn run_in_process(
     let stderr = err_reader.join().unwrap_or_default();
     let status = match done {
         None => CellStatus::OverBudget,
+        Some(Err(_)) if cut => CellStatus::Ok,
         Some(Err(e)) => CellStatus::Error(e),
         Some(Ok(())) if exit.success() => CellStatus::Ok,
         Some(Ok(())) => {
@@ -669,14 +729,15 @@ pub fn table(kernel: &KernelSource, results: &[CellResult]) -> Table {
     let mut t = Table::new(COLUMNS);
     let name = kernel.name();
     for r in results {
-        let p = r.ptx();
-        for stage in Stage::MEASURED
-            .iter()
-            .copied()
-            .chain([Stage::Total, Stage::Ptxas])
+        let (p, l) = (r.ptx(), r.ptx_llvm());
+        for stage in
+            Stage::MEASURED
+                .iter()
+                .copied()
+                .chain([Stage::Total, Stage::Ptxas, Stage::LlvmPtxas])
         {
             let s = r.summary(stage);
-            if stage == Stage::Ptxas && s.is_none() {
+            if matches!(stage, Stage::Ptxas | Stage::LlvmPtxas) && s.is_none() {
                 continue;
             }
             t.push(vec![
@@ -701,7 +762,17 @@ pub fn table(kernel: &KernelSource, results: &[CellResult]) -> Table {
                 csv::int(p.map(|p| p.spill_store_bytes)),
                 csv::int(p.map(|p| p.local_loads)),
                 csv::int(p.map(|p| p.local_stores)),
+                csv::int(p.map(|p| p.generic_loads)),
+                csv::int(p.map(|p| p.generic_stores)),
                 csv::int(p.map(|p| p.occupancy_warps)),
+                csv::int(l.map(|p| p.registers)),
+                csv::int(l.map(|p| p.stack_frame_bytes)),
+                csv::int(l.map(|p| p.spill_store_bytes)),
+                csv::int(l.map(|p| p.local_loads)),
+                csv::int(l.map(|p| p.local_stores)),
+                csv::int(l.map(|p| p.generic_loads)),
+                csv::int(l.map(|p| p.generic_stores)),
+                csv::int(l.map(|p| p.occupancy_warps)),
                 matches!(r.status, CellStatus::OverBudget | CellStatus::Skipped).to_string(),
                 r.status.name().to_string(),
                 match &r.status {
