@@ -1,6 +1,6 @@
-//! The PTX backend: every example under every lowering and bounds policy, and random kernels, assemble with
-//! NVIDIA's `ptxas` for sm_86 and sm_90 (as every SPIR-V module passes spirv-val); the printer's IEEE
-//! spellings; ptxas's report read.
+//! The PTX backend: every example under every lowering and bounds policy, and random kernels (as lalo's PTX
+//! and as LLVM's), assemble with NVIDIA's `ptxas` for sm_86 and sm_90 (as every SPIR-V module passes
+//! spirv-val); the printer's IEEE spellings; ptxas's report read.
 //!
 //! ptxas comes from `scripts/setup-ptxas` (or `LALO_PTXAS`, or `PATH`); these tests fail without it.
 
@@ -84,6 +84,20 @@ fn random_kernels_assemble() {
             BoundsPolicy::Restrict,
             &format!("random kernel {seed} under {}", l.label),
         );
+    }
+    // LLVM's PTX of random kernels under every lowering assembles too.
+    for (seed, l, k) in lowered::random_lowered(6, 12).kernels {
+        let ll = lalo_backends::llvm::emit(&k, BoundsPolicy::Restrict).unwrap();
+        let ptx = lalo_backends::llvm::to_ptx(&ll, 86)
+            .unwrap_or_else(|e| panic!("random kernel {seed} under {}: {e}", l.label));
+        for sm in SMS {
+            if let Err(e) = lalo_backends::ptx::ptxas(&ptx, sm) {
+                panic!(
+                    "random kernel {seed} under {}, LLVM's PTX: {e}\n{ptx}",
+                    l.label
+                );
+            }
+        }
     }
 }
 
