@@ -925,6 +925,44 @@ fn deep_stack_dfs(dir: &std::path::Path) -> String {
 }
 
 #[test]
+fn compile_line_info_names_each_statement_in_the_ptx_and_the_sass() {
+    let knn = example("knn.lalo");
+    let emit = |format: &str, line_info: bool| {
+        let mut cmd = lalo();
+        cmd.args([
+            "compile",
+            &knn,
+            "--approach",
+            "vector-locals",
+            "--emit",
+            format,
+        ]);
+        if line_info {
+            cmd.arg("--line-info");
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{}", stderr_of(&out));
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let ptx = emit("ptx", true);
+    assert!(ptx.contains(".file 1 \"knn.structured\""), "{ptx}");
+    assert!(ptx.contains(".loc 1 1 0"), "{ptx}");
+    assert!(!emit("ptx", false).contains(".loc 1 "));
+    // The SASS names the statements it came from; the instructions are the same ones.
+    let sass = emit("sass", true);
+    assert!(
+        sass.contains("//## File \"knn.structured\", line "),
+        "{sass}"
+    );
+    let count = |s: &str| {
+        s.lines()
+            .filter(|l| l.trim_start().starts_with("/*"))
+            .count()
+    };
+    assert_eq!(count(&sass), count(&emit("sass", false)));
+}
+
+#[test]
 fn compile_emits_sass_and_cubin_with_local_memory_counted() {
     let dir = tempfile::tempdir().unwrap();
     let dfs = deep_stack_dfs(dir.path());
