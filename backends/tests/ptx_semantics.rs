@@ -42,9 +42,29 @@ fn in_range(source: &Kernel, inputs: &Inputs) -> bool {
     interp::run_kernel(source, inputs, &interp_opts(BoundsPolicy::Unchecked)).is_ok()
 }
 
+/// `k`'s PTX: lalo's with array locals stored as `arrays` says, or LLVM's for `None`; `None` where the
+/// structured form refuses an `unchecked` constant index out of range (a broken promise the interpreter may
+/// never reach).
+fn produce(
+    what: &str,
+    k: &Kernel,
+    bounds: BoundsPolicy,
+    arrays: Option<ArrayStorage>,
+) -> Option<PtxKernel> {
+    let ptx = match arrays {
+        None => PtxKernel::from_llvm(k, bounds),
+        Some(arrays) => PtxKernel::with_arrays(k, bounds, arrays),
+    };
+    match ptx {
+        Ok(p) => Some(p),
+        Err(e) if bounds == BoundsPolicy::Unchecked && e.contains("out of range") => None,
+        Err(e) => panic!("{what}: {e}"),
+    }
+}
+
 /// Runs `k`'s PTX (lalo's with array locals stored as `arrays` says, or LLVM's for `None`) and the
-/// interpreter on `inputs` and fails unless they agree. Returns the PTX interpreter's instruction count, or `None` where the structured form refuses an
-/// `unchecked` constant index out of range (a broken promise the interpreter may never reach).
+/// interpreter on `inputs` and fails unless they agree. Returns the PTX interpreter's instruction count, or
+/// `None` where [`produce`] gives no PTX.
 fn same_with_arrays(
     what: &str,
     k: &Kernel,
@@ -52,23 +72,21 @@ fn same_with_arrays(
     bounds: BoundsPolicy,
     arrays: Option<ArrayStorage>,
 ) -> Option<u64> {
+    produce(what, k, bounds, arrays).map(|ptx| same(what, &ptx, inputs, bounds))
+}
+
+/// Runs `ptx` and the interpreter on `inputs` and fails unless they agree; the PTX interpreter's
+/// instruction count.
+fn same(what: &str, ptx: &PtxKernel, inputs: &Inputs, bounds: BoundsPolicy) -> u64 {
+    let k = &ptx.kernel;
     let want = interp::run_kernel(k, inputs, &interp_opts(bounds))
         .unwrap_or_else(|e| panic!("{what}: the interpreter failed: {e}"));
-    let ptx = match arrays {
-        None => PtxKernel::from_llvm(k, bounds),
-        Some(arrays) => PtxKernel::with_arrays(k, bounds, arrays),
-    };
-    let ptx = match ptx {
-        Ok(p) => p,
-        Err(e) if bounds == BoundsPolicy::Unchecked && e.contains("out of range") => return None,
-        Err(e) => panic!("{what}: {e}"),
-    };
     let (got, stats) = ptx
         .run(inputs)
         .unwrap_or_else(|e| panic!("{what}: the PTX interpreter: {e}\n{}", ptx.text));
     assert_same_bits(what, k, &got, &want, &ptx.text);
     assert_eq!(stats.threads % 64, 0, "{what}: whole blocks run");
-    Some(stats.instructions)
+    stats.instructions
 }
 
 #[test]
@@ -81,25 +99,30 @@ fn every_example_under_every_lowering_and_policy_computes_the_interpreters_bits(
                     lower(&m, a, bounds).unwrap_or_else(|e| panic!("{stem} under {a}: {e}"));
                 for (k, source) in lowered.kernels.iter().zip(&m.kernels) {
                     let grid = k.grid.default.unwrap_or((64, 1));
+                    let what = format!(
+                        "examples/{stem}.lalo `{}` under {a}, {}",
+                        k.name,
+                        bounds.name()
+                    );
+                    // Each producer's PTX once, run on both seeds' inputs.
+                    let producers: Vec<_> = [
+                        Some(ArrayStorage::Local),
+                        Some(ArrayStorage::Registers),
+                        None,
+                    ]
+                    .into_iter()
+                    .map(|arrays| (arrays, produce(&what, k, bounds, arrays)))
+                    .collect();
                     for seed in 0..2 {
                         let inputs = random_inputs(k, seed, grid);
                         if bounds == BoundsPolicy::Unchecked && !in_range(source, &inputs) {
                             continue;
                         }
-                        let what = format!(
-                            "examples/{stem}.lalo `{}` under {a}, {}, seed {seed}",
-                            k.name,
-                            bounds.name()
-                        );
-                        for arrays in [
-                            Some(ArrayStorage::Local),
-                            Some(ArrayStorage::Registers),
-                            None,
-                        ] {
-                            let what = format!("{what}, arrays {arrays:?}");
-                            let instructions = same_with_arrays(&what, k, &inputs, bounds, arrays);
-                            assert!(instructions.is_none_or(|n| n > 0), "{what}");
-                            ran += usize::from(instructions.is_some());
+                        for (arrays, ptx) in &producers {
+                            let Some(ptx) = ptx else { continue };
+                            let what = format!("{what}, seed {seed}, arrays {arrays:?}");
+                            assert!(same(&what, ptx, &inputs, bounds) > 0, "{what}");
+                            ran += 1;
                         }
                     }
                 }

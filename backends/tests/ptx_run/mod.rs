@@ -16,7 +16,8 @@ pub const THREAD_FUEL: u64 = 50_000_000;
 
 /// A kernel printed to PTX and parsed back by the interpreter.
 pub struct PtxKernel {
-    kernel: Kernel,
+    /// The kernel it was printed from.
+    pub kernel: Kernel,
     /// Whether the text is LLVM's (which may read stack bytes it never wrote; lalo's printer must not).
     llvm: bool,
     /// The printed text, for messages.
