@@ -8,7 +8,7 @@ mod examples;
 mod ptx_run;
 
 use examples::example_modules;
-use lalo_backends::inputs::{random_inputs, Inputs};
+use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_backends::interp::{self, InterpOptions};
 use lalo_backends::ptx::ArrayStorage;
 use lalo_ir::random::{random_kernel, RandomConfig};
@@ -72,19 +72,24 @@ fn same_with_arrays(
     bounds: BoundsPolicy,
     arrays: Option<ArrayStorage>,
 ) -> Option<u64> {
-    produce(what, k, bounds, arrays).map(|ptx| same(what, &ptx, inputs, bounds))
+    let want = reference(what, k, inputs, bounds);
+    produce(what, k, bounds, arrays).map(|ptx| same(what, &ptx, inputs, &want))
 }
 
-/// Runs `ptx` and the interpreter on `inputs` and fails unless they agree; the PTX interpreter's
+/// The reference interpreter's outputs of `k` on `inputs`.
+fn reference(what: &str, k: &Kernel, inputs: &Inputs, bounds: BoundsPolicy) -> Vec<BufferData> {
+    interp::run_kernel(k, inputs, &interp_opts(bounds))
+        .unwrap_or_else(|e| panic!("{what}: the interpreter failed: {e}"))
+}
+
+/// Runs `ptx` on `inputs` and fails unless it gives the reference outputs `want`; the PTX interpreter's
 /// instruction count.
-fn same(what: &str, ptx: &PtxKernel, inputs: &Inputs, bounds: BoundsPolicy) -> u64 {
+fn same(what: &str, ptx: &PtxKernel, inputs: &Inputs, want: &[BufferData]) -> u64 {
     let k = &ptx.kernel;
-    let want = interp::run_kernel(k, inputs, &interp_opts(bounds))
-        .unwrap_or_else(|e| panic!("{what}: the interpreter failed: {e}"));
     let (got, stats) = ptx
         .run(inputs)
         .unwrap_or_else(|e| panic!("{what}: the PTX interpreter: {e}\n{}", ptx.text));
-    assert_same_bits(what, k, &got, &want, &ptx.text);
+    assert_same_bits(what, k, &got, want, &ptx.text);
     assert_eq!(stats.threads % 64, 0, "{what}: whole blocks run");
     stats.instructions
 }
@@ -118,10 +123,11 @@ fn every_example_under_every_lowering_and_policy_computes_the_interpreters_bits(
                         if bounds == BoundsPolicy::Unchecked && !in_range(source, &inputs) {
                             continue;
                         }
+                        let want = reference(&what, k, &inputs, bounds);
                         for (arrays, ptx) in &producers {
                             let Some(ptx) = ptx else { continue };
                             let what = format!("{what}, seed {seed}, arrays {arrays:?}");
-                            assert!(same(&what, ptx, &inputs, bounds) > 0, "{what}");
+                            assert!(same(&what, ptx, &inputs, &want) > 0, "{what}");
                             ran += 1;
                         }
                     }
