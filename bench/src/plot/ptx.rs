@@ -91,57 +91,47 @@ pub(super) fn figures(t: &Table, out: &Path) -> Result<Vec<PathBuf>> {
     };
     let mut written = Vec::new();
     for &sm in &sms {
-        for (name, title, y_label, column) in [
+        let regs_title = "ptxas: registers per thread";
+        let regs_label = "registers per thread";
+        // File name, title, y label and lines of each figure of this architecture.
+        let figures = [
             (
-                "registers",
-                "ptxas: registers per thread",
-                "registers per thread",
-                registers,
+                format!("ptx_registers_vs_n_sm{sm}"),
+                format!("{regs_title}, traversal kernel, sm_{sm}, storage by lalo"),
+                regs_label,
+                ptx_series(t, "raytrace", sm, registers)?,
             ),
             (
-                "local",
-                "ptxas: local-memory instructions in the SASS (LDL + STL)",
+                format!("ptx_local_vs_n_sm{sm}"),
+                format!(
+                    "ptxas: local-memory instructions in the SASS (LDL + STL), traversal kernel, \
+                     sm_{sm}, storage by lalo"
+                ),
                 "LDL + STL instructions",
-                local,
-            ),
-        ] {
-            let series = ptx_series(t, "raytrace", sm, column)?;
-            if series.is_empty() {
-                continue;
-            }
-            let title = format!("{title}, traversal kernel, sm_{sm}, storage by lalo");
-            written.extend(both(
-                out,
-                &format!("ptx_{name}_vs_n_sm{sm}"),
-                Figure::CountLines {
-                    title: &title,
-                    series: &series,
-                    y_label,
-                },
-            )?);
-        }
-        for (name, title, y_label, column) in [
-            (
-                "registers",
-                "ptxas: registers per thread",
-                "registers per thread",
-                registers,
+                ptx_series(t, "raytrace", sm, local)?,
             ),
             (
-                "memory",
-                "ptxas: LDL + STL + LD + ST in the SASS",
+                format!("ptx_storage_registers_sm{sm}"),
+                format!("{regs_title}, vector-locals, sm_{sm}, by storage"),
+                regs_label,
+                storage_series(t, sm, registers),
+            ),
+            (
+                format!("ptx_storage_memory_sm{sm}"),
+                format!(
+                    "ptxas: LDL + STL + LD + ST in the SASS, vector-locals, sm_{sm}, by storage"
+                ),
                 "memory instructions",
-                memory,
+                storage_series(t, sm, memory),
             ),
-        ] {
-            let series = storage_series(t, sm, column);
+        ];
+        for (name, title, y_label, series) in figures {
             if series.is_empty() {
                 continue;
             }
-            let title = format!("{title}, vector-locals, sm_{sm}, by storage");
             written.extend(both(
                 out,
-                &format!("ptx_storage_{name}_sm{sm}"),
+                &name,
                 Figure::CountLines {
                     title: &title,
                     series: &series,
