@@ -696,7 +696,7 @@ fn the_cuda_target_runs_where_a_driver_is_and_says_so_where_none_is() {
 /// in every command (bench render's lists check each element).
 #[test]
 fn render_flags_refuse_bad_values_alike_in_every_render_command() {
-    let cases: [(&[&str], &[&str]); 9] = [
+    let cases: [(&[&str], &[&str]); 11] = [
         (
             &["--size", "0x5"],
             &["--size `0x5`", "positive sides", "640x480"],
@@ -723,6 +723,14 @@ fn render_flags_refuse_bad_values_alike_in_every_render_command() {
                 "unknown traversal `loop`",
                 "stack, short-stack or stackless",
             ],
+        ),
+        (
+            &["--rays", "ao:samples=0"],
+            &["--rays `ao:samples=0`", "1..=256"],
+        ),
+        (
+            &["--ray-order", "random"],
+            &["unknown ray order `random`", "coherent or shuffled"],
         ),
     ];
     for command in [&["render"][..], &["view"], &["bench", "render"]] {
@@ -832,7 +840,7 @@ fn render_prints_a_summary_line_per_part() {
     assert!(out.status.success(), "{}", stderr_of(&out));
     let text = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines.len(), 3, "{text}");
+    assert_eq!(lines.len(), 4, "{text}");
     assert!(lines[0].starts_with("builtin:cornell: 8x6, "), "{text}");
     assert!(lines[0].contains("median of 1"), "{text}");
     assert!(
@@ -844,11 +852,77 @@ fn render_prints_a_summary_line_per_part() {
         "{text}"
     );
     assert!(
-        lines[2].starts_with("robust (full-ize): included "),
+        lines[2].starts_with("stack depth (f64 reference): mean "),
         "{text}"
     );
-    let left_out = lines[2].split("left out ").nth(1).unwrap();
+    assert!(
+        lines[3].starts_with("robust (full-ize): included "),
+        "{text}"
+    );
+    let left_out = lines[3].split("left out ").nth(1).unwrap();
     assert!(left_out.split(", ").any(|f| f == "ize"), "{text}");
+}
+
+/// `lalo render --rays ao` times the AO rays of the primary hits and compares them ray by ray; the report
+/// counts them and the summary says so.
+#[test]
+fn render_traces_ambient_occlusion_rays_and_reports_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let (png, json) = (dir.path().join("ao.png"), dir.path().join("ao.json"));
+    let out = lalo()
+        .args([
+            "render",
+            "--backend",
+            "interp",
+            "--scene",
+            "builtin:cornell",
+        ])
+        .args([
+            "--size",
+            "16x12",
+            "--reference",
+            "--rays",
+            "ao:samples=3",
+            "--ray-order",
+            "shuffled",
+        ])
+        .arg("--out")
+        .arg(&png)
+        .arg("--report")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rays = &report["rays"];
+    let hits = rays["primary_hits"].as_u64().unwrap();
+    assert!(hits > 50, "{rays}");
+    assert_eq!(rays["count"].as_u64().unwrap(), 3 * hits, "{rays}");
+    assert_eq!(rays["order"], "shuffled");
+    assert!(
+        rays["kind"]
+            .as_str()
+            .unwrap()
+            .starts_with("ao:samples=3,radius="),
+        "{rays}"
+    );
+    assert_eq!(report["ray_reference"]["mismatch_rays"], 0, "{report}");
+    assert_eq!(report["ray_reference"]["rays"], rays["count"]);
+    let histogram: u64 = report["stack_depth"]["histogram"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap())
+        .sum();
+    assert_eq!(histogram, 3 * hits);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("rays ao:samples=3,"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(line.contains(&format!("{} traced", 3 * hits)), "{line}");
+    assert!(line.contains("0 rays (0.0000%) differ"), "{line}");
 }
 
 /// `lalo run`'s grid and assignments are parsed with the flags: a bad one exits 1 naming flag and value.

@@ -8,7 +8,7 @@ pub use lalo_cli as args;
 use crate::compile_time::{
     self as compile, CellResult, CellSpec, CompileConfig, KernelSource, Lowering, Worker,
 };
-use crate::render::{self, RenderSweep, Robust, Row};
+use crate::render::{self, RayKind, RayOrder, RenderSweep, Robust, Row};
 use anyhow::{bail, Result};
 use args::{parse_robust, parse_stack, BuilderArg, Choice, FlagParser, SharedArgs, TraversalArg};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -191,6 +191,15 @@ pub struct RenderArgs {
     #[arg(long, default_value = "auto", value_delimiter = ';',
           value_parser = FlagParser::new(parse_robust))]
     pub robust: Vec<Robust>,
+    /// Ray kinds to sweep, `;`-separated, as `lalo render --rays` takes one: primary, ao[:samples=K,
+    /// radius=R], diffuse, shadow[:light=X,Y,Z]. E.g. `primary;ao:samples=4;diffuse;shadow`.
+    #[arg(long, default_value = "primary", value_delimiter = ';',
+          value_parser = FlagParser::new(RayKind::parse))]
+    pub rays: Vec<RayKind>,
+    /// Ray orders to sweep, comma-separated: coherent, shuffled.
+    #[arg(long, default_value = "coherent", value_delimiter = ',',
+          value_parser = FlagParser::new(args::parse_ray_order))]
+    pub ray_order: Vec<RayOrder>,
     /// Image size, BVH leaves, adapter and GPU timeout, as `lalo render` takes them.
     #[command(flatten)]
     pub shared: SharedArgs,
@@ -435,6 +444,8 @@ fn run_render(a: &RenderArgs) -> Result<()> {
         timeout: a.shared.timeout,
         adapter: a.shared.adapter.clone(),
         robust: distinct(&a.robust),
+        rays: a.rays.clone(),
+        ray_orders: a.ray_order.clone(),
     };
     let pb = ProgressBar::new_spinner();
     pb.enable_steady_tick(Duration::from_millis(200));

@@ -31,6 +31,7 @@ use std::time::Duration;
 
 pub use lalo_raytrace::kernel::Traversal;
 pub use lalo_raytrace::pipeline::{Backend, StackSize};
+pub use lalo_raytrace::rays::{RayKind, RayOrder};
 
 /// The choice lists of a sweep, parsed as `lalo bench render`'s flags take them.
 pub use lalo_cli::choices::{
@@ -71,6 +72,10 @@ pub struct RenderSweep {
     pub robust: Vec<Robust>,
     /// Traversals; `stackless` runs once per lowering (it has no stack to size).
     pub traversals: Vec<Traversal>,
+    /// Ray kinds traced and timed, each a configuration of its own.
+    pub rays: Vec<RayKind>,
+    /// Ray orders, each a configuration of its own.
+    pub ray_orders: Vec<RayOrder>,
 }
 
 /// Parses `median,sah` into builders with leaves of fewer than `leaf` triangles.
@@ -158,6 +163,12 @@ pub struct Row {
     pub robust_reason: BTreeMap<&'static str, String>,
     /// The `--robust` choice of the configuration (empty for a peer).
     pub robust_choice: String,
+    /// The rays traced and timed.
+    pub rays: Option<pipeline::RaysReport>,
+    /// Their comparison with the reference, ray by ray (a timed ray set only).
+    pub ray_reference: Option<pipeline::RaysReference>,
+    /// The stack depths they reached in the reference.
+    pub stack_depth: Option<pipeline::StackDepth>,
     /// The SIMT model's counters (backend `simt`).
     pub simt: Option<pipeline::SimtReport>,
     /// `ok` or `error`.
@@ -213,6 +224,9 @@ impl Row {
             robust: r.robust.clone(),
             robust_reason: r.robust_reason.clone(),
             robust_choice: String::new(),
+            rays: Some(r.rays.clone()),
+            ray_reference: r.ray_reference,
+            stack_depth: r.stack_depth.clone(),
             simt: r.simt.clone(),
             status: "ok".into(),
             error: String::new(),
@@ -268,6 +282,34 @@ impl Row {
             out.push(self.robust_reason.get(f).cloned().unwrap_or_default());
         }
         out.push(self.robust_choice.clone());
+        let (r, c, d) = (
+            self.rays.as_ref(),
+            self.ray_reference.as_ref(),
+            self.stack_depth.as_ref(),
+        );
+        out.extend([
+            r.map_or(String::new(), |r| r.kind.clone()),
+            r.map_or(String::new(), |r| r.order.to_string()),
+            csv::int(r.map(|r| r.count)),
+            csv::int(r.map(|r| r.primary_hits)),
+            csv::int(r.map(|r| r.skipped)),
+            csv::int(r.map(|r| r.hits)),
+            csv::float(r.and_then(|r| r.primary_ms)),
+            csv::int(r.map(|r| r.hit_checksum)),
+            csv::int(c.map(|c| c.rays)),
+            csv::int(c.map(|c| c.mismatch_rays)),
+            csv::float(c.map(|c| c.mismatch_fraction)),
+            csv::int(c.map(|c| c.holes)),
+            csv::int(c.map(|c| c.extra_hits)),
+            csv::float(c.and_then(|c| c.depth_rmse)),
+            csv::int(d.map(|d| d.bound)),
+            csv::int(d.map(|d| d.max)),
+            csv::float(d.map(|d| d.mean)),
+            d.map_or(String::new(), |d| {
+                let h: Vec<String> = d.histogram.iter().map(u64::to_string).collect();
+                h.join(" ")
+            }),
+        ]);
         out.extend(
             schema::SIMT_COUNTERS
                 .iter()
@@ -398,16 +440,21 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                 for (traversal, stack) in sized.collect::<Vec<_>>() {
                     for &backend in &cfg.backends {
                         for robust in &cfg.robust {
-                            let row = configuration(
-                                &prep,
-                                cfg,
-                                lowering,
-                                (traversal, stack, robust),
-                                backend,
-                                progress,
-                            );
-                            progress.row(&row);
-                            rows.push(row);
+                            for &rays in &cfg.rays {
+                                for &order in &cfg.ray_orders {
+                                    let row = configuration(
+                                        &prep,
+                                        cfg,
+                                        lowering,
+                                        (traversal, stack, robust),
+                                        (rays, order),
+                                        backend,
+                                        progress,
+                                    );
+                                    progress.row(&row);
+                                    rows.push(row);
+                                }
+                            }
                         }
                     }
                 }
@@ -431,14 +478,16 @@ fn configuration(
     cfg: &RenderSweep,
     lowering: &Lowering,
     (traversal, stack, robust): (Traversal, u32, &Robust),
+    (rays, ray_order): (RayKind, RayOrder),
     backend: Backend,
     progress: &mut dyn Progress,
 ) -> Row {
     let what = format!(
-        "{} {} {traversal} N={stack} --robust {} on {}",
+        "{} {} {traversal} N={stack} --robust {} --rays {rays} {} on {}",
         prep.scene.name,
         lowering,
         robust.label,
+        ray_order.name(),
         backend.name()
     );
     progress.step(&what);
@@ -463,6 +512,8 @@ fn configuration(
         warp_width: lalo_backends::simt::DEFAULT_WARP_WIDTH,
         // The study's model runs on ptxas's registers where ptxas is installed (the row says which).
         simt_registers: lalo_backends::simt::RegistersFrom::Ptxas,
+        rays,
+        ray_order,
     };
     let shared = Shared {
         bvh: Some(&prep.bvh),

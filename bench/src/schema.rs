@@ -3,7 +3,7 @@
 //!
 //! A row is the pipeline's report flattened (`compile_ms.lower` is `compile_ms_lower`), with a few columns
 //! of the sweep's own ([`HEAD_EXTRA`]), a pair of columns per robustness feature (sorted by name), the
-//! `--robust` choice, the SIMT model's columns ([`SIMT_COUNTERS`], then per profile of [`PROFILES`]
+//! `--robust` choice, the rays traced ([`RAY_COLUMNS`]), the SIMT model's columns ([`SIMT_COUNTERS`], then per profile of [`PROFILES`]
 //! `simt_ms_KEY`, `simt_registers_KEY` and `simt_registers_source_KEY`) and `status` and `error`.
 
 use lalo_backends::simt::model::PROFILES;
@@ -52,6 +52,29 @@ pub const HEAD: &[&str] = &[
 
 /// The columns of [`HEAD`] that are the sweep's, not keys of the report.
 pub const HEAD_EXTRA: &[&str] = &["peer", "stack_bound", "runs", "threads"];
+
+/// The columns of the rays traced (the report's `rays`, `ray_reference` and `stack_depth`, flattened),
+/// after `robust_choice`.
+pub const RAY_COLUMNS: &[&str] = &[
+    "rays_kind",
+    "rays_order",
+    "rays_count",
+    "rays_primary_hits",
+    "rays_skipped",
+    "rays_hits",
+    "rays_primary_ms",
+    "rays_hit_checksum",
+    "ray_reference_rays",
+    "ray_reference_mismatch_rays",
+    "ray_reference_mismatch_fraction",
+    "ray_reference_holes",
+    "ray_reference_extra_hits",
+    "ray_reference_depth_rmse",
+    "stack_depth_bound",
+    "stack_depth_max",
+    "stack_depth_mean",
+    "stack_depth_histogram",
+];
 
 /// The columns after the SIMT model's.
 pub const TAIL: &[&str] = &["status", "error"];
@@ -146,6 +169,7 @@ pub static COLUMNS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
     out.extend(features.iter().map(|f| name(format!("robust_{f}"))));
     out.extend(features.iter().map(|f| name(format!("robust_reason_{f}"))));
     out.push("robust_choice");
+    out.extend(RAY_COLUMNS);
     out.extend(SIMT_COLUMNS.iter());
     out.extend(TAIL);
     out

@@ -333,6 +333,8 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
         timeout: Duration::from_secs(60),
         adapter: None,
         robust: vec![lalo_raytrace::pipeline::RobustChoice::Auto.into()],
+        rays: vec![render::RayKind::Primary],
+        ray_orders: vec![render::RayOrder::Coherent],
     }
 }
 
@@ -423,6 +425,8 @@ fn csv_of(value: &serde_json::Value) -> String {
             Some(u) => u.to_string(),
             None => n.as_f64().unwrap().to_string(),
         },
+        // A histogram: its counts, space-separated.
+        serde_json::Value::Array(a) => a.iter().map(csv_of).collect::<Vec<_>>().join(" "),
         other => panic!("not a leaf: {other}"),
     }
 }

@@ -24,6 +24,7 @@ use lalo_passes::manager::{self, PassTiming, Pipeline, RunOptions};
 use lalo_raytrace::bvh::{Builder, SahParams};
 use lalo_raytrace::kernel::Traversal;
 use lalo_raytrace::pipeline::{Backend, RenderConfig, StackSize};
+use lalo_raytrace::rays::{RayKind, RayOrder};
 use lalo_raytrace::scene::LoadOptions;
 use lalo_raytrace::Camera;
 use std::ffi::OsStr;
@@ -301,6 +302,13 @@ pub fn parse_repeat(s: &str) -> Result<u32> {
     at_least_one("--repeat", s)
 }
 
+/// `--ray-order`: `coherent` or `shuffled`.
+pub fn parse_ray_order(s: &str) -> Result<RayOrder> {
+    s.trim()
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--ray-order: {e}"))
+}
+
 /// `--frames`: at least 1.
 pub fn parse_frames(s: &str) -> Result<u32> {
     at_least_one("--frames", s)
@@ -360,6 +368,15 @@ pub struct SceneArgs {
     /// (default: a view that frames the scene; for builtin:study, an overview of the field).
     #[arg(long, value_name = "SPEC", value_parser = FlagParser::new(parse_camera))]
     pub camera: Option<Camera>,
+    /// The rays traced and timed: `primary` (the camera's), or rays from the primary hits: `ao` (ambient
+    /// occlusion, any hit; `ao:samples=K,radius=R`), `diffuse` (one cosine-weighted bounce, closest hit) or
+    /// `shadow` (towards a point light, any hit; `shadow:light=X,Y,Z`).
+    #[arg(long, default_value = "primary", value_parser = FlagParser::new(RayKind::parse))]
+    pub rays: RayKind,
+    /// The order rays are traced in: `coherent` (pixel order) or `shuffled` (a fixed permutation of the
+    /// rays across invocations).
+    #[arg(long, default_value = "coherent", value_parser = FlagParser::new(parse_ray_order))]
+    pub ray_order: RayOrder,
     /// Robustness features: `auto` (decided per scene and camera; the report says what and why), `full`,
     /// `minimal`, a list of safe-inverse, ize, watertight, rebase, exact-edges, plane-distance (exactly
     /// those), or `full-LIST` (every feature but those listed).
@@ -400,6 +417,8 @@ impl SceneArgs {
         cfg.simplify = !self.approach.no_simplify;
         cfg.camera = camera_of(self.camera, &self.scene)?;
         cfg.robustness = self.robust.choice;
+        cfg.rays = self.rays;
+        cfg.ray_order = self.ray_order;
         cfg.load = LoadOptions {
             max_dropped_fraction: self.max_dropped,
         };

@@ -10,6 +10,7 @@ pub mod metrics;
 mod obj;
 pub mod pipeline;
 mod ply;
+pub mod rays;
 pub mod reference;
 pub mod robust;
 pub mod scene;

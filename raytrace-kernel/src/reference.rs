@@ -175,22 +175,57 @@ fn closer(t: f64, id: u32, best: &Option<Hit>) -> bool {
     }
 }
 
+/// What a trace looks for: hits in `[0, tmax]`, the closest one or any.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Query {
+    /// The farthest hit distance.
+    pub tmax: f64,
+    /// Stop at the first leaf with a hit (the kernel's any-hit walk, in the same order).
+    pub any: bool,
+}
+
+impl Query {
+    /// The closest hit at any distance: a camera ray's query.
+    pub const CLOSEST: Query = Query {
+        tmax: f64::INFINITY,
+        any: false,
+    };
+}
+
 /// The closest hit of `ray` through `bvh`, testing its f32 triangle buffer, recording the stack occupancy
 /// and work in `stats`.
 pub fn trace_bvh(bvh: &Bvh, ray: &Ray, stats: &mut TraceStats) -> Option<Hit> {
-    trace(bvh, None, ray, stats)
+    trace(bvh, None, ray, Query::CLOSEST, stats)
 }
 
 /// As [`trace_bvh`], testing the f64 triangles of `scene` (the scene `bvh` was built over): the oracle.
 pub fn trace_bvh_f64(scene: &Scene, bvh: &Bvh, ray: &Ray, stats: &mut TraceStats) -> Option<Hit> {
-    trace(bvh, Some(scene), ray, stats)
+    trace(bvh, Some(scene), ray, Query::CLOSEST, stats)
 }
 
-fn trace(bvh: &Bvh, scene: Option<&Scene>, ray: &Ray, stats: &mut TraceStats) -> Option<Hit> {
+/// As [`trace_bvh_f64`], for query `q`: with `q.any` the hit is the first leaf's closest, whose presence
+/// (not its id) is the answer.
+pub fn trace_query_f64(
+    scene: &Scene,
+    bvh: &Bvh,
+    ray: &Ray,
+    q: Query,
+    stats: &mut TraceStats,
+) -> Option<Hit> {
+    trace(bvh, Some(scene), ray, q, stats)
+}
+
+fn trace(
+    bvh: &Bvh,
+    scene: Option<&Scene>,
+    ray: &Ray,
+    q: Query,
+    stats: &mut TraceStats,
+) -> Option<Hit> {
     let r = Prepared::new(ray);
     let mut best: Option<Hit> = None;
-    let tmax = |best: &Option<Hit>| best.map_or(f64::INFINITY, |h| h.t);
-    let cull = |best: &Option<Hit>| best.map_or(f64::INFINITY, |h| h.t * CULL_PAD);
+    let tmax = |best: &Option<Hit>| best.map_or(q.tmax, |h| h.t);
+    let cull = |best: &Option<Hit>| tmax(best) * CULL_PAD;
     r.slab(&bvh.nodes[0].bounds, f64::INFINITY)?;
     let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
     let mut node = 0u32;
@@ -232,6 +267,9 @@ fn trace(bvh: &Bvh, scene: Option<&Scene>, ray: &Ray, stats: &mut TraceStats) ->
                         best = Some(Hit { triangle: id, t });
                     }
                 }
+            }
+            if q.any && best.is_some() {
+                return best;
             }
         }
         while let Some((next, tnear)) = stack.pop() {
@@ -288,6 +326,8 @@ pub struct Frame {
     pub shade: Vec<f64>,
     /// RGBA8 per pixel: grey `round(255 shade)`, or [`BACKGROUND`].
     pub rgba: Vec<u8>,
+    /// The deepest stack each pixel's walk reached (0 by brute force).
+    pub stack_depth: Vec<u32>,
     /// Traversal counters over all pixels.
     pub stats: TraceStats,
 }
@@ -347,22 +387,27 @@ pub fn render_with_progress(
         );
     }
     let basis = camera.basis();
-    let rows: Vec<(Vec<Option<Hit>>, Vec<DVec3>, TraceStats)> = (0..height)
+    type Row = (Vec<Option<Hit>>, Vec<DVec3>, Vec<u32>, TraceStats);
+    let rows: Vec<Row> = (0..height)
         .into_par_iter()
         .map(|y| {
             let mut stats = TraceStats::default();
             let mut hits = Vec::with_capacity(width as usize);
             let mut dirs = Vec::with_capacity(width as usize);
+            let mut depths = Vec::with_capacity(width as usize);
             for x in 0..width {
                 let ray = camera.ray_with(&basis, x, y, width, height);
+                let mut s = TraceStats::default();
                 hits.push(match accel {
-                    Accel::Bvh(bvh) => trace_bvh_f64(scene, bvh, &ray, &mut stats),
-                    Accel::BruteForce => trace_brute_force(scene, &ray, &mut stats),
+                    Accel::Bvh(bvh) => trace_bvh_f64(scene, bvh, &ray, &mut s),
+                    Accel::BruteForce => trace_brute_force(scene, &ray, &mut s),
                 });
                 dirs.push(ray.dir);
+                depths.push(s.max_stack as u32);
+                stats = stats.merge(s);
             }
             row_done();
-            (hits, dirs, stats)
+            (hits, dirs, depths, stats)
         })
         .collect();
     let n = width as usize * height as usize;
@@ -373,10 +418,12 @@ pub fn render_with_progress(
         depth: Vec::with_capacity(n),
         shade: Vec::with_capacity(n),
         rgba: Vec::with_capacity(4 * n),
+        stack_depth: Vec::with_capacity(n),
         stats: TraceStats::default(),
     };
-    for (hits, dirs, stats) in rows {
+    for (hits, dirs, depths, stats) in rows {
         frame.stats = frame.stats.merge(stats);
+        frame.stack_depth.extend(depths);
         for (hit, dir) in hits.into_iter().zip(dirs) {
             let s = hit.map_or(0.0, |h| shade(scene, h.triangle, dir));
             frame.ids.push(hit.map_or(MISS, |h| h.triangle));

@@ -139,8 +139,58 @@ impl Display for Summary<'_> {
                 c.psnr_db.map_or("inf".into(), |p| format!("{p:.1} dB")),
             )?;
         }
+        self.rays(f)?;
         self.simt(f)?;
         self.robust(f)
+    }
+}
+
+impl Summary<'_> {
+    /// The rays line for a timed ray set: kind, order, count, hits, the per-ray comparison and the stack
+    /// depths.
+    fn rays(&self, f: &mut Formatter) -> fmt::Result {
+        let r = self.report;
+        let rays = &r.rays;
+        if rays.primary_ms.is_none() {
+            if let Some(d) = &r.stack_depth {
+                writeln!(
+                    f,
+                    "stack depth (f64 reference): mean {:.2}, max {} of bound {}",
+                    d.mean, d.max, d.bound
+                )?;
+            }
+            return Ok(());
+        }
+        write!(
+            f,
+            "rays {} ({}): {} traced in the time above ({} skipped), {} hit, checksum {:#010x}; primary pass \
+             {:.2} ms",
+            rays.kind,
+            rays.order,
+            rays.count,
+            rays.skipped,
+            rays.hits,
+            rays.hit_checksum,
+            rays.primary_ms.unwrap_or(0.0)
+        )?;
+        if let Some(c) = &r.ray_reference {
+            write!(
+                f,
+                "; against the f64 reference: {} rays ({:.4}%) differ, {} holes, {} extra hits",
+                c.mismatch_rays,
+                100.0 * c.mismatch_fraction,
+                c.holes,
+                c.extra_hits
+            )?;
+        }
+        if let Some(d) = &r.stack_depth {
+            write!(
+                f,
+                "; stack depth mean {:.2}, max {} of bound {}",
+                d.mean, d.max, d.bound
+            )?;
+        }
+        writeln!(f)
     }
 }
 

@@ -84,6 +84,31 @@ impl std::str::FromStr for Traversal {
     }
 }
 
+/// Where the kernel's rays come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum RaySource {
+    /// One camera ray per pixel from the camera parameters.
+    #[default]
+    Camera,
+    /// One ray per invocation from the `rays` input: [`RAY_WORDS`] f32 each (origin, direction, `tmax`),
+    /// invocation `(x, y)` reading ray `y * width + x`.
+    Buffer,
+}
+
+/// What the walk looks for.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Query {
+    /// The least `(t, scene triangle id)` with `t` in `[0, tmax]`.
+    #[default]
+    Closest,
+    /// Whether any triangle is hit in `[0, tmax]`: the walk stops after the first leaf with a hit, and
+    /// the id it reports is that leaf's closest (not the ray's).
+    Any,
+}
+
+/// f32 words per ray of the `rays` input: origin x, y, z, direction x, y, z, `tmax`.
+pub const RAY_WORDS: u32 = 7;
+
 /// How to build the kernel: the traversal, the stack length and the robustness measures.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct KernelConfig {
@@ -109,6 +134,10 @@ pub struct KernelConfig {
     /// The backend promises a fused `fma` (the interpreter): exact edges use Kahan's fma form, else
     /// Dekker's two-product.
     pub fused_fma: bool,
+    /// Camera rays or the `rays` input.
+    pub rays: RaySource,
+    /// Closest hit or any hit.
+    pub query: Query,
 }
 
 impl KernelConfig {
@@ -124,6 +153,8 @@ impl KernelConfig {
             exact_edges: false,
             plane_distance: false,
             fused_fma: false,
+            rays: RaySource::Camera,
+            query: Query::Closest,
         }
     }
 

@@ -18,15 +18,19 @@
 //! | param | `right_x`, ... | `f32` | half a pixel's step along image right ([`Camera::half_steps`]) |
 //! | param | `up_x`, ... | `f32` | half a pixel's step along image up |
 //! | param | `ortho` | `u32` | 1 for an orthographic camera, 0 for a pinhole |
+//! | input | `rays` | `f32` | instead of the camera parameters ([`RaySource::Buffer`]): [`RAY_WORDS`] per invocation |
 //! | output | `id` | `u32` | scene triangle id, `u32::MAX` for a miss |
-//! | output | `t` | `f32` | hit distance along the unit direction, `+inf` for a miss |
+//! | output | `t` | `f32` | hit distance along the direction, `+inf` for a miss (a buffer ray's `tmax`) |
 //! | output | `rgba` | `u32` | packed RGBA8 (R in the low byte); [`OVERFLOW_RGBA`] where the stack overflowed |
 //! | output | `overflow` | `u32` | 1 if a push found the stack full |
 //! | output | `visits` | `u32` | nodes visited: internal nodes whose children were tested, leaves whose triangles were |
 //! | output | `restarts` | `u32` | restarts from the root (`short-stack`; else 0) |
 //!
 //! The ray is [`Camera::ray_with`] in f32; why it is exact and symmetric is in
-//! `docs/robustness.md#the-camera-ray`.
+//! `docs/robustness.md#the-camera-ray`. Built for [`RaySource::Buffer`], the kernel declares no camera
+//! parameters and reads invocation `(x, y)`'s ray from `rays` at `y * width + x` (after the other inputs): an
+//! origin, a direction and `tmax`, the closest hit so far before the walk starts. With [`Query::Any`] the
+//! walk ends after the first leaf that holds a hit (`crate::rays` makes such rays).
 //!
 //! # Traversal
 //!
@@ -90,7 +94,8 @@ use lalo_ir::{Kernel, MAX_VEC_LEN};
 
 pub use host::{
     camera_params, camera_params_at, decode, pack_rgba, scene_inputs, traversal_inputs,
-    view_inputs, KernelConfig, KernelFrame, SceneBuffers, Traversal, CAMERA_PARAMS, PLANE_WORDS,
+    view_inputs, KernelConfig, KernelFrame, Query, RaySource, SceneBuffers, Traversal,
+    CAMERA_PARAMS, PLANE_WORDS, RAY_WORDS,
 };
 pub use traverse::MAX_TRAIL_DEPTH;
 
@@ -128,16 +133,21 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
         escapes: (cfg.traversal == Traversal::Stackless).then(|| b.input::<u32>("escapes", None)),
         planes: (cfg.plane_distance && cfg.watertight).then(|| b.input::<f32>("planes", None)),
     };
-    let p: Vec<Ex<f32>> = CAMERA_PARAMS[..12]
-        .iter()
-        .map(|name| b.param::<f32>(*name))
-        .collect();
-    let cam = CameraVars {
-        eye: [p[0], p[1], p[2]],
-        forward: [p[3], p[4], p[5]],
-        right: [p[6], p[7], p[8]],
-        up: [p[9], p[10], p[11]],
-        ortho: b.param::<u32>(CAMERA_PARAMS[12]),
+    let source = match cfg.rays {
+        RaySource::Camera => {
+            let p: Vec<Ex<f32>> = CAMERA_PARAMS[..12]
+                .iter()
+                .map(|name| b.param::<f32>(*name))
+                .collect();
+            Source::Camera(CameraVars {
+                eye: [p[0], p[1], p[2]],
+                forward: [p[3], p[4], p[5]],
+                right: [p[6], p[7], p[8]],
+                up: [p[9], p[10], p[11]],
+                ortho: b.param::<u32>(CAMERA_PARAMS[12]),
+            })
+        }
+        RaySource::Buffer => Source::Buffer(b.input::<f32>("rays", None)),
     };
     b.output::<u32>("id")
         .output::<f32>("t")
@@ -146,8 +156,18 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
         .output::<u32>("visits")
         .output::<u32>("restarts");
 
-    let (origin, dir) = camera_ray(&mut b, &cam);
-    let ray = g.ray_setup(&mut b, origin, dir);
+    let (origin, dir, tmax) = match source {
+        Source::Camera(cam) => {
+            let (o, d) = camera_ray(&mut b, &cam);
+            (o, d, None)
+        }
+        Source::Buffer(rays) => {
+            let (o, d, tmax) = buffer_ray(&mut b, rays);
+            (o, d, Some(tmax))
+        }
+    };
+    let mut ray = g.ray_setup(&mut b, origin, dir);
+    ray.tmax = tmax;
     let hit = g.trace(&mut b, &ray);
     let rgba = g.shade(&mut b, &ray, hit.best_id, hit.best_slot, hit.overflow);
     let out = b.tuple((
@@ -163,6 +183,14 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
 
 /// Three f32 components: a point or direction.
 pub(crate) type V3 = [Ex<f32>; 3];
+
+/// Where the kernel's rays come from, as declared.
+enum Source {
+    /// The camera parameters.
+    Camera(CameraVars),
+    /// The `rays` input.
+    Buffer(Buf<f32>),
+}
 
 /// The camera parameters (see the module documentation).
 struct CameraVars {
@@ -183,6 +211,8 @@ struct RayVars {
     sheared: Option<Shear>,
     /// With `plane_distance`: the ray's moment `origin x dir`.
     moment: Option<V3>,
+    /// The farthest hit distance of a ray from the `rays` input; camera rays reach +inf.
+    tmax: Option<Ex<f32>>,
 }
 
 /// The per-ray constants of the sheared watertight test.
@@ -378,6 +408,24 @@ fn camera_ray(b: &mut KernelBuilder, cam: &CameraVars) -> (V3, V3) {
     (v3(&ray, 0), v3(&ray, 1))
 }
 
+/// This invocation's ray from the `rays` input ([`RAY_WORDS`] per ray, row-major over the grid), bound:
+/// `(origin, direction, tmax)`.
+fn buffer_ray(b: &mut KernelBuilder, rays: Buf<f32>) -> (V3, V3, Ex<f32>) {
+    let x = b.global_id_x();
+    let y = b.global_id_y();
+    let w = b.grid_width();
+    let row = b.mul(y, w);
+    let i = b.add(row, x);
+    let base = b.mul_lit(i, RAY_WORDS);
+    let base = b.bind("ray_base", base);
+    let words: [Ex<f32>; 7] = std::array::from_fn(|k| {
+        let at = b.add_lit(base, k as u32);
+        b.load(rays, at)
+    });
+    let ray = bind_n(b, "ray", words);
+    (v3(&ray, 0), v3(&ray, 1), ray[6])
+}
+
 impl Tracer {
     /// Binds what the tests need of the ray beyond origin and direction: the safe inverse and the
     /// watertight test's axis permutation and shear.
@@ -408,6 +456,7 @@ impl Tracer {
             moment,
             inv,
             sheared,
+            tmax: None,
         }
     }
 }

@@ -5,7 +5,7 @@
 use lalo_ir::builder::{Buf, DynVector, Ex, Fields, KernelBuilder};
 
 use super::intersect::Hit;
-use super::{bind_n, RayVars, Tracer, Traversal, CULL_PAD, NO_NODE};
+use super::{bind_n, Query, RayVars, Tracer, Traversal, CULL_PAD, NO_NODE};
 use crate::bvh::LEAF_FLAG;
 use crate::reference::MISS;
 
@@ -270,7 +270,7 @@ impl Tracer {
         r: &RayVars,
         d: &D,
         s: D::State,
-        after_leaf: impl FnOnce(&mut KernelBuilder) -> Ex<u32>,
+        after_leaf: impl FnOnce(&mut KernelBuilder, Best) -> Ex<u32>,
     ) -> StateTuple<D> {
         let (a, w7, is_leaf) = self.node_kind(b, s.node());
         let s = s.visited(b);
@@ -278,7 +278,7 @@ impl Tracer {
             is_leaf,
             |b| {
                 let best = self.leaf(b, r, a, w7, s.best());
-                let next = after_leaf(b);
+                let next = after_leaf(b, best);
                 s.with(next, best).pack(b)
             },
             |b| d.internal(self, b, r, s, a, w7).pack(b),
@@ -294,10 +294,19 @@ impl Tracer {
         d: &D,
         s: D::State,
     ) -> (D::State, Ex<f32>) {
-        let visited = self.visit(b, r, d, s, |b| b.lit(NO_NODE));
+        let visited = self.visit(b, r, d, s, |b, _| b.lit(NO_NODE));
         let v: D::State = b.bind_fields("visited", visited);
         let cull = self.cull(b, v.best().t);
         (v, cull)
+    }
+
+    /// For an any-hit walk, whether closest hit `id` is a hit (the walk is done), bound; `None` for a
+    /// closest-hit walk.
+    fn found(&self, b: &mut KernelBuilder, id: Ex<u32>) -> Option<Ex<bool>> {
+        (self.cfg.query == Query::Any).then(|| {
+            let found = b.ne_lit(id, MISS);
+            b.bind("found", found)
+        })
     }
 
     /// The root if the ray meets its box, else [`NO_NODE`].
@@ -435,7 +444,7 @@ impl Discipline for FullStack {
 
     fn start(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> Walk {
         let zero = b.lit(0u32);
-        let inf = b.lit(f32::INFINITY);
+        let inf = r.tmax.unwrap_or_else(|| b.lit(f32::INFINITY));
         let miss = b.lit(MISS);
         Walk {
             node: t.first_node(b, r),
@@ -453,10 +462,15 @@ impl Discipline for FullStack {
     /// the stack is empty.
     fn step(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars, s: Walk) -> StateTuple<Self> {
         let (v, cull) = t.visit_before_pop(b, r, self, s);
-        let init = Pop {
-            node: v.node,
-            sp: v.sp,
+        // An any-hit walk that found one pops nothing: the walk ends.
+        let sp = match t.found(b, v.best_id) {
+            Some(found) => {
+                let zero = b.lit(0u32);
+                b.select(found, zero, v.sp)
+            }
+            None => v.sp,
         };
+        let init = Pop { node: v.node, sp };
         let popped = b.while_fields(
             "pop",
             init,
@@ -532,7 +546,7 @@ impl Discipline for ShortStack {
 
     fn start(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> Short {
         let zero = b.lit(0u32);
-        let inf = b.lit(f32::INFINITY);
+        let inf = r.tmax.unwrap_or_else(|| b.lit(f32::INFINITY));
         let miss = b.lit(MISS);
         Short {
             node: t.first_node(b, r),
@@ -554,10 +568,18 @@ impl Discipline for ShortStack {
     /// in the trail and take the next node from the ring, or restart at the root when the ring is empty.
     fn step(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars, s: Short) -> StateTuple<Self> {
         let (v, cull) = t.visit_before_pop(b, r, self, s);
+        // An any-hit walk that found one marks the trail done: the walk ends.
+        let trail = match t.found(b, v.best_id) {
+            Some(found) => {
+                let done = b.lit(ROOT_LEVEL);
+                b.select(found, done, v.trail)
+            }
+            None => v.trail,
+        };
         let init = ShortPop {
             node: v.node,
             level: v.level,
-            trail: v.trail,
+            trail,
             top: v.top,
             count: v.count,
             restarts: v.restarts,
@@ -736,9 +758,9 @@ impl ShortStack {
 impl Discipline for Threaded {
     type State = Thread;
 
-    fn start(&self, _: &Tracer, b: &mut KernelBuilder, _: &RayVars) -> Thread {
+    fn start(&self, _: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> Thread {
         let zero = b.lit(0u32);
-        let inf = b.lit(f32::INFINITY);
+        let inf = r.tmax.unwrap_or_else(|| b.lit(f32::INFINITY));
         let miss = b.lit(MISS);
         Thread {
             node: zero,
@@ -758,7 +780,15 @@ impl Discipline for Threaded {
         let escape = b.bind("escape", escape);
         b.if_(
             enter,
-            |b| t.visit(b, r, self, s, |_| escape),
+            |b| {
+                t.visit(b, r, self, s, |b, best| match t.found(b, best.id) {
+                    Some(found) => {
+                        let none = b.lit(NO_NODE);
+                        b.select(found, none, escape)
+                    }
+                    None => escape,
+                })
+            },
             |b| Thread { node: escape, ..s }.pack(b),
         )
     }

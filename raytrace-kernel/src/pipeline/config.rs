@@ -10,6 +10,7 @@ use std::time::Duration;
 use crate::bvh::Builder;
 use crate::camera::Camera;
 use crate::kernel::Traversal;
+use crate::rays::{RayKind, RayOrder};
 use crate::robust::RobustChoice;
 use crate::scene::{LoadOptions, Scene};
 
@@ -126,6 +127,10 @@ pub struct RenderConfig {
     pub warp_width: u32,
     /// Where the SIMT model's registers per thread come from (backend `simt`).
     pub simt_registers: simt::RegistersFrom,
+    /// The rays traced and timed: the camera's, or secondary rays from its hits.
+    pub rays: RayKind,
+    /// The order they are traced in.
+    pub ray_order: RayOrder,
 }
 
 impl RenderConfig {
@@ -158,11 +163,18 @@ impl RenderConfig {
             timeout: Duration::from_secs(120),
             warp_width: simt::DEFAULT_WARP_WIDTH,
             simt_registers: simt::RegistersFrom::Estimate,
+            rays: RayKind::Primary,
+            ray_order: RayOrder::Coherent,
         }
     }
 }
 
 impl RenderConfig {
+    /// Whether the timed pass traces a ray set from the `rays` input rather than the camera's rays.
+    pub fn traces_ray_set(&self) -> bool {
+        self.rays.is_secondary() || self.ray_order == RayOrder::Shuffled
+    }
+
     /// The bounds policy of the stack's accesses: the one given, else `unchecked` (the kernel guards them).
     pub fn bounds_policy(&self) -> BoundsPolicy {
         self.bounds.unwrap_or(BoundsPolicy::Unchecked)

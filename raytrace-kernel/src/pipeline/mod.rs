@@ -29,13 +29,16 @@
 
 mod config;
 mod lower;
+mod ray_pass;
 mod report;
 mod run;
 
 pub use config::{Backend, RenderConfig, StackSize};
 pub use lower::{gpu_kernel, GpuKernel};
+pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
-    CompileMs, ModelledReport, ReferenceReport, RenderOutcome, Report, SectorsReport, SimtReport,
+    CompileMs, ModelledReport, RaysReport, ReferenceReport, RenderOutcome, Report, SectorsReport,
+    SimtReport,
 };
 
 use anyhow::{bail, ensure, Context, Result};
@@ -51,7 +54,11 @@ use crate::robust::{self, Decisions};
 use crate::scene::Scene;
 
 use lower::{check_scratch, lower_kernel};
+use ray_pass::{compare_rays, kernel_pass, reference_pass};
 use run::{run_on, run_reference};
+
+use crate::rays::{self, RayKind, RayOrder, RaySet};
+use crate::reference::MISS;
 
 pub use crate::robust::{RobustChoice, Robustness};
 
@@ -176,11 +183,23 @@ pub fn render_shared(
             (f.name(), d)
         })
         .collect();
+    // With a ray set timed, the camera's pass runs once, for the primary hits.
+    let once;
+    let primary_cfg = if cfg.traces_ray_set() {
+        once = RenderConfig {
+            repeat: 1,
+            ..cfg.clone()
+        };
+        &once
+    } else {
+        cfg
+    };
+    let mut kcfg_used = None;
     let (ran, compiled, stack) = match cfg.backend {
         Backend::CpuRef => {
             let accel = bvh.map_or(Accel::BruteForce, Accel::Bvh);
             (
-                run_reference(cfg, scene, accel, &camera, progress)?,
+                run_reference(primary_cfg, scene, accel, &camera, progress)?,
                 None,
                 bvh.map(Bvh::stack_bound),
             )
@@ -189,16 +208,76 @@ pub fn render_shared(
             let bvh = bvh.expect("checked above: kernel backends have a BVH");
             let (kcfg, why) = kernel_config(cfg, scene, bvh, &camera)?;
             decisions = why;
+            kcfg_used = Some(kcfg);
             let stack = kcfg.stack;
             let compiled = lower_kernel(cfg, &kcfg, progress)?;
             check_scratch(&compiled.kernel, stack, width, height)?;
             let inputs = kernel::view_inputs(&kcfg, bvh, scene, &camera, width, height)?;
-            let outputs = run_on(target, cfg, &compiled.kernel, &inputs, progress)?;
+            let pixels = f64::from(width) * f64::from(height);
+            let outputs = run_on(
+                target,
+                primary_cfg,
+                &compiled.kernel,
+                &inputs,
+                pixels,
+                progress,
+            )?;
             (outputs, Some(compiled), Some(stack))
         }
     };
 
     let mut ran = ran;
+    let primary_ms = ran.times_ms.0;
+    let traced = if cfg.traces_ray_set() {
+        let frame_origin = match kcfg_used {
+            Some(k) if k.rebase => camera.eye,
+            _ => glam::DVec3::ZERO,
+        };
+        let kind = cfg.rays.resolved(scene, &camera);
+        let set = if kind.is_secondary() {
+            RaySet::secondary(
+                kind,
+                cfg.ray_order,
+                scene,
+                &camera,
+                width,
+                height,
+                &ran.ids,
+                &ran.depth,
+                frame_origin,
+            )?
+        } else {
+            RaySet::primary(cfg.ray_order, &camera, width, height, frame_origin)
+        };
+        let pass = match (cfg.backend, kcfg_used) {
+            (Backend::Kernel(target), Some(k)) => {
+                let bvh = bvh.expect("checked above: kernel backends have a BVH");
+                kernel_pass(target, cfg, &k, bvh, scene, &camera, &set, progress)?
+            }
+            _ => {
+                progress(&format!(
+                    "tracing {} {} rays on the f64 reference",
+                    set.len(),
+                    set.kind.name()
+                ));
+                reference_pass(scene, bvh, &set, cfg.repeat)?
+            }
+        };
+        if kind.is_secondary() {
+            ran.rgba = rays::image(&set, scene, width, height, &ran.ids, &pass.ids);
+        } else {
+            ran.ids.clone_from(&pass.ids);
+            ran.depth.clone_from(&pass.t);
+            ran.overflow = vec![false; ran.ids.len()];
+            ran.rgba = rays::image(&set, scene, width, height, &pass.ids, &pass.ids);
+        }
+        for (i, &o) in pass.overflow.iter().enumerate() {
+            ran.overflow[set.pixel[i] as usize] |= o;
+        }
+        Some((set, pass))
+    } else {
+        None
+    };
     // The kernel marks overflow itself; marking here as well keeps the image honest whatever a backend did.
     for (px, &o) in ran.rgba.chunks_exact_mut(4).zip(&ran.overflow) {
         if o {
@@ -207,6 +286,8 @@ pub fn render_shared(
     }
     let overflow_pixels = ran.overflow.iter().filter(|&&o| o).count();
 
+    let mut stack_depth = None;
+    let mut ray_reference = None;
     let reference = if cfg.reference {
         let rendered;
         let want = match shared.reference {
@@ -218,8 +299,47 @@ pub fn render_shared(
                 &rendered
             }
         };
+        let bound = bvh.map_or(0, Bvh::stack_bound);
+        // A secondary kind's image is compared with the one the reference's hits of the same rays make.
+        let mut want_rgba = None;
+        ray_reference = match &traced {
+            Some((set, pass)) => {
+                let computed;
+                let want_rays = match (cfg.backend, &pass.depth) {
+                    (Backend::CpuRef, Some(_)) => pass,
+                    _ => {
+                        progress("tracing the rays on the f64 reference for comparison");
+                        computed = reference_pass(scene, bvh, set, 1)?;
+                        &computed
+                    }
+                };
+                if let Some(d) = &want_rays.depth {
+                    stack_depth = Some(StackDepth::of(d, bound));
+                }
+                if set.kind.is_secondary() {
+                    want_rgba = Some(rays::image(
+                        set,
+                        scene,
+                        width,
+                        height,
+                        &want.ids,
+                        &want_rays.ids,
+                    ));
+                }
+                Some(compare_rays(set, want_rays, pass))
+            }
+            None => {
+                if bvh.is_some() {
+                    stack_depth = Some(StackDepth::of(&want.stack_depth, bound));
+                }
+                None
+            }
+        };
         let c = compare(
-            want.pixels(),
+            Pixels {
+                rgba: want_rgba.as_deref().unwrap_or(&want.rgba),
+                ..want.pixels()
+            },
             Pixels {
                 ids: &ran.ids,
                 depth: &ran.depth,
@@ -237,8 +357,46 @@ pub fn render_shared(
         None
     };
 
-    let times = ran.times_ms;
     let pixels = f64::from(width) * f64::from(height);
+    let primary_hits = ran.ids.iter().filter(|&&id| id != MISS).count();
+    let (compiled, emit_ms, rays_traced, rays_report) = match traced {
+        Some((set, mut pass)) => {
+            ran.times_ms = pass.times_ms;
+            ran.adapter = std::mem::take(&mut pass.adapter);
+            ran.simt = pass.simt.take();
+            ran.counters = pass.counters.take();
+            let report = RaysReport {
+                kind: set.kind.to_string(),
+                order: set.order.name(),
+                count: set.len(),
+                primary_hits,
+                skipped: set.skipped,
+                hits: pass.ids.iter().filter(|&&id| id != MISS).count(),
+                primary_ms: Some(primary_ms),
+                hit_checksum: hit_checksum(&pass.ids),
+            };
+            (
+                pass.compiled.or(compiled),
+                pass.emit_ms,
+                set.len() as f64,
+                report,
+            )
+        }
+        None => {
+            let report = RaysReport {
+                kind: RayKind::Primary.to_string(),
+                order: RayOrder::Coherent.name(),
+                count: width as usize * height as usize,
+                primary_hits,
+                skipped: 0,
+                hits: primary_hits,
+                primary_ms: None,
+                hit_checksum: hit_checksum(&ran.ids),
+            };
+            (compiled, ran.emit_ms, pixels, report)
+        }
+    };
+    let times = ran.times_ms;
     let (approach, variant, compile_ms) = match compiled {
         None => (None, None, None),
         Some(c) => (
@@ -247,7 +405,7 @@ pub fn render_shared(
             Some(CompileMs {
                 lower: c.lower_ms,
                 simplify: c.simplify_ms,
-                emit: ran.emit_ms,
+                emit: emit_ms,
             }),
         ),
     };
@@ -271,7 +429,7 @@ pub fn render_shared(
         render_ms_median: times.0,
         render_ms_min: times.1,
         render_ms_max: times.2,
-        mrays_per_s: pixels / (times.0 * 1e3),
+        mrays_per_s: rays_traced / (times.0 * 1e3),
         overflow_pixels,
         nodes_visited_per_ray: ran.counters.as_ref().map(|c| mean(&c.0)),
         restarts_per_ray: ran.counters.as_ref().map(|c| mean(&c.1)),
@@ -279,6 +437,9 @@ pub fn render_shared(
         reference,
         robust: decisions.iter().map(|(f, d)| (*f, d.status)).collect(),
         robust_reason: decisions.into_iter().map(|(f, d)| (f, d.reason)).collect(),
+        rays: rays_report,
+        ray_reference,
+        stack_depth,
         simt: ran.simt.take(),
     };
     Ok(RenderOutcome {

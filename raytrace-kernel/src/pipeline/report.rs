@@ -8,6 +8,7 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use super::ray_pass::{RaysReference, StackDepth};
 use crate::metrics::Pixels;
 use crate::reference::{self};
 
@@ -35,6 +36,27 @@ pub struct ReferenceReport {
     pub depth_rmse: Option<f64>,
     /// PSNR of the shaded image in dB (`null` when the images are identical: the PSNR is infinite).
     pub psnr_db: Option<f64>,
+}
+
+/// The rays a render traced and timed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RaysReport {
+    /// The kind in `--rays` syntax, defaults filled in.
+    pub kind: String,
+    /// `coherent` or `shuffled`.
+    pub order: &'static str,
+    /// Rays in the timed pass.
+    pub count: usize,
+    /// Pixels whose camera ray hit.
+    pub primary_hits: usize,
+    /// Primary hits that made no ray (a shadow ray to a light behind the surface).
+    pub skipped: usize,
+    /// Rays of the timed pass that hit (for an any-hit query: that are occluded).
+    pub hits: usize,
+    /// The camera pass's time (one run) when a ray set was timed; `null` otherwise.
+    pub primary_ms: Option<f64>,
+    /// FNV-1a of the timed rays' hit ids, in ray order.
+    pub hit_checksum: u32,
 }
 
 /// The report of one render, with the keys (and key order) README.md documents.
@@ -95,6 +117,14 @@ pub struct Report {
     pub robust: BTreeMap<&'static str, &'static str>,
     /// Per robustness feature, why it was included or left out.
     pub robust_reason: BTreeMap<&'static str, String>,
+    /// The rays traced and timed.
+    pub rays: RaysReport,
+    /// The timed ray set's comparison with the f64 reference, ray by ray; `null` without `--reference` or
+    /// when the camera's rays were timed (`reference` compares those).
+    pub ray_reference: Option<RaysReference>,
+    /// The deepest stack each timed ray's walk reached in the f64 reference (the same push order as the
+    /// kernel's full stack); `null` without `--reference`.
+    pub stack_depth: Option<StackDepth>,
     /// The SIMT model's counters and modelled times; only for the `simt` backend (absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub simt: Option<SimtReport>,

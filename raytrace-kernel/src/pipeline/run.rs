@@ -80,13 +80,14 @@ pub(super) fn prepare_options(cfg: &RenderConfig) -> PrepareOptions {
 }
 
 /// Prepares the kernel on `target` (its emit or compile time is the report's `compile_ms.emit`) and runs
-/// it: `cfg.repeat` timed runs, after one untimed warm-up where the target compiles (an interpreter's
+/// it over `rays` rays: `cfg.repeat` timed runs, after one untimed warm-up where the target compiles (an interpreter's
 /// warm-up would measure nothing).
 pub(super) fn run_on(
     target: &dyn Target,
     cfg: &RenderConfig,
     k: &Kernel,
     inputs: &Inputs,
+    rays: f64,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Ran> {
     let name = target.info().name;
@@ -116,7 +117,6 @@ pub(super) fn run_on(
         run.device,
     );
     if let Some(simt) = &run.simt {
-        let rays = f64::from(cfg.width) * f64::from(cfg.height);
         ran.simt = Some(SimtReport::new(simt, k, rays));
     }
     Ok(ran)
