@@ -71,15 +71,9 @@ fn every_ray_kind_agrees_with_the_reference_on_every_target() {
                 rays.primary_hits
             );
         }
-        match interp.report.ray_reference {
-            Some(c) => {
-                assert!(kind.is_secondary());
-                assert_eq!(c.rays, rays.count, "{kind}");
-                assert_eq!(c.mismatch_rays, 0, "{kind}: {c:?}");
-            }
-            // Coherent primary rays are the camera's, compared pixel by pixel above.
-            None => assert!(!kind.is_secondary()),
-        }
+        let c = interp.report.ray_reference.expect("--reference");
+        assert_eq!(c.rays, rays.count, "{kind}");
+        assert_eq!(c.mismatch_rays, 0, "{kind}: {c:?}");
         let depth = interp
             .report
             .stack_depth
@@ -116,9 +110,8 @@ fn every_ray_kind_agrees_with_the_reference_on_every_target() {
                 );
                 assert_eq!(o.rgba, interp.rgba, "{kind} on {name}: image");
             }
-            if let Some(c) = o.report.ray_reference {
-                assert!(c.mismatch_fraction <= 1e-3, "{kind} on {name}: {c:?}");
-            }
+            let c = o.report.ray_reference.unwrap();
+            assert!(c.mismatch_fraction <= 1e-3, "{kind} on {name}: {c:?}");
         }
     }
 }

@@ -54,7 +54,7 @@ use crate::robust::{self, Decisions};
 use crate::scene::Scene;
 
 use lower::{check_scratch, lower_kernel};
-use ray_pass::{compare_rays, kernel_pass, reference_pass};
+use ray_pass::{compare_hits, compare_rays, kernel_pass, reference_pass};
 use run::{run_on, run_reference};
 
 use crate::rays::{self, RayKind, RayOrder, RaySet};
@@ -332,7 +332,11 @@ pub fn render_shared(
                 if bvh.is_some() {
                     stack_depth = Some(StackDepth::of(&want.stack_depth, bound));
                 }
-                None
+                Some(compare_hits(
+                    false,
+                    (&want.ids, &want.depth),
+                    (&ran.ids, &ran.depth),
+                ))
             }
         };
         let c = compare(

@@ -177,22 +177,33 @@ pub struct RaysReference {
 /// Compares `pass` with the reference's `want` over the rays of `set`.
 pub(super) fn compare_rays(set: &RaySet, want: &RayPass, pass: &RayPass) -> RaysReference {
     let any = set.kind.query() == kernel::Query::Any;
+    compare_hits(any, (&want.ids, &want.t), (&pass.ids, &pass.t))
+}
+
+/// Compares hits `got` (ids and distances per ray) with the reference's `want`, by occlusion bit for an
+/// any-hit query (`any`), else by id.
+pub(super) fn compare_hits(
+    any: bool,
+    want: (&[u32], &[f64]),
+    got: (&[u32], &[f64]),
+) -> RaysReference {
     let (mut mismatch, mut holes, mut extra, mut sq, mut both) = (0, 0, 0, 0.0, 0usize);
-    for i in 0..set.len() {
-        let (w, g) = (want.ids[i], pass.ids[i]);
+    let n = want.0.len().min(got.0.len());
+    for i in 0..n {
+        let (w, g) = (want.0[i], got.0[i]);
         let (wh, gh) = (w != MISS, g != MISS);
         if any { wh != gh } else { w != g }.then(|| mismatch += 1);
         holes += usize::from(wh && !gh);
         extra += usize::from(gh && !wh);
         if !any && wh && w == g {
-            sq += (want.t[i] - pass.t[i]).powi(2);
+            sq += (want.1[i] - got.1[i]).powi(2);
             both += 1;
         }
     }
     RaysReference {
-        rays: set.len(),
+        rays: n,
         mismatch_rays: mismatch,
-        mismatch_fraction: mismatch as f64 / set.len().max(1) as f64,
+        mismatch_fraction: mismatch as f64 / n.max(1) as f64,
         holes,
         extra_hits: extra,
         depth_rmse: (!any && both > 0).then(|| (sq / both as f64).sqrt()),

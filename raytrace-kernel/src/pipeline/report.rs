@@ -119,8 +119,8 @@ pub struct Report {
     pub robust_reason: BTreeMap<&'static str, String>,
     /// The rays traced and timed.
     pub rays: RaysReport,
-    /// The timed ray set's comparison with the f64 reference, ray by ray; `null` without `--reference` or
-    /// when the camera's rays were timed (`reference` compares those).
+    /// The timed rays' comparison with the f64 reference, ray by ray (camera rays: pixel by pixel, as
+    /// `reference`); `null` without `--reference`.
     pub ray_reference: Option<RaysReference>,
     /// The deepest stack each timed ray's walk reached in the f64 reference (the same push order as the
     /// kernel's full stack); `null` without `--reference`.
