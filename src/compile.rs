@@ -7,6 +7,7 @@ use crate::source;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::ValueEnum;
 use lalo_backends::{llvm, ptx, spirv, structured, wgsl};
+use lalo_cli::FlagParser;
 use lalo_ir::BoundsPolicy;
 use lalo_passes::manager::RunOptions;
 use std::path::PathBuf;
@@ -33,6 +34,9 @@ pub struct CompileArgs {
     /// with a restart trail) or `stackless` (a threaded BVH; its kernel reads the escapes too).
     #[arg(long, default_value = "stack")]
     traversal: String,
+    /// `--kernel raytrace`: what a stack entry holds, `index` or `node` (the node's whole record).
+    #[arg(long, default_value = "index", value_parser = FlagParser::new(lalo_cli::parse_stack_element))]
+    stack_element: lalo_raytrace::kernel::StackElement,
     /// The lowering of local vectors.
     #[command(flatten)]
     approach: ApproachArgs,
@@ -161,6 +165,7 @@ fn raytrace_module(args: &CompileArgs) -> Result<lalo_ir::Module> {
     };
     let config = KernelConfig {
         traversal: args.traversal.parse()?,
+        stack_element: args.stack_element,
         ..config
     };
     Ok(lalo_ir::Module {

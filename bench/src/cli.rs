@@ -8,7 +8,7 @@ pub use lalo_cli as args;
 use crate::compile_time::{
     self as compile, CellResult, CellSpec, CompileConfig, KernelSource, Lowering, Worker,
 };
-use crate::render::{self, RayKind, RayOrder, RenderSweep, Robust, Row};
+use crate::render::{self, RayKind, RayOrder, RenderSweep, Robust, Row, StackElement};
 use anyhow::{bail, Result};
 use args::{parse_robust, parse_stack, BuilderArg, Choice, FlagParser, SharedArgs, TraversalArg};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -191,6 +191,10 @@ pub struct RenderArgs {
     #[arg(long, default_value = "auto", value_delimiter = ';',
           value_parser = FlagParser::new(parse_robust))]
     pub robust: Vec<Robust>,
+    /// What stack entries hold, comma-separated: index, node (a whole node record; `stack` traversal only).
+    #[arg(long, default_value = "index", value_delimiter = ',',
+          value_parser = FlagParser::new(args::parse_stack_element))]
+    pub stack_element: Vec<StackElement>,
     /// Ray kinds to sweep, `;`-separated, as `lalo render --rays` takes one: primary, ao[:samples=K,
     /// radius=R], diffuse, shadow[:light=X,Y,Z]. E.g. `primary;ao:samples=4;diffuse;shadow`.
     #[arg(long, default_value = "primary", value_delimiter = ';',
@@ -444,6 +448,7 @@ fn run_render(a: &RenderArgs) -> Result<()> {
         timeout: a.shared.timeout,
         adapter: a.shared.adapter.clone(),
         robust: distinct(&a.robust),
+        stack_elements: distinct(&a.stack_element),
         rays: a.rays.clone(),
         ray_orders: a.ray_order.clone(),
     };

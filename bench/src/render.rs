@@ -29,7 +29,7 @@ use lalo_raytrace::{hit_checksum, Bvh, Camera, Scene};
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-pub use lalo_raytrace::kernel::Traversal;
+pub use lalo_raytrace::kernel::{StackElement, Traversal};
 pub use lalo_raytrace::pipeline::{Backend, StackSize};
 pub use lalo_raytrace::rays::{RayKind, RayOrder};
 
@@ -72,6 +72,8 @@ pub struct RenderSweep {
     pub robust: Vec<Robust>,
     /// Traversals; `stackless` runs once per lowering (it has no stack to size).
     pub traversals: Vec<Traversal>,
+    /// What stack entries hold, each a configuration of its own (`node` for the `stack` traversal only).
+    pub stack_elements: Vec<StackElement>,
     /// Ray kinds traced and timed, each a configuration of its own.
     pub rays: Vec<RayKind>,
     /// Ray orders, each a configuration of its own.
@@ -117,6 +119,8 @@ pub struct Row {
     pub adapter: String,
     /// `stack`, `short-stack` or `stackless` (empty for a peer).
     pub traversal: String,
+    /// `index` or `node` (empty for a peer).
+    pub stack_element: String,
     /// Stack entries of the kernel (empty for a peer).
     pub stack_size: Option<u32>,
     /// The exact bound of lalo's BVH.
@@ -195,6 +199,7 @@ impl Row {
             peer: String::new(),
             adapter: r.adapter.clone(),
             traversal: r.traversal.unwrap_or_default().to_string(),
+            stack_element: r.stack_element.unwrap_or_default().to_string(),
             stack_size: r.stack_size,
             stack_bound,
             width: r.width,
@@ -249,6 +254,7 @@ impl Row {
             self.peer.clone(),
             self.adapter.clone(),
             self.traversal.clone(),
+            self.stack_element.clone(),
             csv::int(self.stack_size),
             self.stack_bound.to_string(),
             self.width.to_string(),
@@ -435,9 +441,15 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                     } else {
                         &stacks[..1]
                     };
-                    n.iter().map(move |&s| (t, s))
+                    let elements = cfg
+                        .stack_elements
+                        .iter()
+                        .copied()
+                        .filter(move |&e| e == StackElement::Index || t == Traversal::Stack);
+                    n.iter()
+                        .flat_map(move |&s| elements.clone().map(move |e| (t, s, e)))
                 });
-                for (traversal, stack) in sized.collect::<Vec<_>>() {
+                for (traversal, stack, element) in sized.collect::<Vec<_>>() {
                     for &backend in &cfg.backends {
                         for robust in &cfg.robust {
                             for &rays in &cfg.rays {
@@ -446,7 +458,7 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                                         &prep,
                                         cfg,
                                         lowering,
-                                        (traversal, stack, robust),
+                                        (traversal, stack, element, robust),
                                         (rays, order),
                                         backend,
                                         progress,
@@ -477,13 +489,13 @@ fn configuration(
     prep: &Prepared,
     cfg: &RenderSweep,
     lowering: &Lowering,
-    (traversal, stack, robust): (Traversal, u32, &Robust),
+    (traversal, stack, element, robust): (Traversal, u32, StackElement, &Robust),
     (rays, ray_order): (RayKind, RayOrder),
     backend: Backend,
     progress: &mut dyn Progress,
 ) -> Row {
     let what = format!(
-        "{} {} {traversal} N={stack} --robust {} --rays {rays} {} on {}",
+        "{} {} {traversal} N={stack} ({element}) --robust {} --rays {rays} {} on {}",
         prep.scene.name,
         lowering,
         robust.label,
@@ -512,6 +524,7 @@ fn configuration(
         warp_width: lalo_backends::simt::DEFAULT_WARP_WIDTH,
         // The study's model runs on ptxas's registers where ptxas is installed (the row says which).
         simt_registers: lalo_backends::simt::RegistersFrom::Ptxas,
+        stack_element: element,
         rays,
         ray_order,
     };
@@ -540,6 +553,7 @@ fn configuration(
             variant: lowering.variant().unwrap_or_default().to_string(),
             backend: backend.name().to_string(),
             traversal: traversal.name().to_string(),
+            stack_element: element.name().to_string(),
             stack_size: Some(stack),
             status: "error".into(),
             error: format!("{e:#}").lines().next().unwrap_or("").to_string(),

@@ -25,6 +25,7 @@ pub const HEAD: &[&str] = &[
     "peer",
     "adapter",
     "traversal",
+    "stack_element",
     "stack_size",
     "stack_bound",
     "width",

@@ -333,6 +333,7 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
         timeout: Duration::from_secs(60),
         adapter: None,
         robust: vec![lalo_raytrace::pipeline::RobustChoice::Auto.into()],
+        stack_elements: vec![render::StackElement::Index],
         rays: vec![render::RayKind::Primary],
         ray_orders: vec![render::RayOrder::Coherent],
     }

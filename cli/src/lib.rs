@@ -22,7 +22,7 @@ use lalo_ir::{BoundsPolicy, Module, MAX_VEC_LEN};
 use lalo_passes::lower::{Approach, LOWERINGS};
 use lalo_passes::manager::{self, PassTiming, Pipeline, RunOptions};
 use lalo_raytrace::bvh::{Builder, SahParams};
-use lalo_raytrace::kernel::Traversal;
+use lalo_raytrace::kernel::{StackElement, Traversal};
 use lalo_raytrace::pipeline::{Backend, RenderConfig, StackSize};
 use lalo_raytrace::rays::{RayKind, RayOrder};
 use lalo_raytrace::scene::LoadOptions;
@@ -302,6 +302,13 @@ pub fn parse_repeat(s: &str) -> Result<u32> {
     at_least_one("--repeat", s)
 }
 
+/// `--stack-element`: `index` or `node`.
+pub fn parse_stack_element(s: &str) -> Result<StackElement> {
+    s.trim()
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--stack-element: {e}"))
+}
+
 /// `--ray-order`: `coherent` or `shuffled`.
 pub fn parse_ray_order(s: &str) -> Result<RayOrder> {
     s.trim()
@@ -368,6 +375,10 @@ pub struct SceneArgs {
     /// (default: a view that frames the scene; for builtin:study, an overview of the field).
     #[arg(long, value_name = "SPEC", value_parser = FlagParser::new(parse_camera))]
     pub camera: Option<Camera>,
+    /// What a stack entry holds (`--traversal stack`): `index` (the node's) or `node` (its whole record: box
+    /// and children, eight words, pushed and popped together, so a popped node needs no memory read).
+    #[arg(long, default_value = "index", value_parser = FlagParser::new(parse_stack_element))]
+    pub stack_element: StackElement,
     /// The rays traced and timed: `primary` (the camera's), or rays from the primary hits: `ao` (ambient
     /// occlusion, any hit; `ao:samples=K,radius=R`), `diffuse` (one cosine-weighted bounce, closest hit) or
     /// `shadow` (towards a point light, any hit; `shadow:light=X,Y,Z`).
@@ -417,6 +428,7 @@ impl SceneArgs {
         cfg.simplify = !self.approach.no_simplify;
         cfg.camera = camera_of(self.camera, &self.scene)?;
         cfg.robustness = self.robust.choice;
+        cfg.stack_element = self.stack_element;
         cfg.rays = self.rays;
         cfg.ray_order = self.ray_order;
         cfg.load = LoadOptions {

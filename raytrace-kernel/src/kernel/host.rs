@@ -106,6 +106,56 @@ pub enum Query {
     Any,
 }
 
+/// What a stack entry holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum StackElement {
+    /// The node's index (one `vec<u32, N>`).
+    #[default]
+    Index,
+    /// The node's record, pushed whole as acc-bvh's stack held it: its box (6 words of f32 bits) and its
+    /// words 6 and 7 (children, or first triangle and count with the leaf flag), one `vec<u32, N>` each, so a
+    /// popped node is tested and visited without reading memory.
+    Node,
+}
+
+impl StackElement {
+    /// Both, in the order of tables and sweeps.
+    pub const ALL: [StackElement; 2] = [StackElement::Index, StackElement::Node];
+
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            StackElement::Index => "index",
+            StackElement::Node => "node",
+        }
+    }
+
+    /// The `u32` words one entry takes (the vectors of the stack).
+    pub fn words(self) -> u32 {
+        match self {
+            StackElement::Index => 1,
+            StackElement::Node => NODE_WORDS as u32,
+        }
+    }
+}
+
+impl std::fmt::Display for StackElement {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for StackElement {
+    type Err = anyhow::Error;
+
+    fn from_str(s: &str) -> Result<StackElement> {
+        match StackElement::ALL.into_iter().find(|e| e.name() == s) {
+            Some(e) => Ok(e),
+            None => bail!("unknown stack element `{s}`: expected index or node"),
+        }
+    }
+}
+
 /// f32 words per ray of the `rays` input: origin x, y, z, direction x, y, z, `tmax`.
 pub const RAY_WORDS: u32 = 7;
 
@@ -138,6 +188,8 @@ pub struct KernelConfig {
     pub rays: RaySource,
     /// Closest hit or any hit.
     pub query: Query,
+    /// What the stack holds (`stack` traversal; the others hold indices).
+    pub stack_element: StackElement,
 }
 
 impl KernelConfig {
@@ -155,6 +207,7 @@ impl KernelConfig {
             fused_fma: false,
             rays: RaySource::Camera,
             query: Query::Closest,
+            stack_element: StackElement::Index,
         }
     }
 

@@ -49,10 +49,35 @@ impl Tracer {
         tmax: Ex<f32>,
     ) -> Ex<HitTuple> {
         b.block(|b| {
+            let words: [Ex<u32>; 6] = std::array::from_fn(|w| self.node_word(b, node, w as u32));
+            self.slab_of(b, r, words, tmax)
+        })
+    }
+
+    /// The slab test of the box whose min and max corners' f32 bits are `words` (a node's words 0 to 5),
+    /// as [`Tracer::slab`].
+    pub(super) fn slab_words(
+        &self,
+        b: &mut KernelBuilder,
+        r: &RayVars,
+        words: [Ex<u32>; 6],
+        tmax: Ex<f32>,
+    ) -> Ex<HitTuple> {
+        b.block(|b| self.slab_of(b, r, words, tmax))
+    }
+
+    /// The body of the slab test, inside the caller's block.
+    fn slab_of(
+        &self,
+        b: &mut KernelBuilder,
+        r: &RayVars,
+        words: [Ex<u32>; 6],
+        tmax: Ex<f32>,
+    ) -> Ex<HitTuple> {
+        {
             let planes: [Ex<f32>; 6] = std::array::from_fn(|w| {
                 let k = w % 3;
-                let bits = self.node_word(b, node, w as u32);
-                let p = b.bitcast::<f32, u32>(bits);
+                let p = b.bitcast::<f32, u32>(words[w]);
                 let p = b.sub(p, r.origin[k]);
                 b.mul(p, r.inv[k])
             });
@@ -84,7 +109,7 @@ impl Tracer {
             let in_range = b.le(near, tmax);
             let hit = b.and(in_box, in_range);
             Hit { hit, t: near }.pack(b)
-        })
+        }
     }
 
     /// The ray/triangle test of triangle slot `slot` (a bound variable), hit for `t` in `[0, tmax]`.

@@ -94,8 +94,8 @@ use lalo_ir::{Kernel, MAX_VEC_LEN};
 
 pub use host::{
     camera_params, camera_params_at, decode, pack_rgba, scene_inputs, traversal_inputs,
-    view_inputs, KernelConfig, KernelFrame, Query, RaySource, SceneBuffers, Traversal,
-    CAMERA_PARAMS, PLANE_WORDS, RAY_WORDS,
+    view_inputs, KernelConfig, KernelFrame, Query, RaySource, SceneBuffers, StackElement,
+    Traversal, CAMERA_PARAMS, PLANE_WORDS, RAY_WORDS,
 };
 pub use traverse::MAX_TRAIL_DEPTH;
 
@@ -123,6 +123,12 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
     ensure!(
         cfg.traversal != Traversal::ShortStack || cfg.stack >= 1,
         "a short stack needs at least 1 entry"
+    );
+    ensure!(
+        cfg.stack_element == StackElement::Index || cfg.traversal == Traversal::Stack,
+        "--stack-element {} is for --traversal stack; {} keeps node indices",
+        cfg.stack_element,
+        cfg.traversal
     );
     let mut b = KernelBuilder::new(KERNEL_NAME, 2);
     let g = Tracer {

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use crate::bvh::Builder;
 use crate::camera::Camera;
-use crate::kernel::Traversal;
+use crate::kernel::{StackElement, Traversal};
 use crate::rays::{RayKind, RayOrder};
 use crate::robust::RobustChoice;
 use crate::scene::{LoadOptions, Scene};
@@ -127,6 +127,8 @@ pub struct RenderConfig {
     pub warp_width: u32,
     /// Where the SIMT model's registers per thread come from (backend `simt`).
     pub simt_registers: simt::RegistersFrom,
+    /// What the stack holds (`stack` traversal).
+    pub stack_element: StackElement,
     /// The rays traced and timed: the camera's, or secondary rays from its hits.
     pub rays: RayKind,
     /// The order they are traced in.
@@ -163,6 +165,7 @@ impl RenderConfig {
             timeout: Duration::from_secs(120),
             warp_width: simt::DEFAULT_WARP_WIDTH,
             simt_registers: simt::RegistersFrom::Estimate,
+            stack_element: StackElement::Index,
             rays: RayKind::Primary,
             ray_order: RayOrder::Coherent,
         }

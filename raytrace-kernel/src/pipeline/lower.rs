@@ -55,7 +55,7 @@ pub fn gpu_kernel(
     );
     let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
     let compiled = lower_kernel(cfg, &config, &mut |_| {})?;
-    check_scratch(&compiled.kernel, config.stack, cfg.width, cfg.height)?;
+    check_scratch(&compiled.kernel, &config, cfg.width, cfg.height)?;
     let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
     let target = cfg
         .backend
@@ -142,17 +142,24 @@ pub(super) fn lower_kernel(
     })
 }
 
-/// Checks that a global-stack scratch buffer is exactly pixels x N words (N = max(stack, 1), the length of
-/// the stack vector).
-pub(super) fn check_scratch(k: &Kernel, stack: u32, width: u32, height: u32) -> Result<()> {
+/// Checks that a global-stack scratch buffer is exactly pixels x N x W words (N = max(stack, 1), the length
+/// of the stack's vectors, W of them: one per word of a stack entry).
+pub(super) fn check_scratch(
+    k: &Kernel,
+    kcfg: &KernelConfig,
+    width: u32,
+    height: u32,
+) -> Result<()> {
     let Some(s) = k.scratch else {
         return Ok(());
     };
-    let n = stack.max(1);
+    let n = kcfg.stack.max(1) * kcfg.stack_element.words();
     let pixels = u64::from(width) * u64::from(height);
     ensure!(
-        s.elem == Scalar::U32 && s.per_invocation == n && s.bytes(pixels) == pixels * u64::from(n) * 4,
-        "the lowered kernel reserves {} {} elements of scratch per pixel; the stack has {n} entries \
+        s.elem == Scalar::U32
+            && s.per_invocation == n
+            && s.bytes(pixels) == pixels * u64::from(n) * 4,
+        "the lowered kernel reserves {} {} elements of scratch per pixel; the stack has {n} words \
          (a bug in the lowering)",
         s.per_invocation,
         s.elem

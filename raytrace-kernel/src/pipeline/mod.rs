@@ -47,7 +47,7 @@ use std::time::Instant;
 
 use crate::bvh::{self, Bvh};
 use crate::camera::Camera;
-use crate::kernel::{self, KernelConfig, Traversal, OVERFLOW_RGBA};
+use crate::kernel::{self, KernelConfig, StackElement, Traversal, OVERFLOW_RGBA};
 use crate::metrics::{compare, hit_checksum, Pixels};
 use crate::reference::{self, Accel, Frame};
 use crate::robust::{self, Decisions};
@@ -211,7 +211,7 @@ pub fn render_shared(
             kcfg_used = Some(kcfg);
             let stack = kcfg.stack;
             let compiled = lower_kernel(cfg, &kcfg, progress)?;
-            check_scratch(&compiled.kernel, stack, width, height)?;
+            check_scratch(&compiled.kernel, &kcfg, width, height)?;
             let inputs = kernel::view_inputs(&kcfg, bvh, scene, &camera, width, height)?;
             let pixels = f64::from(width) * f64::from(height);
             let outputs = run_on(
@@ -425,6 +425,7 @@ pub fn render_shared(
         backend: cfg.backend.name(),
         adapter: ran.adapter,
         traversal: compile_ms.map(|_| cfg.traversal.name()),
+        stack_element: compile_ms.map(|_| cfg.stack_element.name()),
         stack_size: stack,
         width,
         height,
@@ -496,8 +497,15 @@ fn kernel_config(
         );
     }
     let (r, why) = robust::resolve(cfg.robustness, scene, camera, cfg.width, cfg.height);
+    ensure!(
+        cfg.stack_element == StackElement::Index || cfg.traversal == Traversal::Stack,
+        "--stack-element {} is for --traversal stack; {} keeps node indices",
+        cfg.stack_element,
+        cfg.traversal
+    );
     let kcfg = r.configure(KernelConfig {
         traversal: cfg.traversal,
+        stack_element: cfg.stack_element,
         fused_fma: cfg.backend.target().is_some_and(|t| t.info().fused_fma),
         ..KernelConfig::new(stack)
     });

@@ -66,7 +66,7 @@ pub(super) fn kernel_pass(
     ));
     let compiled = lower_kernel(cfg, &kcfg, progress)?;
     let (w, h) = set.grid(cfg.width);
-    check_scratch(&compiled.kernel, kcfg.stack, w, h)?;
+    check_scratch(&compiled.kernel, &kcfg, w, h)?;
     let base = kernel::view_inputs(&kcfg, bvh, scene, camera, cfg.width, cfg.height)?;
     let inputs = set.inputs(base, cfg.width);
     let ran = run_on(

@@ -84,6 +84,8 @@ pub struct Report {
     pub adapter: String,
     /// `stack`, `short-stack` or `stackless`; `null` for cpu-ref.
     pub traversal: Option<&'static str>,
+    /// What a stack entry holds: `index` or `node` (a whole node record); `null` for cpu-ref.
+    pub stack_element: Option<&'static str>,
     /// Stack entries of the kernel (0 for `stackless`; for cpu-ref: the BVH's bound).
     pub stack_size: Option<u32>,
     /// Image width.
