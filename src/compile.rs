@@ -37,6 +37,9 @@ pub struct CompileArgs {
     /// `--kernel raytrace`: what a stack entry holds, `index` or `node` (the node's whole record).
     #[arg(long, default_value = "index", value_parser = FlagParser::new(lalo_cli::parse_stack_element))]
     stack_element: lalo_raytrace::kernel::StackElement,
+    /// `--kernel raytrace`: children per BVH node, 2 or 4 (the kernel's nodes input is then the 4-wide BVH).
+    #[arg(long, default_value = "2", value_parser = FlagParser::new(lalo_cli::parse_bvh_width))]
+    bvh_width: u32,
     /// The lowering of local vectors.
     #[command(flatten)]
     approach: ApproachArgs,
@@ -157,6 +160,9 @@ fn raytrace_module(args: &CompileArgs) -> Result<lalo_ir::Module> {
     };
     let bvh = bvh::build(&scene, &builder)?;
     let config = match args.stack.as_str() {
+        "auto" if args.bvh_width == 4 => {
+            KernelConfig::new(lalo_raytrace::wide::WideBvh::collapse(&bvh).stack_bound(&bvh))
+        }
         "auto" => KernelConfig::for_bvh(&bvh),
         n => KernelConfig::new(
             n.parse()
@@ -166,6 +172,7 @@ fn raytrace_module(args: &CompileArgs) -> Result<lalo_ir::Module> {
     let config = KernelConfig {
         traversal: args.traversal.parse()?,
         stack_element: args.stack_element,
+        bvh_width: args.bvh_width,
         ..config
     };
     Ok(lalo_ir::Module {

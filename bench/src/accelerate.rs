@@ -117,6 +117,10 @@ pub fn build(kernel: &KernelSource, element: Element, n: u32) -> Result<Kernel> 
             lalo_raytrace::kernel::traversal_kernel(&lalo_raytrace::kernel::KernelConfig::new(n))?
         }
         (Element::Index, KernelSource::File(_)) => kernel.build(n)?,
+        (_, KernelSource::RaytraceRecords) => bail!(
+            "the Accelerate model takes --kernel raytrace; its --stack-element node is the seed's pile of \
+             records"
+        ),
     };
     let lower = parse_pipeline("lower-pile").map_err(|e| anyhow!("{e}"))?;
     let (m, _) = run_pipeline(

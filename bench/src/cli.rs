@@ -96,6 +96,7 @@ pub struct CompileArgs {
 #[derive(clap::Args, Clone, Debug)]
 pub struct PtxArgs {
     /// Kernels: `raytrace` (the BVH traversal kernel, compiled `unchecked` as `lalo render` does),
+    /// `raytrace-records` (the same with `--stack-element node`: eight vectors of node words),
     /// `raytrace-node` (its stack of 9-scalar node records on acc-bvh's nested-tuple pile) or .lalo files whose
     /// `vec_fill<L>` lengths become N (compiled `restrict`), comma-separated.
     #[arg(long, default_value = "raytrace", value_delimiter = ',')]
@@ -195,6 +196,11 @@ pub struct RenderArgs {
     #[arg(long, default_value = "index", value_delimiter = ',',
           value_parser = FlagParser::new(args::parse_stack_element))]
     pub stack_element: Vec<StackElement>,
+    /// BVH widths the kernel walks, comma-separated: 2, 4 (the BVH collapsed 4-wide; stack traversal with
+    /// index entries only).
+    #[arg(long, default_value = "2", value_delimiter = ',',
+          value_parser = FlagParser::new(args::parse_bvh_width))]
+    pub bvh_width: Vec<u32>,
     /// Ray kinds to sweep, `;`-separated, as `lalo render --rays` takes one: primary, ao[:samples=K,
     /// radius=R], diffuse, shadow[:light=X,Y,Z]. E.g. `primary;ao:samples=4;diffuse;shadow`.
     #[arg(long, default_value = "primary", value_delimiter = ';',
@@ -449,6 +455,7 @@ fn run_render(a: &RenderArgs) -> Result<()> {
         adapter: a.shared.adapter.clone(),
         robust: distinct(&a.robust),
         stack_elements: distinct(&a.stack_element),
+        bvh_widths: distinct(&a.bvh_width),
         rays: a.rays.clone(),
         ray_orders: a.ray_order.clone(),
     };

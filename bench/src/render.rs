@@ -74,6 +74,9 @@ pub struct RenderSweep {
     pub traversals: Vec<Traversal>,
     /// What stack entries hold, each a configuration of its own (`node` for the `stack` traversal only).
     pub stack_elements: Vec<StackElement>,
+    /// BVH widths the kernel walks (2, 4), each a configuration of its own (4 for the `stack` traversal
+    /// with index entries only).
+    pub bvh_widths: Vec<u32>,
     /// Ray kinds traced and timed, each a configuration of its own.
     pub rays: Vec<RayKind>,
     /// Ray orders, each a configuration of its own.
@@ -121,6 +124,8 @@ pub struct Row {
     pub traversal: String,
     /// `index` or `node` (empty for a peer).
     pub stack_element: String,
+    /// Children per BVH node the kernel walks (empty for a peer).
+    pub bvh_width: Option<u32>,
     /// Stack entries of the kernel (empty for a peer).
     pub stack_size: Option<u32>,
     /// The exact bound of lalo's BVH.
@@ -200,6 +205,7 @@ impl Row {
             adapter: r.adapter.clone(),
             traversal: r.traversal.unwrap_or_default().to_string(),
             stack_element: r.stack_element.unwrap_or_default().to_string(),
+            bvh_width: r.bvh_width,
             stack_size: r.stack_size,
             stack_bound,
             width: r.width,
@@ -255,6 +261,7 @@ impl Row {
             self.adapter.clone(),
             self.traversal.clone(),
             self.stack_element.clone(),
+            csv::int(self.bvh_width),
             csv::int(self.stack_size),
             self.stack_bound.to_string(),
             self.width.to_string(),
@@ -449,7 +456,15 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                     n.iter()
                         .flat_map(move |&s| elements.clone().map(move |e| (t, s, e)))
                 });
-                for (traversal, stack, element) in sized.collect::<Vec<_>>() {
+                let widths = |t: Traversal, e: StackElement| {
+                    cfg.bvh_widths.iter().copied().filter(move |&w| {
+                        w == 2 || (t == Traversal::Stack && e == StackElement::Index)
+                    })
+                };
+                let sized: Vec<_> = sized
+                    .flat_map(|(t, s, e)| widths(t, e).map(move |w| (t, s, e, w)))
+                    .collect();
+                for (traversal, stack_n, element, width) in sized {
                     for &backend in &cfg.backends {
                         for robust in &cfg.robust {
                             for &rays in &cfg.rays {
@@ -458,7 +473,7 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                                         &prep,
                                         cfg,
                                         lowering,
-                                        (traversal, stack, element, robust),
+                                        (traversal, stack_n, element, width, robust),
                                         (rays, order),
                                         backend,
                                         progress,
@@ -489,13 +504,13 @@ fn configuration(
     prep: &Prepared,
     cfg: &RenderSweep,
     lowering: &Lowering,
-    (traversal, stack, element, robust): (Traversal, u32, StackElement, &Robust),
+    (traversal, stack, element, width, robust): (Traversal, u32, StackElement, u32, &Robust),
     (rays, ray_order): (RayKind, RayOrder),
     backend: Backend,
     progress: &mut dyn Progress,
 ) -> Row {
     let what = format!(
-        "{} {} {traversal} N={stack} ({element}) --robust {} --rays {rays} {} on {}",
+        "{} {} {traversal} N={stack} ({element}, BVH{width}) --robust {} --rays {rays} {} on {}",
         prep.scene.name,
         lowering,
         robust.label,
@@ -525,6 +540,7 @@ fn configuration(
         // The study's model runs on ptxas's registers where ptxas is installed (the row says which).
         simt_registers: lalo_backends::simt::RegistersFrom::Ptxas,
         stack_element: element,
+        bvh_width: width,
         rays,
         ray_order,
     };
@@ -554,6 +570,7 @@ fn configuration(
             backend: backend.name().to_string(),
             traversal: traversal.name().to_string(),
             stack_element: element.name().to_string(),
+            bvh_width: Some(width),
             stack_size: Some(stack),
             status: "error".into(),
             error: format!("{e:#}").lines().next().unwrap_or("").to_string(),

@@ -26,6 +26,7 @@ pub const HEAD: &[&str] = &[
     "adapter",
     "traversal",
     "stack_element",
+    "bvh_width",
     "stack_size",
     "stack_bound",
     "width",

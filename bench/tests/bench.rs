@@ -334,6 +334,7 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
         adapter: None,
         robust: vec![lalo_raytrace::pipeline::RobustChoice::Auto.into()],
         stack_elements: vec![render::StackElement::Index],
+        bvh_widths: vec![2],
         rays: vec![render::RayKind::Primary],
         ray_orders: vec![render::RayOrder::Coherent],
     }

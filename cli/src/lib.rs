@@ -302,6 +302,15 @@ pub fn parse_repeat(s: &str) -> Result<u32> {
     at_least_one("--repeat", s)
 }
 
+/// `--bvh-width`: 2 or 4.
+pub fn parse_bvh_width(s: &str) -> Result<u32> {
+    match s.trim() {
+        "2" => Ok(2),
+        "4" => Ok(4),
+        _ => bail!("--bvh-width `{s}`: expected 2 or 4"),
+    }
+}
+
 /// `--stack-element`: `index` or `node`.
 pub fn parse_stack_element(s: &str) -> Result<StackElement> {
     s.trim()
@@ -379,6 +388,11 @@ pub struct SceneArgs {
     /// and children, eight words, pushed and popped together, so a popped node needs no memory read).
     #[arg(long, default_value = "index", value_parser = FlagParser::new(parse_stack_element))]
     pub stack_element: StackElement,
+    /// Children per BVH node the kernel walks: 2 (the built BVH) or 4 (it collapsed into a 4-wide BVH;
+    /// `--traversal stack` with index entries: children sorted by distance, an entry a child and its
+    /// entry distance).
+    #[arg(long, default_value = "2", value_parser = FlagParser::new(parse_bvh_width))]
+    pub bvh_width: u32,
     /// The rays traced and timed: `primary` (the camera's), or rays from the primary hits: `ao` (ambient
     /// occlusion, any hit; `ao:samples=K,radius=R`), `diffuse` (one cosine-weighted bounce, closest hit) or
     /// `shadow` (towards a point light, any hit; `shadow:light=X,Y,Z`).
@@ -429,6 +443,7 @@ impl SceneArgs {
         cfg.camera = camera_of(self.camera, &self.scene)?;
         cfg.robustness = self.robust.choice;
         cfg.stack_element = self.stack_element;
+        cfg.bvh_width = self.bvh_width;
         cfg.rays = self.rays;
         cfg.ray_order = self.ray_order;
         cfg.load = LoadOptions {

@@ -14,6 +14,7 @@ pub mod rays;
 pub mod reference;
 pub mod robust;
 pub mod scene;
+pub mod wide;
 
 pub use bvh::{Builder, Bvh, BvhStats, SahParams};
 pub use camera::{Camera, Projection, Ray};

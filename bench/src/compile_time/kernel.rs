@@ -11,6 +11,8 @@ use std::path::PathBuf;
 pub enum KernelSource {
     /// lalo's BVH traversal kernel.
     Raytrace,
+    /// The traversal kernel with a stack of whole node records (`--stack-element node`).
+    RaytraceRecords,
     /// A `.lalo` file whose `vec_fill<L>` lengths become `N`.
     File(PathBuf),
 }
@@ -20,6 +22,8 @@ impl KernelSource {
     pub fn parse(s: &str) -> KernelSource {
         if s == "raytrace" {
             KernelSource::Raytrace
+        } else if s == "raytrace-records" {
+            KernelSource::RaytraceRecords
         } else {
             KernelSource::File(PathBuf::from(s))
         }
@@ -29,6 +33,7 @@ impl KernelSource {
     pub fn name(&self) -> String {
         match self {
             KernelSource::Raytrace => "raytrace".into(),
+            KernelSource::RaytraceRecords => "raytrace-records".into(),
             KernelSource::File(p) => p.file_stem().map_or_else(
                 || p.display().to_string(),
                 |s| s.to_string_lossy().into_owned(),
@@ -40,6 +45,7 @@ impl KernelSource {
     pub fn arg(&self) -> String {
         match self {
             KernelSource::Raytrace => "raytrace".into(),
+            KernelSource::RaytraceRecords => "raytrace-records".into(),
             KernelSource::File(p) => p.display().to_string(),
         }
     }
@@ -50,6 +56,12 @@ impl KernelSource {
             KernelSource::Raytrace => lalo_raytrace::kernel::traversal_kernel(
                 &lalo_raytrace::kernel::KernelConfig::new(n),
             ),
+            KernelSource::RaytraceRecords => {
+                lalo_raytrace::kernel::traversal_kernel(&lalo_raytrace::kernel::KernelConfig {
+                    stack_element: lalo_raytrace::kernel::StackElement::Node,
+                    ..lalo_raytrace::kernel::KernelConfig::new(n)
+                })
+            }
             KernelSource::File(path) => {
                 let file = path.display().to_string();
                 let text = std::fs::read_to_string(path)

@@ -37,6 +37,7 @@ use std::sync::Once;
 
 mod errors;
 mod ptx;
+mod rays;
 
 use errors::draw_errors;
 pub use errors::{error_points, render_points, robust_points, ErrorPoint, Executor, Walk};
@@ -92,6 +93,7 @@ enum Figure<'a> {
     Bars {
         title: &'a str,
         bars: &'a [Bar],
+        y_label: &'a str,
     },
     /// Lines over a logarithmic N axis and a linear y axis from zero (counts that may be zero).
     CountLines {
@@ -116,7 +118,11 @@ impl Figure<'_> {
                 series,
                 y_label,
             } => draw_lines(root, title, series, y_label),
-            Figure::Bars { title, bars } => draw_bars(root, title, bars),
+            Figure::Bars {
+                title,
+                bars,
+                y_label,
+            } => draw_bars(root, title, bars, y_label),
             Figure::CountLines {
                 title,
                 series,
@@ -459,6 +465,7 @@ fn draw_bars<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
     bars: &[Bar],
+    y_label: &str,
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
@@ -489,7 +496,7 @@ where
         .configure_mesh()
         .disable_x_mesh()
         .disable_x_axis()
-        .y_desc("render time per frame, ms (median, min-max)")
+        .y_desc(y_label)
         .label_style(("sans-serif", 14))
         .y_label_formatter(&|v| format!("{v}"))
         .draw()
@@ -543,7 +550,8 @@ where
 }
 
 /// Draws every figure whose CSV exists in `data` (`compile.csv`, `render.csv` with `traversal.csv` and
-/// `robust.csv`, `simt.csv`) into `out`; returns the files written. `budget_ms` places the over-budget
+/// `robust.csv`, `simt.csv`, `ptx.csv`, the rays study's `rays_native.csv` and `rays_simt.csv`) into `out`;
+/// returns the files written. `budget_ms` places the over-budget
 /// crosses.
 pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
@@ -551,12 +559,20 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
     let render = data.join("render.csv");
     let simt = data.join("simt.csv");
     let ptx_csv = data.join("ptx.csv");
-    if !compile.exists() && !render.exists() && !simt.exists() && !ptx_csv.exists() {
+    let rays_csv = ["rays_native.csv", "rays_simt.csv"].map(|f| data.join(f));
+    if !compile.exists()
+        && !render.exists()
+        && !simt.exists()
+        && !ptx_csv.exists()
+        && !rays_csv.iter().any(|p| p.exists())
+    {
         bail!(
-            "{}: none of compile.csv, render.csv, simt.csv and ptx.csv is there",
+            "{}: none of compile.csv, render.csv, simt.csv, ptx.csv, rays_native.csv and rays_simt.csv is \
+             there",
             data.display()
         );
     }
+    written.extend(rays::figures(data, out)?);
     if ptx_csv.exists() {
         written.extend(ptx::figures(&Table::read(&ptx_csv)?, out)?);
     }
@@ -590,6 +606,7 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
             Figure::Bars {
                 title: &title,
                 bars: &bars,
+                y_label: "render time per frame, ms (median, min-max)",
             },
         )?);
         // The render sweep's points; beside them, the traversal study's (another image size: its own

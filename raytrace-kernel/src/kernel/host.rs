@@ -8,6 +8,7 @@ use lalo_ir::{Literal, Scalar};
 use crate::bvh::{Bvh, NODE_WORDS};
 use crate::camera::{Camera, Projection};
 use crate::scene::{Aabb, Scene};
+use crate::wide::WideBvh;
 use glam::DVec3;
 
 /// The names of the camera parameters, in declaration order.
@@ -190,6 +191,9 @@ pub struct KernelConfig {
     pub query: Query,
     /// What the stack holds (`stack` traversal; the others hold indices).
     pub stack_element: StackElement,
+    /// Children per BVH node: 2 (the binary BVH) or 4 ([`crate::wide`], `stack` traversal with index
+    /// entries: an entry is a child and its entry distance).
+    pub bvh_width: u32,
 }
 
 impl KernelConfig {
@@ -208,6 +212,16 @@ impl KernelConfig {
             rays: RaySource::Camera,
             query: Query::Closest,
             stack_element: StackElement::Index,
+            bvh_width: 2,
+        }
+    }
+
+    /// The `u32` words one stack entry takes (the vectors of the stack): a node index, a whole record, or a
+    /// wide walk's child and entry distance.
+    pub fn stack_words(&self) -> u32 {
+        match (self.bvh_width, self.stack_element) {
+            (4, _) => 3,
+            (_, e) => e.words(),
         }
     }
 
@@ -335,6 +349,12 @@ pub fn view_inputs(
         inputs.buffers.push(BufferData::from_f32(&planes(
             bvh, scene, origin, camera.eye,
         )));
+    }
+    if cfg.bvh_width == 4 {
+        // The wide nodes' slots copy the (possibly rebased) binary words.
+        let binary = inputs.buffers[0].words.clone();
+        let wide = WideBvh::collapse(bvh);
+        inputs.buffers[0] = BufferData::from_u32(&wide.node_words(bvh, &binary));
     }
     Ok(inputs)
 }

@@ -85,8 +85,10 @@
 mod host;
 mod intersect;
 pub mod node_record;
+mod records;
 mod shade;
 mod traverse;
+mod wide_walk;
 
 use anyhow::{ensure, Result};
 use lalo_ir::builder::{Buf, Ex, KernelBuilder};
@@ -123,6 +125,17 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
     ensure!(
         cfg.traversal != Traversal::ShortStack || cfg.stack >= 1,
         "a short stack needs at least 1 entry"
+    );
+    ensure!(
+        matches!(cfg.bvh_width, 2 | 4),
+        "--bvh-width {}: the kernel walks binary (2) or 4-wide BVHs",
+        cfg.bvh_width
+    );
+    ensure!(
+        cfg.bvh_width == 2
+            || (cfg.traversal == Traversal::Stack && cfg.stack_element == StackElement::Index),
+        "--bvh-width 4 is for --traversal stack with --stack-element index (a wide entry is a child and its \
+         entry distance)"
     );
     ensure!(
         cfg.stack_element == StackElement::Index || cfg.traversal == Traversal::Stack,

@@ -129,6 +129,8 @@ pub struct RenderConfig {
     pub simt_registers: simt::RegistersFrom,
     /// What the stack holds (`stack` traversal).
     pub stack_element: StackElement,
+    /// Children per BVH node the kernel walks: 2, or 4 (the binary BVH collapsed, [`crate::wide`]).
+    pub bvh_width: u32,
     /// The rays traced and timed: the camera's, or secondary rays from its hits.
     pub rays: RayKind,
     /// The order they are traced in.
@@ -166,6 +168,7 @@ impl RenderConfig {
             warp_width: simt::DEFAULT_WARP_WIDTH,
             simt_registers: simt::RegistersFrom::Estimate,
             stack_element: StackElement::Index,
+            bvh_width: 2,
             rays: RayKind::Primary,
             ray_order: RayOrder::Coherent,
         }

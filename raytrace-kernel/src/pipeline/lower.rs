@@ -153,7 +153,7 @@ pub(super) fn check_scratch(
     let Some(s) = k.scratch else {
         return Ok(());
     };
-    let n = kcfg.stack.max(1) * kcfg.stack_element.words();
+    let n = kcfg.stack.max(1) * kcfg.stack_words();
     let pixels = u64::from(width) * u64::from(height);
     ensure!(
         s.elem == Scalar::U32

@@ -52,6 +52,7 @@ use crate::metrics::{compare, hit_checksum, Pixels};
 use crate::reference::{self, Accel, Frame};
 use crate::robust::{self, Decisions};
 use crate::scene::Scene;
+use crate::wide::WideBvh;
 
 use lower::{check_scratch, lower_kernel};
 use ray_pass::{compare_hits, compare_rays, kernel_pass, reference_pass};
@@ -313,7 +314,7 @@ pub fn render_shared(
                         &computed
                     }
                 };
-                if let Some(d) = &want_rays.depth {
+                if let (Some(d), 2) = (&want_rays.depth, cfg.bvh_width) {
                     stack_depth = Some(StackDepth::of(d, bound));
                 }
                 if set.kind.is_secondary() {
@@ -329,7 +330,7 @@ pub fn render_shared(
                 Some(compare_rays(set, want_rays, pass))
             }
             None => {
-                if bvh.is_some() {
+                if bvh.is_some() && cfg.bvh_width == 2 {
                     stack_depth = Some(StackDepth::of(&want.stack_depth, bound));
                 }
                 Some(compare_hits(
@@ -426,6 +427,7 @@ pub fn render_shared(
         adapter: ran.adapter,
         traversal: compile_ms.map(|_| cfg.traversal.name()),
         stack_element: compile_ms.map(|_| cfg.stack_element.name()),
+        bvh_width: compile_ms.map(|_| cfg.bvh_width),
         stack_size: stack,
         width,
         height,
@@ -481,6 +483,7 @@ fn kernel_config(
 ) -> Result<(KernelConfig, Decisions)> {
     let stack = match (cfg.traversal, cfg.stack) {
         (Traversal::Stackless, _) => 0,
+        (_, StackSize::Auto) if cfg.bvh_width == 4 => WideBvh::collapse(bvh).stack_bound(bvh),
         (_, StackSize::Auto) => bvh.stack_bound(),
         (_, StackSize::Fixed(n)) => n,
     };
@@ -506,6 +509,7 @@ fn kernel_config(
     let kcfg = r.configure(KernelConfig {
         traversal: cfg.traversal,
         stack_element: cfg.stack_element,
+        bvh_width: cfg.bvh_width,
         fused_fma: cfg.backend.target().is_some_and(|t| t.info().fused_fma),
         ..KernelConfig::new(stack)
     });

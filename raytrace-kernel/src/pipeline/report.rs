@@ -86,6 +86,8 @@ pub struct Report {
     pub traversal: Option<&'static str>,
     /// What a stack entry holds: `index` or `node` (a whole node record); `null` for cpu-ref.
     pub stack_element: Option<&'static str>,
+    /// Children per node of the BVH the kernel walks (2 or 4); `null` for cpu-ref.
+    pub bvh_width: Option<u32>,
     /// Stack entries of the kernel (0 for `stackless`; for cpu-ref: the BVH's bound).
     pub stack_size: Option<u32>,
     /// Image width.
@@ -125,7 +127,7 @@ pub struct Report {
     /// `reference`); `null` without `--reference`.
     pub ray_reference: Option<RaysReference>,
     /// The deepest stack each timed ray's walk reached in the f64 reference (the same push order as the
-    /// kernel's full stack); `null` without `--reference`.
+    /// kernel's full stack over the binary BVH); `null` without `--reference` and for `--bvh-width 4`.
     pub stack_depth: Option<StackDepth>,
     /// The SIMT model's counters and modelled times; only for the `simt` backend (absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
