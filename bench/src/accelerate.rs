@@ -117,7 +117,7 @@ pub fn build(kernel: &KernelSource, element: Element, n: u32) -> Result<Kernel> 
             lalo_raytrace::kernel::traversal_kernel(&lalo_raytrace::kernel::KernelConfig::new(n))?
         }
         (Element::Index, KernelSource::File(_)) => kernel.build(n)?,
-        (_, KernelSource::RaytraceRecords) => bail!(
+        (_, KernelSource::RaytraceRecords | KernelSource::RaytraceWide) => bail!(
             "the Accelerate model takes --kernel raytrace; its --stack-element node is the seed's pile of \
              records"
         ),

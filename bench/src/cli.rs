@@ -97,6 +97,7 @@ pub struct CompileArgs {
 pub struct PtxArgs {
     /// Kernels: `raytrace` (the BVH traversal kernel, compiled `unchecked` as `lalo render` does),
     /// `raytrace-records` (the same with `--stack-element node`: eight vectors of node words),
+    /// `raytrace-wide` (the walk of the 4-wide BVH, `--bvh-width 4`: three vectors),
     /// `raytrace-node` (its stack of 9-scalar node records on acc-bvh's nested-tuple pile) or .lalo files whose
     /// `vec_fill<L>` lengths become N (compiled `restrict`), comma-separated.
     #[arg(long, default_value = "raytrace", value_delimiter = ',')]

@@ -25,6 +25,7 @@ use lalo_backends::target::Device;
 use lalo_raytrace::bvh::{self, Builder, SahParams};
 use lalo_raytrace::pipeline::{self, Report, Shared};
 use lalo_raytrace::reference::{self, Accel, Frame};
+use lalo_raytrace::wide::WideBvh;
 use lalo_raytrace::{hit_checksum, Bvh, Camera, Scene};
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -432,38 +433,44 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                 camera,
                 reference,
             };
-            let mut stacks: Vec<u32> = cfg
-                .stacks
-                .iter()
-                .map(|s| match s {
-                    StackSize::Auto => prep.bvh.stack_bound(),
-                    StackSize::Fixed(n) => *n,
-                })
-                .collect();
-            stacks.dedup();
-            for lowering in &cfg.lowerings {
-                let sized = cfg.traversals.iter().flat_map(|&t| {
-                    let n = if t.has_stack() {
-                        stacks.as_slice()
-                    } else {
-                        &stacks[..1]
-                    };
-                    let elements = cfg
-                        .stack_elements
-                        .iter()
-                        .copied()
-                        .filter(move |&e| e == StackElement::Index || t == Traversal::Stack);
-                    n.iter()
-                        .flat_map(move |&s| elements.clone().map(move |e| (t, s, e)))
-                });
-                let widths = |t: Traversal, e: StackElement| {
-                    cfg.bvh_widths.iter().copied().filter(move |&w| {
-                        w == 2 || (t == Traversal::Stack && e == StackElement::Index)
+            // `auto` is the bound of the walk: the binary BVH's, or the 4-wide one's.
+            let wide_bound = WideBvh::collapse(&prep.bvh).stack_bound(&prep.bvh);
+            let bound_of = |w: u32| {
+                if w == 4 {
+                    wide_bound
+                } else {
+                    prep.bvh.stack_bound()
+                }
+            };
+            let stacks_of = |w: u32| {
+                let mut n: Vec<u32> = cfg
+                    .stacks
+                    .iter()
+                    .map(|s| match s {
+                        StackSize::Auto => bound_of(w),
+                        StackSize::Fixed(n) => *n,
                     })
-                };
-                let sized: Vec<_> = sized
-                    .flat_map(|(t, s, e)| widths(t, e).map(move |w| (t, s, e, w)))
                     .collect();
+                n.dedup();
+                n
+            };
+            for lowering in &cfg.lowerings {
+                let mut sized = Vec::new();
+                for &t in &cfg.traversals {
+                    for &e in &cfg.stack_elements {
+                        if e != StackElement::Index && t != Traversal::Stack {
+                            continue;
+                        }
+                        for &w in &cfg.bvh_widths {
+                            if w == 4 && (t != Traversal::Stack || e != StackElement::Index) {
+                                continue;
+                            }
+                            let n = stacks_of(w);
+                            let n = if t.has_stack() { &n[..] } else { &n[..1] };
+                            sized.extend(n.iter().map(|&s| (t, s, e, w)));
+                        }
+                    }
+                }
                 for (traversal, stack_n, element, width) in sized {
                     for &backend in &cfg.backends {
                         for robust in &cfg.robust {
@@ -473,7 +480,13 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
                                         &prep,
                                         cfg,
                                         lowering,
-                                        (traversal, stack_n, element, width, robust),
+                                        (
+                                            traversal,
+                                            stack_n,
+                                            element,
+                                            (width, bound_of(width)),
+                                            robust,
+                                        ),
                                         (rays, order),
                                         backend,
                                         progress,
@@ -504,7 +517,13 @@ fn configuration(
     prep: &Prepared,
     cfg: &RenderSweep,
     lowering: &Lowering,
-    (traversal, stack, element, width, robust): (Traversal, u32, StackElement, u32, &Robust),
+    (traversal, stack, element, (width, bound), robust): (
+        Traversal,
+        u32,
+        StackElement,
+        (u32, u32),
+        &Robust,
+    ),
     (rays, ray_order): (RayKind, RayOrder),
     backend: Backend,
     progress: &mut dyn Progress,
@@ -560,7 +579,7 @@ fn configuration(
             let threads = cpu.then(rayon::current_num_threads);
             Row {
                 robust_choice: robust.label.clone(),
-                ..Row::from_report(&o.report, prep.bvh.stack_bound(), cfg.repeat, threads)
+                ..Row::from_report(&o.report, bound, cfg.repeat, threads)
             }
         }
         Err(e) => Row {
@@ -572,6 +591,7 @@ fn configuration(
             stack_element: element.name().to_string(),
             bvh_width: Some(width),
             stack_size: Some(stack),
+            stack_bound: bound,
             status: "error".into(),
             error: format!("{e:#}").lines().next().unwrap_or("").to_string(),
             ..prep.base(cfg.size)

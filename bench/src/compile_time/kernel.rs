@@ -13,6 +13,8 @@ pub enum KernelSource {
     Raytrace,
     /// The traversal kernel with a stack of whole node records (`--stack-element node`).
     RaytraceRecords,
+    /// The traversal kernel of the 4-wide BVH (`--bvh-width 4`).
+    RaytraceWide,
     /// A `.lalo` file whose `vec_fill<L>` lengths become `N`.
     File(PathBuf),
 }
@@ -24,6 +26,8 @@ impl KernelSource {
             KernelSource::Raytrace
         } else if s == "raytrace-records" {
             KernelSource::RaytraceRecords
+        } else if s == "raytrace-wide" {
+            KernelSource::RaytraceWide
         } else {
             KernelSource::File(PathBuf::from(s))
         }
@@ -34,6 +38,7 @@ impl KernelSource {
         match self {
             KernelSource::Raytrace => "raytrace".into(),
             KernelSource::RaytraceRecords => "raytrace-records".into(),
+            KernelSource::RaytraceWide => "raytrace-wide".into(),
             KernelSource::File(p) => p.file_stem().map_or_else(
                 || p.display().to_string(),
                 |s| s.to_string_lossy().into_owned(),
@@ -46,6 +51,7 @@ impl KernelSource {
         match self {
             KernelSource::Raytrace => "raytrace".into(),
             KernelSource::RaytraceRecords => "raytrace-records".into(),
+            KernelSource::RaytraceWide => "raytrace-wide".into(),
             KernelSource::File(p) => p.display().to_string(),
         }
     }
@@ -59,6 +65,12 @@ impl KernelSource {
             KernelSource::RaytraceRecords => {
                 lalo_raytrace::kernel::traversal_kernel(&lalo_raytrace::kernel::KernelConfig {
                     stack_element: lalo_raytrace::kernel::StackElement::Node,
+                    ..lalo_raytrace::kernel::KernelConfig::new(n)
+                })
+            }
+            KernelSource::RaytraceWide => {
+                lalo_raytrace::kernel::traversal_kernel(&lalo_raytrace::kernel::KernelConfig {
+                    bvh_width: 4,
                     ..lalo_raytrace::kernel::KernelConfig::new(n)
                 })
             }

@@ -27,8 +27,9 @@ pub fn spread_bars(t: &Table, scene: &str, column: &str) -> Result<Vec<Bar>> {
     ] {
         t.column(c)?;
     }
-    // (kind index, order, N, entry) -> times of the lowerings.
+    // (kind index, order, N, entry) -> times of the lowerings, and whether N is the walk's bound.
     let mut times: BTreeMap<(usize, String, u32, String), Vec<f64>> = BTreeMap::new();
+    let mut at_bound = std::collections::BTreeSet::new();
     for r in &t.rows {
         if t.get(r, "scene") != scene || t.get(r, "status") != "ok" {
             continue;
@@ -41,20 +42,18 @@ pub fn spread_bars(t: &Table, scene: &str, column: &str) -> Result<Vec<Bar>> {
         ) else {
             continue;
         };
-        let key = (
-            k,
-            t.get(r, "rays_order").to_string(),
-            n,
-            t.get(r, "stack_element").to_string(),
+        let wide = t.column("bvh_width").is_ok() && t.get(r, "bvh_width") == "4";
+        let entry = format!(
+            "{}{}",
+            t.get(r, "stack_element"),
+            if wide { " (BVH4)" } else { "" }
         );
+        if t.get(r, "stack_bound") == t.get(r, "stack_size") {
+            at_bound.insert((n, entry.clone()));
+        }
+        let key = (k, t.get(r, "rays_order").to_string(), n, entry);
         times.entry(key).or_default().push(ms);
     }
-    let bound = t
-        .rows
-        .iter()
-        .find(|r| t.get(r, "scene") == scene)
-        .map(|r| t.get(r, "stack_bound").to_string())
-        .unwrap_or_default();
     let mut bars = Vec::new();
     for ((k, order, n, entry), ms) in times {
         if ms.len() < 2 {
@@ -63,14 +62,14 @@ pub fn spread_bars(t: &Table, scene: &str, column: &str) -> Result<Vec<Bar>> {
         let lo = ms.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = ms.iter().copied().fold(0.0, f64::max);
         let s = hi / lo;
-        let n = if n.to_string() == bound {
+        let label = if at_bound.contains(&(n, entry.clone())) {
             format!("N={n} (bound)")
         } else {
             format!("N={n}")
         };
         bars.push(Bar {
             category: format!("{} {order}", KINDS[k]),
-            series: format!("{n}, {entry} entries"),
+            series: format!("{label}, {entry} entries"),
             ms: (s, s, s),
         });
     }
