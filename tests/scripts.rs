@@ -148,7 +148,7 @@ fn python(args: &[&str]) -> String {
 fn the_committed_tables_come_from_the_committed_csvs() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let tool = "paper/tools/tables.py";
-    let cases: [(&str, Vec<&str>); 7] = [
+    let cases: [(&str, Vec<&str>); 8] = [
         (
             "paper/compile-time/tables.md",
             vec![
@@ -189,6 +189,10 @@ fn the_committed_tables_come_from_the_committed_csvs() {
                 "paper/traversal/table.py",
                 "paper/traversal/data/traversal.csv",
             ],
+        ),
+        (
+            "paper/rays/README.md",
+            vec!["paper/rays/table.py", "paper/rays/data"],
         ),
     ];
     for (committed, args) in cases {

@@ -200,6 +200,74 @@ print(f"Machine: native on `{machine(native)}`; lavapipe on `{machine(lavapipe)}
 print("modelled (RTX 3070 Laptop and H100 SXM profiles, registers from ptxas where installed), not measured.")
 print()
 
+def spread_range(rows, col, pred):
+    _, spreads = spread_table(rows, col, "ms")
+    v = [x for k, x in spreads.items() if pred(k)]
+    return (min(v), max(v)) if v else None
+
+
+def fmt_range(r):
+    return "-" if r is None else (f"{r[0]:.2f}x" if abs(r[0] - r[1]) < 0.005 else f"{r[0]:.2f}x to {r[1]:.2f}x")
+
+
+def ptx_row(kernel, lw, n):
+    for r in ptx:
+        if r["kernel"] == kernel and lowering(r) == lw and r["stack"] == str(n) and r["producer"] == "lalo":
+            return r
+    return None
+
+
+def mean_of(rows, col, pred):
+    v = [f(r[col]) for r in rows if pred(r) and f(r[col]) is not None]
+    return statistics.mean(v) if v else None
+
+
+print("## What it shows")
+print()
+at_bound = lambda k: "bound" in k[1]
+for name, rows, col in [
+    ("Native (measured)", native, "render_ms_median"),
+    ("The SIMT model on the RTX 3070 Laptop (modelled)", simt, "simt_ms_rtx3070_laptop"),
+]:
+    if not rows:
+        continue
+    by = lambda e, b: spread_range(rows, col, lambda k: k[0] == "builtin:study" and k[2] == e and at_bound(k) == b)
+    print(
+        f"- {name}, builtin:study, slowest over fastest lowering across every ray kind and order: index entries "
+        f"{fmt_range(by('index', True))} at the bound and {fmt_range(by('index', False))} at N = 64; node records "
+        f"{fmt_range(by('node', True))} at the bound and {fmt_range(by('node', False))} at N = 64; the 4-wide BVH "
+        f"{fmt_range(by('index (BVH4)', True))} at its bound."
+    )
+if native:
+    for kd in KINDS:
+        pick = lambda w: (lambda r: r["scene"] == "builtin:study" and kind(r) == kd and r["rays_order"] == "coherent"
+                          and r["stack_element"] == "index" and r.get("bvh_width") == w
+                          and r["stack_size"] == r["stack_bound"] and lowering(r) == "vector-locals")
+        v2, v4 = mean_of(native, "nodes_visited_per_ray", pick("2")), mean_of(native, "nodes_visited_per_ray", pick("4"))
+        t2, t4 = mean_of(native, "render_ms_median", pick("2")), mean_of(native, "render_ms_median", pick("4"))
+        if None not in (v2, v4, t2, t4):
+            print(
+                f"- {kd} rays, builtin:study, vector-locals on native: the 4-wide walk visits {v4:.1f} nodes per ray "
+                f"against the binary walk's {v2:.1f}, in {t4 / t2:.2f}x its frame time."
+            )
+if ptx:
+    for kernel, what in [("raytrace", "index entries"), ("raytrace-records", "node records"),
+                         ("raytrace-wide", "4-wide entries")]:
+        parts = []
+        for lw in ["vector-locals", "expand-tuples/linear", "global-stack/thread-major"]:
+            r = ptx_row(kernel, lw, 64)
+            if r:
+                parts.append(f"{lw} {r['registers']} registers, {r['spill_store_bytes']} B spilled, "
+                             f"{r['sass_local_loads']} LDL + {r['sass_local_stores']} STL")
+        if parts:
+            print(f"- ptxas (sm_86) at N = 64 with {what}: " + "; ".join(parts) + ".")
+print()
+for fig, what in [("rays_spread_native", "native"), ("rays_spread_simt_rtx3070", "SIMT model, RTX 3070 Laptop"),
+                  ("rays_spread_simt_h100", "SIMT model, H100 SXM")]:
+    if (data.parent / "figures" / f"{fig}.png").exists():
+        print(f"![{what}: slowest over fastest lowering per ray kind](figures/{fig}.png)")
+        print()
+
 print("## Agreement with the f64 reference, ray by ray")
 print()
 t, worst = agreement_table([("native", native), ("SIMT model", simt), ("lavapipe WGSL", lavapipe)])
@@ -228,8 +296,9 @@ for name, rows, col, unit in [
     print()
     if any(r.get("pass_median_min") for r in rows):
         print(
-            "Noise: the widest ratio between the medians of one configuration's passes in the group (a spread\n"
-            "below it is not a difference between lowerings)."
+            "Noise: the widest ratio between the slowest and the fastest of one configuration's pass medians in\n"
+            "the group. A whole pass can run slower when the shared machine is loaded; the time in the table is\n"
+            "the median of the passes' medians, which leaves one such pass out."
         )
         print()
     print("Against primary rays (slowest over fastest lowering):")

@@ -75,17 +75,7 @@ impl WideBvh {
     /// The wide node buffer from the binary node words `binary` ([`Bvh::node_words`], or rebased ones:
     /// boxes are copied from them).
     pub fn node_words(&self, bvh: &Bvh, binary: &[u32]) -> Vec<u32> {
-        // The wide index of each binary internal node that heads a wide node, in the order they were made.
-        let mut wide_of = vec![u32::MAX; bvh.nodes.len()];
-        let mut next = 1u32;
-        for slots in &self.nodes {
-            for &s in slots {
-                if !bvh.nodes[s as usize].is_leaf() {
-                    wide_of[s as usize] = next;
-                    next += 1;
-                }
-            }
-        }
+        let wide_of = self.wide_of(bvh);
         let mut out = Vec::with_capacity(self.nodes.len() * WIDE_NODE_WORDS);
         for slots in &self.nodes {
             for k in 0..WIDTH {
@@ -96,7 +86,7 @@ impl WideBvh {
                         if bvh.nodes[s as usize].is_leaf() {
                             out.extend_from_slice(&w[6..8]);
                         } else {
-                            out.extend([wide_of[s as usize], 0]);
+                            out.extend([wide_of[s as usize] as u32, 0]);
                         }
                     }
                     None => {
@@ -110,22 +100,28 @@ impl WideBvh {
         out
     }
 
+    /// Per binary node, the wide node it heads (internal slots, numbered in the order the wide nodes were
+    /// made; `usize::MAX` for the others).
+    fn wide_of(&self, bvh: &Bvh) -> Vec<usize> {
+        let mut wide_of = vec![usize::MAX; bvh.nodes.len()];
+        let internal = self
+            .nodes
+            .iter()
+            .flatten()
+            .filter(|&&s| !bvh.nodes[s as usize].is_leaf());
+        for (i, &s) in internal.enumerate() {
+            wide_of[s as usize] = i + 1;
+        }
+        wide_of
+    }
+
     /// The exact stack bound of the wide walk ("visit the nearest hit child, push the other hit children
     /// farthest first"): at a node with `k` children up to `k - 1` are pushed before its nearest child is
     /// visited, so its bound is `k - 1` plus the largest bound of an internal child (0 for leaves); a ray
     /// that hits every child of every node on the deepest such path, the path's child nearest, reaches it.
     pub fn stack_bound(&self, bvh: &Bvh) -> u32 {
         // Wide nodes are made parents first: fill bounds children first, from the end.
-        let mut wide_of = vec![usize::MAX; bvh.nodes.len()];
-        let mut next = 1usize;
-        for slots in &self.nodes {
-            for &s in slots {
-                if !bvh.nodes[s as usize].is_leaf() {
-                    wide_of[s as usize] = next;
-                    next += 1;
-                }
-            }
-        }
+        let wide_of = self.wide_of(bvh);
         let mut bound = vec![0u32; self.nodes.len()];
         for (i, slots) in self.nodes.iter().enumerate().rev() {
             let below = slots

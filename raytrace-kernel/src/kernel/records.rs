@@ -115,13 +115,7 @@ impl Discipline for RecordStack {
         s: RecordWalk,
     ) -> StateTuple<Self> {
         let (v, cull) = t.visit_before_pop(b, r, self, s);
-        let sp = match t.found(b, v.best_id) {
-            Some(found) => {
-                let zero = b.lit(0u32);
-                b.select(found, zero, v.sp)
-            }
-            None => v.sp,
-        };
+        let sp = t.pops_from(b, v.best_id, v.sp);
         let stack: Records = Records::unpack(b, v.stack);
         let init = RecordPop {
             node: v.node,

@@ -325,6 +325,18 @@ impl Tracer {
         })
     }
 
+    /// The stack pointer the pops start from after a visit: `sp`, or 0 when an any-hit walk has found its
+    /// hit (`id` is the closest hit's), so that nothing is popped and the walk ends.
+    pub(super) fn pops_from(&self, b: &mut KernelBuilder, id: Ex<u32>, sp: Ex<u32>) -> Ex<u32> {
+        match self.found(b, id) {
+            Some(found) => {
+                let zero = b.lit(0u32);
+                b.select(found, zero, sp)
+            }
+            None => sp,
+        }
+    }
+
     /// The root if the ray meets its box, else [`NO_NODE`].
     pub(super) fn first_node(&self, b: &mut KernelBuilder, r: &RayVars) -> Ex<u32> {
         let root = b.lit(0u32);
@@ -478,14 +490,7 @@ impl Discipline for FullStack {
     /// the stack is empty.
     fn step(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars, s: Walk) -> StateTuple<Self> {
         let (v, cull) = t.visit_before_pop(b, r, self, s);
-        // An any-hit walk that found one pops nothing: the walk ends.
-        let sp = match t.found(b, v.best_id) {
-            Some(found) => {
-                let zero = b.lit(0u32);
-                b.select(found, zero, v.sp)
-            }
-            None => v.sp,
-        };
+        let sp = t.pops_from(b, v.best_id, v.sp);
         let init = Pop { node: v.node, sp };
         let popped = b.while_fields(
             "pop",

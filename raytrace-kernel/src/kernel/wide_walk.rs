@@ -160,13 +160,7 @@ impl Discipline for WideStack {
         s: WideWalk,
     ) -> StateTuple<Self> {
         let (v, cull) = t.visit_before_pop(b, r, self, s);
-        let sp = match t.found(b, v.best_id) {
-            Some(found) => {
-                let zero = b.lit(0u32);
-                b.select(found, zero, v.sp)
-            }
-            None => v.sp,
-        };
+        let sp = t.pops_from(b, v.best_id, v.sp);
         let stack = Entries::unpack(b, v.stack);
         let init = WidePop {
             node: v.node,
