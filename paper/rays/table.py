@@ -13,11 +13,20 @@ from pathlib import Path
 data = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent / "data")
 
 
+refused = {}
+
+
 def read(name):
     p = data / name
     if not p.exists():
         return []
-    return [r for r in csv.DictReader(open(p)) if r.get("status", "ok") == "ok"]
+    rows = list(csv.DictReader(open(p)))
+    for r in rows:
+        if r.get("status", "ok") != "ok":
+            what = f"{r['approach']}/{r['variant']}, {r['stack_element']} entries, BVH{r.get('bvh_width') or 2}"
+            refused.setdefault((name, what, r["error"]), 0)
+            refused[(name, what, r["error"])] += 1
+    return [r for r in rows if r.get("status", "ok") == "ok"]
 
 
 native, simt, lavapipe, ptx = (read(f"rays_{x}.csv") for x in ("native", "simt", "lavapipe", "ptx"))
@@ -304,6 +313,13 @@ for name, rows, col, unit in [
     print("Against primary rays (slowest over fastest lowering):")
     print()
     print(widen_sentence(spreads, name.split(",")[0]))
+    print()
+
+if refused:
+    print("## Configurations refused")
+    print()
+    for (name, what, error), n in sorted(refused.items()):
+        print(f"- `{name}`: {what} ({n} rows): {error}")
     print()
 
 print("## How deep the stack goes")
