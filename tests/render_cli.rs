@@ -24,7 +24,7 @@ fn gpu_tests() -> bool {
 const SMALL_VIEW: &str = "eye=24,19,30;target=-1.2,0,-2.4;fov=40";
 
 /// The keys of the report, in the order README.md gives them.
-const KEYS: [&str; 27] = [
+const KEYS: [&str; 32] = [
     "scene",
     "triangles",
     "dropped_triangles",
@@ -36,6 +36,8 @@ const KEYS: [&str; 27] = [
     "backend",
     "adapter",
     "traversal",
+    "stack_element",
+    "bvh_width",
     "stack_size",
     "width",
     "height",
@@ -52,6 +54,9 @@ const KEYS: [&str; 27] = [
     "reference",
     "robust",
     "robust_reason",
+    "rays",
+    "ray_reference",
+    "stack_depth",
 ];
 
 /// Every lowering of the registry as `--approach A [--variant V]`.
@@ -162,9 +167,22 @@ fn cpu_ref_report_has_the_fixed_keys_in_order_and_sane_values() {
         r["bvh_depth"].as_u64().unwrap()
     );
     assert_eq!(r["overflow_pixels"], 0);
-    for k in ["reference", "approach", "variant", "compile_ms"] {
+    for k in [
+        "reference",
+        "approach",
+        "variant",
+        "compile_ms",
+        "stack_element",
+        "bvh_width",
+        "ray_reference",
+        "stack_depth",
+    ] {
         assert!(r[k].is_null(), "{k}: {}", r[k]);
     }
+    // Camera rays, counted as such.
+    assert_eq!(r["rays"]["kind"], "primary");
+    assert_eq!(r["rays"]["count"], 24 * 16);
+    assert!(r["rays"]["primary_ms"].is_null());
     assert_times(&r);
 }
 
