@@ -82,31 +82,19 @@ impl Tracer {
 fn exchange(b: &mut KernelBuilder, x: Child, y: Child) -> (Child, Child) {
     let swap = b.lt(y.t, x.t);
     let swap = b.bind("swap", swap);
-    let mut pick = |p: bool| Child {
-        hit: if p {
-            b.select(swap, y.hit, x.hit)
-        } else {
-            b.select(swap, x.hit, y.hit)
-        },
-        t: if p {
-            b.select(swap, y.t, x.t)
-        } else {
-            b.select(swap, x.t, y.t)
-        },
-        a: if p {
-            b.select(swap, y.a, x.a)
-        } else {
-            b.select(swap, x.a, y.a)
-        },
-        w7: if p {
-            b.select(swap, y.w7, x.w7)
-        } else {
-            b.select(swap, x.w7, y.w7)
-        },
-    };
-    let first = pick(true);
-    let second = pick(false);
+    let first = choose(b, swap, y, x);
+    let second = choose(b, swap, x, y);
     (bind_child(b, first), bind_child(b, second))
+}
+
+/// `yes` where `c` holds, else `no`, part by part.
+fn choose(b: &mut KernelBuilder, c: Ex<bool>, yes: Child, no: Child) -> Child {
+    Child {
+        hit: b.select(c, yes.hit, no.hit),
+        t: b.select(c, yes.t, no.t),
+        a: b.select(c, yes.a, no.a),
+        w7: b.select(c, yes.w7, no.w7),
+    }
 }
 
 /// `c` with each part bound.
