@@ -3,7 +3,6 @@
 
 use anyhow::{bail, Result};
 use lalo_cli::{builder_of, parse_frames, BuilderArg, FlagParser, SceneArgs};
-use lalo_raytrace::rays::RayOrder;
 use lalo_viewer::{Key, ViewOptions, KEYS_HELP};
 use std::path::PathBuf;
 
@@ -57,17 +56,6 @@ fn options(args: &ViewArgs) -> Result<ViewOptions> {
              {}` writes that backend's image",
             backend.name(),
             backend.name()
-        );
-    }
-    // The window keeps the camera kernel on the device; a ray set is made on the host from each frame's
-    // hits, which this loop does not do (yet): refuse rather than show camera rays under another name.
-    if args.scene.rays.is_secondary() || args.scene.ray_order == RayOrder::Shuffled {
-        bail!(
-            "--rays {} --ray-order {}: lalo view traces the camera's rays in coherent order on the device;              `lalo render --rays {} --ray-order {}` renders that image",
-            args.scene.rays,
-            args.scene.ray_order.name(),
-            args.scene.rays,
-            args.scene.ray_order.name()
         );
     }
     // The builder key switches between the two builders, the one given first.

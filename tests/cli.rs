@@ -863,23 +863,6 @@ fn render_prints_a_summary_line_per_part() {
     assert!(left_out.split(", ").any(|f| f == "ize"), "{text}");
 }
 
-/// `lalo view` refuses a ray set rather than show the camera's rays in its place.
-#[test]
-fn view_refuses_secondary_rays_and_names_lalo_render() {
-    for args in [["--rays", "ao"], ["--ray-order", "shuffled"]] {
-        let out = lalo()
-            .arg("view")
-            .args(args)
-            .env_remove("DISPLAY")
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(1), "{args:?}");
-        let err = stderr_of(&out);
-        assert!(err.contains("lalo view traces the camera's rays"), "{err}");
-        assert!(err.contains("`lalo render --rays"), "{err}");
-    }
-}
-
 /// `lalo render --rays ao` times the AO rays of the primary hits and compares them ray by ray; the report
 /// counts them and the summary says so.
 #[test]

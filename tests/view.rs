@@ -71,12 +71,22 @@ fn screenshot(shots: &Path, i: usize) -> Vec<u8> {
 
 /// `lalo render`'s image of the same scene and camera, and its report.
 fn render(dir: &Path, backend: &str) -> (Vec<u8>, serde_json::Value) {
-    let png = dir.join(format!("render-{backend}.png"));
-    let report = dir.join(format!("render-{backend}.json"));
+    render_with(dir, backend, &SCENE, &["--backend", backend])
+}
+
+/// `lalo render SCENE MORE`'s image and report, its files named after `name`.
+fn render_with(
+    dir: &Path,
+    name: &str,
+    scene: &[&str],
+    more: &[&str],
+) -> (Vec<u8>, serde_json::Value) {
+    let png = dir.join(format!("render-{name}.png"));
+    let report = dir.join(format!("render-{name}.json"));
     let out = Command::new(cargo_bin("lalo"))
         .arg("render")
-        .args(SCENE)
-        .args(["--backend", backend])
+        .args(scene)
+        .args(more)
         .arg("--out")
         .arg(&png)
         .arg("--report")
@@ -233,6 +243,86 @@ fn the_camera_moves_and_comes_back() {
     let shot = json(&p.with_extension("json"));
     assert_eq!(shot["hit_checksum"], report["hit_checksum"]);
     assert_eq!(shot["frame"]["lowering"], "vector-locals");
+}
+
+/// A ray set (`--rays`, `--ray-order shuffled`) goes through the host every frame: each presented frame is
+/// `lalo render`'s image of that frame's camera and ray kind, through an orbit and back, and the report
+/// counts what crossed.
+#[test]
+fn a_ray_set_is_made_from_each_frames_hits() {
+    if skip() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for (rays, order) in [
+        ("ao:samples=2", "coherent"),
+        ("shadow", "coherent"),
+        ("primary", "shuffled"),
+    ] {
+        let name = format!("{}-{order}", rays.replace([':', '='], "-"));
+        let shots = dir.path().join(&name);
+        let rep = dir.path().join(format!("{name}.json"));
+        let flags = ["--rays", rays, "--ray-order", order, "--backend", "wgsl"];
+        let more = [&flags[..4], &["--report", rep.to_str().unwrap()]].concat();
+        view_keys("3", "dr", &shots, &more);
+        let r = json(&rep);
+        assert_eq!(r["timing"], "host", "{rays}");
+        let frames = r["frames"].as_array().unwrap();
+        let (want, first) = render_with(dir.path(), &name, &SCENE, &flags);
+        for (i, f) in frames.iter().enumerate() {
+            let got = screenshot(&shots, i);
+            // The frame's own camera and ray kind (defaults resolved once, at the first camera).
+            let camera = f["camera"].as_str().unwrap();
+            let kind = f["rays"]["kind"].as_str().unwrap();
+            let scene = [
+                "--scene",
+                "builtin:small",
+                "--size",
+                SIZE,
+                "--camera",
+                camera,
+            ];
+            let at = format!("{name}-{i}");
+            let (image, report) = render_with(
+                dir.path(),
+                &at,
+                &scene,
+                &["--rays", kind, "--ray-order", order, "--backend", "wgsl"],
+            );
+            assert_eq!(differing(&got, &image), 0, "{rays} {order} frame {i}: {f}");
+            for key in [
+                "kind",
+                "order",
+                "count",
+                "primary_hits",
+                "skipped",
+                "hits",
+                "hit_checksum",
+            ] {
+                assert_eq!(
+                    f["rays"][key], report["rays"][key],
+                    "{rays} frame {i}: {key}"
+                );
+            }
+            // The first and the reset frame are the render of the flags given; the orbit is another image.
+            if i == 1 {
+                assert!(differing(&got, &want) > 96 * 72 / 10, "{rays} {order}");
+            } else {
+                assert_eq!(differing(&got, &want), 0, "{rays} {order} frame {i}");
+                assert_eq!(f["rays"]["hit_checksum"], first["rays"]["hit_checksum"]);
+            }
+            // Up: the camera's uniform block, a full ray buffer (7 floats a ray, room for every pixel's
+            // rays) and the image; down: every output of both kernels (six 4-byte words per invocation).
+            let per_hit = if rays.starts_with("ao") { 2 } else { 1 };
+            let capacity = 96 * 72 * per_hit;
+            assert_eq!(
+                f["camera_bytes_up"],
+                80 + capacity * 28 + 96 * 72 * 4,
+                "{f}"
+            );
+            assert_eq!(f["readout_bytes_down"], 6 * 4 * (96 * 72 + capacity), "{f}");
+        }
+    }
 }
 
 #[test]

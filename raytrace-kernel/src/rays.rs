@@ -373,6 +373,37 @@ impl RaySet {
         Ok(set)
     }
 
+    /// The rays of `kind` (resolved) for a primary frame (`ids` and `depth` of `camera` at `width` x
+    /// `height`): made from its hits for a secondary kind, the camera's own rays for `primary`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn for_frame(
+        kind: RayKind,
+        order: RayOrder,
+        scene: &Scene,
+        camera: &Camera,
+        width: u32,
+        height: u32,
+        ids: &[u32],
+        depth: &[f64],
+        frame_origin: DVec3,
+    ) -> Result<RaySet> {
+        if kind.is_secondary() {
+            RaySet::secondary(
+                kind,
+                order,
+                scene,
+                camera,
+                width,
+                height,
+                ids,
+                depth,
+                frame_origin,
+            )
+        } else {
+            Ok(RaySet::primary(order, camera, width, height, frame_origin))
+        }
+    }
+
     /// The camera's rays as a ray set (for primary rays in `shuffled` order): each rounded to f32 in the
     /// kernel's frame, `tmax` +inf.
     pub fn primary(
@@ -425,16 +456,29 @@ impl RaySet {
     /// The kernel's `rays` input for the grid of [`RaySet::grid`]: ray `permutation[i]` at invocation
     /// `i`; padding invocations trace a ray with `tmax = -1`, which meets no triangle.
     pub fn buffer(&self, width: u32) -> BufferData {
-        let (w, h) = self.grid(width);
-        let mut words = Vec::with_capacity((w * h * RAY_WORDS) as usize);
+        self.buffer_on(self.grid(width))
+            .expect("the set's own grid holds every ray")
+    }
+
+    /// As [`RaySet::buffer`], on a given grid (a kernel kept on the device for at most `w * h` rays);
+    /// an error when the set has more rays than the grid invocations.
+    pub fn buffer_on(&self, (w, h): (u32, u32)) -> Result<BufferData> {
+        let capacity = w as usize * h as usize;
+        ensure!(
+            self.len() <= capacity,
+            "{} {} rays do not fit a grid of {w}x{h} invocations",
+            self.len(),
+            self.kind.name()
+        );
+        let mut words = Vec::with_capacity(capacity * RAY_WORDS as usize);
         for &r in &self.permutation {
             words.extend_from_slice(&self.rays[r as usize]);
         }
         let pad = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, -1.0];
-        while words.len() < (w * h * RAY_WORDS) as usize {
+        while words.len() < capacity * RAY_WORDS as usize {
             words.extend_from_slice(&pad);
         }
-        BufferData::from_f32(&words)
+        Ok(BufferData::from_f32(&words))
     }
 
     /// Per-invocation outputs (`per_invocation[i]` for invocation `i`, padding included) back in ray order.
@@ -614,4 +658,33 @@ pub fn image(
         rgba.extend(reference::pixel_colour(hit, value));
     }
     rgba
+}
+
+/// The frame a traced set makes at `width` x `height`: its [`image`] and each pixel's overflow, from the
+/// primary frame's hits and overflow (`primary`) and the set's per ray, in ray order (`traced`). A primary
+/// set's own walk replaces the camera frame's; a secondary ray's overflow marks its pixel as well. Pixels that
+/// overflowed are painted [`OVERFLOW_RGBA`](crate::kernel::OVERFLOW_RGBA).
+pub fn frame_image(
+    set: &RaySet,
+    scene: &Scene,
+    (width, height): (u32, u32),
+    primary: (&[u32], &[bool]),
+    traced: (&[u32], &[bool]),
+) -> (Vec<u8>, Vec<bool>) {
+    let n = width as usize * height as usize;
+    let (hits, mut overflow) = if set.kind.is_secondary() {
+        (primary.0, primary.1.to_vec())
+    } else {
+        (traced.0, vec![false; n])
+    };
+    let mut rgba = image(set, scene, width, height, hits, traced.0);
+    for (i, &o) in traced.1.iter().enumerate() {
+        overflow[set.pixel[i] as usize] |= o;
+    }
+    for (px, &o) in rgba.chunks_exact_mut(4).zip(&overflow) {
+        if o {
+            px.copy_from_slice(&crate::kernel::OVERFLOW_RGBA.to_le_bytes());
+        }
+    }
+    (rgba, overflow)
 }

@@ -2,6 +2,7 @@
 
 use crate::orbit::Orbit;
 use crate::present::{self, Bound, Presenter, Traffic};
+use crate::rays::{output_bytes, RayStage};
 use crate::report::{median, FrameRecord, ViewReport};
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::gpu::{self, Gpu, GpuRunOptions, ResidentKernel};
@@ -9,6 +10,7 @@ use lalo_passes::lower::Approach;
 use lalo_raytrace::bvh::{self, Builder, Bvh};
 use lalo_raytrace::kernel::{self, Traversal};
 use lalo_raytrace::pipeline::{self, Backend, GpuKernel, RenderConfig, StackSize};
+use lalo_raytrace::rays::RayKind;
 use lalo_raytrace::{reference, Scene};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -23,8 +25,10 @@ use winit::window::{Window, WindowId};
 /// How `lalo view` runs.
 #[derive(Clone, Debug)]
 pub struct ViewOptions {
-    /// The scene, lowering, backend (`wgsl` or `spv`), traversal, stack, size, camera, robustness and
-    /// adapter of the first frame, as `lalo render` takes them; `builder` is ignored (see `builders`).
+    /// The scene, lowering, backend (`wgsl` or `spv`), traversal, stack, size, camera, robustness, rays and
+    /// adapter of the first frame, as `lalo render` takes them; `builder` is ignored (see `builders`). A ray
+    /// kind's defaults (AO radius, light) are resolved once, at the first camera, so that orbiting moves the
+    /// camera and not the light.
     pub render: RenderConfig,
     /// The BVH builders the builder key cycles through; the first is used first.
     pub builders: Vec<Builder>,
@@ -164,11 +168,13 @@ pub fn run(opts: ViewOptions) -> Result<ViewReport> {
     let (scene, load) = Scene::load_with(&opts.render.scene, &opts.render.load)?;
     eprintln!("loaded: {load}");
     let camera = opts.render.camera_for(&scene);
+    let rays = opts.render.rays.resolved(&scene, &camera);
     let event_loop =
         EventLoop::new().map_err(|e| anyhow!("{}", headless_message(&e.to_string())))?;
     let mut app = App {
         opts,
         scene,
+        rays,
         orbit: Orbit::new(camera),
         bvhs: Vec::new(),
         live: None,
@@ -221,6 +227,8 @@ struct Live {
     setup: Setup,
     /// The kernel on the device, its bind groups, what it was built from; `None` until prepared.
     kernel: Option<(GpuKernel, ResidentKernel, Bound)>,
+    /// The kernel that traces a ray set from the camera kernel's hits (`--rays`, `--ray-order shuffled`).
+    rays: Option<RayStage>,
     /// A setup to build before the next frame (a key changed it, or the window was resized).
     pending: Option<Setup>,
     /// The last error from a switch, shown in the title.
@@ -230,6 +238,8 @@ struct Live {
 struct App {
     opts: ViewOptions,
     scene: Scene,
+    /// The ray kind traced, its defaults resolved at the first camera.
+    rays: RayKind,
     orbit: Orbit,
     bvhs: Vec<(usize, Bvh)>,
     live: Option<Live>,
@@ -317,6 +327,7 @@ impl App {
             presenter,
             setup,
             kernel: None,
+            rays: None,
             pending: Some(setup),
             note: None,
         })
@@ -362,6 +373,17 @@ impl App {
             down: 0,
         };
         let bound = live.presenter.bind(&live.gpu, &rk, &mut t)?;
+        live.rays = match cfg.traces_ray_set() {
+            true => {
+                let cfg = RenderConfig {
+                    rays: self.rays,
+                    ..cfg
+                };
+                let at = (&self.scene, bvh, &camera);
+                Some(RayStage::new(&live.gpu, &live.presenter, &cfg, at, &mut t)?)
+            }
+            false => None,
+        };
         live.kernel = Some((gk, rk, bound));
         live.setup = setup;
         Ok((compile_ms, t.up))
@@ -480,6 +502,21 @@ impl App {
                 .map_err(|e| anyhow!("{e}"))?,
             down: 0,
         };
+        let timeout = self.opts.render.timeout;
+        // A ray set goes through the host before anything is drawn; its traffic is this frame's.
+        let traced = match &live.rays {
+            Some(stage) => Some(stage.frame(
+                &live.gpu,
+                &live.presenter,
+                (gk, rk),
+                (&self.scene, &camera),
+                self.rays,
+                self.opts.render.ray_order,
+                timeout,
+                &mut frame,
+            )?),
+            None => None,
+        };
         let texture = match live.surface.get_current_texture() {
             wgpu::CurrentSurfaceTexture::Success(t)
             | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
@@ -507,19 +544,32 @@ impl App {
         if last {
             shot_paths.extend(self.opts.screenshot.clone());
         }
+        let (kernel, shown) = match &live.rays {
+            Some(stage) => (None, stage.bound()),
+            None => (Some(&*rk), &*bound),
+        };
         let (index, capture) = live.presenter.frame(
             &live.gpu,
-            rk,
-            bound,
+            kernel,
+            shown,
             &texture.texture,
             !shot_paths.is_empty(),
         )?;
         live.window.pre_present_notify();
         live.gpu.queue().present(texture);
-        let timeout = self.opts.render.timeout;
-        let stats = live
-            .presenter
-            .stats(&live.gpu, index, timeout, &mut frame)?;
+        let stats = match &traced {
+            Some(t) => present::FrameStats {
+                kernel_ms: Some(t.kernel_ms),
+                overflow_pixels: t.overflow_pixels,
+            },
+            None => live
+                .presenter
+                .stats(&live.gpu, index, timeout, &mut frame)?,
+        };
+        let rays = traced.map(|t| t.report);
+        let traced_rays = rays
+            .as_ref()
+            .map_or(f64::from(w) * f64::from(h), |r| r.count as f64);
         let mut shot = Traffic::default();
         if let Some(cap) = capture {
             let ((cw, ch), rgba) = cap.read(&live.gpu, timeout, &mut shot)?;
@@ -555,7 +605,8 @@ impl App {
             compile_ms,
             kernel_ms: stats.kernel_ms,
             frame_ms,
-            mrays_per_s: f64::from(w) * f64::from(h) / (per_ms * 1e3),
+            mrays_per_s: traced_rays / (per_ms * 1e3),
+            rays,
             overflow_pixels: stats.overflow_pixels,
             camera_bytes_up: frame.up,
             readout_bytes_down: frame.down,
@@ -569,20 +620,14 @@ impl App {
             self.shoot_next = false;
             let json = png.with_extension("json");
             let ids = kernel::decode(&rk.read_outputs(&live.gpu).map_err(|e| anyhow!("{e}"))?)?.ids;
-            // The runtime maps each output buffer whole.
-            let outputs = &rk.kernel().outputs;
-            let read: u64 = outputs
-                .iter()
-                .filter_map(|o| rk.output(&o.name))
-                .map(|b| b.size())
-                .sum();
-            record.screenshot_bytes_down += read;
+            record.screenshot_bytes_down += output_bytes(rk);
             let shot = serde_json::json!({
                 "scene": self.scene.name,
                 "triangles": self.scene.triangles.len(),
                 "frame": record,
                 "adapter": adapter_name(&live.gpu),
                 "hit_checksum": lalo_raytrace::hit_checksum(&ids),
+                "rays": record.rays,
                 "robust": gk.decisions.iter().map(|(f, d)| (f.to_string(), d.status)).collect::<std::collections::BTreeMap<_, _>>(),
             });
             std::fs::write(&json, serde_json::to_string_pretty(&shot)? + "\n")
@@ -610,7 +655,8 @@ impl App {
             adapter: adapter_name(&live.gpu),
             surface_format: format!("{:?}", live.config.format),
             present_mode: format!("{:?}", live.config.present_mode),
-            timing: if live.gpu.has_timestamps() {
+            // A ray set's passes run alone, timed on the host ([`Presenter::run_waited`]).
+            timing: if live.gpu.has_timestamps() && live.rays.is_none() {
                 "timestamp"
             } else {
                 "host"
@@ -636,9 +682,13 @@ impl App {
             std::fs::write(path, report.to_json())
                 .with_context(|| format!("writing the report {}", path.display()))?;
         }
+        let (up, down) = match live.rays {
+            Some(_) => ("the camera, rays and image", "both kernels' outputs"),
+            None => ("the camera", "the readout"),
+        };
         eprintln!(
-            "{} frames; kernel {} ms median ({}), frame {} ms median; per frame {} bytes up (the camera), {} down \
-             (the readout)",
+            "{} frames; kernel {} ms median ({}), frame {} ms median; per frame {} bytes up ({up}), {} down \
+             ({down})",
             report.frames.len(),
             report.kernel_ms_median.map_or("-".into(), |m| format!("{m:.2}")),
             report.timing,

@@ -15,6 +15,7 @@
 mod app;
 pub mod orbit;
 pub mod present;
+pub mod rays;
 mod report;
 
 pub use app::{run, Key, ViewOptions, KEYS_HELP};

@@ -87,10 +87,13 @@ pub struct Presenter {
     period_ns: f64,
 }
 
-/// The bind groups of one resident kernel.
+/// The bind groups of one resident kernel, or of an image the host writes ([`Presenter::bind_image`]).
 pub struct Bound {
     present: wgpu::BindGroup,
-    count: wgpu::BindGroup,
+    /// The overflow count over the kernel's `overflow` output (`None` for a host image).
+    count: Option<wgpu::BindGroup>,
+    /// The buffer the host writes the image into (`None` for a kernel's own `rgba` output).
+    image: Option<wgpu::Buffer>,
     size: (u32, u32),
 }
 
@@ -220,17 +223,98 @@ impl Presenter {
         });
         Ok(Bound {
             present,
-            count,
+            count: Some(count),
+            image: None,
             size: rk.grid(),
         })
     }
 
-    /// Runs the kernel, counts its overflow, draws its image onto `target` and, with `capture`, copies the
-    /// drawn texture into a buffer; submits. The caller presents the texture after this returns.
+    /// A buffer for an RGBA8 image of `size` that the host writes each frame ([`Presenter::show`]) and the
+    /// present pass draws; the image size it writes is counted in `t`.
+    pub fn bind_image(&self, gpu: &Gpu, (w, h): (u32, u32), t: &mut Traffic) -> Bound {
+        let dev = gpu.device();
+        let image = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("lalo view host image"),
+            size: (4 * u64::from(w) * u64::from(h)).max(4),
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let info: Vec<u8> = [w, h, 0, 0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        write(gpu, t, &self.info, 0, &info);
+        let present = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("lalo present host image"),
+            layout: &self.present.get_bind_group_layout(0),
+            entries: &[
+                entry(0, self.info.as_entire_binding()),
+                entry(1, image.as_entire_binding()),
+            ],
+        });
+        Bound {
+            present,
+            count: None,
+            image: Some(image),
+            size: (w, h),
+        }
+    }
+
+    /// Writes `rgba` (RGBA8 rows of the bound size) as the next image of a host-image binding, counted in `t`.
+    pub fn show(&self, gpu: &Gpu, bound: &Bound, rgba: &[u8], t: &mut Traffic) -> Result<()> {
+        let Some(image) = &bound.image else {
+            bail!("this binding draws a kernel's own output; there is no host image to write");
+        };
+        let (w, h) = bound.size;
+        if rgba.len() as u64 != 4 * u64::from(w) * u64::from(h) {
+            bail!(
+                "an image of {} bytes for a {w}x{h} binding ({} bytes)",
+                rgba.len(),
+                4 * u64::from(w) * u64::from(h)
+            );
+        }
+        write(gpu, t, image, 0, rgba);
+        Ok(())
+    }
+
+    /// Runs `rk` alone in one submission and waits for it: the host milliseconds from submit to done.
+    /// (Lavapipe's GPU timestamps around a pass that nothing in its submission follows were found not
+    /// to bracket its dispatch from the second frame on: 0.02 to 0.2 ms for a 20 ms dispatch, whatever pass
+    /// was put after it; so a pass run alone is timed on the host.)
+    pub fn run_waited(&self, gpu: &Gpu, rk: &ResidentKernel, timeout: Duration) -> Result<f64> {
+        let mut enc = gpu
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("lalo view pass"),
+            });
+        rk.encode(&mut enc, None);
+        let start = std::time::Instant::now();
+        let index = gpu.queue().submit([enc.finish()]);
+        wait(gpu, index, timeout)?;
+        Ok(start.elapsed().as_secs_f64() * 1e3)
+    }
+
+    /// The compute pass's timestamp writes, where the adapter has timestamp queries.
+    fn timestamp_writes(&self) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
+        self.queries
+            .as_ref()
+            .map(|(set, _)| wgpu::ComputePassTimestampWrites {
+                query_set: set,
+                beginning_of_pass_write_index: Some(0),
+                end_of_pass_write_index: Some(1),
+            })
+    }
+
+    /// Milliseconds between the two timestamps at the start of `b`.
+    fn elapsed_ms(&self, b: &[u8]) -> f64 {
+        let word = |i: usize| u64::from_le_bytes(b[i..i + 8].try_into().unwrap_or_default());
+        word(8).saturating_sub(word(0)) as f64 * self.period_ns / 1e6
+    }
+
+    /// Runs the kernel `rk` (with `Some`), counts its overflow, draws the bound image onto `target` and,
+    /// with `capture`, copies the drawn texture into a buffer; submits. The caller presents the texture
+    /// after this returns. With `None` (a host image) only the draw and the capture are recorded.
     pub fn frame(
         &self,
         gpu: &Gpu,
-        rk: &ResidentKernel,
+        rk: Option<&ResidentKernel>,
         bound: &Bound,
         target: &wgpu::Texture,
         capture: bool,
@@ -240,18 +324,14 @@ impl Presenter {
         let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("lalo view frame"),
         });
-        rk.encode(
-            &mut enc,
-            self.queries
-                .as_ref()
-                .map(|(set, _)| wgpu::ComputePassTimestampWrites {
-                    query_set: set,
-                    beginning_of_pass_write_index: Some(0),
-                    end_of_pass_write_index: Some(1),
-                }),
-        );
-        enc.clear_buffer(&self.counter, 0, None);
-        {
+        let kernel = match (rk, &bound.count) {
+            (Some(rk), Some(count)) => Some((rk, count)),
+            (None, None) => None,
+            _ => bail!("a kernel's frame needs its own binding, a host image's none"),
+        };
+        if let Some((rk, count)) = kernel {
+            rk.encode(&mut enc, self.timestamp_writes());
+            enc.clear_buffer(&self.counter, 0, None);
             let pixels = u64::from(w) * u64::from(h);
             let groups = pixels.div_ceil(256);
             let gx = groups.min(u64::from(COUNT_GROUPS_X)) as u32;
@@ -261,7 +341,7 @@ impl Presenter {
                 timestamp_writes: None,
             });
             pass.set_pipeline(&self.count);
-            pass.set_bind_group(0, &bound.count, &[]);
+            pass.set_bind_group(0, count, &[]);
             pass.dispatch_workgroups(gx, gy, 1);
         }
         let view = target.create_view(&wgpu::TextureViewDescriptor::default());
@@ -286,11 +366,13 @@ impl Presenter {
             pass.set_bind_group(0, &bound.present, &[]);
             pass.draw(0..3, 0..1);
         }
-        if let Some((set, resolve)) = &self.queries {
-            enc.resolve_query_set(set, 0..2, resolve, 0);
-            enc.copy_buffer_to_buffer(resolve, 0, &self.readback, TIMESTAMPS_AT, 16);
+        if kernel.is_some() {
+            if let Some((set, resolve)) = &self.queries {
+                enc.resolve_query_set(set, 0..2, resolve, 0);
+                enc.copy_buffer_to_buffer(resolve, 0, &self.readback, TIMESTAMPS_AT, 16);
+            }
+            enc.copy_buffer_to_buffer(&self.counter, 0, &self.readback, COUNT_AT, 4);
         }
-        enc.copy_buffer_to_buffer(&self.counter, 0, &self.readback, COUNT_AT, 4);
         let capture = capture.then(|| Capture::encode(dev, &mut enc, target, self.format));
         let index = gpu.queue().submit([enc.finish()]);
         Ok((index, capture))
@@ -313,11 +395,10 @@ impl Presenter {
         };
         let b = map_read(gpu, &self.readback, from..COUNT_AT + 4, timeout, t)?;
         let at = |i: u64| (i - from) as usize;
-        let word = |i: u64| u64::from_le_bytes(b[at(i)..at(i) + 8].try_into().unwrap_or_default());
-        let kernel_ms = self.queries.as_ref().map(|_| {
-            word(TIMESTAMPS_AT + 8).saturating_sub(word(TIMESTAMPS_AT)) as f64 * self.period_ns
-                / 1e6
-        });
+        let kernel_ms = self
+            .queries
+            .as_ref()
+            .map(|_| self.elapsed_ms(&b[at(TIMESTAMPS_AT)..]));
         let c = at(COUNT_AT);
         let overflow_pixels = u32::from_le_bytes(b[c..c + 4].try_into().unwrap_or_default());
         Ok(FrameStats {
@@ -478,6 +559,7 @@ mod tests {
             include_str!("lib.rs"),
             include_str!("orbit.rs"),
             include_str!("present.rs"),
+            include_str!("rays.rs"),
             include_str!("report.rs"),
         ];
         // Spelled in pieces so that this test does not count itself.

@@ -25,19 +25,25 @@ pub struct FrameRecord {
     pub camera: String,
     /// Milliseconds to build, lower, simplify and emit the kernel, when this frame recompiled it.
     pub compile_ms: Option<f64>,
-    /// The kernel's compute pass by GPU timestamps (`null` without them). A frame that rebuilt the kernel
+    /// The kernel's compute pass by GPU timestamps (`null` without them); with a ray set, the ray kernel's
+    /// pass from submit to done on the host. A frame that rebuilt the kernel
     /// is left out of the medians: its first dispatch is not a steady frame (on lavapipe its timestamps
     /// read far below the steady frames', for reasons not examined).
     pub kernel_ms: Option<f64>,
     /// Host time from one frame's start to the next's (acquire, encode, submit, wait, present).
     pub frame_ms: f64,
-    /// Million rays per second over `kernel_ms` (else `frame_ms`).
+    /// Million rays per second over `kernel_ms` (else `frame_ms`): the ray set's rays when one is traced.
     pub mrays_per_s: f64,
+    /// The ray set traced after the camera's rays (kind, order, count, hits, the camera pass's time,
+    /// checksum), as `lalo render`'s report gives it; `null` for camera rays alone.
+    pub rays: Option<lalo_raytrace::pipeline::RaysReport>,
     /// Pixels whose traversal overflowed the stack.
     pub overflow_pixels: u32,
-    /// Bytes written from host to device this frame for the camera (uniform blocks), counted at each write.
+    /// Bytes written from host to device this frame for the camera (uniform blocks), counted at each write;
+    /// with a ray set, its rays and the composed image as well.
     pub camera_bytes_up: u64,
-    /// Bytes mapped and read by the host this frame for the readout (timestamps, overflow count).
+    /// Bytes mapped and read by the host this frame for the readout (timestamps, overflow count); with a ray
+    /// set, both kernels' outputs instead.
     pub readout_bytes_down: u64,
     /// Bytes written when this frame rebuilt the kernel (uniform blocks, scene, BVH, the image size), else 0.
     pub upload_bytes: u64,
@@ -60,7 +66,7 @@ pub struct ViewReport {
     pub surface_format: String,
     /// The present mode.
     pub present_mode: String,
-    /// `timestamp` (GPU) or `host`: where `kernel_ms` comes from.
+    /// `timestamp` (GPU) or `host` (no timestamp queries, or a ray set traced): where `kernel_ms` comes from.
     pub timing: &'static str,
     /// Median kernel milliseconds over frames that did not recompile.
     pub kernel_ms_median: Option<f64>,

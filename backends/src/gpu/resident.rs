@@ -142,6 +142,48 @@ impl ResidentKernel {
             .map(|(_, buf)| buf)
     }
 
+    /// Replaces the contents of input `name` for the next dispatches (same element type and length: the
+    /// device buffer keeps its size). The bytes queued for the device.
+    pub fn write_input(&self, gpu: &Gpu, name: &str, data: &BufferData) -> Result<u64, GpuError> {
+        let refuse = |why: String| {
+            Err(GpuError::Options(format!(
+                "kernel `{}`, input `{name}`: {why}",
+                self.kernel.name
+            )))
+        };
+        let Some(i) = self.kernel.inputs.iter().position(|b| b.name == name) else {
+            return refuse("the kernel has no such input".into());
+        };
+        let decl = &self.kernel.inputs[i];
+        if data.elem != decl.elem {
+            return refuse(format!(
+                "{} elements given, the kernel reads {}",
+                data.elem, decl.elem
+            ));
+        }
+        let Some(buf) = self
+            .layout
+            .bindings
+            .iter()
+            .skip(1)
+            .zip(&self.up.buffers)
+            .find(|(b, _)| b.kind == BindingKind::Input(i as u32))
+            .map(|(_, buf)| buf)
+        else {
+            return refuse("the kernel never reads it, so it has no device buffer".into());
+        };
+        let bytes = words_bytes(&data.words);
+        if bytes.len() as u64 != buf.size() {
+            return refuse(format!(
+                "{} bytes given for a device buffer of {} bytes",
+                bytes.len(),
+                buf.size()
+            ));
+        }
+        gpu.queue.write_buffer(buf, 0, &bytes);
+        Ok(bytes.len() as u64)
+    }
+
     /// Copies every output back to the host (what the last submitted dispatch wrote).
     pub fn read_outputs(&self, gpu: &Gpu) -> Result<Vec<BufferData>, GpuError> {
         let o = GpuRunOptions {

@@ -8,7 +8,8 @@ use std::time::Instant;
 
 use crate::bvh::Bvh;
 use crate::camera::Camera;
-use crate::kernel::{self, traversal_kernel, KernelConfig};
+use crate::kernel::{self, traversal_kernel, KernelConfig, RaySource};
+use crate::rays::RaySet;
 use crate::robust::Decisions;
 use crate::scene::Scene;
 
@@ -48,15 +49,73 @@ pub fn gpu_kernel(
     bvh: &Bvh,
     camera: &Camera,
 ) -> Result<GpuKernel> {
+    ensure_vulkan(cfg)?;
+    let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
+    let compiled = lower_kernel(cfg, &config, &mut |_| {})?;
+    check_scratch(&compiled.kernel, &config, cfg.width, cfg.height)?;
+    let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
+    emit_gpu(cfg, camera, config, decisions, compiled, inputs)
+}
+
+/// As [`gpu_kernel`], the kernel that traces a ray set of `cfg.rays` instead of the camera's rays (its
+/// `rays` input, the kind's query), on a grid of `cfg.width` columns that holds `capacity` rays; its `rays`
+/// input starts as padding (rays that meet nothing) for the caller to overwrite
+/// ([`RaySet::buffer_on`](crate::rays::RaySet::buffer_on)).
+pub fn gpu_ray_kernel(
+    cfg: &RenderConfig,
+    scene: &Scene,
+    bvh: &Bvh,
+    camera: &Camera,
+    capacity: usize,
+) -> Result<GpuKernel> {
+    ensure_vulkan(cfg)?;
+    let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
+    let config = KernelConfig {
+        rays: RaySource::Buffer,
+        query: cfg.rays.query(),
+        ..config
+    };
+    let compiled = lower_kernel(cfg, &config, &mut |_| {})?;
+    let origin = frame_origin(&config, camera);
+    let empty = RaySet::primary(cfg.ray_order, camera, 0, 0, origin);
+    let rows = capacity.div_ceil(cfg.width.max(1) as usize).max(1);
+    let grid = (cfg.width.max(1), u32::try_from(rows)?);
+    check_scratch(&compiled.kernel, &config, grid.0, grid.1)?;
+    let base = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
+    let mut inputs = empty.inputs(base, cfg.width);
+    inputs.grid = grid;
+    *inputs.buffers.last_mut().expect("the rays input") = empty.buffer_on(grid)?;
+    emit_gpu(cfg, camera, config, decisions, compiled, inputs)
+}
+
+/// Refuses a backend that runs no shader on the Vulkan adapter.
+fn ensure_vulkan(cfg: &RenderConfig) -> Result<()> {
     ensure!(
         cfg.backend.target().is_some_and(|t| t.info().vulkan),
         "the {} backend does not run a shader on the Vulkan adapter (the window shows wgsl or spv)",
         cfg.backend.name()
     );
-    let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
-    let compiled = lower_kernel(cfg, &config, &mut |_| {})?;
-    check_scratch(&compiled.kernel, &config, cfg.width, cfg.height)?;
-    let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
+    Ok(())
+}
+
+/// The point a kernel's inputs are relative to: the eye when rebased, else the origin.
+fn frame_origin(config: &KernelConfig, camera: &Camera) -> glam::DVec3 {
+    if config.rebase {
+        camera.eye
+    } else {
+        glam::DVec3::ZERO
+    }
+}
+
+/// Emits the compiled kernel for the Vulkan target of `cfg`.
+fn emit_gpu(
+    cfg: &RenderConfig,
+    camera: &Camera,
+    config: KernelConfig,
+    decisions: Decisions,
+    compiled: Compiled,
+    inputs: lalo_backends::inputs::Inputs,
+) -> Result<GpuKernel> {
     let target = cfg
         .backend
         .target()
@@ -72,11 +131,7 @@ pub fn gpu_kernel(
         shader,
         config,
         inputs,
-        origin: if config.rebase {
-            camera.eye
-        } else {
-            glam::DVec3::ZERO
-        },
+        origin: frame_origin(&config, camera),
         decisions,
         approach: compiled.approach,
         variant: compiled.variant,

@@ -34,7 +34,7 @@ mod report;
 mod run;
 
 pub use config::{Backend, RenderConfig, StackSize};
-pub use lower::{gpu_kernel, GpuKernel};
+pub use lower::{gpu_kernel, gpu_ray_kernel, GpuKernel};
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
     CompileMs, ModelledReport, RaysReport, ReferenceReport, RenderOutcome, Report, SectorsReport,
@@ -235,21 +235,17 @@ pub fn render_shared(
             _ => glam::DVec3::ZERO,
         };
         let kind = cfg.rays.resolved(scene, &camera);
-        let set = if kind.is_secondary() {
-            RaySet::secondary(
-                kind,
-                cfg.ray_order,
-                scene,
-                &camera,
-                width,
-                height,
-                &ran.ids,
-                &ran.depth,
-                frame_origin,
-            )?
-        } else {
-            RaySet::primary(cfg.ray_order, &camera, width, height, frame_origin)
-        };
+        let set = RaySet::for_frame(
+            kind,
+            cfg.ray_order,
+            scene,
+            &camera,
+            width,
+            height,
+            &ran.ids,
+            &ran.depth,
+            frame_origin,
+        )?;
         let pass = match (cfg.backend, kcfg_used) {
             (Backend::Kernel(target), Some(k)) => {
                 let bvh = bvh.expect("checked above: kernel backends have a BVH");
@@ -264,16 +260,16 @@ pub fn render_shared(
                 reference_pass(scene, bvh, &set, cfg.repeat)?
             }
         };
-        if kind.is_secondary() {
-            ran.rgba = rays::image(&set, scene, width, height, &ran.ids, &pass.ids);
-        } else {
+        (ran.rgba, ran.overflow) = rays::frame_image(
+            &set,
+            scene,
+            (width, height),
+            (&ran.ids, &ran.overflow),
+            (&pass.ids, &pass.overflow),
+        );
+        if !kind.is_secondary() {
             ran.ids.clone_from(&pass.ids);
             ran.depth.clone_from(&pass.t);
-            ran.overflow = vec![false; ran.ids.len()];
-            ran.rgba = rays::image(&set, scene, width, height, &pass.ids, &pass.ids);
-        }
-        for (i, &o) in pass.overflow.iter().enumerate() {
-            ran.overflow[set.pixel[i] as usize] |= o;
         }
         Some((set, pass))
     } else {
