@@ -133,12 +133,17 @@ impl ResidentKernel {
     /// The device buffer of output `name` (one 32-bit element per invocation, row-major).
     pub fn output(&self, name: &str) -> Option<&wgpu::Buffer> {
         let i = self.kernel.outputs.iter().position(|o| o.name == name)?;
+        self.device_buffer(BindingKind::Output(i as u32))
+    }
+
+    /// The device buffer bound as `kind`.
+    fn device_buffer(&self, kind: BindingKind) -> Option<&wgpu::Buffer> {
         self.layout
             .bindings
             .iter()
             .skip(1)
             .zip(&self.up.buffers)
-            .find(|(b, _)| b.kind == BindingKind::Output(i as u32))
+            .find(|(b, _)| b.kind == kind)
             .map(|(_, buf)| buf)
     }
 
@@ -161,15 +166,7 @@ impl ResidentKernel {
                 data.elem, decl.elem
             ));
         }
-        let Some(buf) = self
-            .layout
-            .bindings
-            .iter()
-            .skip(1)
-            .zip(&self.up.buffers)
-            .find(|(b, _)| b.kind == BindingKind::Input(i as u32))
-            .map(|(_, buf)| buf)
-        else {
+        let Some(buf) = self.device_buffer(BindingKind::Input(i as u32)) else {
             return refuse("the kernel never reads it, so it has no device buffer".into());
         };
         let bytes = words_bytes(&data.words);
