@@ -37,6 +37,7 @@
 //! structured form, or ptxas's count of lalo's PTX where asked and installed ([`calibrate`]). **Time**
 //! ([`model`]): a roofline over named GPU profiles.
 
+pub mod cache;
 pub mod calibrate;
 mod exec;
 pub mod model;
