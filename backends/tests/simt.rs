@@ -316,6 +316,102 @@ fn the_model_is_a_roofline_of_issue_and_memory() {
     assert!(model::PROFILES.iter().any(|p| p.key == "rtx3070_laptop"));
 }
 
+/// The traced run of a 1D kernel over `groups` workgroups of 64, replayed through the RTX 3070 Laptop's
+/// caches (40 SMs).
+fn replayed(src: &str, buffers: Vec<BufferData>, groups: u32) -> simt::cache::HierarchyCounts {
+    let k = kernel(src);
+    let inputs = Inputs {
+        grid: (64 * groups, 1),
+        params: vec![],
+        buffers,
+    };
+    let run = simt_run(&k, &inputs, &SimtOptions::default());
+    let p = model::profile("rtx3070_laptop").unwrap();
+    run.traces.as_ref().unwrap().replay(&p.hierarchy()).unwrap()
+}
+
+/// Every lane of 100 workgroups (200 warps, dealt round robin to 40 SMs) reads `a[0]`: each SM's L1
+/// misses its sector once and serves the other warps; the L2 misses it once. Each warp's output write (32
+/// lanes x 4 B = 4 sectors) goes through to the L2, which has never seen it, and to DRAM at the end.
+#[test]
+fn a_sector_all_warps_read_misses_once_per_sm_and_once_in_the_l2() {
+    let c = replayed(
+        "kernel k dims(1) { input a: [u32]; output o: u32; a[0u] }",
+        vec![iota(8)],
+        100,
+    );
+    assert_eq!((c.l1.hits, c.l1.misses), (160, 40));
+    assert_eq!((c.l2.hits, c.l2.misses), (39, 1 + 800));
+    assert_eq!((c.dram_read, c.dram_write), (1, 800));
+}
+
+/// Each lane reads its own word: every line is new, so every sector misses the L1 and the L2 and is read
+/// from DRAM once (4 per warp), whatever the SM.
+#[test]
+fn a_stream_misses_every_level_once() {
+    let c = replayed(
+        "kernel k dims(1) { input a: [u32]; output o: u32; a[global_id.x] }",
+        vec![iota(64 * 100)],
+        100,
+    );
+    assert_eq!((c.l1.hits, c.l1.misses), (0, 800));
+    assert_eq!((c.l2.hits, c.l2.misses), (0, 1600));
+    assert_eq!((c.dram_read, c.dram_write), (800, 800));
+}
+
+/// A local array indexed dynamically, written then read by the same warp: the reads hit the L1 (local
+/// memory is write-back there) and only the final write-back reaches the L2.
+#[test]
+fn local_memory_written_and_read_back_stays_in_the_l1() {
+    let src = "kernel k dims(1) { input a: [u32]; output o: u32; let x = global_id.x; \
+               let v = vec_write(vec_fill<8>(0u), and(x, 7u), x); vec_index(v, and(a[x], 7u)) }";
+    let k = kernel(src);
+    let inputs = Inputs {
+        grid: (64, 1),
+        params: vec![],
+        buffers: vec![iota(64)],
+    };
+    let run = simt_run(&k, &inputs, &SimtOptions::default());
+    let want = run_kernel(&k, &inputs, &InterpOptions::default()).unwrap();
+    assert_eq!(run.outputs, want);
+    let local = run.counters.sectors.local();
+    assert!(
+        local > 0,
+        "the array must be in local memory: {:?}",
+        run.counters.sectors
+    );
+    let p = model::profile("rtx3070_laptop").unwrap();
+    let c = run.traces.as_ref().unwrap().replay(&p.hierarchy()).unwrap();
+    // Loads of `a` (4 sectors a warp) miss; local stores fill and reads hit, so the L1 misses are the
+    // input's plus each local sector's first store.
+    let input = run.counters.sectors.inputs[0];
+    assert_eq!(c.l1.hits + c.l1.misses, input + local);
+    assert_eq!(c.dram_read, input, "nothing local is read from DRAM");
+}
+
+/// The traces, and so every level's counts, are the same whatever the worker threads.
+#[test]
+fn cache_counts_are_deterministic_across_threads() {
+    let m = examples::example_module("stack_dfs");
+    for a in Approach::ALL {
+        let m = lower(&m, a);
+        let k = &m.kernels[0];
+        let inputs = random_inputs(k, 7, (640, 1));
+        let run = |threads| {
+            let o = SimtOptions {
+                threads,
+                ..SimtOptions::default()
+            };
+            let r = simt_run(k, &inputs, &o);
+            r.cached()
+                .into_iter()
+                .map(Result::unwrap)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(1), run(4), "{a}");
+    }
+}
+
 fn lower(m: &Module, a: Approach) -> Module {
     run_pipeline(
         &a.pipeline(BoundsPolicy::Restrict),

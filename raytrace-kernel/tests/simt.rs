@@ -77,3 +77,48 @@ fn a_short_stack_in_registers_moves_no_local_memory() {
     assert_eq!(s.sectors_per_ray.local, 0.0);
     assert_eq!(s.local_words, 0);
 }
+
+/// The traversal kernel's sectors by cache level, under every lowering at N = 4, 14 and 64: present on both
+/// profiles, the same in a second run, and what the L1s look up is exactly the loads and local stores the
+/// uncached counters give (global stores bypass them).
+#[test]
+fn cache_levels_of_the_traversal_kernel_are_counted_and_deterministic() {
+    for a in Approach::ALL {
+        for n in [4, 14, 64] {
+            let s = render(Backend::Kernel(&lalo_targets::SIMT), a, n)
+                .report
+                .simt
+                .expect("a simt report");
+            let again = render(Backend::Kernel(&lalo_targets::SIMT), a, n)
+                .report
+                .simt
+                .expect("a simt report");
+            assert_eq!(s, again, "{a} N={n}: counters differ between two runs");
+            let sec = &s.sectors_per_ray;
+            for m in &s.modelled {
+                let c = m.cache.as_ref().unwrap_or_else(|| {
+                    panic!(
+                        "{a} N={n} {}: no cache model: {:?}",
+                        m.profile, m.cache_note
+                    )
+                });
+                if !matches!(a, Approach::GlobalStack(_)) {
+                    let loads = sec.nodes + sec.triangles + sec.local;
+                    assert!(
+                        (c.l1_sectors_per_ray - loads).abs() < 1e-9,
+                        "{a} N={n} {}: {c:?} against {sec:?}",
+                        m.profile
+                    );
+                }
+                assert!((0.0..=1.0).contains(&c.l1_hit_rate), "{c:?}");
+                assert!((0.0..=1.0).contains(&c.l2_hit_rate), "{c:?}");
+                // The BVH of builtin:small fits every L2: DRAM sees no more than the L2 looked up.
+                assert!(c.dram_sectors_per_ray <= c.l2_sectors_per_ray, "{c:?}");
+                assert!(
+                    c.ms > 0.0 && c.ms.is_finite() && c.memory_ms <= c.ms,
+                    "{c:?}"
+                );
+            }
+        }
+    }
+}

@@ -43,6 +43,7 @@ impl CacheShape {
 
 /// Whether a sector is read or written, and where it lives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
 pub enum Op {
     /// A load from global memory (buffers, the scratch buffer).
     Load,
@@ -54,13 +55,38 @@ pub enum Op {
     LocalStore,
 }
 
-/// One sector touched by a warp memory instruction: its global sector number (byte address / 32).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub struct Access {
+/// One sector touched by a warp memory instruction: its global sector number (byte address / 32, below
+/// 2^62) and what was done to it, in one word (traces are long).
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Access(u64);
+
+impl Access {
+    /// Sector `sector` accessed by `op`.
+    pub fn new(sector: u64, op: Op) -> Access {
+        debug_assert!(sector < 1 << 62);
+        Access(((op as u64) << 62) | (sector & ((1 << 62) - 1)))
+    }
+
     /// The sector.
-    pub sector: u64,
+    pub fn sector(self) -> u64 {
+        self.0 & ((1 << 62) - 1)
+    }
+
     /// What was done to it.
-    pub op: Op,
+    pub fn op(self) -> Op {
+        match self.0 >> 62 {
+            0 => Op::Load,
+            1 => Op::Store,
+            2 => Op::LocalLoad,
+            _ => Op::LocalStore,
+        }
+    }
+}
+
+impl std::fmt::Debug for Access {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}({})", self.op(), self.sector())
+    }
 }
 
 /// Sectors a level served and missed.
@@ -220,6 +246,14 @@ impl Hierarchy {
     /// Replays the warps' traces, each `(sm, accesses in program order)`, in the interleaving of the
     /// module's policy; what each level moved.
     pub fn replay(&self, warps: &[(u32, Vec<Access>)]) -> Result<HierarchyCounts, String> {
+        self.replay_slices(warps.iter().map(|(sm, t)| (*sm, t.as_slice())))
+    }
+
+    /// As [`Hierarchy::replay`], over borrowed traces.
+    pub fn replay_slices<'t>(
+        &self,
+        warps: impl IntoIterator<Item = (u32, &'t [Access])>,
+    ) -> Result<HierarchyCounts, String> {
         let sms = self.sms.max(1) as usize;
         let mut l1: Vec<SectorCache> = (0..sms)
             .map(|_| SectorCache::new(self.l1))
@@ -229,10 +263,10 @@ impl Hierarchy {
         // Per SM: its warps' traces and where each stands.
         let mut queues: Vec<Vec<(&[Access], usize)>> = vec![Vec::new(); sms];
         for (sm, trace) in warps {
-            if *sm as usize >= sms {
+            if sm as usize >= sms {
                 return Err(format!("a warp on SM {sm} of {sms}"));
             }
-            queues[*sm as usize].push((trace, 0));
+            queues[sm as usize].push((trace, 0));
         }
         let mut turn = vec![0usize; sms];
         let to_l2 = |l2: &mut SectorCache, s: u64, op: Op, dram: &mut (u64, u64)| {
@@ -259,16 +293,16 @@ impl Hierarchy {
                 let a = trace[*at];
                 *at += 1;
                 issued = true;
-                match a.op {
+                match a.op() {
                     Op::Store => {
                         // Write-through, no allocation: a line that holds the sector keeps it.
-                        to_l2(&mut l2, a.sector, Op::Store, &mut dram);
+                        to_l2(&mut l2, a.sector(), Op::Store, &mut dram);
                     }
-                    Op::Load | Op::LocalLoad | Op::LocalStore => {
-                        let store = a.op == Op::LocalStore;
-                        let (hit, evicted) = l1[sm].lookup(a.sector, true, store);
+                    op @ (Op::Load | Op::LocalLoad | Op::LocalStore) => {
+                        let store = op == Op::LocalStore;
+                        let (hit, evicted) = l1[sm].lookup(a.sector(), true, store);
                         if !hit && !store {
-                            to_l2(&mut l2, a.sector, Op::Load, &mut dram);
+                            to_l2(&mut l2, a.sector(), Op::Load, &mut dram);
                         }
                         for s in evicted {
                             to_l2(&mut l2, s, Op::LocalStore, &mut dram);
@@ -324,10 +358,7 @@ mod tests {
     use super::*;
 
     fn load(sector: u64) -> Access {
-        Access {
-            sector,
-            op: Op::Load,
-        }
+        Access::new(sector, Op::Load)
     }
 
     const SMALL: Hierarchy = Hierarchy {
@@ -393,7 +424,7 @@ mod tests {
     #[test]
     fn local_memory_is_written_back_and_global_stores_written_through() {
         let one = Hierarchy { sms: 1, ..SMALL };
-        let st = |sector, op| Access { sector, op };
+        let st = Access::new;
         // A local store then its reload: the reload hits, nothing reaches the L2 until the end.
         let c = one
             .replay(&[(0, vec![st(0, Op::LocalStore), st(0, Op::LocalLoad)])])
@@ -429,6 +460,16 @@ mod tests {
         assert_eq!(shared_wavefronts((0..32).map(|l| l * 33 + 5)), 1);
         // Every lane on one word: a broadcast.
         assert_eq!(shared_wavefronts([9; 32]), 1);
+    }
+
+    #[test]
+    fn an_access_keeps_its_sector_and_op() {
+        for op in [Op::Load, Op::Store, Op::LocalLoad, Op::LocalStore] {
+            for s in [0, 1, (1 << 62) - 1] {
+                let a = Access::new(s, op);
+                assert_eq!((a.sector(), a.op()), (s, op));
+            }
+        }
     }
 
     #[test]

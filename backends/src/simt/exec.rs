@@ -1,6 +1,8 @@
 //! The warp executor: the structured form run for all active lanes of a warp at once, counting as it goes
 //! (the rules are in the module docs of [`super`]).
 
+use super::cache::Access;
+use super::trace::{Space, Traces, MAX_TRACED_ACCESSES};
 use super::{Counters, SimtError, SimtOptions};
 use crate::inputs::{BufferData, Inputs};
 use crate::layout::{workgroup_for, PARAMS_HEADER_WORDS};
@@ -9,6 +11,7 @@ use crate::structured::{
 };
 use lalo_ir::{Axis, Kernel, Literal, Scalar};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 /// 32-bit words a value or local of type `ty` holds per lane.
 pub(super) fn words(ty: Ty) -> u32 {
@@ -69,17 +72,25 @@ struct Plan<'a> {
     groups: (u32, u32),
     grid: (u32, u32),
     ids: StatementIds,
+    /// Where each access lies in the traced space.
+    space: Space,
+    /// Whether warps record their sector traces.
+    trace: bool,
+    /// Accesses traced so far, all workers together.
+    traced: AtomicU64,
+    /// Set when [`MAX_TRACED_ACCESSES`] was passed: no trace is given.
+    trace_full: AtomicBool,
 }
 
 /// Which kind of memory an access touches.
 #[derive(Clone, Copy)]
-enum Kind {
+pub(super) enum Kind {
     Input(u32),
-    Output,
+    Output(u32),
     ScratchLoad,
     ScratchStore,
-    LocalLoad,
-    LocalStore,
+    LocalLoad(LocalId),
+    LocalStore(LocalId),
 }
 
 /// One warp's registers, locals and counters (reused from warp to warp by a worker).
@@ -93,15 +104,26 @@ struct Warp<'p, 'a> {
     /// `(output, element, word)` of each output write.
     writes: Vec<(u32, u32, u32)>,
     sectors: Vec<u64>,
+    /// Whether this warp records its trace.
+    tracing: bool,
+    /// The running warp's global index (launch order).
+    warp_index: u64,
+    /// The running warp's trace.
+    trace: Vec<Access>,
+    /// Finished warps' traces, with their workgroup.
+    traces: Vec<(u32, Vec<Access>)>,
 }
 
-/// Runs the warps of the whole grid; returns the outputs and the summed counters.
+/// The traces of a run, or why there are none.
+pub(super) type TraceResult = Result<Traces, String>;
+
+/// Runs the warps of the whole grid; returns the outputs, the summed counters and the traces.
 pub(super) fn run(
     k: &Kernel,
     f: &Function,
     inputs: &Inputs,
     opts: &SimtOptions,
-) -> Result<(Vec<BufferData>, Counters), SimtError> {
+) -> Result<(Vec<BufferData>, Counters, TraceResult), SimtError> {
     let width = opts.warp_width as usize;
     let mut voff = Vec::with_capacity(f.values.len());
     let mut vwords = 0;
@@ -121,7 +143,12 @@ pub(super) fn run(
     uniforms.extend(inputs.params.iter().map(|l| l.word()));
     let (wx, wy, _) = workgroup_for((0, 0, 0), k.grid.dims);
     let groups = (inputs.grid.0.div_ceil(wx), inputs.grid.1.div_ceil(wy));
+    let in_memory = locals_in_memory(f);
     let plan = Plan {
+        space: Space::new(f, &in_memory, width),
+        trace: opts.trace,
+        traced: AtomicU64::new(0),
+        trace_full: AtomicBool::new(false),
         k,
         f,
         width,
@@ -129,7 +156,7 @@ pub(super) fn run(
         vwords,
         loff,
         lwords,
-        in_memory: locals_in_memory(f),
+        in_memory,
         uniforms,
         inputs: &inputs.buffers,
         fuel: opts.fuel,
@@ -183,18 +210,29 @@ pub(super) fn run(
         .map(|o| BufferData::zeroed(o.elem, total))
         .collect();
     // In group order, so that the error reported is the first group's whatever the threads.
+    let mut traces = Traces { warps: Vec::new() };
     for r in results {
-        let (c, writes) = r?;
+        let (c, writes, t) = r?;
         counters.add(&c);
         for (o, i, w) in writes {
             outputs[o as usize].words[i as usize] = w;
         }
+        traces.warps.extend(t);
     }
-    Ok((outputs, counters))
+    let traces = if !opts.trace {
+        Err("tracing was not asked for".to_string())
+    } else if plan.trace_full.load(Ordering::Relaxed) {
+        Err(format!(
+            "the run touched more than {MAX_TRACED_ACCESSES} sectors, the trace limit: no cache replay"
+        ))
+    } else {
+        Ok(traces)
+    };
+    Ok((outputs, counters, traces))
 }
 
 /// Runs workgroups `range` (linear, x first) warp by warp.
-type GroupsResult = Result<(Counters, Vec<(u32, u32, u32)>), SimtError>;
+type GroupsResult = Result<(Counters, Vec<(u32, u32, u32)>, Vec<(u32, Vec<Access>)>), SimtError>;
 
 fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> GroupsResult {
     let w = p.width;
@@ -214,6 +252,10 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
         },
         writes: Vec::new(),
         sectors: Vec::with_capacity(w),
+        tracing: false,
+        warp_index: 0,
+        trace: Vec::new(),
+        traces: Vec::new(),
     };
     // Constants are never defined by a statement: every lane holds them from the start.
     for (v, d) in p.f.values.iter().enumerate() {
@@ -224,12 +266,13 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
     }
     let (wx, wy) = p.workgroup;
     let group_size = (wx * wy) as usize;
+    let warps_per_group = group_size.div_ceil(w) as u64;
     for g in range {
         let (gx, gy) = (
             (g % p.groups.0 as usize) as u32,
             (g / p.groups.0 as usize) as u32,
         );
-        for first in (0..group_size).step_by(w) {
+        for (j, first) in (0..group_size).step_by(w).enumerate() {
             let mut mask = 0u64;
             for l in 0..w.min(group_size - first) {
                 let li = (first + l) as u32;
@@ -242,10 +285,22 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
                 }
             }
             warp.c.warps += 1;
+            warp.warp_index = g as u64 * warps_per_group + j as u64;
+            warp.tracing = p.trace && !p.trace_full.load(Ordering::Relaxed);
             warp.block(&p.f.body, mask, scratch)?;
+            if warp.tracing {
+                let t = std::mem::take(&mut warp.trace);
+                let before = p.traced.fetch_add(t.len() as u64, Ordering::Relaxed);
+                if before + t.len() as u64 > MAX_TRACED_ACCESSES {
+                    p.trace_full.store(true, Ordering::Relaxed);
+                    warp.traces = Vec::new();
+                } else {
+                    warp.traces.push((g as u32, t));
+                }
+            }
         }
     }
-    Ok((warp.c, warp.writes))
+    Ok((warp.c, warp.writes, warp.traces))
 }
 
 /// The lanes of `mask`, lowest first.
@@ -279,14 +334,19 @@ impl Warp<'_, '_> {
         let sec = &mut self.c.sectors;
         match kind {
             Kind::Input(b) => sec.inputs[b as usize] += n,
-            Kind::Output => sec.outputs += n,
+            Kind::Output(_) => sec.outputs += n,
             Kind::ScratchLoad => sec.scratch_load += n,
             Kind::ScratchStore => sec.scratch_store += n,
-            Kind::LocalLoad => sec.local_load += n,
-            Kind::LocalStore => sec.local_store += n,
+            Kind::LocalLoad(_) => sec.local_load += n,
+            Kind::LocalStore(_) => sec.local_store += n,
         }
-        if matches!(kind, Kind::LocalLoad | Kind::LocalStore) {
+        if matches!(kind, Kind::LocalLoad(_) | Kind::LocalStore(_)) {
             self.c.local_instructions += 1;
+        }
+        if self.tracing {
+            let (base, op) = self.p.space.of(kind, self.warp_index);
+            self.trace
+                .extend(self.sectors.iter().map(|&s| Access::new(base + s, op)));
         }
     }
 
@@ -349,7 +409,7 @@ impl Warp<'_, '_> {
                     if self.p.in_memory[lo.index()] {
                         for e in 0..n {
                             let w = self.p.width as u64;
-                            self.access(Kind::LocalStore, m, |_, l| {
+                            self.access(Kind::LocalStore(*lo), m, |_, l| {
                                 Some((e as u64 * w + l as u64) / 8)
                             });
                         }
@@ -390,7 +450,7 @@ impl Warp<'_, '_> {
                         let rec = (*output, self.val(*index, 0, l), self.val(*value, 0, l));
                         self.writes.push(rec);
                     }
-                    self.access(Kind::Output, m, |w, l| {
+                    self.access(Kind::Output(*output), m, |w, l| {
                         Some(u64::from(w.val(*index, 0, l)) / 8)
                     });
                 }
@@ -450,7 +510,7 @@ impl Warp<'_, '_> {
         if self.p.in_memory[lo.index()] {
             let w = self.p.width as u64;
             for e in 0..n {
-                self.access(Kind::LocalStore, m, |_, l| {
+                self.access(Kind::LocalStore(lo), m, |_, l| {
                     Some((e as u64 * w + l as u64) / 8)
                 });
             }
@@ -475,7 +535,7 @@ impl Warp<'_, '_> {
         }
         if self.p.in_memory[lo.index()] {
             let w = self.p.width as u64;
-            self.access(Kind::LocalStore, m, |s, l| {
+            self.access(Kind::LocalStore(lo), m, |s, l| {
                 Some((u64::from(s.val(i, 0, l)) * w + l as u64) / 8)
             });
         } else {
@@ -596,7 +656,7 @@ impl Warp<'_, '_> {
                 if self.p.in_memory[lo.index()] {
                     let w = self.p.width as u64;
                     for e in 0..n {
-                        self.access(Kind::LocalLoad, m, |_, l| {
+                        self.access(Kind::LocalLoad(lo), m, |_, l| {
                             Some((e as u64 * w + l as u64) / 8)
                         });
                     }
@@ -620,7 +680,7 @@ impl Warp<'_, '_> {
                 }
                 if self.p.in_memory[lo.index()] {
                     let w = self.p.width as u64;
-                    self.access(Kind::LocalLoad, m, |s, l| {
+                    self.access(Kind::LocalLoad(lo), m, |s, l| {
                         Some((u64::from(s.val(i, 0, l)) * w + l as u64) / 8)
                     });
                 }

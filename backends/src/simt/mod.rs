@@ -33,6 +33,10 @@
 //! lanes touching the same element coalesce (one sector per 8 lanes). Everything else (scalars, register
 //! vectors, arrays indexed only by constants) is in registers and moves no sectors.
 //!
+//! **Caches** ([`cache`], [`trace`]): each warp's sectors are also recorded at addresses of one space, and
+//! replayed through a profile's per-SM L1s and shared L2 ([`SimtRun::cached`]), which gives the sectors
+//! each level serves and a time model that charges each level at its own bandwidth ([`model`]).
+//!
 //! **Registers** ([`registers`]): the most 32-bit words live at once per lane, by liveness over the
 //! structured form, or ptxas's count of lalo's PTX where asked and installed ([`calibrate`]). **Time**
 //! ([`model`]): a roofline over named GPU profiles.
@@ -42,6 +46,7 @@ pub mod calibrate;
 mod exec;
 pub mod model;
 mod regs;
+pub mod trace;
 
 pub use calibrate::{ProfileRegisters, RegistersFrom, WeightedSass};
 pub use regs::{registers, Registers};
@@ -69,6 +74,9 @@ pub struct SimtOptions {
     pub threads: usize,
     /// Where each profile's registers per thread come from.
     pub registers: RegistersFrom,
+    /// Record every warp's sector trace for the cache model ([`trace`]; up to
+    /// [`trace::MAX_TRACED_ACCESSES`]).
+    pub trace: bool,
 }
 
 impl Default for SimtOptions {
@@ -79,6 +87,7 @@ impl Default for SimtOptions {
             bounds: BoundsPolicy::Restrict,
             threads: 0,
             registers: RegistersFrom::Estimate,
+            trace: true,
         }
     }
 }
@@ -207,6 +216,8 @@ pub struct SimtRun {
     pub registers: Registers,
     /// The registers each profile is modelled with, in [`model::PROFILES`] order.
     pub profiles: Vec<ProfileRegisters>,
+    /// Every warp's sector trace, or why there is none.
+    pub traces: Result<trace::Traces, String>,
 }
 
 impl SimtRun {
@@ -216,6 +227,20 @@ impl SimtRun {
             .iter()
             .zip(&self.profiles)
             .map(|(p, r)| (p, r, model::estimate_with(&self.counters, r.registers, p)))
+            .collect()
+    }
+
+    /// The modelled time on each profile with its caches (the traces replayed through its hierarchy), in
+    /// [`model::PROFILES`] order; why not, where the run has no trace.
+    pub fn cached(&self) -> Vec<Result<model::CachedEstimate, String>> {
+        model::PROFILES
+            .iter()
+            .zip(&self.profiles)
+            .map(|(p, r)| {
+                let traces = self.traces.as_ref().map_err(Clone::clone)?;
+                let h = traces.replay(&p.hierarchy())?;
+                Ok(model::estimate_cached(&self.counters, &h, r.registers, p))
+            })
             .collect()
     }
 }
@@ -266,7 +291,7 @@ pub fn run_kernel(k: &Kernel, inputs: &Inputs, opts: &SimtOptions) -> Result<Sim
     check_inputs(k, inputs)?;
     let f = structured::build(k, opts.bounds)?;
     let registers = registers(&f);
-    let (outputs, counters) = exec::run(k, &f, inputs, opts)?;
+    let (outputs, counters, traces) = exec::run(k, &f, inputs, opts)?;
     let profiles =
         calibrate::profile_registers(k, &f, opts.bounds, &registers, opts.registers, &counters);
     Ok(SimtRun {
@@ -274,5 +299,6 @@ pub fn run_kernel(k: &Kernel, inputs: &Inputs, opts: &SimtOptions) -> Result<Sim
         counters,
         registers,
         profiles,
+        traces,
     })
 }

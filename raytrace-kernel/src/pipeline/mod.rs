@@ -37,8 +37,8 @@ pub use config::{Backend, RenderConfig, StackSize};
 pub use lower::{gpu_kernel, gpu_ray_kernel, GpuKernel};
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
-    CompileMs, ModelledReport, RaysReport, ReferenceReport, RenderOutcome, Report, SectorsReport,
-    SimtReport,
+    CacheReport, CompileMs, ModelledReport, RaysReport, ReferenceReport, RenderOutcome, Report,
+    SectorsReport, SimtReport,
 };
 
 use anyhow::{bail, ensure, Context, Result};

@@ -176,6 +176,33 @@ pub struct ModelledReport {
     pub sass_instructions_per_ray: Option<f64>,
     /// Of them, local-memory ones (`LDL` + `STL`) per ray.
     pub sass_local_per_ray: Option<f64>,
+    /// The model with this profile's caches (the run's sector trace replayed through its L1s and L2);
+    /// `null` where the run has no trace, `cache_note` says why.
+    pub cache: Option<CacheReport>,
+    /// Why there is no `cache`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cache_note: Option<String>,
+}
+
+/// One profile's model with caches ([`model::estimate_cached`]): the time and what each level served.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CacheReport {
+    /// The modelled frame time in milliseconds.
+    pub ms: f64,
+    /// The memory term: the slowest level at its bandwidth, latency hiding included.
+    pub memory_ms: f64,
+    /// Sectors looked up in the L1s per ray (loads and local stores; global stores bypass them).
+    pub l1_sectors_per_ray: f64,
+    /// Of them, the fraction that hit.
+    pub l1_hit_rate: f64,
+    /// Sectors looked up in the L2 per ray (L1 load misses, global stores, L1 write-backs).
+    pub l2_sectors_per_ray: f64,
+    /// Of them, the fraction that hit.
+    pub l2_hit_rate: f64,
+    /// Sectors read from and written to DRAM per ray.
+    pub dram_sectors_per_ray: f64,
+    /// The hit-weighted latency the memory term hides, in cycles.
+    pub latency_cycles: f64,
 }
 
 /// What the SIMT model counted over one frame ([`lalo_backends::simt`] states the rules).
@@ -242,7 +269,8 @@ impl SimtReport {
             modelled: run
                 .modelled()
                 .into_iter()
-                .map(|(p, r, e)| ModelledReport {
+                .zip(run.cached())
+                .map(|((p, r, e), cached)| ModelledReport {
                     profile: p.key,
                     ms: e.ms,
                     issue_ms: e.issue_ms,
@@ -253,6 +281,20 @@ impl SimtReport {
                     registers_note: r.note.clone(),
                     sass_instructions_per_ray: r.sass.map(|w| per(w.instructions as f64)),
                     sass_local_per_ray: r.sass.map(|w| per(w.local as f64)),
+                    cache_note: cached.as_ref().err().cloned(),
+                    cache: cached.ok().map(|c| {
+                        let h = &c.counts;
+                        CacheReport {
+                            ms: c.ms,
+                            memory_ms: c.memory_ms,
+                            l1_sectors_per_ray: per((h.l1.hits + h.l1.misses) as f64),
+                            l1_hit_rate: h.l1.hit_rate(),
+                            l2_sectors_per_ray: per((h.l2.hits + h.l2.misses) as f64),
+                            l2_hit_rate: h.l2.hit_rate(),
+                            dram_sectors_per_ray: per((h.dram_read + h.dram_write) as f64),
+                            latency_cycles: c.latency_cycles,
+                        }
+                    }),
                 })
                 .collect(),
         }
