@@ -327,7 +327,11 @@ fn replayed(src: &str, buffers: Vec<BufferData>, groups: u32) -> simt::cache::Hi
     };
     let run = simt_run(&k, &inputs, &SimtOptions::default());
     let p = model::profile("rtx3070_laptop").unwrap();
-    run.traces.as_ref().unwrap().replay(&p.hierarchy()).unwrap()
+    run.traces
+        .as_ref()
+        .unwrap()
+        .replay(&p.hierarchy(32))
+        .unwrap()
 }
 
 /// Every lane of 100 workgroups (200 warps, dealt round robin to 40 SMs) reads `a[0]`: each SM's L1
@@ -381,7 +385,12 @@ fn local_memory_written_and_read_back_stays_in_the_l1() {
         run.counters.sectors
     );
     let p = model::profile("rtx3070_laptop").unwrap();
-    let c = run.traces.as_ref().unwrap().replay(&p.hierarchy()).unwrap();
+    let c = run
+        .traces
+        .as_ref()
+        .unwrap()
+        .replay(&p.hierarchy(32))
+        .unwrap();
     // Loads of `a` (4 sectors a warp) miss; local stores fill and reads hit, so the L1 misses are the
     // input's plus each local sector's first store.
     let input = run.counters.sectors.inputs[0];

@@ -338,6 +338,14 @@ impl Row {
                 csv::float(m.and_then(|m| m.sass_instructions_per_ray)),
                 csv::float(m.and_then(|m| m.sass_local_per_ray)),
             ]);
+            let c = m.and_then(|m| m.cache.as_ref());
+            out.extend([
+                csv::float(c.map(|c| c.ms)),
+                csv::float(c.map(|c| c.l1_hit_rate)),
+                csv::float(c.map(|c| c.l2_hit_rate)),
+                csv::float(c.map(|c| c.l2_sectors_per_ray)),
+                csv::float(c.map(|c| c.dram_sectors_per_ray)),
+            ]);
         }
         out.extend([self.status.clone(), self.error.clone()]);
         out

@@ -3,8 +3,8 @@
 //!
 //! A row is the pipeline's report flattened (`compile_ms.lower` is `compile_ms_lower`), with a few columns
 //! of the sweep's own ([`HEAD_EXTRA`]), a pair of columns per robustness feature (sorted by name), the
-//! `--robust` choice, the rays traced ([`RAY_COLUMNS`]), the SIMT model's columns ([`SIMT_COUNTERS`], then per profile of [`PROFILES`]
-//! `simt_ms_KEY`, `simt_registers_KEY` and `simt_registers_source_KEY`) and `status` and `error`.
+//! `--robust` choice, the rays traced ([`RAY_COLUMNS`]), the SIMT model's columns ([`SIMT_COUNTERS`], then
+//! per profile of [`PROFILES`] the columns of [`simt_profile_columns`]) and `status` and `error`.
 
 use lalo_backends::simt::model::PROFILES;
 use lalo_raytrace::pipeline::SimtReport;
@@ -138,15 +138,21 @@ pub fn robust_features() -> Vec<&'static str> {
 }
 
 /// The per-profile columns of a profile with key `key`: the modelled ms, the registers per thread it was
-/// modelled with and where they came from (`ptxas` or `estimate`), and ptxas's SASS on the run per ray
-/// (warp instructions and local-memory ones, each statement's SASS times the model's count of it).
-pub fn simt_profile_columns(key: &str) -> [String; 5] {
+/// modelled with and where they came from (`ptxas` or `estimate`), ptxas's SASS on the run per ray
+/// (warp instructions and local-memory ones, each statement's SASS times the model's count of it), and the
+/// model with the profile's caches: its ms, the L1's and L2's hit rates, and L2 and DRAM sectors per ray.
+pub fn simt_profile_columns(key: &str) -> [String; 10] {
     [
         simt_ms_column(key),
         format!("simt_registers_{key}"),
         format!("simt_registers_source_{key}"),
         format!("simt_sass_instructions_per_ray_{key}"),
         format!("simt_sass_local_per_ray_{key}"),
+        format!("simt_cache_ms_{key}"),
+        format!("simt_l1_hit_rate_{key}"),
+        format!("simt_l2_hit_rate_{key}"),
+        format!("simt_l2_sectors_per_ray_{key}"),
+        format!("simt_dram_sectors_per_ray_{key}"),
     ]
 }
 

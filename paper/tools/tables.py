@@ -154,6 +154,29 @@ def simt_table(path):
                    f"{ratio(r['simt_sass_instructions_per_ray_rtx3070_laptop'], num(model_i))} | "
                    f"{ratio(r['simt_sass_instructions_per_ray_h100_sxm'], num(model_i))} | {fixed(model_l, 1)} | "
                    f"{ratio(r['simt_sass_local_per_ray_rtx3070_laptop'], num(model_l), 1)} |")
+    # Data with the caches' columns: the same run replayed through each profile's L1s and L2.
+    if "simt_cache_ms_rtx3070_laptop" not in header:
+        return out
+    out += ["", "With each profile's caches (the run's sectors replayed through a per-SM L1 and the shared L2): "
+            "hit rates, L2 and DRAM sectors per ray, and the modelled frame time beside the DRAM-only one "
+            "(ratio: DRAM-only / cached).", "",
+            "| lowering | N | L1 hit sm_86 | L2 hit sm_86 | L2 sectors/ray sm_86 | DRAM sectors/ray sm_86 | "
+            "RTX 3070 Laptop ms cached (ratio) | L1 hit sm_90 | DRAM sectors/ray sm_90 | H100 SXM ms cached (ratio) |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        if r["backend"] != "simt" or r["status"] != "ok":
+            continue
+        g = lambda c, d: fixed(r.get(f"simt_{c}"), d)
+
+        def cached(k):
+            c, flat = num(r.get(f"simt_cache_ms_{k}")), num(r.get(f"simt_ms_{k}"))
+            return "-" if c is None or flat is None or not c else f"{c:.3f} ({flat / c:.1f}x)"
+
+        out.append(f"| {label(r)} | {r['stack_size']} | {g('l1_hit_rate_rtx3070_laptop', 3)} | "
+                   f"{g('l2_hit_rate_rtx3070_laptop', 3)} | {g('l2_sectors_per_ray_rtx3070_laptop', 1)} | "
+                   f"{g('dram_sectors_per_ray_rtx3070_laptop', 1)} | {cached('rtx3070_laptop')} | "
+                   f"{g('l1_hit_rate_h100_sxm', 3)} | {g('dram_sectors_per_ray_h100_sxm', 1)} | "
+                   f"{cached('h100_sxm')} |")
     return out
 
 

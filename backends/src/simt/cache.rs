@@ -12,9 +12,9 @@
 //!   model's stores write whole sectors' worth of a warp). A miss on a load reads the sector from DRAM; a
 //!   dirty sector is written to DRAM when its line is evicted, and every dirty sector left at the end is
 //!   written too (the kernel's results must reach memory).
-//! - **Interleaving**: warps are placed on SMs by the caller; each round every SM, in order, issues the next
-//!   memory instruction of its next warp, round robin over the SM's warps that have instructions left.
-//!   All of an SM's warps are resident at once (no occupancy limit yet).
+//! - **Interleaving**: warps are placed on SMs by the caller, and an SM holds `resident` of them at once
+//!   (the occupancy its registers allow), taking the next in launch order when one ends. Each round every
+//!   SM, in order, issues the next memory instruction of its next resident warp, round robin.
 //! - **Shared memory**: 32 banks of 4-byte words; an instruction takes as many wavefronts as the most
 //!   distinct words any one bank serves (lanes reading one word share it) ([`shared_wavefronts`]).
 
@@ -240,6 +240,8 @@ pub struct Hierarchy {
     pub l1: CacheShape,
     /// The L2.
     pub l2: CacheShape,
+    /// Warps resident on an SM at once (0: all of its warps).
+    pub resident: u32,
 }
 
 impl Hierarchy {
@@ -260,14 +262,19 @@ impl Hierarchy {
             .collect::<Result<_, _>>()?;
         let mut l2 = SectorCache::new(self.l2)?;
         let mut dram = (0u64, 0u64);
-        // Per SM: its warps' traces and where each stands.
-        let mut queues: Vec<Vec<(&[Access], usize)>> = vec![Vec::new(); sms];
+        // Per SM: its warps' traces in launch order, and the resident ones with where each stands.
+        let mut queues: Vec<std::collections::VecDeque<&[Access]>> = vec![Default::default(); sms];
         for (sm, trace) in warps {
             if sm as usize >= sms {
                 return Err(format!("a warp on SM {sm} of {sms}"));
             }
-            queues[sm as usize].push((trace, 0));
+            queues[sm as usize].push_back(trace);
         }
+        let resident = match self.resident {
+            0 => usize::MAX,
+            r => r as usize,
+        };
+        let mut active: Vec<Vec<(&[Access], usize)>> = vec![Vec::new(); sms];
         let mut turn = vec![0usize; sms];
         let to_l2 = |l2: &mut SectorCache, s: u64, op: Op, dram: &mut (u64, u64)| {
             let store = matches!(op, Op::Store | Op::LocalStore);
@@ -279,16 +286,21 @@ impl Hierarchy {
         };
         loop {
             let mut issued = false;
-            for (sm, q) in queues.iter_mut().enumerate() {
-                let n = q.len();
-                // The SM's next warp with an instruction left, round robin.
-                let Some(k) = (0..n)
-                    .map(|d| (turn[sm] + d) % n)
-                    .find(|&k| q[k].1 < q[k].0.len())
-                else {
+            for (sm, q) in active.iter_mut().enumerate() {
+                // Finished warps leave; waiting ones take their places.
+                q.retain(|(t, at)| *at < t.len());
+                while q.len() < resident {
+                    match queues[sm].pop_front() {
+                        Some([]) => {}
+                        Some(t) => q.push((t, 0)),
+                        None => break,
+                    }
+                }
+                if q.is_empty() {
                     continue;
-                };
-                turn[sm] = (k + 1) % n;
+                }
+                let k = turn[sm] % q.len();
+                turn[sm] = k + 1;
                 let (trace, at) = &mut q[k];
                 let a = trace[*at];
                 *at += 1;
@@ -363,6 +375,7 @@ mod tests {
 
     const SMALL: Hierarchy = Hierarchy {
         sms: 2,
+        resident: 0,
         // 2 sets of 2 lines.
         l1: CacheShape {
             bytes: 512,
@@ -449,6 +462,31 @@ mod tests {
             .unwrap();
         assert_eq!(c.l1.misses, 2);
         assert_eq!(c.l2, LevelCounts { hits: 1, misses: 1 });
+    }
+
+    /// With one warp resident per SM the warps run one after another: warp 1 rereads what warp 0 left in
+    /// the 4-line L1 before warp 2 evicts it; with all resident, their interleaved streams evict each other.
+    #[test]
+    fn residency_decides_what_the_l1_still_holds() {
+        // Each warp reads lines 0..4 of its own set of sectors twice (4 lines = the whole L1).
+        let lines = |w: u64| (0..4).map(move |l| load((w * 4 + l) * 4));
+        let warps: Vec<(u32, Vec<Access>)> = (0..3)
+            .map(|w| (0, lines(w).chain(lines(w)).collect()))
+            .collect();
+        let one = Hierarchy {
+            sms: 1,
+            resident: 1,
+            ..SMALL
+        };
+        assert_eq!(
+            one.replay(&warps).unwrap().l1,
+            LevelCounts {
+                hits: 12,
+                misses: 12
+            }
+        );
+        let all = Hierarchy { resident: 0, ..one };
+        assert_eq!(all.replay(&warps).unwrap().l1.hits, 0);
     }
 
     #[test]

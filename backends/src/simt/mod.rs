@@ -238,7 +238,7 @@ impl SimtRun {
             .zip(&self.profiles)
             .map(|(p, r)| {
                 let traces = self.traces.as_ref().map_err(Clone::clone)?;
-                let h = traces.replay(&p.hierarchy())?;
+                let h = traces.replay(&p.hierarchy(r.registers))?;
                 Ok(model::estimate_cached(&self.counters, &h, r.registers, p))
             })
             .collect()

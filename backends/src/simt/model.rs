@@ -141,12 +141,14 @@ pub struct Memory {
 }
 
 impl Profile {
-    /// The hierarchy the SIMT model's traces are replayed through on this GPU.
-    pub fn hierarchy(&self) -> Hierarchy {
+    /// The hierarchy the SIMT model's traces are replayed through on this GPU, for a kernel of `registers`
+    /// per thread (its occupancy decides how many warps an SM holds at once).
+    pub fn hierarchy(&self, registers: u32) -> Hierarchy {
         Hierarchy {
             sms: self.sms,
             l1: self.memory.l1,
             l2: self.memory.l2,
+            resident: occupancy_of(registers, &self.sm).warps.max(1),
         }
     }
 }
