@@ -122,7 +122,10 @@ impl BindingLayout {
         for (i, b) in k.outputs.iter().enumerate() {
             push(BindingKind::Output(i as u32), &b.name, b.elem);
         }
-        if k.scratch.is_some() {
+        // Workgroup-stack's scratch is workgroup memory, declared by the shader, not bound.
+        if k.scratch
+            .is_some_and(|s| s.layout != lalo_ir::ScratchLayout::Workgroup)
+        {
             push(BindingKind::Scratch, "scratch", Scalar::U32);
         }
         let words = PARAMS_HEADER_WORDS + k.params.len() as u32;

@@ -19,7 +19,9 @@ pub mod verify;
 
 pub use arena::{Arena, Handle};
 pub use expr::{Axis, Expr, ExprId, Literal, PrimOp, Var, VarId};
-pub use module::{Grid, Input, Kernel, Module, Output, Param, Scratch, ScratchLayout};
+pub use module::{
+    Grid, Input, Kernel, Module, Output, Param, Scratch, ScratchLayout, WORKGROUP_INVOCATIONS,
+};
 pub use span::Span;
 pub use types::{Scalar, Type, MAX_VEC_LEN};
 

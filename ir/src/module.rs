@@ -62,12 +62,58 @@ pub enum ScratchLayout {
     ThreadMajor,
     /// Element `j` of invocation `tid` is at `j * invocations + tid`: neighbours' elements are adjacent.
     Interleaved,
+    /// Each workgroup has memory of its own ([`WORKGROUP_INVOCATIONS`] slabs, workgroup memory on a GPU):
+    /// element `j` of the invocation with local index `lid` is at `j * WORKGROUP_INVOCATIONS + lid` of it,
+    /// so the lanes of a warp touch consecutive words (different banks).
+    Workgroup,
+}
+
+/// Invocations of the workgroup a kernel runs in: 8x8 for a 2D grid, 64 for a 1D one
+/// ([`Grid::workgroup`]); what a workgroup's memory is sized for.
+pub const WORKGROUP_INVOCATIONS: u32 = 64;
+
+impl Grid {
+    /// The workgroup the kernel runs in: `(8, 8)` for a 2D grid, `(64, 1)` for a 1D one.
+    pub fn workgroup(&self) -> (u32, u32) {
+        if self.dims == 2 {
+            (8, 8)
+        } else {
+            (WORKGROUP_INVOCATIONS, 1)
+        }
+    }
 }
 
 impl Scratch {
-    /// Exact size in bytes of the scratch buffer for `invocations` invocations.
+    /// Exact size in bytes of a global scratch buffer for `invocations` invocations (for the workgroup
+    /// layout, of one workgroup's memory: [`Scratch::workgroup_bytes`]).
     pub fn bytes(&self, invocations: u64) -> u64 {
-        invocations * u64::from(self.per_invocation) * 4
+        match self.layout {
+            ScratchLayout::Workgroup => self.workgroup_bytes(),
+            _ => invocations * u64::from(self.per_invocation) * 4,
+        }
+    }
+
+    /// Bytes of one workgroup's memory ([`WORKGROUP_INVOCATIONS`] slabs).
+    pub fn workgroup_bytes(&self) -> u64 {
+        u64::from(WORKGROUP_INVOCATIONS) * u64::from(self.per_invocation) * 4
+    }
+
+    /// Words of memory a CPU backend that runs workgroups side by side gives a `grid` of a kernel of `dims`
+    /// dimensions: one slab per invocation, for the workgroup layout one workgroup's memory per workgroup.
+    pub fn words_for_grid(&self, grid: (u32, u32), dims: u8) -> u64 {
+        let per = u64::from(self.per_invocation);
+        match self.layout {
+            ScratchLayout::Workgroup => {
+                let (wx, wy) = Grid {
+                    dims,
+                    default: None,
+                }
+                .workgroup();
+                let groups = u64::from(grid.0.div_ceil(wx)) * u64::from(grid.1.div_ceil(wy));
+                groups * u64::from(WORKGROUP_INVOCATIONS) * per
+            }
+            _ => u64::from(grid.0) * u64::from(grid.1) * per,
+        }
     }
 }
 

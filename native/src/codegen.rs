@@ -34,6 +34,17 @@ use std::collections::{HashMap, HashSet};
 pub(crate) struct CtxLayout {
     pub inputs: u32,
     pub outputs: u32,
+    /// For workgroup-stack's scratch: the workgroup's `(width, height)` and its words; each workgroup's
+    /// slabs are then their own block of the scratch buffer, so that workgroups on other threads never
+    /// share a word.
+    pub workgroup: Option<((u32, u32), u32)>,
+}
+
+/// The [`CtxLayout::workgroup`] of `k`: its workgroup and words, for workgroup-stack's scratch.
+pub(crate) fn workgroup_of(k: &lalo_ir::Kernel) -> Option<((u32, u32), u32)> {
+    k.scratch
+        .filter(|s| s.layout == lalo_ir::ScratchLayout::Workgroup)
+        .map(|s| (k.grid.workgroup(), (s.workgroup_bytes() / 4) as u32))
 }
 
 impl CtxLayout {
@@ -100,6 +111,17 @@ enum LocalRepr {
 
 const TRUSTED: MemFlagsData = MemFlagsData::trusted();
 
+/// Workgroup-stack's scratch in the native code: which block of the buffer an invocation's workgroup owns.
+#[derive(Clone, Copy)]
+struct Workgroup {
+    /// The workgroup's width and height.
+    shape: (u32, u32),
+    /// Words of one workgroup's slabs.
+    words: u32,
+    /// Workgroups per row of the grid.
+    per_row: Value,
+}
+
 /// Prints `f` into `func` (a function with [`signature`]).
 pub(crate) fn print(
     f: &Function,
@@ -146,6 +168,19 @@ pub(crate) fn print(
         let last = b.ins().isub(len, one);
         (ptr, last)
     };
+    // Workgroups per row of the grid (the uniform block's word 0 is the grid's width).
+    let workgroup = layout.workgroup.map(|((wx, wy), words)| {
+        let width = b
+            .ins()
+            .load(types::I32, TRUSTED.with_readonly(), uniform_ptr, 0);
+        let up = b.ins().iadd_imm_u(width, i64::from(wx - 1));
+        let per_row = b.ins().udiv_imm_u(up, i64::from(wx));
+        Workgroup {
+            shape: (wx, wy),
+            words,
+            per_row,
+        }
+    });
 
     // Values that do not change over the call: constants, uniform words, input lengths.
     let mut vals: Vec<Option<Repr>> = vec![None; f.values.len()];
@@ -199,6 +234,7 @@ pub(crate) fn print(
         inputs,
         outputs,
         scratch,
+        workgroup,
         x,
         y,
         latch,
@@ -284,6 +320,8 @@ struct Translator<'f, 'b> {
     outputs: Vec<Value>,
     /// The scratch buffer's pointer and last word index.
     scratch: (Value, Value),
+    /// Workgroup-stack's per-workgroup blocks of the scratch buffer.
+    workgroup: Option<Workgroup>,
     x: Value,
     y: Value,
     /// Where a `return` goes: the next invocation.
@@ -686,7 +724,16 @@ impl Translator<'_, '_> {
 
     fn scratch_addr(&mut self, i: ValueId) -> Value {
         let (ptr, last) = self.scratch;
-        let at = self.s(i);
+        let mut at = self.s(i);
+        if let Some(w) = self.workgroup {
+            // Offsets are within one workgroup's slabs: add the invocation's workgroup's block.
+            let gx = self.b.ins().udiv_imm_u(self.x, i64::from(w.shape.0));
+            let gy = self.b.ins().udiv_imm_u(self.y, i64::from(w.shape.1));
+            let row = self.b.ins().imul(gy, w.per_row);
+            let group = self.b.ins().iadd(row, gx);
+            let base = self.b.ins().imul_imm_u(group, i64::from(w.words));
+            at = self.b.ins().iadd(at, base);
+        }
         let at = self.b.ins().umin(at, last);
         self.word_addr(ptr, at)
     }

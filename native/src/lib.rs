@@ -167,6 +167,7 @@ fn clif_function(
     let layout = codegen::CtxLayout {
         inputs: k.inputs.len() as u32,
         outputs: k.outputs.len() as u32,
+        workgroup: codegen::workgroup_of(k),
     };
     let mut func = ClifFunction::with_name_signature(
         UserFuncName::testcase(k.name.as_str()),

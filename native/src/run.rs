@@ -90,7 +90,7 @@ impl NativeKernel {
         let total = width as usize * height as usize;
         let scratch_words = k
             .scratch
-            .map_or(0, |s| total as u64 * u64::from(s.per_invocation));
+            .map_or(0, |s| s.words_for_grid(inputs.grid, k.grid.dims));
         if scratch_words > u64::from(u32::MAX) {
             return Err(NativeError::Options(format!(
                 "a scratch buffer of {scratch_words} words is beyond the 32-bit offsets of the kernel"
@@ -105,6 +105,7 @@ impl NativeKernel {
         let layout = CtxLayout {
             inputs: k.inputs.len() as u32,
             outputs: k.outputs.len() as u32,
+            workgroup: crate::codegen::workgroup_of(k),
         };
         let mut table = vec![0u64; layout.words() as usize];
         table[CtxLayout::UNIFORM as usize] = uniform.as_ptr() as u64;

@@ -91,6 +91,30 @@ impl Gpu {
         let Some(s) = k.scratch else {
             return Ok(whole());
         };
+        if s.layout == ScratchLayout::Workgroup {
+            // Workgroup memory: one workgroup's slabs, within the adapter's limit for a workgroup.
+            let (size, limit) = (
+                s.workgroup_bytes(),
+                u64::from(limits.max_compute_workgroup_storage_size),
+            );
+            if size > limit {
+                return Err(GpuError::BufferTooLarge {
+                    kernel: k.name.clone(),
+                    buffer: "workgroup stack".into(),
+                    size,
+                    limit,
+                    limit_name: "max_compute_workgroup_storage_size",
+                    adapter: self.adapter.name.clone(),
+                    note: format!(
+                        "; {} words per invocation for {} invocations (a smaller stack, or global-stack, fits)",
+                        s.per_invocation,
+                        lalo_ir::WORKGROUP_INVOCATIONS
+                    )
+                    .into(),
+                });
+            }
+            return Ok(whole());
+        }
         let (limit, limit_name) = scratch_limit(limits, o);
         let size = s.bytes(invocations);
         if size <= limit {
@@ -112,6 +136,7 @@ impl Gpu {
                  split into dispatches that fit)"
                     .into(),
             )),
+            ScratchLayout::Workgroup => unreachable!("workgroup memory is planned above"),
             ScratchLayout::ThreadMajor => {
                 let slab = u64::from(s.per_invocation) * 4;
                 tiles::plan_scratch(inputs.grid, wg, max_groups, s.per_invocation, limit / slab)

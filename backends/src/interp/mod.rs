@@ -277,7 +277,12 @@ pub fn run_kernel(
     let var_names: Vec<String> = k.vars.iter().map(|(_, v)| v.name.clone()).collect();
     let (width, height) = inputs.grid;
     let total = width as usize * height as usize;
-    let scratch_words = k.scratch.map_or(0, |s| total * s.per_invocation as usize);
+    // Invocations with scratch run one after another: one workgroup's memory serves every workgroup (each
+    // invocation writes a word before it reads it, and only its own).
+    let scratch_words = k.scratch.map_or(0, |s| match s.layout {
+        lalo_ir::ScratchLayout::Workgroup => (s.workgroup_bytes() / 4) as usize,
+        _ => total * s.per_invocation as usize,
+    });
     let outs = k.outputs.len();
 
     // Runs invocations `range` (linear indices) on one thread into `words` (interleaved outputs).

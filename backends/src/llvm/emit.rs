@@ -93,7 +93,11 @@ impl<'a> Printer<'a> {
         for i in 0..self.k.outputs.len() {
             params.push(format!("ptr addrspace(1) %out{i}"));
         }
-        if self.k.scratch.is_some() {
+        if self
+            .k
+            .scratch
+            .is_some_and(|s| s.layout != lalo_ir::ScratchLayout::Workgroup)
+        {
             params.push("ptr addrspace(1) %scratch".to_string());
         }
         for (l, local) in self.f.locals.iter().enumerate() {
@@ -111,6 +115,18 @@ impl<'a> Printer<'a> {
         );
         out.push_str("target datalayout = \"e-i64:64-i128:128-v16:16-v32:32-n16:32:64\"\n");
         out.push_str("target triple = \"nvptx64-nvidia-cuda\"\n\n");
+        if let Some(s) = self
+            .k
+            .scratch
+            .filter(|s| s.layout == lalo_ir::ScratchLayout::Workgroup)
+        {
+            // Workgroup-stack's scratch: one workgroup's slabs in shared memory (address space 3).
+            let _ = writeln!(
+                out,
+                "@scratch_wg = internal addrspace(3) global [{} x i32] undef, align 4\n",
+                s.workgroup_bytes() / 4
+            );
+        }
         let _ = writeln!(out, "define void {name}({}) {{\nentry:", params.join(", "));
         out.push_str(&self.body);
         out.push_str("}\n\n");
@@ -193,13 +209,25 @@ impl<'a> Printer<'a> {
 
     /// `%t = zext i32 index to i64; %p = getelementptr T, ptr addrspace(1) base, i64 %t`: the address.
     fn element_ptr(&mut self, base: &str, index: &str) -> String {
+        self.element_ptr_in(1, base, index)
+    }
+
+    fn element_ptr_in(&mut self, space: u32, base: &str, index: &str) -> String {
         let wide = self.temp();
         self.line(&format!("{wide} = zext i32 {index} to i64"));
         let p = self.temp();
         self.line(&format!(
-            "{p} = getelementptr i32, ptr addrspace(1) {base}, i64 {wide}"
+            "{p} = getelementptr i32, ptr addrspace({space}) {base}, i64 {wide}"
         ));
         p
+    }
+
+    /// The scratch's address space and base: the `%scratch` parameter (1), or `@scratch_wg` (3).
+    fn scratch_base(&self) -> (u32, &'static str) {
+        match self.k.scratch {
+            Some(s) if s.layout == lalo_ir::ScratchLayout::Workgroup => (3, "@scratch_wg"),
+            _ => (1, "%scratch"),
+        }
     }
 
     fn block(&mut self, b: &Block) {
@@ -230,9 +258,10 @@ impl<'a> Printer<'a> {
             }
             Stmt::ScratchStore(i, x) => {
                 let i = self.v(*i);
-                let p = self.element_ptr("%scratch", &i);
+                let (space, base) = self.scratch_base();
+                let p = self.element_ptr_in(space, base, &i);
                 let x = self.typed(*x);
-                self.line(&format!("store {x}, ptr addrspace(1) {p}"));
+                self.line(&format!("store {x}, ptr addrspace({space}) {p}"));
             }
             Stmt::Output {
                 output,
@@ -395,8 +424,9 @@ impl<'a> Printer<'a> {
             }
             Inst::ScratchLoad(i) => {
                 let i = self.v(i);
-                let p = self.element_ptr("%scratch", &i);
-                format!("load {}, ptr addrspace(1) {p}", ty(out))
+                let (space, base) = self.scratch_base();
+                let p = self.element_ptr_in(space, base, &i);
+                format!("load {}, ptr addrspace({space}) {p}", ty(out))
             }
         };
         self.line(&format!("{d} = {text}"));

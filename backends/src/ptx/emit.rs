@@ -39,6 +39,8 @@ pub(super) struct Printer<'a> {
     inputs: Vec<(String, String)>,
     outputs: Vec<String>,
     scratch: Option<String>,
+    /// The scratch's state space: `global` (a parameter's buffer) or `shared` (workgroup-stack).
+    scratch_space: &'static str,
     /// Array locals as per-element registers ([`ArrayStorage::Registers`]).
     arrays_in_registers: bool,
     /// With line info: each statement's `.loc` line is its number plus one.
@@ -80,6 +82,7 @@ impl<'a> Printer<'a> {
             inputs: Vec::new(),
             outputs: Vec::new(),
             scratch: None,
+            scratch_space: "global",
             arrays_in_registers: false,
             lines: None,
         }
@@ -99,7 +102,7 @@ impl<'a> Printer<'a> {
         for i in 0..self.k.outputs.len() {
             params.push(format!(".param .u64 p_out{i}"));
         }
-        if self.k.scratch.is_some() {
+        if self.k.scratch.is_some_and(|s| !workgroup(&s)) {
             params.push(".param .u64 p_scratch".to_string());
         }
         self.entry();
@@ -185,8 +188,18 @@ impl<'a> Printer<'a> {
             let ptr = global(self, &format!("p_out{i}"));
             self.outputs.push(ptr);
         }
-        if self.k.scratch.is_some() {
-            self.scratch = Some(global(self, "p_scratch"));
+        match self.k.scratch {
+            Some(s) if workgroup(&s) => {
+                // One workgroup's slabs in shared memory (the CTA's).
+                let words = s.workgroup_bytes() / 4;
+                let _ = writeln!(self.decls, "\t.shared .align 4 .b32 scratch_wg[{words}];");
+                let a = self.addr();
+                self.line(&format!("mov.u64 {a}, scratch_wg;"));
+                self.scratch = Some(a);
+                self.scratch_space = "shared";
+            }
+            Some(_) => self.scratch = Some(global(self, "p_scratch")),
+            None => {}
         }
         for l in 0..self.f.locals.len() {
             let local = &self.f.locals[l];
@@ -316,7 +329,8 @@ impl<'a> Printer<'a> {
                     .clone()
                     .expect("a scratch store has a scratch buffer");
                 let a = self.word_addr(&base, &i);
-                self.line(&format!("st.global.b32 [{a}], {x};"));
+                let space = self.scratch_space;
+                self.line(&format!("st.{space}.b32 [{a}], {x};"));
             }
             Stmt::Output {
                 output,
@@ -529,7 +543,8 @@ impl<'a> Printer<'a> {
                     .expect("a scratch load has a scratch buffer");
                 let a = self.word_addr(&base, &i);
                 let d = self.reg();
-                self.line(&format!("ld.global.b32 {d}, [{a}];"));
+                let space = self.scratch_space;
+                self.line(&format!("ld.{space}.b32 {d}, [{a}];"));
                 vec![d]
             }
         }
@@ -638,4 +653,9 @@ impl<'a> Printer<'a> {
         };
         self.line(&text);
     }
+}
+
+/// Whether `s` is workgroup-stack's scratch (shared memory, not a parameter's buffer).
+fn workgroup(s: &lalo_ir::Scratch) -> bool {
+    s.layout == lalo_ir::ScratchLayout::Workgroup
 }

@@ -9,7 +9,7 @@ use crate::layout::{workgroup_for, PARAMS_HEADER_WORDS};
 use crate::structured::{
     BinOp, Block, Function, Inst, LocalId, StatementIds, Stmt, Ty, UnOp, ValueId,
 };
-use lalo_ir::{Axis, Kernel, Literal, Scalar};
+use lalo_ir::{Axis, Kernel, Literal, Scalar, ScratchLayout};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
@@ -80,6 +80,8 @@ struct Plan<'a> {
     traced: AtomicU64,
     /// Set when [`MAX_TRACED_ACCESSES`] was passed: no trace is given.
     trace_full: AtomicBool,
+    /// Whether the scratch is workgroup memory (workgroup-stack), counted in wavefronts, not sectors.
+    shared_scratch: bool,
 }
 
 /// Which kind of memory an access touches.
@@ -149,6 +151,9 @@ pub(super) fn run(
         trace: opts.trace,
         traced: AtomicU64::new(0),
         trace_full: AtomicBool::new(false),
+        shared_scratch: k
+            .scratch
+            .is_some_and(|s| s.layout == ScratchLayout::Workgroup),
         k,
         f,
         width,
@@ -171,7 +176,15 @@ pub(super) fn run(
         0 => rayon::current_num_threads(),
         n => n,
     };
-    let mut scratch = vec![0u32; k.scratch.map_or(0, |s| total * s.per_invocation as usize)];
+    // Warps with scratch run one after another: one workgroup's memory serves every workgroup, as in the
+    // interpreter.
+    let mut scratch = vec![
+        0u32;
+        k.scratch.map_or(0, |s| match s.layout {
+            ScratchLayout::Workgroup => (s.workgroup_bytes() / 4) as usize,
+            _ => total * s.per_invocation as usize,
+        })
+    ];
     let results = if k.scratch.is_some() || threads <= 1 || total_groups < 8 {
         vec![run_groups(&plan, 0..total_groups, &mut scratch)]
     } else {
@@ -320,6 +333,15 @@ impl Warp<'_, '_> {
         self.c.lane_instructions += u64::from(n) * u64::from(mask.count_ones());
     }
 
+    /// One warp instruction on workgroup memory at the words `word` yields for the active lanes: issued
+    /// once, replayed once per extra wavefront its bank conflicts take.
+    fn shared(&mut self, mask: u64, word: impl Fn(&Self, usize) -> u32) {
+        let waves = super::cache::shared_wavefronts(lanes(mask).map(|l| word(self, l)));
+        self.issue(mask, waves);
+        self.c.shared_instructions += 1;
+        self.c.shared_wavefronts += u64::from(waves);
+    }
+
     /// One warp memory instruction over the sectors `sectors` yields for the active lanes.
     fn access(&mut self, kind: Kind, mask: u64, sector: impl Fn(&Self, usize) -> Option<u64>) {
         self.issue(mask, 1);
@@ -437,9 +459,13 @@ impl Warp<'_, '_> {
                         };
                         *slot = self.val(*x, 0, l);
                     }
-                    self.access(Kind::ScratchStore, m, |w, l| {
-                        Some(u64::from(w.val(*i, 0, l)) / 8)
-                    });
+                    if self.p.shared_scratch {
+                        self.shared(m, |w, l| w.val(*i, 0, l));
+                    } else {
+                        self.access(Kind::ScratchStore, m, |w, l| {
+                            Some(u64::from(w.val(*i, 0, l)) / 8)
+                        });
+                    }
                 }
                 Stmt::Output {
                     output,
@@ -724,9 +750,13 @@ impl Warp<'_, '_> {
                     };
                     self.set(v, 0, l, x);
                 }
-                self.access(Kind::ScratchLoad, m, |s, l| {
-                    Some(u64::from(s.val(i, 0, l)) / 8)
-                });
+                if self.p.shared_scratch {
+                    self.shared(m, |s, l| s.val(i, 0, l));
+                } else {
+                    self.access(Kind::ScratchLoad, m, |s, l| {
+                        Some(u64::from(s.val(i, 0, l)) / 8)
+                    });
+                }
             }
         }
         Ok(())

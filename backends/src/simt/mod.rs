@@ -37,6 +37,9 @@
 //! replayed through a profile's per-SM L1s and shared L2 ([`SimtRun::cached`]), which gives the sectors
 //! each level serves and a time model that charges each level at its own bandwidth ([`model`]).
 //!
+//! **Workgroup memory** (workgroup-stack's scratch): a warp instruction on it is issued once per wavefront
+//! its bank conflicts take ([`cache::shared_wavefronts`]: 32 banks of 4-byte words) and moves no sectors.
+//!
 //! **Registers** ([`registers`]): the most 32-bit words live at once per lane, by liveness over the
 //! structured form, or ptxas's count of lalo's PTX where asked and installed ([`calibrate`]). **Time**
 //! ([`model`]): a roofline over named GPU profiles.
@@ -162,6 +165,11 @@ pub struct Counters {
     pub memory_instructions: u64,
     /// Of them, to local memory.
     pub local_instructions: u64,
+    /// Warp instructions on workgroup memory (workgroup-stack's scratch).
+    pub shared_instructions: u64,
+    /// Wavefronts they took: one each, and one more per extra distinct word a bank serves (bank
+    /// conflicts); each wavefront is an issued instruction.
+    pub shared_wavefronts: u64,
     /// Sectors moved by kind.
     pub sectors: Sectors,
     /// Warp executions (with an active lane) of each statement, by its number
@@ -195,6 +203,8 @@ impl Counters {
         self.lane_instructions += o.lane_instructions;
         self.memory_instructions += o.memory_instructions;
         self.local_instructions += o.local_instructions;
+        self.shared_instructions += o.shared_instructions;
+        self.shared_wavefronts += o.shared_wavefronts;
         self.sectors.add(&o.sectors);
         if self.statements.len() < o.statements.len() {
             self.statements.resize(o.statements.len(), 0);

@@ -382,6 +382,27 @@ impl<'f> Printer<'f> {
                 BindingKind::Scratch => self.scratch = Some(gv),
             }
         }
+        // Workgroup-stack's scratch: one workgroup's slabs in workgroup memory (WGSL zero-initializes it;
+        // the lowering writes every word before it reads it).
+        if let Some(sc) = k
+            .scratch
+            .filter(|s| s.layout == lalo_ir::ScratchLayout::Workgroup)
+        {
+            let words = (sc.workgroup_bytes() / 4) as u32;
+            let ty = self.array_ty(Scalar::U32, Some(words));
+            let gv = self.m.global_variables.append(
+                naga::GlobalVariable {
+                    name: Some("scratch".into()),
+                    space: AddressSpace::WorkGroup,
+                    binding: None,
+                    ty,
+                    init: None,
+                    memory_decorations: Default::default(),
+                },
+                SP,
+            );
+            self.scratch = Some(gv);
+        }
     }
 
     fn declare_locals(&mut self) {

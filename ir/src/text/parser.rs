@@ -319,9 +319,10 @@ impl<'s> Parser<'s> {
                     let layout = match self.tok().kind {
                         TokenKind::Word("thread-major") => ScratchLayout::ThreadMajor,
                         TokenKind::Word("interleaved") => ScratchLayout::Interleaved,
+                        TokenKind::Word("workgroup") => ScratchLayout::Workgroup,
                         TokenKind::Word(w) => {
                             return Err(ParseError::new(
-                                format!("unknown scratch layout `{w}`; the layouts are `thread-major` (the default) and `interleaved`"),
+                                format!("unknown scratch layout `{w}`; the layouts are `thread-major` (the default), `interleaved` and `workgroup`"),
                                 self.tok().span,
                             ))
                         }

@@ -54,6 +54,7 @@ pub fn print_kernel(k: &Kernel) -> String {
         let layout = match s.layout {
             ScratchLayout::ThreadMajor => "",
             ScratchLayout::Interleaved => " interleaved",
+            ScratchLayout::Workgroup => " workgroup",
         };
         let _ = writeln!(
             p.out,

@@ -76,6 +76,9 @@ pub enum Approach {
     GlobalStack(Layout),
     /// A native local array (vector for `N <= 4`, array above), left to the backends.
     VectorLocals,
+    /// A slab of each workgroup's own memory (workgroup memory on a GPU), lane-interleaved, threaded by a
+    /// memory token as global-stack is.
+    WorkgroupStack,
 }
 
 /// How expand-tuples selects element `i`.
@@ -146,6 +149,12 @@ pub const LOWERINGS: &[LoweringInfo] = &[
     LoweringInfo {
         approach: Approach::VectorLocals,
         family: "vector-locals",
+        choice: None,
+        default: true,
+    },
+    LoweringInfo {
+        approach: Approach::WorkgroupStack,
+        family: "workgroup-stack",
         choice: None,
         default: true,
     },
@@ -531,7 +540,9 @@ impl Pass for LowerLocals {
 
     fn stage_after(&self) -> Option<Stage> {
         match self.approach {
-            Approach::ExpandTuples(_) | Approach::GlobalStack(_) => Some(Stage::NoVecs),
+            Approach::ExpandTuples(_) | Approach::GlobalStack(_) | Approach::WorkgroupStack => {
+                Some(Stage::NoVecs)
+            }
             Approach::VectorLocals => None,
         }
     }
@@ -576,19 +587,23 @@ pub fn lower_kernel(
     })?;
     match approach {
         Approach::ExpandTuples(variant) => Ok(expand::expand_kernel(k, &info, variant, bounds)),
-        Approach::GlobalStack(layout) => {
+        Approach::GlobalStack(_) | Approach::WorkgroupStack => {
+            let (slabs, name) = match approach {
+                Approach::GlobalStack(layout) => (stack::Slabs::Global(layout), "global"),
+                _ => (stack::Slabs::Workgroup, "workgroup"),
+            };
             let lin = Linearity::analyze(k, &info);
             if let Some(v) = lin.violations.first() {
                 return Err(error(
                     k,
-                    format!("{v}; global-stack needs each vec used once"),
+                    format!("{v}; {} needs each vec used once", approach.family()),
                     v.span,
                 ));
             }
-            let out = stack::stack_kernel(k, &info, layout, bounds);
+            let out = stack::stack_kernel(k, &info, slabs, bounds);
             if let Some(s) = out.scratch {
                 notes.push(format!(
-                    "kernel `{}`: global stack of {} u32 per invocation",
+                    "kernel `{}`: {name} stack of {} u32 per invocation",
                     k.name, s.per_invocation
                 ));
             }

@@ -18,12 +18,16 @@
 //! index `>= N` reads zero, or stores back the word already there (no branch, as the structured form does
 //! for native arrays); under `unchecked` it is used as it is. Offsets are `tid * P + base + i` (thread-major) or `(base + i) * threads + tid`
 //! (interleaved), with `tid = global_id.y * grid_size.x + global_id.x` and `threads = grid_size.x *
-//! grid_size.y`, bound once at the top of the kernel.
+//! grid_size.y`, bound once at the top of the kernel; for workgroup-stack ([`Slabs::Workgroup`]) they are
+//! `(base + i) * 64 + lid` in the workgroup's own memory, `lid` the invocation's index in its workgroup
+//! (`(global_id.y & 7) * 8 + (global_id.x & 7)` in 2D, `global_id.x & 63` in 1D: dispatches start on
+//! workgroup boundaries, so this is the hardware's local index).
 
 use super::build::{Atom, Lets, Out};
 use super::Layout;
 use lalo_ir::linearity::vec_leaves;
 use lalo_ir::verify::KernelInfo;
+use lalo_ir::WORKGROUP_INVOCATIONS;
 use lalo_ir::{
     Axis, BoundsPolicy, Expr, ExprId, Kernel, Literal, PrimOp, Scalar, Scratch, ScratchLayout,
     Span, Type, VarId,
@@ -46,12 +50,21 @@ struct Leaf {
     fresh: bool,
 }
 
-/// Lowers every vector of `k` (verified as `info`, and linear) to scratch-buffer accesses, out-of-range
+/// Where the slabs of a stack lowering live.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Slabs {
+    /// In the global scratch buffer, in this layout (global-stack).
+    Global(Layout),
+    /// In each workgroup's own memory, lane-interleaved (workgroup-stack).
+    Workgroup,
+}
+
+/// Lowers every vector of `k` (verified as `info`, and linear) to scratch accesses in `layout`, out-of-range
 /// indices as `bounds` says.
 pub(crate) fn stack_kernel(
     k: &Kernel,
     info: &KernelInfo,
-    layout: Layout,
+    layout: Slabs,
     bounds: BoundsPolicy,
 ) -> Kernel {
     let parents = k.use_counts();
@@ -96,15 +109,33 @@ pub(crate) fn stack_kernel(
     let tid_value = out.prim(PrimOp::Add, vec![row, gx], sp);
     lets.0.push((tid, tid_value, sp));
     match layout {
-        Layout::ThreadMajor => {
+        Slabs::Global(Layout::ThreadMajor) => {
             let t = out.add(Expr::Var(tid), sp);
             let p = out.u32(per_invocation, sp);
             let slab_value = out.prim(PrimOp::Mul, vec![t, p], sp);
             lets.0.push((slab, slab_value, sp));
         }
-        Layout::Interleaved => {
+        Slabs::Global(Layout::Interleaved) => {
             let threads_value = out.prim(PrimOp::Mul, vec![w2, h], sp);
             lets.0.push((threads, threads_value, sp));
+        }
+        Slabs::Workgroup => {
+            // The local index, held in `slab`.
+            let (wx, _) = k.grid.workgroup();
+            let x = out.add(Expr::GlobalId(Axis::X), sp);
+            let mx = out.u32(wx - 1, sp);
+            let lx = out.prim(PrimOp::And, vec![x, mx], sp);
+            let lid = if k.grid.dims == 2 {
+                let y = out.add(Expr::GlobalId(Axis::Y), sp);
+                let my = out.u32(WORKGROUP_INVOCATIONS / wx - 1, sp);
+                let ly = out.prim(PrimOp::And, vec![y, my], sp);
+                let w = out.u32(wx, sp);
+                let row = out.prim(PrimOp::Mul, vec![ly, w], sp);
+                out.prim(PrimOp::Add, vec![row, lx], sp)
+            } else {
+                lx
+            };
+            lets.0.push((slab, lid, sp));
         }
     }
     out.k.body = out.wrap(lets, body);
@@ -112,8 +143,9 @@ pub(crate) fn stack_kernel(
         elem: Scalar::U32,
         per_invocation,
         layout: match layout {
-            Layout::ThreadMajor => ScratchLayout::ThreadMajor,
-            Layout::Interleaved => ScratchLayout::Interleaved,
+            Slabs::Global(Layout::ThreadMajor) => ScratchLayout::ThreadMajor,
+            Slabs::Global(Layout::Interleaved) => ScratchLayout::Interleaved,
+            Slabs::Workgroup => ScratchLayout::Workgroup,
         },
     });
     out.k
@@ -122,7 +154,7 @@ pub(crate) fn stack_kernel(
 struct Stacker<'a> {
     src: &'a Kernel,
     info: &'a KernelInfo,
-    layout: Layout,
+    layout: Slabs,
     bounds: BoundsPolicy,
     out: Out,
     parents: Vec<u32>,
@@ -407,15 +439,21 @@ impl Stacker<'_> {
     /// The absolute offset of slab position `pos` (a `u32` node) in this invocation.
     fn offset(&mut self, pos: ExprId, span: Span) -> ExprId {
         match self.layout {
-            Layout::ThreadMajor => {
+            Slabs::Global(Layout::ThreadMajor) => {
                 let slab = self.var(self.slab, span);
                 self.out.prim(PrimOp::Add, vec![slab, pos], span)
             }
-            Layout::Interleaved => {
+            Slabs::Global(Layout::Interleaved) => {
                 let threads = self.var(self.threads, span);
                 let tid = self.var(self.tid, span);
                 let row = self.out.prim(PrimOp::Mul, vec![pos, threads], span);
                 self.out.prim(PrimOp::Add, vec![row, tid], span)
+            }
+            Slabs::Workgroup => {
+                let lid = self.var(self.slab, span);
+                let g = self.out.u32(WORKGROUP_INVOCATIONS, span);
+                let row = self.out.prim(PrimOp::Mul, vec![pos, g], span);
+                self.out.prim(PrimOp::Add, vec![row, lid], span)
             }
         }
     }

@@ -210,10 +210,15 @@ pub(super) fn check_scratch(
     };
     let n = kcfg.stack.max(1) * kcfg.stack_words();
     let pixels = u64::from(width) * u64::from(height);
+    // Workgroup-stack's memory is one workgroup's, whatever the image.
+    let invocations = match s.layout {
+        lalo_ir::ScratchLayout::Workgroup => u64::from(lalo_ir::WORKGROUP_INVOCATIONS),
+        _ => pixels,
+    };
     ensure!(
         s.elem == Scalar::U32
             && s.per_invocation == n
-            && s.bytes(pixels) == pixels * u64::from(n) * 4,
+            && s.bytes(pixels) == invocations * u64::from(n) * 4,
         "the lowered kernel reserves {} {} elements of scratch per pixel; the stack has {n} words \
          (a bug in the lowering)",
         s.per_invocation,

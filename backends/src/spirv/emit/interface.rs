@@ -8,6 +8,20 @@ use rspirv::dr::{Instruction, Operand};
 use rspirv::spirv::{BuiltIn, Decoration, Op, StorageClass, Word};
 
 impl Printer<'_> {
+    /// The scratch's storage class and the indices before an element's: a storage buffer's struct member
+    /// 0, or a Workgroup array directly.
+    pub(super) fn scratch_place(&mut self) -> (StorageClass, Vec<Word>) {
+        if self
+            .k
+            .scratch
+            .is_some_and(|s| s.layout == lalo_ir::ScratchLayout::Workgroup)
+        {
+            (StorageClass::Workgroup, vec![])
+        } else {
+            (StorageClass::StorageBuffer, vec![self.u32c(0)])
+        }
+    }
+
     /// Declares the bindings of `layout` and the invocation id.
     pub(super) fn interface(&mut self, layout: &BindingLayout) {
         let u32_t = self.scalar_ty(Scalar::U32);
@@ -60,6 +74,17 @@ impl Printer<'_> {
                 BindingKind::Output(_) => self.outputs.push(var),
                 BindingKind::Scratch => self.scratch = var,
             }
+        }
+        // Workgroup-stack's scratch: one workgroup's slabs, a Workgroup-class array (no binding).
+        if let Some(sc) = self
+            .k
+            .scratch
+            .filter(|s| s.layout == lalo_ir::ScratchLayout::Workgroup)
+        {
+            let arr = self.ty(TyKey::Array(Scalar::U32, (sc.workgroup_bytes() / 4) as u32));
+            let ptr = self.ty(TyKey::Pointer(StorageClass::Workgroup, arr));
+            self.scratch = self.variable(ptr, StorageClass::Workgroup);
+            self.name(self.scratch, "scratch");
         }
         let v3 = self.ty(TyKey::Vector(Scalar::U32, 3));
         let ptr = self.ty(TyKey::Pointer(StorageClass::Input, v3));

@@ -150,13 +150,10 @@ impl Printer<'_> {
                     self.store(var, all);
                 }
                 Stmt::ScratchStore(i, v) => {
-                    let (i, x, zero) = (self.get(*i), self.get(*v), self.u32c(0));
-                    let p = self.access(
-                        StorageClass::StorageBuffer,
-                        Scalar::U32,
-                        self.scratch,
-                        &[zero, i],
-                    );
+                    let (i, x) = (self.get(*i), self.get(*v));
+                    let (class, mut at) = self.scratch_place();
+                    at.push(i);
+                    let p = self.access(class, Scalar::U32, self.scratch, &at);
                     self.store(p, x);
                 }
                 Stmt::Output {

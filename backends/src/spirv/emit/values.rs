@@ -133,13 +133,10 @@ impl Printer<'_> {
                 id
             }
             Inst::ScratchLoad(i) => {
-                let (i, zero) = (self.get(i), self.u32c(0));
-                let p = self.access(
-                    StorageClass::StorageBuffer,
-                    Scalar::U32,
-                    self.scratch,
-                    &[zero, i],
-                );
+                let i = self.get(i);
+                let (class, mut at) = self.scratch_place();
+                at.push(i);
+                let p = self.access(class, Scalar::U32, self.scratch, &at);
                 self.op(Op::Load, ty, &[p])
             }
         }
