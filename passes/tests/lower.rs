@@ -13,7 +13,7 @@ use lalo_passes::simplify::{simplify_kernel, SimplifyOptions};
 use lalo_passes::{PassError, PassOptions};
 use proptest::prelude::*;
 
-const APPROACHES: [Approach; 6] = Approach::ALL;
+const APPROACHES: [Approach; 7] = Approach::ALL;
 
 fn parse(src: &str) -> Module {
     parse_module(src).unwrap_or_else(|e| panic!("test source does not parse: {e:?}"))

@@ -1,6 +1,7 @@
-//! Running an entry: each thread of the grid in turn, its registers and local frame its own, global memory
-//! shared. The subset has no barriers, shared memory or atomics, so threads that touch disjoint words (as
-//! every lalo kernel's invocations do) give the same result in any order.
+//! Running an entry: each thread of the grid in turn, its registers and local frame its own, its CTA's
+//! shared memory shared with the CTA's other threads, global memory with all. The subset has no barriers or
+//! atomics, so threads that touch disjoint words (as every lalo kernel's invocations do) give the same
+//! result in any order.
 
 use crate::inst::{
     Base, Cmp, FloatOp, Inst, IntOp, Op, Operand, Rounding, Space, Special, Ty, Width,
@@ -97,6 +98,8 @@ struct Thread<'a> {
     written: Vec<bool>,
     local: Vec<u8>,
     local_written: Vec<bool>,
+    /// The CTA's shared memory, lent to each of its threads in turn.
+    shared: Vec<u8>,
     tid: [u32; 3],
     ctaid: [u32; 3],
     launch: &'a Launch,
@@ -140,6 +143,9 @@ pub fn run(
     for cz in 0..launch.grid[2] {
         for cy in 0..launch.grid[1] {
             for cx in 0..launch.grid[0] {
+                // Each CTA's shared memory starts as zeros (the hardware's is undefined; lalo's kernels
+                // write every word before they read it).
+                let mut shared = vec![0u8; e.shared_bytes as usize];
                 for tz in 0..launch.block[2] {
                     for ty in 0..launch.block[1] {
                         for tx in 0..launch.block[0] {
@@ -150,12 +156,14 @@ pub fn run(
                                 written: vec![false; e.regs.len()],
                                 local: vec![0; e.local_bytes as usize],
                                 local_written: vec![false; e.local_bytes as usize],
+                                shared: std::mem::take(&mut shared),
                                 tid: [tx, ty, tz],
                                 ctaid: [cx, cy, cz],
                                 launch,
                                 unwritten_local_reads: 0,
                             };
                             stats.instructions += t.run(mem)?;
+                            shared = std::mem::take(&mut t.shared);
                             stats.unwritten_local_reads += t.unwritten_local_reads;
                             stats.threads += 1;
                         }
@@ -252,6 +260,7 @@ impl Thread<'_> {
                 Special::Nctaid(a) => axis(self.launch.grid, a),
             },
             Operand::LocalSym(l) => LOCAL_BASE + self.e.locals[l as usize].offset,
+            Operand::SharedSym(l) => self.e.shared[l as usize].offset,
             ref o => return Err(self.fail(inst, format!("operand {o:?} is not a value"))),
         })
     }
@@ -272,6 +281,7 @@ impl Thread<'_> {
         let b = match base {
             Base::Reg(r) => self.read_reg(inst, r)?,
             Base::Local(l) => LOCAL_BASE + self.e.locals[l as usize].offset,
+            Base::Shared(l) => self.e.shared[l as usize].offset,
             Base::Param(_) | Base::None => 0,
         };
         Ok((base, b.wrapping_add(offset as u64)))
@@ -617,6 +627,7 @@ impl Thread<'_> {
                 self.local[o..o + size as usize].to_vec()
             }
             Place::Global(b, o) => mem.buffers[b].bytes[o as usize..(o + size) as usize].to_vec(),
+            Place::Shared(o) => self.shared[o as usize..(o + size) as usize].to_vec(),
         };
         let mut v = [0u8; 8];
         v[..bytes.len()].copy_from_slice(&bytes);
@@ -641,6 +652,8 @@ impl Thread<'_> {
                 self.local_written[o..o + size as usize].fill(true);
             }
             Place::Global(b, o) => mem.buffers[b].bytes[o as usize..(o + size) as usize]
+                .copy_from_slice(&bytes[..size as usize]),
+            Place::Shared(o) => self.shared[o as usize..(o + size) as usize]
                 .copy_from_slice(&bytes[..size as usize]),
         }
         Ok(())
@@ -694,7 +707,21 @@ impl Thread<'_> {
                 None => Err(self.fail(inst, format!("address 0x{a:x} is in no global buffer"))),
             }
         };
+        let shared = |o: u64| -> Result<Place, ExecError> {
+            if o + size <= self.shared.len() as u64 {
+                Ok(Place::Shared(o))
+            } else {
+                Err(self.fail(
+                    inst,
+                    format!(
+                        "shared address 0x{o:x} is outside the CTA's {} bytes of `.shared` arrays",
+                        self.shared.len()
+                    ),
+                ))
+            }
+        };
         match space {
+            Space::Shared => shared(addr),
             Space::Local => local(addr),
             Space::Generic if addr >= LOCAL_GENERIC => local(addr - LOCAL_GENERIC),
             Space::Global | Space::Generic => global(addr),
@@ -708,6 +735,8 @@ enum Place {
     Local(u64),
     /// A buffer and a byte offset in it.
     Global(usize, u64),
+    /// A byte offset in the CTA's shared memory.
+    Shared(u64),
 }
 
 /// `cvt.rnd.to.from` of `a`: float-to-integer conversions saturate (NaN gives 0), integer-to-integer ones

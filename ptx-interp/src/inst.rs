@@ -91,6 +91,8 @@ pub enum Space {
     Param,
     Global,
     Local,
+    /// The CTA's shared memory (addresses are offsets in it).
+    Shared,
     /// A generic address: global or local, told apart by its value.
     Generic,
 }
@@ -219,6 +221,8 @@ pub enum Base {
     Reg(u32),
     /// A `.local` array of the entry.
     Local(u32),
+    /// A `.shared` array of the entry.
+    Shared(u32),
     /// A kernel parameter.
     Param(u32),
     /// An absolute address.
@@ -236,6 +240,8 @@ pub enum Operand {
     Special(Special),
     /// The address of a `.local` array.
     LocalSym(u32),
+    /// The address of a `.shared` array (its offset in the CTA's shared memory).
+    SharedSym(u32),
     Addr {
         base: Base,
         offset: i64,
@@ -274,6 +280,7 @@ pub(crate) fn decode(opcode: &str) -> Result<Op, String> {
         "param" => Some(Space::Param),
         "global" => Some(Space::Global),
         "local" => Some(Space::Local),
+        "shared" => Some(Space::Shared),
         _ => None,
     };
     Ok(match parts.as_slice() {

@@ -50,6 +50,10 @@ pub struct Entry {
     pub locals: Vec<LocalArray>,
     /// Bytes of one thread's local frame.
     pub local_bytes: u64,
+    /// `.shared` arrays: offsets in the CTA's shared memory.
+    pub shared: Vec<LocalArray>,
+    /// Bytes of one CTA's shared memory.
+    pub shared_bytes: u64,
     pub insts: Vec<Inst>,
 }
 
@@ -108,6 +112,7 @@ struct Names {
     /// Register names declared as `%r<N>`: the prefix and its count.
     ranges: HashMap<String, (u32, u32)>,
     locals: HashMap<String, u32>,
+    shared: HashMap<String, u32>,
     params: HashMap<String, u32>,
     labels: HashMap<String, usize>,
 }
@@ -243,6 +248,8 @@ impl Parser {
             regs: Vec::new(),
             locals: Vec::new(),
             local_bytes: 0,
+            shared: Vec::new(),
+            shared_bytes: 0,
             insts: Vec::new(),
         };
         // Operands are kept as tokens until every label is known.
@@ -254,7 +261,8 @@ impl Parser {
                 Tok::Punct('{') => depth += 1,
                 Tok::Punct('}') => depth -= 1,
                 Tok::Word(w) if w == ".reg" => self.reg_decl(&mut e, &mut names)?,
-                Tok::Word(w) if w == ".local" => self.local_decl(&mut e, &mut names)?,
+                Tok::Word(w) if w == ".local" => self.local_decl(&mut e, &mut names, false)?,
+                Tok::Word(w) if w == ".shared" => self.local_decl(&mut e, &mut names, true)?,
                 Tok::Word(w) if matches!(w.as_str(), ".loc" | ".pragma" | ".file") => {
                     while !self.eat(';') {
                         if self.pos >= self.toks.len() {
@@ -331,7 +339,13 @@ impl Parser {
         }
     }
 
-    fn local_decl(&mut self, e: &mut Entry, names: &mut Names) -> Result<(), ParseError> {
+    /// A `.local` array, or with `shared` a `.shared` one.
+    fn local_decl(
+        &mut self,
+        e: &mut Entry,
+        names: &mut Names,
+        shared: bool,
+    ) -> Result<(), ParseError> {
         let mut align = 1;
         let mut w = self.word()?;
         if w == ".align" {
@@ -352,14 +366,19 @@ impl Parser {
         let len = self.uint()?;
         self.expect(']')?;
         self.expect(';')?;
-        let offset = e.local_bytes.div_ceil(align.max(1)) * align.max(1);
-        names.locals.insert(name.clone(), e.locals.len() as u32);
-        e.locals.push(LocalArray {
+        let (arrays, bytes, symbols) = if shared {
+            (&mut e.shared, &mut e.shared_bytes, &mut names.shared)
+        } else {
+            (&mut e.locals, &mut e.local_bytes, &mut names.locals)
+        };
+        let offset = bytes.div_ceil(align.max(1)) * align.max(1);
+        symbols.insert(name.clone(), arrays.len() as u32);
+        arrays.push(LocalArray {
             name,
             offset,
             bytes: len * elem_bytes,
         });
-        e.local_bytes = offset + len * elem_bytes;
+        *bytes = offset + len * elem_bytes;
         Ok(())
     }
 
@@ -511,6 +530,8 @@ fn operand(toks: &[Token], names: &Names) -> Result<Operand, ParseError> {
                         Base::Reg(r)
                     } else if let Some(&l) = names.locals.get(w) {
                         Base::Local(l)
+                    } else if let Some(&l) = names.shared.get(w) {
+                        Base::Shared(l)
                     } else if let Some(&p) = names.params.get(w) {
                         Base::Param(p)
                     } else {
@@ -530,6 +551,8 @@ fn operand(toks: &[Token], names: &Names) -> Result<Operand, ParseError> {
                 Ok(Operand::Special(s))
             } else if let Some(&l) = names.locals.get(w) {
                 Ok(Operand::LocalSym(l))
+            } else if let Some(&l) = names.shared.get(w) {
+                Ok(Operand::SharedSym(l))
             } else if let Some(&i) = names.labels.get(w) {
                 Ok(Operand::Label(i))
             } else {
@@ -572,7 +595,8 @@ fn check_widths(inst: &Inst, e: &Entry, at: (u32, u32)) -> Result<(), ParseError
             (_, _) if writes => return Err(err("the destination must be a register".into())),
             (Operand::Imm(_) | Operand::F32(_), Some(_)) => {}
             (Operand::Special(_), Some(Width::W32)) if matches!(inst.op, Op::Mov(_)) => {}
-            (Operand::LocalSym(_), Some(Width::W64)) if matches!(inst.op, Op::Mov(_)) => {}
+            (Operand::LocalSym(_) | Operand::SharedSym(_), Some(Width::W64))
+                if matches!(inst.op, Op::Mov(_)) => {}
             (Operand::Addr { .. }, None) if matches!(inst.op, Op::Ld(..) | Op::St(..)) => {}
             (Operand::Label(_), None) if inst.op == Op::Bra => {}
             (o, _) => return Err(err(format!("operand {} {o:?} does not fit here", i + 1))),

@@ -314,8 +314,8 @@ fn text_outside_the_subset_is_refused_with_its_place() {
     assert!(e.message.contains("W32, the instruction needs W64"), "{e}");
     let e = parse(&module("bra $nowhere;")).unwrap_err();
     assert!(e.message.contains("unknown name `$nowhere`"), "{e}");
-    let e = parse(&module(".shared .b32 s[4];")).unwrap_err();
-    assert!(e.message.contains("`.shared` is outside the subset"), "{e}");
+    let e = parse(&module(".const .b32 s[4];")).unwrap_err();
+    assert!(e.message.contains("outside"), "{e}");
 }
 
 #[test]
@@ -336,4 +336,16 @@ fn bit_field_extract_zero_or_sign_extends_the_field() {
     assert_eq!(bfe("s32", "0x80000000", 28, 8), 0xFFFF_FFF8);
     // Only the low 8 bits of the position and length count.
     assert_eq!(bfe("u32", "0xF0", 0x104, 0x204), 0xF);
+}
+
+/// `.shared` arrays are the CTA's: a thread reads back what it stored, and an address past them is an
+/// error that names the shared memory.
+#[test]
+fn shared_arrays_hold_what_a_thread_stores() {
+    let body = ".shared .align 4 .b32 s[8];\n\tmov.u64 %rd2, s;\n\tmov.b32 %r2, 41;\n\
+                st.shared.b32 [%rd2+12], %r2;\n\tld.shared.b32 %r3, [%rd2+12];\n\tadd.u32 %r1, %r3, 1;";
+    assert_eq!(eval(body), 42);
+    let past = ".shared .align 4 .b32 s[8];\n\tmov.u64 %rd2, s;\n\tld.shared.b32 %r1, [%rd2+32];";
+    let e = try_eval(past).unwrap_err();
+    assert!(e.contains("outside the CTA's 32 bytes"), "{e}");
 }

@@ -56,6 +56,15 @@ fn every_lowering_renders_the_interpreters_frame_with_deterministic_counters() {
                 )
             }
             Approach::ExpandTuples(_) => assert!(scratch == 0.0 && local == 0.0, "{a}: {s:?}"),
+            // Workgroup memory moves no sectors; lanes of a warp at one depth touch consecutive words,
+            // so no bank conflicts.
+            Approach::WorkgroupStack => assert!(
+                scratch == 0.0
+                    && local == 0.0
+                    && s.shared_instructions_per_ray > 0.0
+                    && s.shared_wavefronts_per_ray == s.shared_instructions_per_ray,
+                "{a}: {s:?}"
+            ),
         }
         assert!(s.registers > 0 && s.occupancy > 0.0 && s.occupancy <= 1.0);
         assert_eq!(s.modelled.len(), 2);

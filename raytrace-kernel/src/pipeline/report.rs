@@ -224,6 +224,10 @@ pub struct SimtReport {
     pub local_instructions_per_ray: f64,
     /// Sectors per ray by kind.
     pub sectors_per_ray: SectorsReport,
+    /// Warp instructions on workgroup memory per ray (workgroup-stack's stack).
+    pub shared_instructions_per_ray: f64,
+    /// The wavefronts they took per ray (more than the instructions where banks conflict).
+    pub shared_wavefronts_per_ray: f64,
     /// Live 32-bit registers per lane (the liveness estimate).
     pub registers: u32,
     /// Words per lane of local arrays in local memory.
@@ -255,6 +259,8 @@ impl SimtReport {
             efficiency: c.efficiency(),
             memory_instructions: c.memory_instructions,
             local_instructions_per_ray: per(c.local_instructions as f64),
+            shared_instructions_per_ray: per(c.shared_instructions as f64),
+            shared_wavefronts_per_ray: per(c.shared_wavefronts as f64),
             sectors_per_ray: SectorsReport {
                 nodes: per(input("nodes")),
                 triangles: per(input("triangles") + input("triangle_ids")),
