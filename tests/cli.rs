@@ -248,7 +248,7 @@ fn run_rejects_unknown_kernel_grid_and_backend() {
         ),
         (
             &["--approach", "unroll"],
-            "unknown approach `unroll`: expand-tuples, global-stack or vector-locals",
+            "unknown approach `unroll`: expand-tuples, global-stack, vector-locals or workgroup-stack",
         ),
         (&["--variant", "binary"], "--variant needs --approach"),
         (
@@ -461,7 +461,7 @@ fn help_lists_the_values_of_each_enumerated_flag() {
     let out = lalo().args(["run", "--help"]).output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     for values in [
-        "[possible values: expand-tuples, global-stack, vector-locals]",
+        "[possible values: expand-tuples, global-stack, vector-locals, workgroup-stack]",
         "[possible values: linear, binary, cond-tree, thread-major, interleaved]",
         "[possible values: restrict, read-zero-skip-write, unchecked]",
     ] {

@@ -67,7 +67,7 @@ fn compare(what: &str, source: &Kernel, inputs: &Inputs, tally: &mut Tally) {
             for pipeline in [a.lower_pipeline(bounds), a.pipeline(bounds)] {
                 let k = match lowered(source, &pipeline) {
                     Ok(k) => k,
-                    Err(_) if a.family() == "global-stack" => {
+                    Err(_) if a.needs_linear() => {
                         tally.not_linear += 1;
                         continue;
                     }

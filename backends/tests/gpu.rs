@@ -926,7 +926,7 @@ fn random_kernels_match_the_interpreter_under_every_lowering() {
                     pipeline,
                 ) {
                     Ok(m) => m,
-                    Err(_) if a.family() == "global-stack" => {
+                    Err(_) if a.needs_linear() => {
                         not_linear += 1;
                         continue;
                     }

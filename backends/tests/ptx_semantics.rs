@@ -161,7 +161,7 @@ fn five_hundred_random_kernels_compute_the_interpreters_bits() {
             Ok(m) => m,
             Err(e) => {
                 // global-stack needs a linear program; the others take every kernel.
-                assert!(a.family() == "global-stack", "{what}: {e}");
+                assert!(a.needs_linear(), "{what}: {e}");
                 rejected += 1;
                 continue;
             }

@@ -51,8 +51,7 @@ fn snapshot_of_a_register_vector() {
            add(vec_index(v, 2u), vec_index(v, global_id.x))
          }",
     );
-    let a = Approach::ALL[Approach::ALL.len() - 1];
-    assert_eq!(a.family(), "vector-locals");
+    let a = Approach::VectorLocals;
     let k = &lower(&m, a, BoundsPolicy::Restrict)
         .expect("lowered")
         .kernels[0];

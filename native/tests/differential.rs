@@ -72,7 +72,7 @@ fn a_thousand_random_kernels_match_the_interpreter() {
         let m = match lower(&Module { kernels: vec![k] }, a, bounds) {
             Ok(m) => m,
             Err(e) => {
-                assert!(a.family() == "global-stack", "seed {} {a}: {e}", seed - 1);
+                assert!(a.needs_linear(), "seed {} {a}: {e}", seed - 1);
                 rejected += 1;
                 continue;
             }

@@ -158,11 +158,12 @@ fn check_random(seed: u64) -> (u32, u32) {
                 }
                 Err(e) => {
                     assert!(
-                        matches!(a, Approach::GlobalStack(_)) && !linear,
+                        a.needs_linear() && !linear,
                         "{a:?} failed on seed {seed}: {e}"
                     );
                     assert!(
-                        e.message.contains("global-stack needs each vec used once"),
+                        e.message
+                            .contains(&format!("{} needs each vec used once", a.family())),
                         "{e}"
                     );
                     rejected += 1;
@@ -501,6 +502,7 @@ fn the_registry_names_each_lowering_once_and_parses_its_names_back() {
             "global-stack/thread-major",
             "global-stack/interleaved",
             "vector-locals",
+            "workgroup-stack",
         ]
     );
     for a in Approach::ALL {
@@ -519,7 +521,15 @@ fn the_registry_names_each_lowering_once_and_parses_its_names_back() {
     };
     assert_eq!(
         values("approach"),
-        (vec!["expand-tuples", "global-stack", "vector-locals"], None)
+        (
+            vec![
+                "expand-tuples",
+                "global-stack",
+                "vector-locals",
+                "workgroup-stack"
+            ],
+            None
+        )
     );
     assert_eq!(
         values("variant"),
@@ -544,7 +554,7 @@ fn the_command_line_pair_chooses_a_lowering_or_says_why_not() {
     let err = |a: &str, v: Option<&str>| Approach::from_pair(a, v).unwrap_err().to_string();
     assert_eq!(
         err("unroll", None),
-        "unknown approach `unroll`: expand-tuples, global-stack or vector-locals"
+        "unknown approach `unroll`: expand-tuples, global-stack, vector-locals or workgroup-stack"
     );
     assert_eq!(
         err("vector-locals", Some("x")),

@@ -126,7 +126,9 @@ impl Prepared for Ready {
         let mut outs: Vec<CudaSlice<u32>> = (0..k.outputs.len())
             .map(|_| stream.alloc_zeros::<u32>(invocations.max(1)))
             .collect::<Result<_, _>>()?;
+        // Workgroup-stack's scratch is the block's shared memory, declared by the PTX: no parameter.
         let scratch = match k.scratch {
+            Some(s) if s.layout == lalo_ir::ScratchLayout::Workgroup => None,
             Some(s) => Some(
                 stream.alloc_zeros::<u32>(((s.bytes(invocations as u64) / 4) as usize).max(1))?,
             ),

@@ -201,6 +201,16 @@ impl Gpu {
                 "workgroup size {wg:?}: x and y must be at least 1 and z must be 1"
             )));
         }
+        if let Some(s) = k.scratch {
+            let own = k.grid.workgroup();
+            if s.layout == lalo_ir::ScratchLayout::Workgroup && (wg.0, wg.1) != own {
+                return Err(GpuError::Options(format!(
+                    "workgroup size {wg:?}: kernel `{}` keeps its stack in workgroup memory laid out for \
+                     workgroups of {}x{}, the size it must run with",
+                    k.name, own.0, own.1
+                )));
+            }
+        }
         self.check_no_loss(k)?;
         let layout = BindingLayout::of(k);
         let limits = self.device.limits();

@@ -58,6 +58,10 @@ use crate::inputs::{check_inputs, BufferData, InputError, Inputs};
 use crate::structured::{self, BuildError};
 use lalo_ir::{BoundsPolicy, Kernel};
 
+/// Shared memory a CUDA block may declare statically on both modelled GPUs (compute capability 8.6 and
+/// 9.0; more needs the dynamic, opt-in kind): CUDA C++ Programming Guide, "Shared Memory".
+pub const MAX_STATIC_SHARED_BYTES: u64 = 48 * 1024;
+
 /// The widest warp the model runs (its active masks are 64-bit).
 pub const MAX_WARP_WIDTH: u32 = 64;
 
@@ -267,6 +271,16 @@ pub enum SimtError {
     /// The warp width is out of range.
     #[error("a warp has 1 to {MAX_WARP_WIDTH} lanes, not {0}")]
     WarpWidth(u32),
+    /// Workgroup-stack's memory is more than a workgroup may declare statically.
+    #[error("kernel `{kernel}`: its workgroup stack needs {bytes} bytes of shared memory per workgroup; a \
+             block declares at most {MAX_STATIC_SHARED_BYTES} statically on the modelled GPUs (a smaller \
+             stack, or global-stack, fits)")]
+    SharedTooLarge {
+        /// The kernel.
+        kernel: String,
+        /// Bytes it needs.
+        bytes: u64,
+    },
     /// An invocation ran more `while` iterations than its fuel allows.
     #[error("loop fuel ({fuel} iterations) exhausted, invocation ({}, {}) of kernel `{kernel}`", invocation.0, invocation.1)]
     FuelExhausted {
@@ -299,6 +313,17 @@ pub fn run_kernel(k: &Kernel, inputs: &Inputs, opts: &SimtOptions) -> Result<Sim
         return Err(SimtError::WarpWidth(opts.warp_width));
     }
     check_inputs(k, inputs)?;
+    if let Some(s) = k
+        .scratch
+        .filter(|s| s.layout == lalo_ir::ScratchLayout::Workgroup)
+    {
+        if s.workgroup_bytes() > MAX_STATIC_SHARED_BYTES {
+            return Err(SimtError::SharedTooLarge {
+                kernel: k.name.clone(),
+                bytes: s.workgroup_bytes(),
+            });
+        }
+    }
     let f = structured::build(k, opts.bounds)?;
     let registers = registers(&f);
     let (outputs, counters, traces) = exec::run(k, &f, inputs, opts)?;

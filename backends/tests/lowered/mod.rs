@@ -14,14 +14,15 @@ pub struct Lowering {
 }
 
 impl Lowering {
-    /// Whether this is a global-stack lowering (which may reject a non-linear program).
-    pub fn is_global_stack(&self) -> bool {
-        self.label.starts_with("global-stack")
+    /// Whether this is a memory-stack lowering (global-stack or workgroup-stack, which may reject a
+    /// non-linear program).
+    pub fn needs_linear(&self) -> bool {
+        self.label.starts_with("global-stack") || self.label.starts_with("workgroup-stack")
     }
 }
 
 /// Every approach with every variant and layout, each followed by the simplifier.
-pub const LOWERINGS: [Lowering; 6] = [
+pub const LOWERINGS: [Lowering; 7] = [
     Lowering {
         label: "expand-tuples-linear",
         pipeline: "lower-locals(approach=expand-tuples,variant=linear),simplify",
@@ -45,6 +46,10 @@ pub const LOWERINGS: [Lowering; 6] = [
     Lowering {
         label: "vector-locals",
         pipeline: "lower-locals(approach=vector-locals),simplify",
+    },
+    Lowering {
+        label: "workgroup-stack",
+        pipeline: "lower-locals(approach=workgroup-stack),simplify",
     },
 ];
 
@@ -138,7 +143,7 @@ pub fn random_lowered(count: u64, max_vec_len: u32) -> RandomLowered {
         for l in LOWERINGS {
             match lower(&m, &l) {
                 Ok(lowered) => kernels.extend(lowered.kernels.into_iter().map(|k| (seed, l, k))),
-                Err(PipelineError::Pass(e)) if l.is_global_stack() => {
+                Err(PipelineError::Pass(e)) if l.needs_linear() => {
                     assert!(
                         e.message.contains("vec value"),
                         "seed {seed}, {}: {}",

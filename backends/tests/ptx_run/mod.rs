@@ -105,7 +105,11 @@ impl PtxKernel {
             .map(|o| mem.add(Buffer::from_words(&o.name, &zeros)))
             .collect();
         args.extend(outputs.iter().map(|&b| Arg::Buffer(b)));
-        if let Some(s) = k.scratch {
+        // Workgroup-stack's scratch is the CTA's shared memory, not a parameter.
+        if let Some(s) = k
+            .scratch
+            .filter(|s| s.layout != lalo_ir::ScratchLayout::Workgroup)
+        {
             let words = vec![0u32; (s.bytes(invocations) / 4) as usize];
             args.push(Arg::Buffer(mem.add(Buffer::from_words("scratch", &words))));
         }

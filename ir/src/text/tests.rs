@@ -327,7 +327,7 @@ fn an_unknown_scratch_layout_is_named_with_its_position() {
     assert_eq!(
         module_error("kernel t dims(1) {\n  output o: u32;\n  scratch: [u32; 4] tiled;\n  1u\n}"),
         err(
-            "unknown scratch layout `tiled`; the layouts are `thread-major` (the default) and `interleaved`",
+            "unknown scratch layout `tiled`; the layouts are `thread-major` (the default), `interleaved` and `workgroup`",
             3,
             21
         )
@@ -348,7 +348,7 @@ fn layouts_are_spelled_with_hyphens_and_names_with_underscores() {
     assert_eq!(
         module_error("kernel t dims(1) {\n  output o: u32;\n  scratch: [u32; 4] thread_major;\n  1u\n}"),
         err(
-            "unknown scratch layout `thread_major`; the layouts are `thread-major` (the default) and `interleaved`",
+            "unknown scratch layout `thread_major`; the layouts are `thread-major` (the default), `interleaved` and `workgroup`",
             3,
             21
         )

@@ -333,6 +333,12 @@ impl Approach {
         self.info().family
     }
 
+    /// Whether it refuses a kernel whose vectors are not linear (each value used once after a write): the
+    /// memory stacks, global-stack and workgroup-stack, which write in place.
+    pub fn needs_linear(self) -> bool {
+        matches!(self, Approach::GlobalStack(_) | Approach::WorkgroupStack)
+    }
+
     /// The variant or layout within the approach, e.g. `cond-tree`; `None` for an approach without variants.
     pub fn variant(self) -> Option<&'static str> {
         self.info().choice.map(|(_, v)| v)
