@@ -195,18 +195,19 @@ fn five_hundred_random_kernels_compute_the_interpreters_bits() {
 }
 
 /// 500 random kernels through LLVM (lalo's LLVM IR, `opt-16`, `llc-16`), each under one lowering and bounds
-/// policy in turn, must give the interpreter's bits. Two kinds are counted apart (and do not count towards
-/// the 500): a kernel whose outputs differ must have a `max.f32` or `min.f32` in LLVM's PTX and lalo's own PTX
-/// of it must be exact (the finding pinned below); and LLVM's PTX may use instructions outside the
-/// interpreter's subset (vector loads and stores of bytes, `st.v2.u8`), which the interpreter refuses by
-/// name: at most one kernel in five may be refused so.
+/// policy in turn, must give the interpreter's bits. Three kinds are counted apart (and do not count towards
+/// the 500): a kernel whose outputs differ must have a `max.f32` or `min.f32` in LLVM's PTX (the finding
+/// pinned below), or differ only in the payload of NaNs that a bitcast makes an integer output (a payload is
+/// undefined, docs/ir.md), and lalo's own PTX of it must be exact; and LLVM's PTX may use instructions
+/// outside the interpreter's subset (vector loads and stores of bytes, `st.v2.u8`), which the interpreter
+/// refuses by name: at most one kernel in five may be refused so.
 #[test]
 fn five_hundred_random_kernels_through_llvm_compute_the_interpreters_bits() {
     let cfg = RandomConfig {
         kernels: 1,
         ..RandomConfig::default()
     };
-    let (mut exact, mut flipped, mut skipped, mut outside) = (0, 0, 0, 0);
+    let (mut exact, mut flipped, mut skipped, mut outside, mut payloads) = (0, 0, 0, 0, 0);
     let mut seed = 10_000u64;
     while exact < 500 {
         assert!(
@@ -256,17 +257,30 @@ fn five_hundred_random_kernels_through_llvm_compute_the_interpreters_bits() {
             continue;
         }
         let minmax = llvm.text.contains("max.f32") || llvm.text.contains("min.f32");
-        if !minmax {
+        // A NaN's payload is undefined (docs/ir.md); a bitcast to an integer output makes it visible, and
+        // LLVM folds operations on NaN constants to the canonical NaN.
+        let seen_payload =
+            lalo_ir::text::print_kernel(k).contains("bitcast<") && nan_payloads_only(&got, &want);
+        if !minmax && !seen_payload {
             assert_same_bits(&what, k, &got, &want, &llvm.text);
         }
         let lalo = PtxKernel::new(k, bounds).unwrap().run(&inputs).unwrap().0;
         assert_same_bits(&format!("{what}, lalo's PTX"), k, &lalo, &want, "");
-        flipped += 1;
+        if seen_payload && !minmax {
+            payloads += 1;
+        } else {
+            flipped += 1;
+        }
     }
     eprintln!(
         "{exact} random kernels bit-identical through LLVM; {flipped} differ where LLVM made max.f32/min.f32; \
-         {outside} use instructions outside the interpreter's subset; {skipped} skipped (not linear for \
-         global-stack, out of range under unchecked)"
+         {payloads} only in the payload of a NaN bitcast to an integer; {outside} use instructions outside \
+         the interpreter's subset; {skipped} skipped (not linear for a memory stack, out of range under \
+         unchecked)"
+    );
+    assert!(
+        payloads * 20 < exact,
+        "{payloads} kernels differ in NaN payloads"
     );
     assert!(
         flipped * 20 < exact,
@@ -311,4 +325,15 @@ fn llvm_16_turns_a_select_of_an_ordered_compare_into_max_f32_and_flips_a_signed_
         "{}",
         llvm.text
     );
+}
+
+/// Whether every word where `got` and `want` differ is, seen as an f32, a NaN in both.
+fn nan_payloads_only(got: &[BufferData], want: &[BufferData]) -> bool {
+    let nan = |w: u32| f32::from_bits(w).is_nan();
+    got.iter().zip(want).all(|(g, w)| {
+        g.words
+            .iter()
+            .zip(&w.words)
+            .all(|(&a, &b)| a == b || (nan(a) && nan(b)))
+    })
 }
