@@ -37,6 +37,9 @@
 //! replayed through a profile's per-SM L1s and shared L2 ([`SimtRun::cached`]), which gives the sectors
 //! each level serves and a time model that charges each level at its own bandwidth ([`model`]).
 //!
+//! **Workgroup memory** (workgroup-stack's scratch): a warp instruction on it is issued once per wavefront
+//! its bank conflicts take ([`cache::shared_wavefronts`]: 32 banks of 4-byte words) and moves no sectors.
+//!
 //! **Registers** ([`registers`]): the most 32-bit words live at once per lane, by liveness over the
 //! structured form, or ptxas's count of lalo's PTX where asked and installed ([`calibrate`]). **Time**
 //! ([`model`]): a roofline over named GPU profiles.
@@ -54,6 +57,10 @@ pub use regs::{registers, Registers};
 use crate::inputs::{check_inputs, BufferData, InputError, Inputs};
 use crate::structured::{self, BuildError};
 use lalo_ir::{BoundsPolicy, Kernel};
+
+/// Shared memory a CUDA block may declare statically on both modelled GPUs (compute capability 8.6 and
+/// 9.0; more needs the dynamic, opt-in kind): CUDA C++ Programming Guide, "Shared Memory".
+pub const MAX_STATIC_SHARED_BYTES: u64 = 48 * 1024;
 
 /// The widest warp the model runs (its active masks are 64-bit).
 pub const MAX_WARP_WIDTH: u32 = 64;
@@ -162,6 +169,11 @@ pub struct Counters {
     pub memory_instructions: u64,
     /// Of them, to local memory.
     pub local_instructions: u64,
+    /// Warp instructions on workgroup memory (workgroup-stack's scratch).
+    pub shared_instructions: u64,
+    /// Wavefronts they took: one each, and one more per extra distinct word a bank serves (bank
+    /// conflicts); each wavefront is an issued instruction.
+    pub shared_wavefronts: u64,
     /// Sectors moved by kind.
     pub sectors: Sectors,
     /// Warp executions (with an active lane) of each statement, by its number
@@ -195,6 +207,8 @@ impl Counters {
         self.lane_instructions += o.lane_instructions;
         self.memory_instructions += o.memory_instructions;
         self.local_instructions += o.local_instructions;
+        self.shared_instructions += o.shared_instructions;
+        self.shared_wavefronts += o.shared_wavefronts;
         self.sectors.add(&o.sectors);
         if self.statements.len() < o.statements.len() {
             self.statements.resize(o.statements.len(), 0);
@@ -257,6 +271,16 @@ pub enum SimtError {
     /// The warp width is out of range.
     #[error("a warp has 1 to {MAX_WARP_WIDTH} lanes, not {0}")]
     WarpWidth(u32),
+    /// Workgroup-stack's memory is more than a workgroup may declare statically.
+    #[error("kernel `{kernel}`: its workgroup stack needs {bytes} bytes of shared memory per workgroup; a \
+             block declares at most {MAX_STATIC_SHARED_BYTES} statically on the modelled GPUs (a smaller \
+             stack, or global-stack, fits)")]
+    SharedTooLarge {
+        /// The kernel.
+        kernel: String,
+        /// Bytes it needs.
+        bytes: u64,
+    },
     /// An invocation ran more `while` iterations than its fuel allows.
     #[error("loop fuel ({fuel} iterations) exhausted, invocation ({}, {}) of kernel `{kernel}`", invocation.0, invocation.1)]
     FuelExhausted {
@@ -289,6 +313,17 @@ pub fn run_kernel(k: &Kernel, inputs: &Inputs, opts: &SimtOptions) -> Result<Sim
         return Err(SimtError::WarpWidth(opts.warp_width));
     }
     check_inputs(k, inputs)?;
+    if let Some(s) = k
+        .scratch
+        .filter(|s| s.layout == lalo_ir::ScratchLayout::Workgroup)
+    {
+        if s.workgroup_bytes() > MAX_STATIC_SHARED_BYTES {
+            return Err(SimtError::SharedTooLarge {
+                kernel: k.name.clone(),
+                bytes: s.workgroup_bytes(),
+            });
+        }
+    }
     let f = structured::build(k, opts.bounds)?;
     let registers = registers(&f);
     let (outputs, counters, traces) = exec::run(k, &f, inputs, opts)?;
