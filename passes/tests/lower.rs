@@ -8,12 +8,12 @@ use lalo_ir::random::{random_module, RandomConfig};
 use lalo_ir::text::parse_module;
 use lalo_ir::verify::{verify_kernel, Stage, VerifyOptions};
 use lalo_ir::{BoundsPolicy, Expr, ExprId, Kernel, Module, PrimOp};
-use lalo_passes::lower::{lower_kernel, Approach, Layout, Variant, LOWER_LOCALS};
+use lalo_passes::lower::{lower_kernel, Approach, Layout, Spill, Variant, LOWER_LOCALS};
 use lalo_passes::simplify::{simplify_kernel, SimplifyOptions};
 use lalo_passes::{PassError, PassOptions};
 use proptest::prelude::*;
 
-const APPROACHES: [Approach; 7] = Approach::ALL;
+const APPROACHES: [Approach; 9] = Approach::ALL;
 
 fn parse(src: &str) -> Module {
     parse_module(src).unwrap_or_else(|e| panic!("test source does not parse: {e:?}"))
@@ -42,7 +42,11 @@ fn grid(k: &Kernel, seed: u64) -> (u32, u32) {
 /// Checks the lowering's invariants and that it computes exactly what `k` computes on `inputs`.
 fn check_same(k: &Kernel, lowered: &Kernel, a: Approach, inputs: &Inputs) {
     let stage = match a {
-        Approach::VectorLocals => Stage::Source,
+        Approach::VectorLocals
+        | Approach::Hybrid {
+            spill: Spill::Local,
+            ..
+        } => Stage::Source,
         _ => Stage::NoVecs,
     };
     if let Err(errs) = verify_kernel(lowered, &VerifyOptions { stage }) {
@@ -162,8 +166,9 @@ fn check_random(seed: u64) -> (u32, u32) {
                         "{a:?} failed on seed {seed}: {e}"
                     );
                     assert!(
-                        e.message
-                            .contains(&format!("{} needs each vec used once", a.family())),
+                        e.message.contains(&format!("{a} needs each vec used once"))
+                            || e.message
+                                .contains(&format!("{} needs each vec used once", a.family())),
                         "{e}"
                     );
                     rejected += 1;
@@ -181,6 +186,127 @@ proptest! {
     fn random_kernels_keep_their_outputs(seed in any::<u64>()) {
         check_random(seed);
     }
+}
+
+/// Every hybrid window length from 1 to 3 (so that most random vectors are split) on a random module.
+fn check_random_hybrid(seed: u64) {
+    let m = random_module(seed, &RandomConfig::default());
+    for k in &m.kernels {
+        let info = verify_kernel(k, &VerifyOptions::default()).expect("random kernels verify");
+        let linear = Linearity::analyze(k, &info).is_linear();
+        let inputs = random_inputs(k, seed, grid(k, seed));
+        for regs in 1..=3 {
+            for spill in [Spill::Local, Spill::Global] {
+                let a = Approach::Hybrid { spill, k: regs };
+                match lower(k, a) {
+                    Ok(lowered) => {
+                        check_same(k, &lowered, a, &inputs);
+                        check_same(k, &simplified(&lowered), a, &inputs);
+                    }
+                    Err(e) => assert!(spill == Spill::Global && !linear, "{a} on seed {seed}: {e}"),
+                }
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_kernels_keep_their_outputs_under_short_hybrid_windows(seed in any::<u64>()) {
+        check_random_hybrid(seed);
+    }
+}
+
+/// A stack of `n` entries pushed to depth `n` and popped back, with the depth walking up and down.
+fn push_pop_kernel(n: u32) -> Kernel {
+    let src = format!(
+        "kernel k dims(1) grid(8) {{
+  output o: u32;
+  let s = while st = (vec_fill<{n}>(0u), 0u, 0u) {{ lt(st.2, {steps}u) }} do {{
+    let up = lt(rem(add(st.2, global_id.x), 3u), 2u);
+    let sp = st.1;
+    if up {{
+      (vec_write(st.0, sp, add(mul(st.2, 7u), 1u)), min(add(sp, 1u), {last}u), add(st.2, 1u))
+    }} else {{
+      let p = sub(max(sp, 1u), 1u);
+      (vec_write(st.0, p, add(vec_index(st.0, p), vec_index(st.0, 0u))), p, add(st.2, 1u))
+    }}
+  }};
+  add(add(vec_index(s.0, 0u), vec_index(s.0, {last}u)), vec_index(s.0, rem(global_id.x, {n}u)))
+}}",
+        steps = 3 * n,
+        last = n - 1
+    );
+    parse(&src).kernels.remove(0)
+}
+
+#[test]
+fn hybrid_is_exact_at_every_window_length_up_to_the_stack() {
+    for n in [1, 2, 5, 8, 13] {
+        let k = push_pop_kernel(n);
+        for regs in 1..=(n as u8 + 1) {
+            for spill in [Spill::Local, Spill::Global] {
+                let a = Approach::Hybrid { spill, k: regs };
+                let lowered = lower(&k, a).unwrap_or_else(|e| panic!("{a} at n={n}: {e}"));
+                for seed in 0..2 {
+                    let inputs = random_inputs(&k, seed, (8, 1));
+                    check_same(&k, &lowered, a, &inputs);
+                    check_same(&k, &simplified(&lowered), a, &inputs);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn hybrid_splits_only_the_vectors_longer_than_its_window() {
+    let vecs = |k: &Kernel| {
+        let info = verify_kernel(k, &VerifyOptions::default()).unwrap();
+        let mut lens: Vec<u32> = k
+            .reachable()
+            .into_iter()
+            .filter_map(|e| match info.ty(e) {
+                lalo_ir::Type::Vec { len, .. } => Some(*len),
+                _ => None,
+            })
+            .collect();
+        lens.sort();
+        lens.dedup();
+        lens
+    };
+    let k = access_kernel(8, true);
+    let local = |regs| Approach::Hybrid {
+        spill: Spill::Local,
+        k: regs,
+    };
+    // k = 3: the window is three scalars and the vector stays whole in memory; k = 8: no vector is left.
+    assert_eq!(vecs(&lower(&k, local(3)).unwrap()), vec![8]);
+    assert!(vecs(&lower(&k, local(8)).unwrap()).is_empty());
+    // The window is a tuple of k scalars beside the base and the memory vector.
+    let lowered = lower(&k, local(3)).unwrap();
+    let info = verify_kernel(&lowered, &VerifyOptions::default()).unwrap();
+    let triple = lowered
+        .reachable()
+        .into_iter()
+        .any(|e| info.ty(e).to_string() == "((f32, f32, f32), u32, vec<f32, 8>)");
+    assert!(
+        triple,
+        "no window triple in {}",
+        lalo_ir::text::print_kernel(&lowered)
+    );
+    // spill=global leaves no vector, and its scratch is one slab of 8 words per invocation.
+    let global = lower(
+        &k,
+        Approach::Hybrid {
+            spill: Spill::Global,
+            k: 3,
+        },
+    )
+    .unwrap();
+    assert_no_vecs(&global);
+    assert_eq!(global.scratch.map(|s| s.per_invocation), Some(8));
 }
 
 #[test]
@@ -488,6 +614,18 @@ fn options_are_checked() {
         err(&[("approach", "expand-tuples"), ("depth", "3")]).contains("unknown option `depth`")
     );
     assert!((LOWER_LOCALS.create)(&options(&[("approach", "nope")])).is_err());
+    assert_eq!(
+        ok(&[("approach", "hybrid"), ("k", "2")]),
+        Ok(Approach::Hybrid {
+            spill: Spill::Local,
+            k: 2
+        })
+    );
+    assert!(err(&[("approach", "hybrid"), ("k", "0")]).contains("`k=0` is not one of"));
+    assert!(err(&[("approach", "expand-tuples"), ("k", "2")])
+        .contains("`k=2` does not apply to approach=expand-tuples (only to approach=hybrid)"));
+    assert!(err(&[("approach", "hybrid"), ("spill", "shared")])
+        .contains("`spill=shared` is not one of"));
 }
 
 #[test]
@@ -503,6 +641,8 @@ fn the_registry_names_each_lowering_once_and_parses_its_names_back() {
             "global-stack/interleaved",
             "vector-locals",
             "workgroup-stack",
+            "hybrid(4)/local",
+            "hybrid(4)/global",
         ]
     );
     for a in Approach::ALL {
@@ -526,11 +666,25 @@ fn the_registry_names_each_lowering_once_and_parses_its_names_back() {
                 "expand-tuples",
                 "global-stack",
                 "vector-locals",
-                "workgroup-stack"
+                "workgroup-stack",
+                "hybrid"
             ],
             None
         )
     );
+    assert_eq!(values("spill"), (vec!["local", "global"], Some("local")));
+    assert_eq!(values("k").1, Some("4"));
+    // Another window length is a lowering of its own, named and parsed back with it.
+    let six = Approach::Hybrid {
+        spill: Spill::Global,
+        k: 6,
+    };
+    assert_eq!(six.to_string(), "hybrid(6)/global");
+    assert_eq!("hybrid(6)/global".parse::<Approach>(), Ok(six));
+    assert_eq!(Approach::from_options(&six.options()), Ok(six));
+    assert!("hybrid(0)/local".parse::<Approach>().is_err());
+    assert!("hybrid(17)/local".parse::<Approach>().is_err());
+    assert!("hybrid(4)/shared".parse::<Approach>().is_err());
     assert_eq!(
         values("variant"),
         (vec!["linear", "binary", "cond-tree"], Some("binary"))
@@ -554,7 +708,7 @@ fn the_command_line_pair_chooses_a_lowering_or_says_why_not() {
     let err = |a: &str, v: Option<&str>| Approach::from_pair(a, v).unwrap_err().to_string();
     assert_eq!(
         err("unroll", None),
-        "unknown approach `unroll`: expand-tuples, global-stack, vector-locals or workgroup-stack"
+        "unknown approach `unroll`: expand-tuples, global-stack, vector-locals, workgroup-stack or hybrid"
     );
     assert_eq!(
         err("vector-locals", Some("x")),

@@ -19,10 +19,22 @@ pub(crate) fn expand_kernel(
     variant: Variant,
     bounds: BoundsPolicy,
 ) -> Kernel {
+    expand_up_to(k, info, variant, bounds, u32::MAX)
+}
+
+/// As [`expand_kernel`] for the vectors of at most `longest` elements; longer ones are left as they are.
+pub(crate) fn expand_up_to(
+    k: &Kernel,
+    info: &KernelInfo,
+    variant: Variant,
+    bounds: BoundsPolicy,
+    longest: u32,
+) -> Kernel {
     let mut x = Expander {
         src: k,
         info,
         variant,
+        longest,
         zero_outside: bounds == BoundsPolicy::ReadZeroSkipWrite,
         out: Out::new(k),
         memo: vec![None; k.exprs.len()],
@@ -37,6 +49,8 @@ struct Expander<'a> {
     src: &'a Kernel,
     info: &'a KernelInfo,
     variant: Variant,
+    /// Vectors longer than this stay vectors.
+    longest: u32,
     /// `read-zero-skip-write`: an index `>= N` reads zero and writes nothing.
     zero_outside: bool,
     out: Out,
@@ -60,10 +74,15 @@ impl Expander<'_> {
         }
     }
 
+    /// Whether the vector `v` is short enough to expand.
+    fn expands(&self, v: ExprId) -> bool {
+        matches!(self.info.ty(v), Type::Vec { len, .. } if *len <= self.longest)
+    }
+
     fn rw_node(&mut self, e: ExprId) -> ExprId {
         let span = self.src.span(e);
         match self.src.expr(e) {
-            Expr::VecFill { len, value } => {
+            Expr::VecFill { len, value } if self.expands(e) => {
                 let value = self.rw(*value);
                 let mut lets = Lets::default();
                 let x = self.out.atom(value, "fill", span, &mut lets);
@@ -71,7 +90,7 @@ impl Expander<'_> {
                 let t = self.out.add(Expr::Tuple(parts), span);
                 self.out.wrap(lets, t)
             }
-            Expr::VecIndex { vec, index } => {
+            Expr::VecIndex { vec, index } if self.expands(*vec) => {
                 let (elem, n) = self.vec_type(*vec);
                 let (v, i) = (self.rw(*vec), self.rw(*index));
                 let mut lets = Lets::default();
@@ -87,7 +106,7 @@ impl Expander<'_> {
                 };
                 self.out.wrap(lets, sel)
             }
-            Expr::VecWrite { vec, index, value } => {
+            Expr::VecWrite { vec, index, value } if self.expands(*vec) => {
                 let (_, n) = self.vec_type(*vec);
                 let (v, i, x) = (self.rw(*vec), self.rw(*index), self.rw(*value));
                 let mut lets = Lets::default();

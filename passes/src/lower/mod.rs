@@ -1,4 +1,4 @@
-//! `lower-locals`: the three ways to lower lalo's local vectors (`vec<T, N>`), selected by `approach`.
+//! `lower-locals`: the ways to lower lalo's local vectors (`vec<T, N>`), selected by `approach`.
 //!
 //! - **expand-tuples** ([`expand`]): every vector becomes a tuple of `N` scalars; `vec_index` becomes a
 //!   chain of selects (`variant=linear`), a balanced ladder of selects of depth `ceil(log2 N)` (`binary`,
@@ -13,6 +13,12 @@
 //!   unchanged; the pass runs the linearity analysis, which the backends rerun to update in place, and
 //!   notes in its statistics the form of each vector and each non-linear value, for which the backend keeps
 //!   a copy (so every program is accepted, and the copies are visible in `--time-passes`).
+//! - **workgroup-stack** ([`stack`]): as global-stack, in each workgroup's own memory, lane-interleaved.
+//! - **hybrid** ([`hybrid`]): a vector longer than `k` (option `k`, 4 by default) keeps a window of `k`
+//!   entries in registers (as expand-tuples/binary) and the rest in memory: native local arrays
+//!   (`spill=local`, the default, as vector-locals) or the global scratch buffer (`spill=global`, as
+//!   global-stack/thread-major, which needs linear vectors). A write outside the window slides it, spilling
+//!   and refilling a block of `k`. A vector of at most `k` elements lives in registers whole.
 //!
 //! Every lowering keeps whatever is not a vector untouched and builds its result in a fresh arena (a rewrite
 //! with a memo table, so a shared node stays shared), giving each new node the span of the node it came from.
@@ -24,6 +30,7 @@
 
 mod build;
 mod expand;
+mod hybrid;
 mod stack;
 
 use crate::{OptionInfo, Pass, PassError, PassInfo, PassOptions, PassStats, Pipeline};
@@ -58,6 +65,18 @@ pub static LOWER_LOCALS: PassInfo = PassInfo {
             description: "global-stack only: how the invocations' slabs are laid out in the scratch buffer",
         },
         OptionInfo {
+            name: "spill",
+            values: &SPILL_VALUES,
+            default: default_choice("spill"),
+            description: "hybrid only: where the entries outside the register window live",
+        },
+        OptionInfo {
+            name: HYBRID_K_OPTION,
+            values: &HYBRID_K_VALUES,
+            default: Some(HYBRID_K_VALUES[DEFAULT_HYBRID_K as usize - 1]),
+            description: "hybrid only: how many entries of a vector stay in registers",
+        },
+        OptionInfo {
             name: "bounds",
             values: &BOUNDS_VALUES,
             default: Some("restrict"),
@@ -79,7 +98,29 @@ pub enum Approach {
     /// A slab of each workgroup's own memory (workgroup memory on a GPU), lane-interleaved, threaded by a
     /// memory token as global-stack is.
     WorkgroupStack,
+    /// A window of `k` entries in registers, the rest spilled to memory in blocks.
+    Hybrid {
+        /// Where the entries outside the window live.
+        spill: Spill,
+        /// The window's length, `1..=MAX_HYBRID_K`.
+        k: u8,
+    },
 }
+
+/// Where hybrid keeps the entries outside its register window.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Spill {
+    /// A native local array (local memory on a GPU), as vector-locals.
+    Local,
+    /// The global scratch buffer, thread-major, as global-stack.
+    Global,
+}
+
+/// hybrid's window length when option `k` is not given.
+pub const DEFAULT_HYBRID_K: u8 = 4;
+
+/// The longest register window hybrid accepts.
+pub const MAX_HYBRID_K: u8 = 16;
 
 /// How expand-tuples selects element `i`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -158,12 +199,36 @@ pub const LOWERINGS: &[LoweringInfo] = &[
         choice: None,
         default: true,
     },
+    LoweringInfo {
+        approach: Approach::Hybrid {
+            spill: Spill::Local,
+            k: DEFAULT_HYBRID_K,
+        },
+        family: "hybrid",
+        choice: Some(("spill", "local")),
+        default: true,
+    },
+    LoweringInfo {
+        approach: Approach::Hybrid {
+            spill: Spill::Global,
+            k: DEFAULT_HYBRID_K,
+        },
+        family: "hybrid",
+        choice: Some(("spill", "global")),
+        default: false,
+    },
 ];
 
 // The option values of `lower-locals`, computed from [`LOWERINGS`] so that they cannot disagree with it.
 const APPROACH_VALUES: [&str; count_families()] = families();
 const VARIANT_VALUES: [&str; count_choices("variant")] = choices("variant");
 const LAYOUT_VALUES: [&str; count_choices("layout")] = choices("layout");
+const SPILL_VALUES: [&str; count_choices("spill")] = choices("spill");
+/// The option of `lower-locals` that sets hybrid's window length.
+const HYBRID_K_OPTION: &str = "k";
+const HYBRID_K_VALUES: [&str; MAX_HYBRID_K as usize] = [
+    "1", "2", "3", "4", "5", "6", "7", "8", "9", "10", "11", "12", "13", "14", "15", "16",
+];
 const BOUNDS_VALUES: [&str; BoundsPolicy::ALL.len()] = {
     let mut out = [""; BoundsPolicy::ALL.len()];
     let mut i = 0;
@@ -295,6 +360,9 @@ pub enum ApproachError {
         /// The variant given.
         variant: String,
     },
+    /// A window length hybrid does not accept.
+    #[error("hybrid's k must be 1 to {MAX_HYBRID_K} (got `{0}`)")]
+    HybridK(String),
     /// A variant the approach does not have.
     #[error("{approach} has no variant `{variant}`: {known}", known = or_list(&Approach::variants_of(.approach)))]
     UnknownVariant {
@@ -320,12 +388,30 @@ impl Approach {
     /// The approaches (values of `--approach`), in the order of [`LOWERINGS`].
     pub const APPROACHES: &'static [&'static str] = &APPROACH_VALUES;
 
-    /// Its entry in [`LOWERINGS`].
+    /// Its entry in [`LOWERINGS`] (for hybrid, the entry of its `spill`, whatever its `k`).
     pub fn info(self) -> &'static LoweringInfo {
+        let listed = match self {
+            Approach::Hybrid { spill, .. } => Approach::Hybrid {
+                spill,
+                k: DEFAULT_HYBRID_K,
+            },
+            other => other,
+        };
         LOWERINGS
             .iter()
-            .find(|l| l.approach == self)
+            .find(|l| l.approach == listed)
             .expect("every lowering has an entry in LOWERINGS")
+    }
+
+    /// This lowering with hybrid's window length set to `k` (other lowerings have none: unchanged).
+    pub fn with_hybrid_k(self, k: u8) -> Result<Approach, ApproachError> {
+        match self {
+            Approach::Hybrid { spill, .. } if (1..=MAX_HYBRID_K).contains(&k) => {
+                Ok(Approach::Hybrid { spill, k })
+            }
+            Approach::Hybrid { .. } => Err(ApproachError::HybridK(k.to_string())),
+            other => Ok(other),
+        }
     }
 
     /// The approach, e.g. `expand-tuples`.
@@ -334,9 +420,17 @@ impl Approach {
     }
 
     /// Whether it refuses a kernel whose vectors are not linear (each value used once after a write): the
-    /// memory stacks, global-stack and workgroup-stack, which write in place.
+    /// scratch stacks, global-stack, workgroup-stack and hybrid/global, which write in place.
     pub fn needs_linear(self) -> bool {
-        matches!(self, Approach::GlobalStack(_) | Approach::WorkgroupStack)
+        matches!(
+            self,
+            Approach::GlobalStack(_)
+                | Approach::WorkgroupStack
+                | Approach::Hybrid {
+                    spill: Spill::Global,
+                    ..
+                }
+        )
     }
 
     /// The variant or layout within the approach, e.g. `cond-tree`; `None` for an approach without variants.
@@ -384,6 +478,9 @@ impl Approach {
         opts.0.insert("approach".into(), info.family.into());
         if let Some((key, value)) = info.choice {
             opts.0.insert(key.into(), value.into());
+        }
+        if let Approach::Hybrid { k, .. } = self {
+            opts.0.insert(HYBRID_K_OPTION.into(), k.to_string());
         }
         opts
     }
@@ -450,29 +547,48 @@ impl Approach {
             .iter()
             .find(|l| l.family == approach)
             .and_then(|l| l.choice.map(|(k, _)| k));
+        let hybrid = approach == "hybrid";
         for (k, v) in &opts.0 {
-            if k == "approach" || k == BOUNDS_OPTION || Some(k.as_str()) == key {
+            if k == "approach"
+                || k == BOUNDS_OPTION
+                || Some(k.as_str()) == key
+                || (hybrid && k == HYBRID_K_OPTION)
+            {
                 continue;
             }
             let wants = LOWERINGS
                 .iter()
                 .find(|l| l.choice.is_some_and(|(c, _)| c == k))
-                .map_or("", |l| l.family);
+                .map_or("hybrid", |l| l.family);
             return Err(format!(
                 "`{k}={v}` does not apply to approach={approach} (only to approach={wants})"
             ));
         }
-        Approach::from_pair(approach, key.and_then(|k| opts.get(k))).map_err(|e| e.to_string())
+        let chosen = Approach::from_pair(approach, key.and_then(|k| opts.get(k)));
+        let k = match opts.get(HYBRID_K_OPTION) {
+            Some(v) => v
+                .parse()
+                .map_err(|_| format!("`{HYBRID_K_OPTION}={v}` is not a number"))?,
+            None => DEFAULT_HYBRID_K,
+        };
+        chosen
+            .and_then(|a| a.with_hybrid_k(k))
+            .map_err(|e| e.to_string())
     }
 }
 
 impl fmt::Display for Approach {
-    /// The lowering's stable name: `approach/variant`, or the approach alone, e.g. `expand-tuples/cond-tree`.
+    /// The lowering's stable name: `approach/variant`, or the approach alone, e.g. `expand-tuples/cond-tree`;
+    /// hybrid's with its window length, `hybrid(4)/local`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let info = self.info();
+        f.write_str(info.family)?;
+        if let Approach::Hybrid { k, .. } = self {
+            write!(f, "({k})")?;
+        }
         match info.choice {
-            Some((_, v)) => write!(f, "{}/{v}", info.family),
-            None => f.write_str(info.family),
+            Some((_, v)) => write!(f, "/{v}"),
+            None => Ok(()),
         }
     }
 }
@@ -482,10 +598,17 @@ impl FromStr for Approach {
 
     /// Parses the name [`Display`](fmt::Display) writes.
     fn from_str(s: &str) -> Result<Approach, ApproachError> {
-        Approach::ALL
-            .into_iter()
-            .find(|a| a.to_string() == s)
-            .ok_or_else(|| ApproachError::UnknownLowering(s.to_string()))
+        let unknown = || ApproachError::UnknownLowering(s.to_string());
+        if let Some(found) = Approach::ALL.into_iter().find(|a| a.to_string() == s) {
+            return Ok(found);
+        }
+        // `hybrid(K)/spill` with another window length.
+        let rest = s.strip_prefix("hybrid(").ok_or_else(unknown)?;
+        let (k, spill) = rest.split_once(")/").ok_or_else(unknown)?;
+        let k: u8 = k.parse().map_err(|_| unknown())?;
+        Approach::from_pair("hybrid", Some(spill))
+            .map_err(|_| unknown())?
+            .with_hybrid_k(k)
     }
 }
 
@@ -546,10 +669,18 @@ impl Pass for LowerLocals {
 
     fn stage_after(&self) -> Option<Stage> {
         match self.approach {
-            Approach::ExpandTuples(_) | Approach::GlobalStack(_) | Approach::WorkgroupStack => {
-                Some(Stage::NoVecs)
-            }
-            Approach::VectorLocals => None,
+            Approach::ExpandTuples(_)
+            | Approach::GlobalStack(_)
+            | Approach::WorkgroupStack
+            | Approach::Hybrid {
+                spill: Spill::Global,
+                ..
+            } => Some(Stage::NoVecs),
+            Approach::VectorLocals
+            | Approach::Hybrid {
+                spill: Spill::Local,
+                ..
+            } => None,
         }
     }
 }
@@ -619,7 +750,85 @@ pub fn lower_kernel(
             vector_notes(k, &info, notes);
             Ok(k.clone())
         }
+        Approach::Hybrid { spill, k: regs } => lower_hybrid(k, &info, spill, regs, bounds, notes),
     }
+}
+
+/// hybrid's three steps: split long vectors into window and memory, expand the windows (and every vector
+/// of at most `k` elements), and for `spill=global` put the memory vectors in the scratch buffer.
+fn lower_hybrid(
+    k: &Kernel,
+    info: &KernelInfo,
+    spill: Spill,
+    regs: u8,
+    bounds: BoundsPolicy,
+    notes: &mut Vec<String>,
+) -> Result<Kernel, PassError> {
+    let approach = Approach::Hybrid { spill, k: regs };
+    if spill == Spill::Global {
+        let lin = Linearity::analyze(k, info);
+        if let Some(v) = lin.violations.first() {
+            return Err(error(
+                k,
+                format!("{v}; {approach} needs each vec used once"),
+                v.span,
+            ));
+        }
+    }
+    let regs = u32::from(regs);
+    let mut long = BTreeSet::new();
+    for (e, node) in k.exprs.iter() {
+        if let (Expr::VecFill { .. }, Some(Type::Vec { elem, len })) = (node, info.get(e)) {
+            if *len > regs {
+                long.insert((*len, *elem));
+            }
+        }
+    }
+    let step = |kernel: &Kernel, what: &str| {
+        let opts = VerifyOptions {
+            stage: Stage::Source,
+        };
+        verify_kernel(kernel, &opts).map_err(|errs| {
+            error(
+                k,
+                format!(
+                    "internal error: {approach} {what} does not verify: {}",
+                    errs[0].message
+                ),
+                errs[0].span,
+            )
+        })
+    };
+    let split = hybrid::split_kernel(k, info, regs, bounds);
+    let split_info = step(&split, "after splitting")?;
+    let expanded = expand::expand_up_to(&split, &split_info, Variant::Binary, bounds, regs);
+    let out = match spill {
+        Spill::Local => expanded,
+        Spill::Global => {
+            let info = step(&expanded, "after expanding its windows")?;
+            if let Some(v) = Linearity::analyze(&expanded, &info).violations.first() {
+                return Err(error(
+                    k,
+                    format!("internal error: {approach} made a vec used after its write: {v}"),
+                    v.span,
+                ));
+            }
+            // Every index is already in range, so the stack needs no clamp of its own.
+            let slabs = stack::Slabs::Global(Layout::ThreadMajor);
+            stack::stack_kernel(&expanded, &info, slabs, BoundsPolicy::Unchecked)
+        }
+    };
+    let place = match spill {
+        Spill::Local => "a native local array",
+        Spill::Global => "the global scratch buffer",
+    };
+    for (len, elem) in long {
+        notes.push(format!(
+            "kernel `{}`: vec<{elem}, {len}> keeps {regs} entries in registers, the rest in {place}",
+            k.name
+        ));
+    }
+    Ok(out)
 }
 
 /// Notes the native form of each vector type and each value the backend must copy.
