@@ -248,7 +248,7 @@ fn run_rejects_unknown_kernel_grid_and_backend() {
         ),
         (
             &["--approach", "unroll"],
-            "unknown approach `unroll`: expand-tuples, global-stack, vector-locals or workgroup-stack",
+            "unknown approach `unroll`: expand-tuples, global-stack, vector-locals, workgroup-stack or hybrid",
         ),
         (&["--variant", "binary"], "--variant needs --approach"),
         (
@@ -258,6 +258,14 @@ fn run_rejects_unknown_kernel_grid_and_backend() {
         (
             &["--approach", "vector-locals", "--variant", "binary"],
             "vector-locals has no variants (got `binary`)",
+        ),
+        (
+            &["--approach", "expand-tuples", "--hybrid-k", "2"],
+            "--hybrid-k needs --approach hybrid",
+        ),
+        (
+            &["--approach", "hybrid", "--hybrid-k", "17"],
+            "hybrid's k must be 1 to 16 (got `17`)",
         ),
     ];
     for (args, expected) in cases {
@@ -461,8 +469,8 @@ fn help_lists_the_values_of_each_enumerated_flag() {
     let out = lalo().args(["run", "--help"]).output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     for values in [
-        "[possible values: expand-tuples, global-stack, vector-locals, workgroup-stack]",
-        "[possible values: linear, binary, cond-tree, thread-major, interleaved]",
+        "[possible values: expand-tuples, global-stack, vector-locals, workgroup-stack, hybrid]",
+        "[possible values: linear, binary, cond-tree, thread-major, interleaved, local, global]",
         "[possible values: restrict, read-zero-skip-write, unchecked]",
     ] {
         assert!(text.contains(values), "`{values}` missing from:\n{text}");
@@ -1201,4 +1209,24 @@ fn compile_maxrregcount_makes_ptxas_spill() {
     // 64 words of stack as registers: unlimited, ptxas keeps them all; at 32 registers it must spill.
     assert_eq!(spills(None), 0);
     assert!(spills(Some("32")) > 0);
+}
+
+#[test]
+fn run_hybrid_at_any_window_length_gives_the_source_outputs() {
+    let run = |extra: &[&str]| {
+        let out = lalo()
+            .args(["run", &example("stack_dfs.lalo"), "--backend", "interp"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{extra:?}: {}", stderr_of(&out));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let want = run(&[]);
+    for k in ["1", "3", "16"] {
+        for spill in ["local", "global"] {
+            let got = run(&["--approach", "hybrid", "--variant", spill, "--hybrid-k", k]);
+            assert_eq!(got, want, "hybrid({k})/{spill}");
+        }
+    }
 }

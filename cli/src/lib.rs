@@ -478,12 +478,16 @@ pub fn camera_of(given: Option<Camera>, scene: &str) -> Result<Option<Camera>> {
 /// Flags that choose a lowering of local vectors.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ApproachArgs {
-    /// How local vectors are lowered: expand-tuples, global-stack or vector-locals (none: run the source IR).
+    /// How local vectors are lowered (none: run the source IR).
     #[arg(long, value_parser = Choice::<ApproachArg>::new("approach"))]
     pub approach: Option<ApproachArg>,
-    /// expand-tuples: linear, binary or cond-tree; global-stack: thread-major or interleaved.
+    /// expand-tuples: linear, binary or cond-tree; global-stack: thread-major or interleaved; hybrid: where
+    /// the entries outside the register window live, local or global.
     #[arg(long, value_parser = Choice::<VariantArg>::new("variant"))]
     pub variant: Option<VariantArg>,
+    /// hybrid: how many entries of each vector stay in registers (1 to 16; default 4).
+    #[arg(long, value_name = "K")]
+    pub hybrid_k: Option<u8>,
     /// Do not run `simplify` after the lowering.
     #[arg(long)]
     pub no_simplify: bool,
@@ -492,10 +496,15 @@ pub struct ApproachArgs {
 impl ApproachArgs {
     /// The lowering the flags name; `None` when no approach is given.
     pub fn lowering(&self) -> Result<Option<Approach>> {
-        match (self.approach, self.variant) {
-            (None, None) => Ok(None),
+        let lowering = match (self.approach, self.variant) {
+            (None, None) => None,
             (None, Some(_)) => bail!("--variant needs --approach"),
-            (Some(a), v) => Ok(Some(Approach::from_pair(a.0, v.map(|v| v.0))?)),
+            (Some(a), v) => Some(Approach::from_pair(a.0, v.map(|v| v.0))?),
+        };
+        match (lowering, self.hybrid_k) {
+            (_, None) => Ok(lowering),
+            (Some(a @ Approach::Hybrid { .. }), Some(k)) => Ok(Some(a.with_hybrid_k(k)?)),
+            (_, Some(_)) => bail!("--hybrid-k needs --approach hybrid"),
         }
     }
 

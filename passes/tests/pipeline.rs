@@ -77,7 +77,7 @@ fn a_bad_value_lists_the_accepted_ones() {
     assert_eq!(
         message,
         "bad value `stack` for option `approach` of `lower-locals`; accepted values: expand-tuples, \
-         global-stack, vector-locals, workgroup-stack"
+         global-stack, vector-locals, workgroup-stack, hybrid"
     );
     // A value the pass itself rejects is reported at the pass.
     let (column, message) = syntax_error("simplify,simplify(max-iterations=0)");

@@ -598,7 +598,7 @@ impl Thread<'_> {
 
     fn load(&mut self, inst: &Inst, space: Space, t: Ty, mem: &Memory) -> Result<u64, ExecError> {
         let (base, addr) = self.address(inst, 1)?;
-        let size = (t.width().bits() / 8) as u64;
+        let size = t.bytes();
         if space == Space::Param {
             let (Base::Param(p), 0) = (base, addr) else {
                 return Err(self.fail(inst, "the subset reads a parameter whole, as `[name]`"));
@@ -631,7 +631,13 @@ impl Thread<'_> {
         };
         let mut v = [0u8; 8];
         v[..bytes.len()].copy_from_slice(&bytes);
-        Ok(u64::from_le_bytes(v))
+        let v = u64::from_le_bytes(v);
+        // A signed byte is sign-extended into its 16-bit register.
+        Ok(if t == Ty::S8 {
+            (v as u8 as i8 as i16 as u16).into()
+        } else {
+            v
+        })
     }
 
     fn store(
@@ -643,7 +649,7 @@ impl Thread<'_> {
         v: u64,
         mem: &mut Memory,
     ) -> Result<(), ExecError> {
-        let size = (t.width().bits() / 8) as u64;
+        let size = t.bytes();
         let bytes = v.to_le_bytes();
         match self.resolve(inst, space, addr, size, mem)? {
             Place::Local(o) => {

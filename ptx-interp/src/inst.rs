@@ -3,6 +3,10 @@
 /// A type of a register or of an instruction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Ty {
+    /// Bytes, for loads and stores only (held in a 16-bit register, as LLVM's NVPTX writes them).
+    B8,
+    U8,
+    S8,
     B16,
     U16,
     S16,
@@ -20,6 +24,9 @@ impl Ty {
     /// The type called `s` (without its dot).
     pub(crate) fn parse(s: &str) -> Option<Ty> {
         Some(match s {
+            "b8" => Ty::B8,
+            "u8" => Ty::U8,
+            "s8" => Ty::S8,
             "b16" => Ty::B16,
             "u16" => Ty::U16,
             "s16" => Ty::S16,
@@ -38,7 +45,7 @@ impl Ty {
     /// The register width that holds a value of this type.
     pub(crate) fn width(self) -> Width {
         match self {
-            Ty::B16 | Ty::U16 | Ty::S16 => Width::W16,
+            Ty::B8 | Ty::U8 | Ty::S8 | Ty::B16 | Ty::U16 | Ty::S16 => Width::W16,
             Ty::B32 | Ty::U32 | Ty::S32 | Ty::F32 => Width::W32,
             Ty::B64 | Ty::U64 | Ty::S64 => Width::W64,
             Ty::Pred => Width::Pred,
@@ -47,7 +54,15 @@ impl Ty {
 
     /// Whether arithmetic on this type is signed.
     pub(crate) fn signed(self) -> bool {
-        matches!(self, Ty::S16 | Ty::S32 | Ty::S64)
+        matches!(self, Ty::S8 | Ty::S16 | Ty::S32 | Ty::S64)
+    }
+
+    /// Bytes a load or store of this type moves.
+    pub(crate) fn bytes(self) -> u64 {
+        match self {
+            Ty::B8 | Ty::U8 | Ty::S8 => 1,
+            t => u64::from(t.width().bits() / 8),
+        }
     }
 
     /// Whether this is an integer (or untyped bits) type.

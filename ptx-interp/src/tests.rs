@@ -349,3 +349,19 @@ fn shared_arrays_hold_what_a_thread_stores() {
     let e = try_eval(past).unwrap_err();
     assert!(e.contains("outside the CTA's 32 bytes"), "{e}");
 }
+
+#[test]
+fn byte_loads_extend_into_a_16_bit_register_and_byte_stores_write_one_byte() {
+    // out[0] = 0x80ff7f01: byte 1 is 0x7f, byte 2 is 0xff (-1 signed), byte 3 is 0x80 (-128 signed).
+    let body = ".reg .b16 %rs<4>;\nmov.b32 %r2, 0x80ff7f01;\nld.param.u64 %rd2, [p_out];\n\
+                cvta.to.global.u64 %rd2, %rd2;\nst.global.b32 [%rd2], %r2;\n\
+                ld.global.u8 %rs1, [%rd2+1];\nld.global.s8 %rs2, [%rd2+2];\nld.global.s8 %rs3, [%rd2+3];\n\
+                cvt.u32.u16 %r3, %rs1;\ncvt.s32.s16 %r4, %rs2;\ncvt.s32.s16 %r5, %rs3;\n\
+                add.s32 %r3, %r3, %r4;\nmul.lo.s32 %r5, %r5, 256;\nadd.s32 %r1, %r3, %r5;";
+    assert_eq!(eval(body) as i32, 0x7f - 1 - 128 * 256);
+    // A byte store replaces byte 0 and leaves the rest of the word.
+    let body = ".reg .b16 %rs<2>;\nmov.b32 %r2, 0x80ff7f01;\nld.param.u64 %rd2, [p_out];\n\
+                cvta.to.global.u64 %rd2, %rd2;\nst.global.b32 [%rd2], %r2;\nmov.b16 %rs1, 0x1234;\n\
+                st.global.u8 [%rd2], %rs1;\nld.global.b32 %r1, [%rd2];";
+    assert_eq!(eval(body), 0x80ff_7f34);
+}

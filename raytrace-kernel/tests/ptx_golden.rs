@@ -35,12 +35,15 @@ fn the_traversal_kernels_ptx_under_each_lowering_is_the_reviewed_one() {
         .unwrap();
         // What the snapshot must show for each representation.
         let locals = text.matches(".local").count();
-        match a.family() {
-            "vector-locals" => assert!(
+        // hybrid keeps the vector behind its window where vector-locals or global-stack keep theirs.
+        match (a.family(), a.variant()) {
+            ("vector-locals", _) | ("hybrid", Some("local")) => assert!(
                 text.contains(".local .align 4 .b32") && text.contains("[8];"),
                 "{a}"
             ),
-            "global-stack" => assert!(locals == 0 && text.contains("p_scratch"), "{a}"),
+            ("global-stack", _) | ("hybrid", Some("global")) => {
+                assert!(locals == 0 && text.contains("p_scratch"), "{a}")
+            }
             _ => assert_eq!(locals, 0, "{a}"),
         }
         insta::assert_snapshot!(

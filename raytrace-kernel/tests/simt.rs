@@ -1,7 +1,7 @@
 //! The traversal kernel in the SIMT model: the interpreter's frame under every lowering, deterministic
 //! counters, and traffic of the kinds each lowering makes.
 
-use lalo_passes::lower::Approach;
+use lalo_passes::lower::{Approach, Spill};
 use lalo_raytrace::builtin;
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, StackSize};
 
@@ -65,6 +65,18 @@ fn every_lowering_renders_the_interpreters_frame_with_deterministic_counters() {
                     && s.shared_wavefronts_per_ray == s.shared_instructions_per_ray,
                 "{a}: {s:?}"
             ),
+            // The window is registers; the vector behind it is filled once, so memory is always touched.
+            Approach::Hybrid {
+                spill: Spill::Local,
+                ..
+            } => assert!(
+                scratch == 0.0 && local > 0.0 && s.local_words == 8,
+                "{a}: {s:?}"
+            ),
+            Approach::Hybrid {
+                spill: Spill::Global,
+                ..
+            } => assert!(scratch > 0.0 && local == 0.0, "{a}: {s:?}"),
         }
         assert!(s.registers > 0 && s.occupancy > 0.0 && s.occupancy <= 1.0);
         assert_eq!(s.modelled.len(), 2);
@@ -111,7 +123,15 @@ fn cache_levels_of_the_traversal_kernel_are_counted_and_deterministic() {
                         m.profile, m.cache_note
                     )
                 });
-                if !matches!(a, Approach::GlobalStack(_)) {
+                let scratch = matches!(
+                    a,
+                    Approach::GlobalStack(_)
+                        | Approach::Hybrid {
+                            spill: Spill::Global,
+                            ..
+                        }
+                );
+                if !scratch {
                     let loads = sec.nodes + sec.triangles + sec.local;
                     assert!(
                         (c.l1_sectors_per_ray - loads).abs() < 1e-9,

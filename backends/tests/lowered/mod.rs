@@ -14,15 +14,17 @@ pub struct Lowering {
 }
 
 impl Lowering {
-    /// Whether this is a memory-stack lowering (global-stack or workgroup-stack, which may reject a
-    /// non-linear program).
+    /// Whether this lowering writes a scratch stack in place (global-stack, workgroup-stack,
+    /// hybrid/global), and so may reject a non-linear program.
     pub fn needs_linear(&self) -> bool {
-        self.label.starts_with("global-stack") || self.label.starts_with("workgroup-stack")
+        self.label.starts_with("global-stack")
+            || self.label.starts_with("workgroup-stack")
+            || self.label.ends_with("-global")
     }
 }
 
 /// Every approach with every variant and layout, each followed by the simplifier.
-pub const LOWERINGS: [Lowering; 7] = [
+pub const LOWERINGS: [Lowering; 9] = [
     Lowering {
         label: "expand-tuples-linear",
         pipeline: "lower-locals(approach=expand-tuples,variant=linear),simplify",
@@ -50,6 +52,14 @@ pub const LOWERINGS: [Lowering; 7] = [
     Lowering {
         label: "workgroup-stack",
         pipeline: "lower-locals(approach=workgroup-stack),simplify",
+    },
+    Lowering {
+        label: "hybrid-4-local",
+        pipeline: "lower-locals(approach=hybrid,k=4,spill=local),simplify",
+    },
+    Lowering {
+        label: "hybrid-4-global",
+        pipeline: "lower-locals(approach=hybrid,k=4,spill=global),simplify",
     },
 ];
 
