@@ -234,7 +234,7 @@ fn run_reports_exhausted_fuel_naming_the_loop_and_invocation() {
 
 #[test]
 fn run_rejects_unknown_kernel_grid_and_backend() {
-    let cases: [(&[&str], &str); 9] = [
+    let cases: [(&[&str], &str); 11] = [
         (&["--kernel", "nope"], "no kernel `nope`"),
         (&["--grid", "0"], "bad --grid"),
         (&["--grid", "4x2"], "1D grid"),

@@ -109,6 +109,12 @@ pub const SIMT_COUNTERS: &[SimtColumn] = &[
     SimtColumn::new("simt_local_instructions_per_ray", |s| {
         float(s.local_instructions_per_ray)
     }),
+    SimtColumn::new("simt_shared_instructions_per_ray", |s| {
+        float(s.shared_instructions_per_ray)
+    }),
+    SimtColumn::new("simt_shared_wavefronts_per_ray", |s| {
+        float(s.shared_wavefronts_per_ray)
+    }),
     SimtColumn::new("simt_sectors_nodes", |s| float(s.sectors_per_ray.nodes)),
     SimtColumn::new("simt_sectors_triangles", |s| {
         float(s.sectors_per_ray.triangles)

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes paper/rays/README.md from paper/rays/data/rays_*.csv (made by paper/rays/regenerate): per scene and
-executor the spread of frame time across the six lowerings (slowest / fastest) per ray kind, order, stack
+executor the spread of frame time across the lowerings (slowest / fastest) per ray kind, order, stack
 entry and N; the agreement with the f64 reference ray by ray; the stack depths rays reach; what ptxas makes
 of index and node-record stacks; and the sentences that say what the tables show, from the same numbers.
 
@@ -298,7 +298,7 @@ for name, rows, col, unit in [
 ]:
     if not rows:
         continue
-    print(f"## Spread across the six lowerings: {name}")
+    print(f"## Spread across the {len({lowering(r) for r in rows})} lowerings: {name}")
     print()
     t, spreads = spread_table(rows, col, unit)
     print(t)

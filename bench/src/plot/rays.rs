@@ -1,4 +1,4 @@
-//! The rays study's figures: how far apart the six lowerings are (slowest frame over fastest) per ray kind
+//! The rays study's figures: how far apart the lowerings are (slowest frame over fastest) per ray kind
 //! and order, one bar per N and stack entry, for each executor.
 
 use super::{both, num, Bar, Figure};
@@ -9,6 +9,19 @@ use std::path::{Path, PathBuf};
 
 /// The ray kinds in the order of the figure.
 const KINDS: [&str; 4] = ["primary", "ao", "diffuse", "shadow"];
+
+/// How many lowerings (approach and variant) the table's measured rows name.
+fn lowerings_in(t: &Table) -> Result<usize> {
+    t.column("approach")?;
+    t.column("variant")?;
+    let names: std::collections::BTreeSet<(&str, &str)> = t
+        .rows
+        .iter()
+        .filter(|r| t.get(r, "status") == "ok")
+        .map(|r| (t.get(r, "approach"), t.get(r, "variant")))
+        .collect();
+    Ok(names.len())
+}
 
 /// The bars of `t` (a render CSV of the rays study) for `scene`, timed by `column`: per ray kind and order
 /// (category) and per N and stack entry (series), the slowest lowering's time over the fastest's.
@@ -105,8 +118,10 @@ pub fn figures(data: &Path, out: &Path) -> Result<Vec<PathBuf>> {
         if !path.exists() {
             continue;
         }
-        let bars = spread_bars(&Table::read(&path)?, scene, column)?;
-        let title = format!("{scene}: slowest over fastest of the six lowerings, {what}");
+        let table = Table::read(&path)?;
+        let lowerings = lowerings_in(&table)?;
+        let bars = spread_bars(&table, scene, column)?;
+        let title = format!("{scene}: slowest over fastest of the {lowerings} lowerings, {what}");
         written.extend(both(
             out,
             name,
