@@ -1216,6 +1216,7 @@ fn run_hybrid_at_any_window_length_gives_the_source_outputs() {
     let run = |extra: &[&str]| {
         let out = lalo()
             .args(["run", &example("stack_dfs.lalo"), "--backend", "interp"])
+            .args(["--random-inputs", "1"])
             .args(extra)
             .output()
             .unwrap();

@@ -45,7 +45,8 @@ fn the_scripts_find_the_binary_in_cargo_target_dir() {
     assert_eq!(lines[1], format!("{} bench", want.display()));
 }
 
-/// Every script that runs lalo goes through `scripts/lalo-binary` rather than a fixed `target/release`.
+/// Every script that runs lalo goes through `scripts/lalo-binary` rather than a fixed `target/release` (a
+/// study that only reads other studies' data runs no lalo).
 #[test]
 fn no_script_names_a_fixed_target_directory() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -68,8 +69,11 @@ fn no_script_names_a_fixed_target_directory() {
         let text = std::fs::read_to_string(root.join(s)).unwrap();
         assert!(!text.contains("target/release"), "{s} names target/release");
         assert!(!text.contains("LALO_BENCH"), "{s} finds lalo another way");
+        let runs_lalo = ["bench[@]", "$lalo", "${lalo", "cargo run", "/regenerate\n"]
+            .iter()
+            .any(|x| text.contains(x));
         assert!(
-            text.contains("source scripts/lalo-binary"),
+            !runs_lalo || text.contains("source scripts/lalo-binary"),
             "{s} does not use scripts/lalo-binary"
         );
     }
@@ -148,7 +152,7 @@ fn python(args: &[&str]) -> String {
 fn the_committed_tables_come_from_the_committed_csvs() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let tool = "paper/tools/tables.py";
-    let cases: [(&str, Vec<&str>); 8] = [
+    let cases: [(&str, Vec<&str>); 9] = [
         (
             "paper/compile-time/tables.md",
             vec![
@@ -193,6 +197,10 @@ fn the_committed_tables_come_from_the_committed_csvs() {
         (
             "paper/rays/README.md",
             vec!["paper/rays/table.py", "paper/rays/data"],
+        ),
+        (
+            "paper/design-space/README.md",
+            vec!["paper/design-space/table.py", "paper"],
         ),
     ];
     for (committed, args) in cases {

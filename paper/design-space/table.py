@@ -33,15 +33,18 @@ def order(rows):
     return list(dict.fromkeys(lowering(r) for r in rows))
 
 
-def grid(rows, config, value):
-    """{config label: {lowering: value}} over rows where `config(r)` is not None."""
-    out = {}
+def grid(rows, config, value, band=None):
+    """{config label: {lowering: value}} over rows where `config(r)` is not None; with `band`, also
+    {config label: {lowering: (low, high)}}, the range a measured value moved over."""
+    out, bands = {}, {}
     for r in rows:
         c = config(r)
         v = value(r)
         if c is not None and v is not None:
             out.setdefault(c, {})[lowering(r)] = v
-    return out
+            if band:
+                bands.setdefault(c, {})[lowering(r)] = band(r)
+    return (out, bands) if band else out
 
 
 def ranked(cells, lower_is_better=True):
@@ -75,15 +78,20 @@ def table(title, g, names, fmt, unit, lower_is_better=True):
 summary = []
 
 
-def winners(executor, g, tol, lower_is_better=True):
-    """Per configuration: the lowerings within `tol` of the best (ties), the slowest, and the new two's ratios."""
+def winners(executor, g, tol, lower_is_better=True, bands=None):
+    """Per configuration: the lowerings within `tol` of the best, or with `bands` those whose range reaches
+    below the best's range's top (ties), the slowest, and the new lowerings' ratios."""
     for c, cells in g.items():
         r = ranked(cells, lower_is_better)
         best = r[0][1]
 
         def x(v):
             return (v / best if lower_is_better else best / v) if best else 1.0
-        tied = [n for n, v in r if x(v) <= 1 + tol]
+        if bands:
+            top = bands[c][r[0][0]][1]
+            tied = [n for n, v in r if bands[c][n][0] <= top]
+        else:
+            tied = [n for n, v in r if x(v) <= 1 + tol]
         worst, wv = r[-1]
         new = {n: x(cells[n]) for n in ("workgroup-stack", "hybrid/local", "hybrid/global") if n in cells}
         summary.append((executor, c, tied, worst, x(wv), new, len(r), tol))
@@ -202,25 +210,32 @@ if ptx:
         winners(f"ptxas sm_{sm}, occupancy (warps)", g, 0.0, lower_is_better=False)
 
 # --- measured
-for rows, executor, short, unit in [
-        (rays_native, "native (Cranelift, 2 threads), 320x240", "native, measured", "median ms per frame"),
-        (rays_lavapipe, "lavapipe WGSL, 96x72", "lavapipe, measured", "median ms per frame")]:
+# A measured lowering ties with the best when its range reaches below the top of the best's: the range of its
+# three passes' medians on native, of its timed frames on lavapipe (one pass).
+for rows, executor, short, unit, lo, hi in [
+        (rays_native, "native (Cranelift, 2 threads), 320x240", "native, measured",
+         "median ms per frame of three passes", "pass_median_min", "pass_median_max"),
+        (rays_lavapipe, "lavapipe WGSL, 96x72", "lavapipe, measured", "median ms per frame",
+         "render_ms_min", "render_ms_max")]:
     if not rows:
         continue
-    g = sort_configs(grid(rows, ray_config, lambda r: f(r.get("render_ms_median"))))
+    g, bands = grid(rows, ray_config, lambda r: f(r.get("render_ms_median")),
+                    band=lambda r, lo=lo, hi=hi: (f(r.get(lo)) or f(r["render_ms_median"]),
+                                                  f(r.get(hi)) or f(r["render_ms_median"])))
+    g = sort_configs(g)
     if not g:
         continue
     print(f"## Measured: {executor}")
     print()
     table("Frame time", g, order(rows), lambda v: f"{v:.1f}", unit)
-    winners(short, g, 0.03)
+    winners(short, g, 0.0, bands=bands)
 
 # --- who wins where
 print("## Who wins where")
 print()
-print("Best: every lowering within the column's tolerance of the best (0.5% for the model, exact for ptxas, 3%")
-print("for the measured executors, whose frame-to-frame noise is of that order on 2 shared cores). The last three")
-print("columns give the new lowerings over the best.")
+print("Best: every lowering within 0.5% of the best in the model, equal to it in ptxas, and on the measured")
+print("executors every lowering whose range (native: its three passes' medians; lavapipe: its frames) reaches")
+print("below the top of the best one's. The last three columns give the new lowerings over the best.")
 print()
 print("| executor | configuration | best | slowest (x best) | workgroup-stack | hybrid/local | hybrid/global |")
 print("|---|---|---|---|---:|---:|---:|")

@@ -44,7 +44,7 @@ use std::str::FromStr;
 /// The registry entry of `lower-locals`.
 pub static LOWER_LOCALS: PassInfo = PassInfo {
     name: "lower-locals",
-    description: "lower local vectors: to tuples of scalars, to a global scratch stack, or to native local arrays",
+    description: "lower local vectors: to tuples of scalars, a global or workgroup scratch stack, native local arrays, or a register window over memory",
     options: &[
         OptionInfo {
             name: "approach",
@@ -80,7 +80,7 @@ pub static LOWER_LOCALS: PassInfo = PassInfo {
             name: "bounds",
             values: &BOUNDS_VALUES,
             default: Some("restrict"),
-            description: "expand-tuples and global-stack: the bounds policy compiled into the lowered accesses",
+            description: "every approach but vector-locals: the bounds policy compiled into the lowered accesses",
         },
     ],
     create,
