@@ -377,7 +377,7 @@ fn run_ptx(a: &PtxArgs) -> Result<()> {
     });
     pb.finish_and_clear();
     let rows = rows?;
-    let failed = rows.iter().filter(|r| r.report.is_err()).count();
+    let failed = rows.iter().filter(|r| crate::ptx::failed(r)).count();
     if let Some(path) = &a.csv {
         crate::ptx::table(&rows).write(path)?;
         println!("wrote {}", path.display());

@@ -21,7 +21,7 @@ use crate::csv::{self, Table};
 use anyhow::{anyhow, Result};
 use lalo_backends::ptx::{self, ArrayStorage, PtxOptions, PtxReport};
 use lalo_backends::{llvm, simt, structured};
-use lalo_ir::{BoundsPolicy, Kernel, Module};
+use lalo_ir::{BoundsPolicy, Kernel, Module, ScratchLayout};
 use lalo_passes::manager::{run_pipeline, RunOptions};
 use rayon::prelude::*;
 
@@ -223,6 +223,18 @@ fn produce(
     producer: Producer,
     sm: u32,
 ) -> Result<String, String> {
+    // A block declares at most 48 KiB of shared memory statically on every sm this sweeps: a workgroup stack
+    // above it is refused, as ptxas would refuse it, and recorded as such rather than as a tool's failure.
+    if let Some(s) = k.scratch.filter(|s| s.layout == ScratchLayout::Workgroup) {
+        let bytes = s.workgroup_bytes();
+        let limit = simt::MAX_STATIC_SHARED_BYTES;
+        if bytes > limit {
+            return Err(format!(
+                "{REFUSED}the workgroup stack needs {bytes} bytes of shared memory per block, more than the \
+                 {limit} a block declares statically"
+            ));
+        }
+    }
     match producer {
         Producer::Lalo(arrays) => Ok(ptx::emit_structured(
             k,
@@ -238,6 +250,14 @@ fn produce(
             llvm::to_ptx(&llvm::emit_structured(k, sf), sm).map_err(|e| e.to_string())
         }
     }
+}
+
+/// How the error of a cell the sweep refuses (rather than one a tool failed on) begins.
+pub const REFUSED: &str = "refused: ";
+
+/// Whether the cell ran ptxas and nvdisasm or was refused before; an error that is neither is a failure.
+pub fn failed(r: &PtxRow) -> bool {
+    r.report.as_ref().is_err_and(|e| !e.starts_with(REFUSED))
 }
 
 /// The lowered kernel of one cell.
@@ -372,7 +392,10 @@ pub fn table(rows: &[PtxRow]) -> Table {
         row.push(csv::int(r.simt.map(|s| s.local_words)));
         match &r.report {
             Ok(_) => row.extend(["ok".to_string(), String::new()]),
-            Err(e) => row.extend(["error".to_string(), e.clone()]),
+            Err(e) => match e.strip_prefix(REFUSED) {
+                Some(why) => row.extend(["refused".to_string(), why.to_string()]),
+                None => row.extend(["error".to_string(), e.clone()]),
+            },
         }
         t.push(row);
     }

@@ -155,3 +155,33 @@ fn local_arrays_are_counted_in_words_for_both_producers() {
     assert_eq!(local_arrays(ptx), (2, 14 + 128));
     assert!(Producer::all(&["nvcc"], &[ArrayStorage::Local]).is_err());
 }
+
+#[test]
+fn a_workgroup_stack_beyond_a_blocks_shared_memory_is_refused_not_failed() {
+    // 64 invocations x 192 words x 4 bytes = 48 KiB fits; 193 words is one word per invocation too many.
+    let cfg = PtxSweep {
+        kernels: vec![PtxKernel::Source(KernelSource::Raytrace)],
+        lowerings: parse_lowerings("workgroup-stack").unwrap(),
+        stacks: vec![64, 200],
+        producers: vec![Producer::Lalo(ArrayStorage::Local)],
+        sms: vec![86],
+        maxrregcounts: vec![None],
+    };
+    let rows = sweep(&cfg, &|_| {}).unwrap();
+    assert!(rows.iter().all(|r| !lalo_bench::ptx::failed(r)));
+    let t = table(&rows);
+    let status = |n: &str| {
+        let r = t.rows.iter().find(|r| t.get(r, "stack") == n).unwrap();
+        (
+            t.get(r, "status").to_string(),
+            t.get(r, "error").to_string(),
+        )
+    };
+    assert_eq!(status("64").0, "ok");
+    let (s, why) = status("200");
+    assert_eq!(s, "refused");
+    assert!(
+        why.contains("needs 51200 bytes of shared memory per block, more than the 49152"),
+        "{why}"
+    );
+}
