@@ -135,3 +135,38 @@ fn ptxas_reports_are_read() {
     );
     assert!(parse_report("ptxas info    : 0 bytes gmem\n").is_err());
 }
+
+#[test]
+fn a_workgroup_stack_beyond_a_blocks_shared_memory_is_refused_and_one_at_the_limit_assembles() {
+    use lalo_passes::lower::Approach;
+    let src = |n: u32| {
+        format!(
+            "kernel k dims(1) grid(64) {{\n  output o: u32;\n  \
+             vec_index(vec_write(vec_fill<{n}>(1u), global_id.x, 2u), add(global_id.x, 1u))\n}}"
+        )
+    };
+    let lower = |n: u32| {
+        let m = lalo_ir::text::parse_module(&src(n)).unwrap();
+        lalo_passes::lower::lower_kernel(
+            &m.kernels[0],
+            Approach::WorkgroupStack,
+            BoundsPolicy::Restrict,
+            &mut Vec::new(),
+        )
+        .unwrap()
+    };
+    // 64 invocations x 192 words x 4 bytes is exactly 48 KiB.
+    assemble(
+        &lower(192),
+        BoundsPolicy::Restrict,
+        "workgroup-stack at N = 192",
+    );
+    let err = emit(&lower(193), &PtxOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        err,
+        "workgroup-stack needs 49408 bytes of shared memory per block (64 invocations x 193 words), more than \
+         the 49152 a CUDA block declares statically; use a smaller stack or another lowering"
+    );
+}

@@ -21,7 +21,7 @@ use crate::csv::{self, Table};
 use anyhow::{anyhow, Result};
 use lalo_backends::ptx::{self, ArrayStorage, PtxOptions, PtxReport};
 use lalo_backends::{llvm, simt, structured};
-use lalo_ir::{BoundsPolicy, Kernel, Module, ScratchLayout};
+use lalo_ir::{BoundsPolicy, Kernel, Module};
 use lalo_passes::manager::{run_pipeline, RunOptions};
 use rayon::prelude::*;
 
@@ -223,18 +223,9 @@ fn produce(
     producer: Producer,
     sm: u32,
 ) -> Result<String, String> {
-    // A block declares at most 48 KiB of shared memory statically on every sm this sweeps: a workgroup stack
-    // above it is refused, as ptxas would refuse it, and recorded as such rather than as a tool's failure.
-    if let Some(s) = k.scratch.filter(|s| s.layout == ScratchLayout::Workgroup) {
-        let bytes = s.workgroup_bytes();
-        let limit = simt::MAX_STATIC_SHARED_BYTES;
-        if bytes > limit {
-            return Err(format!(
-                "{REFUSED}the workgroup stack needs {bytes} bytes of shared memory per block, more than the \
-                 {limit} a block declares statically"
-            ));
-        }
-    }
+    // A workgroup stack beyond a block's static shared memory is refused (ptxas would refuse the module), and
+    // recorded as such rather than as a tool's failure.
+    ptx::check_shared_memory(k).map_err(|e| format!("{REFUSED}{e}"))?;
     match producer {
         Producer::Lalo(arrays) => Ok(ptx::emit_structured(
             k,

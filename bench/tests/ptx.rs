@@ -181,7 +181,7 @@ fn a_workgroup_stack_beyond_a_blocks_shared_memory_is_refused_not_failed() {
     let (s, why) = status("200");
     assert_eq!(s, "refused");
     assert!(
-        why.contains("needs 51200 bytes of shared memory per block, more than the 49152"),
+        why.contains("needs 51200 bytes of shared memory per block (64 invocations x 200 words), more than the 49152"),
         "{why}"
     );
 }

@@ -99,7 +99,8 @@ def winners(executor, g, tol, lower_is_better=True, bands=None):
 
 simt = read("simt/data/simt.csv")
 ptx = [r for r in read("ptx/data/ptx.csv")
-       if r["kernel"] == "raytrace" and r["producer"] == "lalo" and r["maxrregcount"] == ""]
+       if r["kernel"] == "raytrace" and r["producer"] == "lalo" and r["storage_by"] == "lalo"
+       and r["maxrregcount"] == ""]
 rays_simt = read("rays/data/rays_simt.csv")
 rays_native = read("rays/data/rays_native.csv")
 rays_lavapipe = read("rays/data/rays_lavapipe.csv")
@@ -244,6 +245,19 @@ for ex, c, tied, worst, wx, new, total, tol in summary:
     print(f"| {ex} | {c} | {', '.join(tied)} | {worst} ({wx:.2f}x) | " + " | ".join(cells) + " |")
 print()
 if summary:
+    print("Per executor, the new lowerings over the best of each configuration (range over its configurations):")
+    print()
+    for ex in dict.fromkeys(x[0] for x in summary):
+        rows = [x for x in summary if x[0] == ex]
+        parts = []
+        for n in ("workgroup-stack", "hybrid/local", "hybrid/global"):
+            xs = [x[5][n] for x in rows if n in x[5]]
+            if xs:
+                best = sum(1 for x in rows if n in x[2])
+                parts.append(f"{n} {min(xs):.2f}-{max(xs):.2f}x (among the best in {best} of {len(rows)})")
+        if parts:
+            print(f"- {ex}: " + "; ".join(parts) + ".")
+    print()
     wins = {}
     for ex, c, tied, *_ in summary:
         for n in tied:

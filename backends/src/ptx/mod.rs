@@ -72,10 +72,41 @@ pub enum PtxError {
     /// The structured form could not be built.
     #[error(transparent)]
     Build(#[from] BuildError),
+    /// A workgroup stack larger than the shared memory a block may declare statically.
+    #[error(
+        "workgroup-stack needs {bytes} bytes of shared memory per block (64 invocations x {words} words), \
+         more than the {limit} a CUDA block declares statically; use a smaller stack or another lowering"
+    )]
+    SharedMemory {
+        /// Bytes the kernel's workgroup scratch needs per block.
+        bytes: u64,
+        /// Words per invocation.
+        words: u32,
+        /// The limit.
+        limit: u64,
+    },
 }
 
-/// PTX text for `k`.
+/// Whether `k`'s workgroup scratch, if any, fits the static shared memory of a block.
+pub fn check_shared_memory(k: &Kernel) -> Result<(), PtxError> {
+    match k.scratch {
+        Some(s)
+            if s.layout == lalo_ir::ScratchLayout::Workgroup
+                && s.workgroup_bytes() > crate::simt::MAX_STATIC_SHARED_BYTES =>
+        {
+            Err(PtxError::SharedMemory {
+                bytes: s.workgroup_bytes(),
+                words: s.per_invocation,
+                limit: crate::simt::MAX_STATIC_SHARED_BYTES,
+            })
+        }
+        _ => Ok(()),
+    }
+}
+
+/// PTX text for `k`; refused where its workgroup stack does not fit a block's shared memory.
 pub fn emit(k: &Kernel, o: &PtxOptions) -> Result<String, PtxError> {
+    check_shared_memory(k)?;
     let sf = structured::build(k, o.bounds)?;
     Ok(emit_structured(k, &sf, o))
 }

@@ -35,6 +35,14 @@ impl Out {
         self.add(Expr::Proj { tuple, index }, span)
     }
 
+    pub fn vec_index(&mut self, vec: ExprId, index: ExprId, span: Span) -> ExprId {
+        self.add(Expr::VecIndex { vec, index }, span)
+    }
+
+    pub fn vec_write(&mut self, vec: ExprId, index: ExprId, value: ExprId, span: Span) -> ExprId {
+        self.add(Expr::VecWrite { vec, index, value }, span)
+    }
+
     /// An operand that several nodes use: a variable or constant is repeated, anything else is bound.
     pub fn atom(&mut self, value: ExprId, name: &str, span: Span, lets: &mut Lets) -> Atom {
         match self.k.expr(value) {

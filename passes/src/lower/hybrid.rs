@@ -117,22 +117,10 @@ impl Splitter<'_> {
                 let inside = self.in_window(d, span);
                 let window = self.part(v, WINDOW, span);
                 let d = self.out.get(d, span);
-                let then = self.out.add(
-                    Expr::VecIndex {
-                        vec: window,
-                        index: d,
-                    },
-                    span,
-                );
+                let then = self.out.vec_index(window, d, span);
                 let memory = self.part(v, MEMORY, span);
                 let i = self.out.get(i, span);
-                let els = self.out.add(
-                    Expr::VecIndex {
-                        vec: memory,
-                        index: i,
-                    },
-                    span,
-                );
+                let els = self.out.vec_index(memory, i, span);
                 let mut x = self.out.add(
                     Expr::Cond {
                         cond: inside,
@@ -227,14 +215,7 @@ impl Splitter<'_> {
     fn write_inside(&mut self, v: Atom, d: Atom, x: Atom, span: Span) -> ExprId {
         let window = self.part(v, WINDOW, span);
         let (d, x) = (self.out.get(d, span), self.out.get(x, span));
-        let window = self.out.add(
-            Expr::VecWrite {
-                vec: window,
-                index: d,
-                value: x,
-            },
-            span,
-        );
+        let window = self.out.vec_write(window, d, x, span);
         let base = self.part(v, BASE, span);
         let memory = self.part(v, MEMORY, span);
         self.out.add(Expr::Tuple(vec![window, base, memory]), span)
@@ -251,22 +232,9 @@ impl Splitter<'_> {
         for j in 0..k {
             let window = self.part(v, WINDOW, span);
             let jc = self.out.u32(j, span);
-            let word = self.out.add(
-                Expr::VecIndex {
-                    vec: window,
-                    index: jc,
-                },
-                span,
-            );
+            let word = self.out.vec_index(window, jc, span);
             let at = self.plus(old_base, j, span);
-            memory = self.out.add(
-                Expr::VecWrite {
-                    vec: memory,
-                    index: at,
-                    value: word,
-                },
-                span,
-            );
+            memory = self.out.vec_write(memory, at, word, span);
         }
         let memory = self.out.atom(memory, "spilled", span, &mut lets);
         // clamp(i - k/2, 0, n - k), as min(max(i, k/2) - k/2, n - k) so that nothing wraps.
@@ -283,7 +251,7 @@ impl Splitter<'_> {
         for j in 0..k {
             let m = self.out.get(memory, span);
             let at = self.plus(base, j, span);
-            let word = self.out.add(Expr::VecIndex { vec: m, index: at }, span);
+            let word = self.out.vec_index(m, at, span);
             window = Some(match window {
                 None => self.out.add(
                     Expr::VecFill {
@@ -294,14 +262,7 @@ impl Splitter<'_> {
                 ),
                 Some(w) => {
                     let jc = self.out.u32(j, span);
-                    self.out.add(
-                        Expr::VecWrite {
-                            vec: w,
-                            index: jc,
-                            value: word,
-                        },
-                        span,
-                    )
+                    self.out.vec_write(w, jc, word, span)
                 }
             });
         }
@@ -310,14 +271,7 @@ impl Splitter<'_> {
         let b = self.out.get(base, span);
         let d = self.out.prim(PrimOp::Sub, vec![iv, b], span);
         let x = self.out.get(x, span);
-        let window = self.out.add(
-            Expr::VecWrite {
-                vec: window,
-                index: d,
-                value: x,
-            },
-            span,
-        );
+        let window = self.out.vec_write(window, d, x, span);
         let b = self.out.get(base, span);
         let m = self.out.get(memory, span);
         let t = self.out.add(Expr::Tuple(vec![window, b, m]), span);
