@@ -23,7 +23,8 @@ def read(name):
     rows = list(csv.DictReader(open(p)))
     for r in rows:
         if r.get("status", "ok") != "ok":
-            what = f"{r['approach']}/{r['variant']}, {r['stack_element']} entries, BVH{r.get('bvh_width') or 2}"
+            entries = r.get("stack_element") or r.get("kernel")
+            what = f"{r['approach']}/{r['variant']}, {entries} entries, BVH{r.get('bvh_width') or 2}"
             refused.setdefault((name, what, r["error"]), 0)
             refused[(name, what, r["error"])] += 1
     return [r for r in rows if r.get("status", "ok") == "ok"]
