@@ -35,6 +35,10 @@ impl Out {
         self.add(Expr::Proj { tuple, index }, span)
     }
 
+    pub fn cond(&mut self, cond: ExprId, then: ExprId, els: ExprId, span: Span) -> ExprId {
+        self.add(Expr::Cond { cond, then, els }, span)
+    }
+
     pub fn vec_index(&mut self, vec: ExprId, index: ExprId, span: Span) -> ExprId {
         self.add(Expr::VecIndex { vec, index }, span)
     }

@@ -61,6 +61,20 @@ struct Splitter<'a> {
     memo: Vec<Option<ExprId>>,
 }
 
+/// One access to a split vector, its operands bound ([`Splitter::locate`]).
+struct Access {
+    /// The triple.
+    v: Atom,
+    /// The index as the source gives it.
+    raw: Atom,
+    /// The index clamped to the vector.
+    i: Atom,
+    /// `i - base`.
+    d: Atom,
+    /// `lt(d, k)`.
+    inside: ExprId,
+}
+
 impl Splitter<'_> {
     fn rw(&mut self, e: ExprId) -> ExprId {
         if let Some(done) = self.memo[e.index()] {
@@ -108,29 +122,17 @@ impl Splitter<'_> {
             }
             Expr::VecIndex { vec, index } if self.split_type(*vec).is_some() => {
                 let (elem, n) = self.split_type(*vec).expect("checked by the guard");
-                let (v, raw) = (self.rw(*vec), self.rw(*index));
                 let mut lets = Lets::default();
-                let v = self.out.atom(v, "hybrid", span, &mut lets);
-                let raw = self.out.atom(raw, "index", span, &mut lets);
-                let i = self.clamped(raw, n, span, &mut lets);
-                let d = self.offset_in_window(v, i, span, &mut lets);
-                let inside = self.in_window(d, span);
-                let window = self.part(v, WINDOW, span);
-                let d = self.out.get(d, span);
+                let (a, _) = self.locate(*vec, *index, None, n, span, &mut lets);
+                let window = self.part(a.v, WINDOW, span);
+                let d = self.out.get(a.d, span);
                 let then = self.out.vec_index(window, d, span);
-                let memory = self.part(v, MEMORY, span);
-                let i = self.out.get(i, span);
+                let memory = self.part(a.v, MEMORY, span);
+                let i = self.out.get(a.i, span);
                 let els = self.out.vec_index(memory, i, span);
-                let mut x = self.out.add(
-                    Expr::Cond {
-                        cond: inside,
-                        then,
-                        els,
-                    },
-                    span,
-                );
+                let mut x = self.out.cond(a.inside, then, els, span);
                 if self.zero_outside {
-                    let ok = self.below(raw, n, span);
+                    let ok = self.below(a.raw, n, span);
                     let zero = self.out.lit(Literal::zero(elem), span);
                     x = self.out.prim(PrimOp::Select, vec![ok, x, zero], span);
                 }
@@ -138,35 +140,16 @@ impl Splitter<'_> {
             }
             Expr::VecWrite { vec, index, value } if self.split_type(*vec).is_some() => {
                 let (_, n) = self.split_type(*vec).expect("checked by the guard");
-                let (v, raw, x) = (self.rw(*vec), self.rw(*index), self.rw(*value));
                 let mut lets = Lets::default();
-                let v = self.out.atom(v, "hybrid", span, &mut lets);
-                let raw = self.out.atom(raw, "index", span, &mut lets);
-                let x = self.out.atom(x, "value", span, &mut lets);
-                let i = self.clamped(raw, n, span, &mut lets);
-                let d = self.offset_in_window(v, i, span, &mut lets);
-                let inside = self.in_window(d, span);
-                let then = self.write_inside(v, d, x, span);
-                let els = self.slide_and_write(v, i, x, n, span);
-                let mut t = self.out.add(
-                    Expr::Cond {
-                        cond: inside,
-                        then,
-                        els,
-                    },
-                    span,
-                );
+                let (a, x) = self.locate(*vec, *index, Some(*value), n, span, &mut lets);
+                let x = x.expect("a write has a value");
+                let then = self.write_inside(a.v, a.d, x, span);
+                let els = self.slide_and_write(a.v, a.i, x, n, span);
+                let mut t = self.out.cond(a.inside, then, els, span);
                 if self.zero_outside {
-                    let ok = self.below(raw, n, span);
-                    let unchanged = self.out.get(v, span);
-                    t = self.out.add(
-                        Expr::Cond {
-                            cond: ok,
-                            then: t,
-                            els: unchanged,
-                        },
-                        span,
-                    );
+                    let ok = self.below(a.raw, n, span);
+                    let unchanged = self.out.get(a.v, span);
+                    t = self.out.cond(ok, t, unchanged, span);
                 }
                 self.out.wrap(lets, t)
             }
@@ -183,25 +166,42 @@ impl Splitter<'_> {
         self.out.proj(t, p, span)
     }
 
-    /// `min(i, n - 1)`, bound: the index every memory access uses.
-    fn clamped(&mut self, raw: Atom, n: u32, span: Span, lets: &mut Lets) -> Atom {
-        let i = self.out.get(raw, span);
+    /// Rewrites and binds an access's operands: the triple `v`, the index as given (`raw`), the value of a
+    /// write, then `i = min(raw, n - 1)` (the index every memory access uses), `d = i - base` (wrapping: an
+    /// index below the window lands far above `k`) and whether `d < k` (the entry is in a register).
+    fn locate(
+        &mut self,
+        vec: ExprId,
+        index: ExprId,
+        value: Option<ExprId>,
+        n: u32,
+        span: Span,
+        lets: &mut Lets,
+    ) -> (Access, Option<Atom>) {
+        let (v, raw) = (self.rw(vec), self.rw(index));
+        let value = value.map(|x| self.rw(x));
+        let v = self.out.atom(v, "hybrid", span, lets);
+        let raw = self.out.atom(raw, "index", span, lets);
+        let x = value.map(|x| self.out.atom(x, "value", span, lets));
+        let at = self.out.get(raw, span);
         let last = self.out.u32(n - 1, span);
-        let c = self.out.prim(PrimOp::Min, vec![i, last], span);
-        self.out.atom(c, "at", span, lets)
-    }
-
-    /// `i - base` (wrapping: an index below the window lands far above `k`), bound.
-    fn offset_in_window(&mut self, v: Atom, i: Atom, span: Span, lets: &mut Lets) -> Atom {
-        let i = self.out.get(i, span);
+        let clamped = self.out.prim(PrimOp::Min, vec![at, last], span);
+        let i = self.out.atom(clamped, "at", span, lets);
+        let at = self.out.get(i, span);
         let base = self.part(v, BASE, span);
-        let d = self.out.prim(PrimOp::Sub, vec![i, base], span);
-        self.out.atom(d, "in_window", span, lets)
-    }
-
-    /// `lt(d, k)`: the entry is in a register.
-    fn in_window(&mut self, d: Atom, span: Span) -> ExprId {
-        self.below(d, self.regs, span)
+        let offset = self.out.prim(PrimOp::Sub, vec![at, base], span);
+        let d = self.out.atom(offset, "in_window", span, lets);
+        let inside = self.below(d, self.regs, span);
+        (
+            Access {
+                v,
+                raw,
+                i,
+                d,
+                inside,
+            },
+            x,
+        )
     }
 
     /// `lt(x, n)` for a constant `n`.
