@@ -1,7 +1,7 @@
-//! Benchmark: the three `lower-locals` approaches on examples/stack_dfs.lalo with stacks of N = 4, 16, 64
+//! Benchmark: every lowering of `lower-locals` on examples/stack_dfs.lalo with stacks of N = 4, 16, 64
 //! over a 1024x1024 grid (as 1D, one invocation per point), WGSL and SPIR-V, on the chosen adapter.
-//! global-stack runs in both layouts: where its scratch buffer exceeds the adapter's storage-binding limit,
-//! thread-major is split into several dispatches and interleaved is refused.
+//! Where a global-stack scratch buffer exceeds the adapter's storage-binding limit, thread-major is split
+//! into several dispatches and interleaved is refused.
 //!
 //! `cargo run --release -p lalo-backends --example gpu_bench [-- REPEATS [CSV]]`; `LALO_ADAPTER` picks the
 //! adapter. With CSV, the rows are also written there (`paper/render/regenerate` writes `paper/render/data/gpu_bench.csv`).
@@ -10,26 +10,9 @@ use lalo_backends::gpu::{Gpu, GpuRunOptions, ShaderInput};
 use lalo_backends::inputs::random_inputs;
 use lalo_backends::{spirv, wgsl};
 use lalo_ir::text::parse_module;
-use lalo_passes::manager::{parse_pipeline, run_pipeline, RunOptions};
-
-const APPROACHES: &[(&str, &str)] = &[
-    (
-        "expand-tuples",
-        "lower-locals(approach=expand-tuples,variant=binary),simplify",
-    ),
-    (
-        "global-stack thread-major",
-        "lower-locals(approach=global-stack,layout=thread-major),simplify",
-    ),
-    (
-        "global-stack interleaved",
-        "lower-locals(approach=global-stack,layout=interleaved),simplify",
-    ),
-    (
-        "vector-locals",
-        "lower-locals(approach=vector-locals),simplify",
-    ),
-];
+use lalo_ir::BoundsPolicy;
+use lalo_passes::lower::LOWERINGS;
+use lalo_passes::manager::{run_pipeline, RunOptions};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let repeats: u32 = std::env::args().nth(1).map_or(Ok(5), |s| s.parse())?;
@@ -51,8 +34,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .replace("vec_fill<16>", &format!("vec_fill<{n}>"))
             .replace("grid(256)", "grid(1048576)");
         let m = parse_module(&text).map_err(|e| e.render("stack_dfs.lalo", &text))?;
-        for (name, pipeline) in APPROACHES {
-            let p = parse_pipeline(pipeline).map_err(|e| e.render(pipeline))?;
+        for lowering in LOWERINGS {
+            let name = lowering.approach.to_string();
+            let p = lowering.approach.pipeline(BoundsPolicy::default());
             let lowered = match run_pipeline(&p, m.clone(), &RunOptions::default(), &mut |_| {}) {
                 Ok((m, _)) => m,
                 Err(e) => {
