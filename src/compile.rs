@@ -203,7 +203,47 @@ pub fn run(args: &CompileArgs) -> Result<()> {
         verify_each: args.verify_each,
         ..RunOptions::default()
     };
-    let (module, _) = args.approach.apply_with(source_module, bounds, &run)?;
+    let lowering = {
+        let k = source::pick_kernel(&file, &source_module, args.kernel.as_deref())?;
+        let auto = args.approach.selection()? == lalo_cli::Selection::Auto;
+        let gpu = args
+            .approach
+            .target
+            .as_deref()
+            .map(lalo_auto::CostTarget::parse)
+            .transpose()?
+            .is_some_and(|t| matches!(t, lalo_auto::CostTarget::Gpu(_)));
+        if auto && gpu && raytrace {
+            bail!(
+                "--approach auto --target {}: the SIMT model needs the traversal kernel's scene inputs; \
+                 compile it for a CPU target (native, lavapipe)",
+                args.approach.target.as_deref().unwrap_or_default()
+            );
+        }
+        // The SIMT model's inputs where it chooses, and the grid a plan is looked up for: random ones
+        // over the kernel's default grid.
+        let inputs = (auto && (gpu || args.approach.plan.is_some())).then(|| {
+            let grid = k
+                .grid
+                .default
+                .unwrap_or((64, if k.grid.dims == 2 { 64 } else { 1 }));
+            lalo_backends::inputs::random_inputs(k, 1, grid)
+        });
+        lalo_cli::auto::lowering_for(&args.approach, k, bounds, inputs.as_ref(), None)
+            .with_context(|| file.clone())?
+    };
+    let module = match lowering {
+        None => source_module,
+        Some(a) => {
+            lalo_passes::manager::run_pipeline(
+                &args.approach.pipeline_of(a, bounds),
+                source_module,
+                &run,
+                &mut |_| {},
+            )?
+            .0
+        }
+    };
     let k = source::pick_kernel(&file, &module, args.kernel.as_deref())?;
     // The structured form every shader printer prints, validated on `--verify-each` (a debug build's
     // `build` validates it already).

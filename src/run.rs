@@ -192,6 +192,26 @@ pub fn summarize(name: &str, data: &BufferData) -> String {
     )
 }
 
+/// How the flags prepare a kernel.
+fn prepare_options(args: &RunArgs) -> PrepareOptions {
+    PrepareOptions {
+        bounds: args.bounds.0,
+        fuel: Some(args.fuel),
+        warp_width: args.warp_width,
+        simt_registers: args.simt_registers.0,
+        adapter: None,
+    }
+}
+
+/// How the flags run a prepared kernel: `--repeat` timed runs, after a warm-up when more than one.
+fn run_options(args: &RunArgs) -> RunOptions {
+    RunOptions {
+        warmup: u32::from(args.repeat > 1),
+        repeats: args.repeat.max(1),
+        ..RunOptions::default()
+    }
+}
+
 /// Runs `k` on `target` and prints its timing (and the SIMT model's counters) to standard error.
 fn run_on(
     target: &dyn Target,
@@ -199,23 +219,11 @@ fn run_on(
     inputs: &Inputs,
     args: &RunArgs,
 ) -> Result<Vec<BufferData>> {
-    let opts = PrepareOptions {
-        bounds: args.bounds.0,
-        fuel: Some(args.fuel),
-        warp_width: args.warp_width,
-        simt_registers: args.simt_registers.0,
-        adapter: None,
-    };
-    let prepared = target.prepare(k, &opts).map_err(|e| anyhow!("{e}"))?;
+    let prepared = target
+        .prepare(k, &prepare_options(args))
+        .map_err(|e| anyhow!("{e}"))?;
     let run = prepared
-        .run(
-            inputs,
-            &RunOptions {
-                warmup: u32::from(args.repeat > 1),
-                repeats: args.repeat.max(1),
-                ..RunOptions::default()
-            },
-        )
+        .run(inputs, &run_options(args))
         .map_err(|e| anyhow!("{e}"))?;
     let t = &run.time_ms;
     let phases: String = run
@@ -313,12 +321,43 @@ fn print_simt(run: &lalo_backends::simt::SimtRun) {
 pub fn run(args: &RunArgs) -> Result<()> {
     let bounds = args.bounds.0;
     let loaded = source::load(&args.file)?;
-    let (module, _) = args.approach.apply(loaded.module.clone(), bounds)?;
-    let k = source::pick_kernel(&loaded.file, &module, args.kernel.as_deref())?;
-    let grid = grid_of(k, args.grid)?;
-    let inputs = gather_inputs(k, args, grid)?;
-    inputs::check_inputs(k, &inputs).with_context(|| format!("kernel `{}`", k.name))?;
+    let source_kernel = source::pick_kernel(&loaded.file, &loaded.module, args.kernel.as_deref())?;
+    let grid = grid_of(source_kernel, args.grid)?;
+    let inputs = gather_inputs(source_kernel, args, grid)?;
+    inputs::check_inputs(source_kernel, &inputs)
+        .with_context(|| format!("kernel `{}`", source_kernel.name))?;
     let target = lalo_targets::find(args.backend.0).map_err(|e| anyhow!("{e}"))?;
+    let run_on_target = lalo_cli::auto::RunOn {
+        target,
+        prepare: Some(&prepare_options(args)),
+        runs: &run_options(args),
+    };
+    let lowering = lalo_cli::auto::lowering_for(
+        &args.approach,
+        source_kernel,
+        bounds,
+        Some(&inputs),
+        Some(run_on_target),
+    )
+    .with_context(|| loaded.file.clone())?;
+    let lowered;
+    let k = match lowering {
+        None => source_kernel,
+        Some(a) => {
+            let module = lalo_ir::Module {
+                kernels: vec![source_kernel.clone()],
+            };
+            let pipeline = args.approach.pipeline_of(a, bounds);
+            let (module, _) = lalo_passes::manager::run_pipeline(
+                &pipeline,
+                module,
+                &Default::default(),
+                &mut |_| {},
+            )?;
+            lowered = module;
+            &lowered.kernels[0]
+        }
+    };
     let outputs = run_on(target, k, &inputs, args).with_context(|| loaded.file.clone())?;
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir)

@@ -63,8 +63,17 @@ fn options(args: &ViewArgs) -> Result<ViewOptions> {
         BuilderArg::Median => BuilderArg::Sah,
         BuilderArg::Sah => BuilderArg::Median,
     };
+    // The first frame's lowering: the one given, else auto's choice for the backend's target.
+    let mut scene = args.scene.clone();
+    let named = &scene.approach;
+    if named.approach.is_none() && named.variant.is_none() && named.hybrid_k.is_none() {
+        scene.approach.approach = Some(lalo_cli::ApproachArg(lalo_cli::AUTO));
+    }
+    let mut render = scene.render_config()?;
+    render.lowering = lalo_raytrace::pipeline::resolve_lowering(&render)?;
+    render.choose = None;
     Ok(ViewOptions {
-        render: args.scene.render_config()?,
+        render,
         builders: vec![
             args.scene.builder(),
             builder_of(other, args.scene.shared.leaf),

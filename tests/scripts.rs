@@ -202,6 +202,19 @@ fn the_committed_tables_come_from_the_committed_csvs() {
             "paper/design-space/README.md",
             vec!["paper/design-space/table.py", "paper"],
         ),
+        ("paper/render/README.md", vec!["paper/render/table.py"]),
+        (
+            "paper/native/README.md",
+            vec!["paper/native/table.py", "paper/native/data"],
+        ),
+        (
+            "paper/beyond/README.md",
+            vec!["paper/beyond/table.py", "paper/beyond/data"],
+        ),
+        (
+            "paper/auto/README.md",
+            vec!["paper/auto/table.py", "paper/auto/data"],
+        ),
     ];
     for (committed, args) in cases {
         let want = std::fs::read_to_string(root.join(committed)).unwrap();

@@ -225,7 +225,7 @@ fn the_camera_moves_and_comes_back() {
     let (want, _) = render(dir.path(), "wgsl");
     let shots = dir.path().join("shots");
     let out_dir = dir.path().join("p");
-    view_keys(
+    let out = view_keys(
         "4",
         "drp",
         &shots,
@@ -242,7 +242,15 @@ fn the_camera_moves_and_comes_back() {
     let (_, report) = render(dir.path(), "wgsl");
     let shot = json(&p.with_extension("json"));
     assert_eq!(shot["hit_checksum"], report["hit_checksum"]);
-    assert_eq!(shot["frame"]["lowering"], "vector-locals");
+    // The first frame's lowering is auto's choice for lavapipe, as standard error says.
+    let err = String::from_utf8_lossy(&out.stderr);
+    let chosen = err
+        .lines()
+        .find_map(|l| l.strip_prefix("auto: "))
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no auto line in {err}"));
+    assert!(err.contains("on lavapipe"), "{err}");
+    assert_eq!(shot["frame"]["lowering"], chosen);
 }
 
 /// A ray set (`--rays`, `--ray-order shuffled`) goes through the host every frame: each presented frame is

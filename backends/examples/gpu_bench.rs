@@ -46,10 +46,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             let k = &lowered.kernels[0];
             let inputs = random_inputs(k, 1, (1024 * 1024, 1));
-            let shaders = [
-                ShaderInput::Wgsl(wgsl::emit(k, &wgsl::WgslOptions::default())?),
-                ShaderInput::Spirv(spirv::emit(k, &spirv::SpirvOptions::default())?),
+            // A shader that cannot be emitted (e.g. beyond a function-space limit) is a row of its own.
+            let emitted = [
+                (
+                    "wgsl",
+                    wgsl::emit(k, &wgsl::WgslOptions::default())
+                        .map(ShaderInput::Wgsl)
+                        .map_err(|e| e.to_string()),
+                ),
+                (
+                    "spv",
+                    spirv::emit(k, &spirv::SpirvOptions::default())
+                        .map(ShaderInput::Spirv)
+                        .map_err(|e| e.to_string()),
+                ),
             ];
+            let mut shaders = Vec::new();
+            for (kind, shader) in emitted {
+                match shader {
+                    Ok(s) => shaders.push(s),
+                    Err(e) => {
+                        println!("| {n} | {name} | {kind} | emit error: {e} | | | |");
+                        let e = e.replace([',', '\n'], ";");
+                        csv.push_str(&format!("\"{}\",{n},{name},{kind},,,,0,,,{e}\n", a.name));
+                    }
+                }
+            }
             for shader in &shaders {
                 let o = GpuRunOptions {
                     warmup: 1,

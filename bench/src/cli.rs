@@ -27,6 +27,11 @@ pub enum BenchCommand {
     Run(crate::run::RunArgs),
     /// What NVIDIA's ptxas does with each lowering: registers, spills and SASS by kind per lowering x N x sm.
     Ptx(PtxArgs),
+    /// Measure the cost table of `--approach auto` on the probe kernels: ns per vector read and write per
+    /// lowering, length and index pattern, on native and lavapipe.
+    Costs(crate::costs::CostsArgs),
+    /// What `--approach auto` chooses per kernel, N and cost target, with every candidate's cost.
+    Auto(crate::auto::AutoArgs),
     /// Draw the figures (SVG and PNG) from the CSV files.
     Plot(PlotArgs),
     /// Run one compile cell and print its stage events as JSON lines (used by `compile`).
@@ -271,6 +276,8 @@ pub fn run(cmd: &BenchCommand, cell_prefix: &[&str]) -> Result<()> {
         BenchCommand::Render(a) => run_render(a),
         BenchCommand::Run(a) => crate::run::run_main(a),
         BenchCommand::Ptx(a) => run_ptx(a),
+        BenchCommand::Costs(a) => crate::costs::run(a),
+        BenchCommand::Auto(a) => crate::auto::run(a),
         BenchCommand::Plot(a) => {
             let written = crate::plot::plot_all(&a.data, &a.out, a.budget_s * 1e3)?;
             for p in written {

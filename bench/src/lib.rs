@@ -8,6 +8,8 @@
 //!   kind, per kernel, lowering, stack size and architecture (no GPU needed).
 //! - [`render`]: run time and error against the f64 reference per approach, variant, backend, stack size
 //!   and BVH builder, on lavapipe or whatever adapter is chosen.
+//! - [`auto`]: what `--approach auto` chooses per kernel, size and target, with every candidate's cost.
+//! - [`costs`]: the cost table of `--approach auto`, measured on its probe kernels.
 //! - [`run`]: run time of a kernel per lowering, size and backend, on the same inputs, checked against
 //!   the interpreter.
 //! - [`peers`]: primary-ray closest-hit throughput of the `bvh` and `obvhs` crates and of lalo's own f64
@@ -19,8 +21,10 @@
 //!   the median and range of repeated runs.
 
 pub mod accelerate;
+pub mod auto;
 pub mod cli;
 pub mod compile_time;
+pub mod costs;
 pub mod csv;
 pub mod peers;
 pub mod plot;

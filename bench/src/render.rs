@@ -551,6 +551,7 @@ fn configuration(
         traversal,
         stack: StackSize::Fixed(stack),
         lowering: Some(*lowering),
+        choose: None,
         simplify: true,
         backend,
         width: cfg.size.0,

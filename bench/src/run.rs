@@ -541,7 +541,8 @@ pub struct RunArgs {
     pub figure: Option<PathBuf>,
 }
 
-fn parse_grid(s: &str) -> Result<(u32, u32)> {
+/// Parses `W` or `WxH`.
+pub fn parse_grid(s: &str) -> Result<(u32, u32)> {
     let parsed = match s.split_once(['x', 'X']) {
         Some((w, h)) => w.trim().parse().ok().zip(h.trim().parse().ok()),
         None => s.trim().parse().ok().map(|w| (w, 1)),

@@ -11,6 +11,7 @@
 //! A crate of their own, below both `lalo` and lalo-bench, so that the `lalo` binary's main job builds
 //! without the benchmarks' dependencies.
 
+pub mod auto;
 pub mod choices;
 
 use anyhow::{bail, Result};
@@ -23,7 +24,7 @@ use lalo_passes::lower::{Approach, LOWERINGS};
 use lalo_passes::manager::{self, PassTiming, Pipeline, RunOptions};
 use lalo_raytrace::bvh::{Builder, SahParams};
 use lalo_raytrace::kernel::{StackElement, Traversal};
-use lalo_raytrace::pipeline::{Backend, RenderConfig, StackSize};
+use lalo_raytrace::pipeline::{Backend, Chooser, RenderConfig, StackSize};
 use lalo_raytrace::rays::{RayKind, RayOrder};
 use lalo_raytrace::scene::LoadOptions;
 use lalo_raytrace::Camera;
@@ -119,11 +120,31 @@ macro_rules! named_arg {
 }
 
 named_arg!(
-    /// `--approach`: an approach of `lower-locals`, as the lowering registry lists them.
+    /// `--approach`: an approach of `lower-locals`, as the lowering registry lists them, or `auto` or
+    /// `tune` (chosen per kernel and target).
     ApproachArg(&'static str),
-    Approach::APPROACHES.iter().copied(),
+    Approach::APPROACHES.iter().copied().chain([AUTO, TUNE]),
     |a| a
 );
+
+/// `--approach auto`: the lowering chosen by the cost procedure of `lalo-auto`.
+pub const AUTO: &str = "auto";
+
+/// `--approach tune`: the lowering chosen by measuring every candidate.
+pub const TUNE: &str = "tune";
+
+/// What `--approach` asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Selection {
+    /// No lowering: the source IR.
+    None,
+    /// This lowering.
+    Fixed(Approach),
+    /// Chosen by the cost procedure (`auto`).
+    Auto,
+    /// Chosen by measuring the candidates (`tune`).
+    Tune,
+}
 named_arg!(
     /// `--variant`: a variant or layout of some approach, as the lowering registry lists them.
     VariantArg(&'static str),
@@ -431,7 +452,10 @@ impl SceneArgs {
             }
             None
         } else {
-            Some(self.approach.lowering()?.unwrap_or(Approach::VectorLocals))
+            match self.approach.selection()? {
+                Selection::Auto | Selection::Tune => None,
+                _ => Some(self.approach.lowering()?.unwrap_or(Approach::VectorLocals)),
+            }
         };
         let (width, height) = self.shared.size;
         let mut cfg = RenderConfig::new(self.scene.clone(), backend, width, height);
@@ -439,6 +463,26 @@ impl SceneArgs {
         cfg.traversal = self.traversal.0;
         cfg.stack = self.stack;
         cfg.lowering = lowering;
+        let selection = self.approach.selection()?;
+        if selection == Selection::Tune {
+            bail!("--approach tune: lalo render does not tune; measure with `lalo run FILE --approach tune`, or use --approach auto");
+        }
+        if selection == Selection::Auto && self.approach.plan.is_some() {
+            bail!(
+                "--plan: lalo render does not read plan files yet (lalo compile and lalo run do)"
+            );
+        }
+        if let (Selection::Auto, Backend::Kernel(target)) = (selection, backend) {
+            let args = self.approach.clone();
+            cfg.choose = Some(Chooser(std::sync::Arc::new(move |k, bounds| {
+                let run_on = auto::RunOn {
+                    target,
+                    prepare: None,
+                    runs: &lalo_targets::RunOptions::default(),
+                };
+                auto::lowering_for(&args, k, bounds, None, Some(run_on))
+            })));
+        }
         cfg.simplify = !self.approach.no_simplify;
         cfg.camera = camera_of(self.camera, &self.scene)?;
         cfg.robustness = self.robust.choice;
@@ -491,14 +535,65 @@ pub struct ApproachArgs {
     /// Do not run `simplify` after the lowering.
     #[arg(long)]
     pub no_simplify: bool,
+    /// `--approach auto`: the target the lowering is chosen for: native, lavapipe, sm_86 or sm_90 (the
+    /// SIMT model's GPU profiles); default: the one `--backend` runs on.
+    #[arg(long, value_name = "TARGET")]
+    pub target: Option<String>,
+    /// `--approach auto`: use the choice this plan file holds for the kernel, target and grid (written by
+    /// `--approach tune --plan FILE`), where it holds one; `tune`: add the measured choice to it.
+    #[arg(long, value_name = "FILE")]
+    pub plan: Option<std::path::PathBuf>,
+    /// `--approach auto`: a cost table measured by `lalo bench costs --csv FILE` instead of the built-in
+    /// one.
+    #[arg(long, value_name = "FILE")]
+    pub costs: Option<std::path::PathBuf>,
+    /// `--approach auto|tune`: print every candidate's predicted or measured cost and why one was chosen.
+    #[arg(long)]
+    pub explain: bool,
 }
 
 impl ApproachArgs {
-    /// The lowering the flags name; `None` when no approach is given.
+    /// What the flags ask for; the flags of `auto` and `tune` without them are errors.
+    pub fn selection(&self) -> Result<Selection> {
+        let chosen = match self.approach.map(|a| a.0) {
+            Some(AUTO) => Selection::Auto,
+            Some(TUNE) => Selection::Tune,
+            _ => match self.lowering()? {
+                Some(a) => Selection::Fixed(a),
+                None => Selection::None,
+            },
+        };
+        if matches!(chosen, Selection::Auto | Selection::Tune) {
+            if self.variant.is_some() || self.hybrid_k.is_some() {
+                bail!(
+                    "--approach {}: chooses the variant itself; leave out --variant and --hybrid-k",
+                    self.approach.map_or("", |a| a.0)
+                );
+            }
+        } else {
+            for (given, flag, needs) in [
+                (self.target.is_some(), "--target", "auto"),
+                (self.costs.is_some(), "--costs", "auto"),
+                (self.plan.is_some(), "--plan", "auto or tune"),
+                (self.explain, "--explain", "auto or tune"),
+            ] {
+                if given {
+                    bail!("{flag} needs --approach {needs}");
+                }
+            }
+        }
+        Ok(chosen)
+    }
+
+    /// The lowering the flags name; `None` when no approach is given (an error for `auto` and `tune`,
+    /// which the caller chooses per kernel: see [`ApproachArgs::selection`]).
     pub fn lowering(&self) -> Result<Option<Approach>> {
         let lowering = match (self.approach, self.variant) {
             (None, None) => None,
             (None, Some(_)) => bail!("--variant needs --approach"),
+            (Some(a), _) if a.0 == AUTO || a.0 == TUNE => {
+                bail!("--approach {}: not available in this command (lalo compile and lalo run choose per kernel)", a.0)
+            }
             (Some(a), v) => Some(Approach::from_pair(a.0, v.map(|v| v.0))?),
         };
         match (lowering, self.hybrid_k) {

@@ -207,8 +207,8 @@ if full and ss:
       f"({ss.get(8, ('-', '-'))[1]} restarts)"
       + (f"; the stackless walk {less[0]}." if less else "."))
 p("- Exact at every size: short-stack at every N and stackless give the full stack's ids "
-  "(`raytrace-kernel/tests/traversal.rs` checks this on `builtin:study` and on `Wuson.ply`, under all six "
-  "lowerings, on WGSL, SPIR-V and the interpreter; here the checksums agree on every executor).")
+  "(`raytrace-kernel/tests/traversal.rs` checks this on `builtin:study` and on `Wuson.ply`, under every "
+  "lowering, on WGSL, SPIR-V and the interpreter; here the checksums agree on every executor).")
 measured = [e for e in executors if e[3] is not None]
 pairs = [(l, e) for l in lowerings for e in measured if (l, e[0]) in summary]
 slow1 = [(l, e) for l, e in pairs if ("short-stack", 1) in walks

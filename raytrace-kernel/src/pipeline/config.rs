@@ -86,6 +86,21 @@ impl StackSize {
     }
 }
 
+/// The function of a [`Chooser`]: the lowering of a built kernel under a bounds policy, or `None`.
+pub type ChooseFn =
+    dyn Fn(&lalo_ir::Kernel, BoundsPolicy) -> Result<Option<Approach>> + Send + Sync;
+
+/// Decides the lowering of a built traversal kernel under the render's bounds policy (`None`: leave it as
+/// it is), for `--approach auto`.
+#[derive(Clone)]
+pub struct Chooser(pub std::sync::Arc<ChooseFn>);
+
+impl std::fmt::Debug for Chooser {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Chooser")
+    }
+}
+
 /// Everything one render needs.
 #[derive(Clone, Debug)]
 pub struct RenderConfig {
@@ -97,8 +112,11 @@ pub struct RenderConfig {
     pub traversal: Traversal,
     /// The traversal stack's length (the ring's for `short-stack`; unused by `stackless`).
     pub stack: StackSize,
-    /// The lowering of the traversal stack; `None` runs the kernel as built. Ignored by cpu-ref.
+    /// The lowering of the traversal stack; `None` runs the kernel as built (or as `choose` decides).
+    /// Ignored by cpu-ref.
     pub lowering: Option<Approach>,
+    /// Where `lowering` is `None`: decides the lowering from the built kernel (`--approach auto`).
+    pub choose: Option<Chooser>,
     /// Whether `simplify` runs after the lowering.
     pub simplify: bool,
     /// Where to render.
@@ -153,6 +171,7 @@ impl RenderConfig {
             traversal: Traversal::Stack,
             stack: StackSize::Auto,
             lowering: None,
+            choose: None,
             simplify: true,
             backend,
             width,

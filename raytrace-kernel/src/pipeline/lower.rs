@@ -41,6 +41,23 @@ pub struct GpuKernel {
     pub compile_ms: CompileMs,
 }
 
+/// The lowering `cfg` renders with: its `lowering`, else what its chooser decides for the kernel that the
+/// scene, BVH and camera of `cfg` give (the scene is loaded and the BVH built for it), else none.
+pub fn resolve_lowering(cfg: &RenderConfig) -> Result<Option<lalo_passes::Approach>> {
+    let (Some(choose), None) = (&cfg.choose, cfg.lowering) else {
+        return Ok(cfg.lowering);
+    };
+    let (scene, _) = Scene::load_with(&cfg.scene, &cfg.load)?;
+    let builder = cfg
+        .builder
+        .ok_or_else(|| anyhow!("--approach auto needs a BVH: give a builder"))?;
+    let bvh = crate::bvh::build(&scene, &builder)?;
+    let camera = cfg.camera_for(&scene);
+    let (config, _) = kernel_config(cfg, &scene, &bvh, &camera)?;
+    let k = traversal_kernel(&config)?;
+    (choose.0)(&k, cfg.bounds_policy())
+}
+
 /// Builds, lowers and emits the traversal kernel of `cfg` (backend `wgsl` or `spv`) for `bvh` over `scene`,
 /// with its inputs for `camera`.
 pub fn gpu_kernel(
@@ -155,7 +172,12 @@ pub(super) fn lower_kernel(
         cfg.traversal
     ));
     let k = traversal_kernel(kcfg)?;
-    let Some(lowering) = cfg.lowering else {
+    let lowering = match (cfg.lowering, &cfg.choose) {
+        (Some(l), _) => Some(l),
+        (None, Some(choose)) => (choose.0)(&k, cfg.bounds_policy())?,
+        (None, None) => None,
+    };
+    let Some(lowering) = lowering else {
         return Ok(Compiled {
             kernel: k,
             approach: None,

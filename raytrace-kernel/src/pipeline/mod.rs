@@ -33,8 +33,8 @@ mod ray_pass;
 mod report;
 mod run;
 
-pub use config::{Backend, RenderConfig, StackSize};
-pub use lower::{gpu_kernel, gpu_ray_kernel, GpuKernel};
+pub use config::{Backend, ChooseFn, Chooser, RenderConfig, StackSize};
+pub use lower::{gpu_kernel, gpu_ray_kernel, resolve_lowering, GpuKernel};
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
     CacheReport, CompileMs, ModelledReport, RaysReport, ReferenceReport, RenderOutcome, Report,
