@@ -248,7 +248,7 @@ fn run_rejects_unknown_kernel_grid_and_backend() {
         ),
         (
             &["--approach", "unroll"],
-            "unknown approach `unroll`: expand-tuples, global-stack, vector-locals, workgroup-stack or hybrid",
+            "unknown approach `unroll`: expand-tuples, global-stack, vector-locals, workgroup-stack, hybrid, auto or tune",
         ),
         (&["--variant", "binary"], "--variant needs --approach"),
         (
@@ -469,7 +469,7 @@ fn help_lists_the_values_of_each_enumerated_flag() {
     let out = lalo().args(["run", "--help"]).output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     for values in [
-        "[possible values: expand-tuples, global-stack, vector-locals, workgroup-stack, hybrid]",
+        "[possible values: expand-tuples, global-stack, vector-locals, workgroup-stack, hybrid, auto, tune]",
         "[possible values: linear, binary, cond-tree, thread-major, interleaved, local, global]",
         "[possible values: restrict, read-zero-skip-write, unchecked]",
     ] {

@@ -152,7 +152,7 @@ fn python(args: &[&str]) -> String {
 fn the_committed_tables_come_from_the_committed_csvs() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let tool = "paper/tools/tables.py";
-    let cases: [(&str, Vec<&str>); 9] = [
+    let cases: [(&str, Vec<&str>); 13] = [
         (
             "paper/compile-time/tables.md",
             vec![

@@ -387,7 +387,9 @@ fn table_cost(
     let mut ns = 0.0;
     let mut parts = Vec::new();
     for g in &features.groups {
+        // A measured cost is a difference of two medians; below zero it is noise, and counts as nothing.
         let (read, write) = table.access_ns(target, approach, g.pattern, g.len)?;
+        let (read, write) = (read.max(0.0), write.max(0.0));
         ns += g.reads * read + g.writes * write;
         parts.push(format!(
             "n={} {}: read {read:.2}, write {write:.2} ns",
@@ -440,7 +442,7 @@ mod tests {
                 let name = l.approach.to_string();
                 let ns = if name == winner { 1.0 } else { 5.0 };
                 text.push_str(&format!(
-                    "native,{name},8,{},{ns},{ns},0,1,test\n",
+                    "native,{name},8,{},{ns},{ns},0,0,1,test,\n",
                     p.name()
                 ));
             }
@@ -472,6 +474,30 @@ mod tests {
                 d.explain()
             );
         }
+    }
+
+    #[test]
+    fn a_cost_below_zero_counts_as_nothing() {
+        let k = &parse_module(STACK).unwrap().kernels[0];
+        let mut text = table::COLUMNS.join(",") + "\n";
+        for l in LOWERINGS {
+            let name = l.approach.to_string();
+            // vector-locals: cheap reads; workgroup-stack: dear reads and a "negative" write (noise).
+            let (read, write) = match name.as_str() {
+                "vector-locals" => (1.0, 0.0),
+                "workgroup-stack" => (2.0, -5.0),
+                _ => (9.0, 9.0),
+            };
+            for p in features::Pattern::ALL {
+                text.push_str(&format!(
+                    "native,{name},8,{},{read},{write},0,0,1,test,\n",
+                    p.name()
+                ));
+            }
+        }
+        let t = CostTable::parse(&text, "test").unwrap();
+        let d = choose_by_table(k, CostTarget::Native, &t, BoundsPolicy::Restrict).unwrap();
+        assert_eq!(d.chosen, Some(Approach::VectorLocals), "{}", d.explain());
     }
 
     #[test]

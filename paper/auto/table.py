@@ -35,8 +35,9 @@ w("  and writes per vector length, each weighted 8x per enclosing loop, their in
 w("  constant, or loop state plus or minus a constant, through `let`, `min`/`max` of a constant and `select`")
 w("  of two such) or *random* (anything else). Each candidate's cost is the sum of those counts times the")
 w("  table's cost of a read and of a write at that length and pattern (linear in log2 N between the measured")
-w("  lengths); the cheapest lowering that accepts the kernel wins (global-stack, workgroup-stack and")
-w("  hybrid/global need linear vectors).")
+w("  lengths; a cost below zero, the noise of a difference of medians, counts as zero); the cheapest lowering")
+w("  that accepts the kernel wins (global-stack, workgroup-stack and hybrid/global need linear vectors; on")
+w("  lavapipe its WGSL must also be writable, within WGSL's limits).")
 w("- **GPU targets** (`sm_86`, `sm_90`, the SIMT model's RTX 3070 Laptop and H100 SXM profiles): every")
 w("  candidate is lowered and run in the SIMT model on the kernel's inputs, with ptxas's registers for the")
 w("  architecture (the model's estimate where ptxas is absent, and the report says so), and priced by the")
@@ -185,5 +186,54 @@ def pct(x):
     return "refused" if x == float("inf") else f"{100 * x:.1f} %"
 
 
+def first_run_section():
+    """The decisions of the procedure before negative costs counted as zero (data/first/), on the same
+    measured times: the change was made after this table showed them, so both are reported."""
+    first = data / "first"
+    if not first.is_dir():
+        return []
+    def chosen_by(folder):
+        out = {}
+        for p in sorted(folder.glob("decisions_*.csv")):
+            for r in csv.DictReader(open(p)):
+                if r["chosen"] == "true" and r["lowering"] != "-" and r["target"] in ("native", "lavapipe"):
+                    out[(r["kernel"], int(r["stack"]), r["target"])] = name(r["lowering"])
+        return out
+    before, now = chosen_by(first), chosen_by(data)
+    measured = {}
+    for p in sorted(data.glob("run_*.csv")):
+        for r in csv.DictReader(open(p)):
+            if r["status"] != "ok":
+                continue
+            l = r["approach"] + (f"/{r['variant']}" if r["variant"] not in ("", "-") else "")
+            target = {"native": "native", "wgsl": "lavapipe"}.get(r["backend"])
+            if target:
+                measured.setdefault((r["kernel"], int(r["stack"]), target), {})[l] = float(r["median_ms"])
+    o = ["### Before negative costs counted as zero", ""]
+    o.append("The first regret run used the table's costs as measured, negative ones included (`data/first/`, the")
+    o.append("choices `lalo bench auto` made then, at commit 9fa0a5a, on the same measured times). Its worst cases")
+    o.append("led to the rule that a cost below zero counts as zero, so the table above was scored on kernels that")
+    o.append("had already shaped the procedure once; the first run's regret, for comparison:")
+    o.append("")
+    for t in ("native", "lavapipe"):
+        regs = []
+        changed = 0
+        for case, l in sorted(before.items()):
+            if case[2] != t or case not in measured:
+                continue
+            times = measured[case]
+            best = min(times.values())
+            regs.append((times[l] / best - 1 if l in times else float("inf"), case, l))
+            changed += now.get(case) != l
+        if regs:
+            worst = max(regs)
+            o.append(f"- {t}: median regret {pct(median([r[0] for r in regs]))}, worst {pct(worst[0])} "
+                     f"({worst[1][0]} at N = {worst[1][1]}, chose {worst[2]}); the rule changed {changed} of "
+                     f"{len(regs)} choices.")
+    o.append("")
+    return o
+
+
 out.extend(regret_section())
+out.extend(first_run_section())
 print("\n".join(out))
