@@ -67,19 +67,22 @@ impl Modelled {
         let (ms, terms) = match (&self.cached, cached) {
             (Ok(e), true) => (
                 e.ms,
-                format!("issue {:.4}, memory {:.4} ms", e.issue_ms, e.memory_ms),
+                format!(
+                    "issue time {:.4} ms, memory time {:.4} ms",
+                    e.issue_ms, e.memory_ms
+                ),
             ),
             (Err(why), _) => (
                 self.flat.ms,
                 format!(
-                    "issue {:.4}, memory {:.4} ms; no trace ({why})",
+                    "issue time {:.4} ms, memory time {:.4} ms; no trace ({why})",
                     self.flat.issue_ms, self.flat.memory_ms
                 ),
             ),
             (Ok(_), false) => (
                 self.flat.ms,
                 format!(
-                    "issue {:.4}, memory {:.4} ms",
+                    "issue time {:.4} ms, memory time {:.4} ms",
                     self.flat.issue_ms, self.flat.memory_ms
                 ),
             ),

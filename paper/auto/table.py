@@ -26,8 +26,9 @@ w("")
 w("Written by `paper/auto/table.py` from `data/costs.csv` (`paper/auto/regenerate`); do not edit by hand.")
 w("")
 w("A user should not have to read this paper to pick one of nine lowerings. `lalo compile`, `lalo run` and")
-w("`lalo bench` take `--approach auto` (with `--target native|lavapipe|sm_86|sm_90`, by default the one")
-w("`--backend` runs on) and `--approach tune`; `--explain` prints every candidate's cost. The procedure")
+w("`lalo render` (CPU targets) take `--approach auto` (with `--target native|lavapipe|sm_86|sm_90`, by default")
+w("the one `--backend` runs on), `lalo view` uses it for its first frame, `lalo run` also takes `--approach")
+w("tune`, and `lalo bench auto` lists the choices; `--explain` prints every candidate's cost. The procedure")
 w("(`auto/src/lib.rs`):")
 w("")
 w("- **CPU targets** (`native`, `lavapipe`): the kernel's vector accesses are counted in its source IR: reads")
@@ -50,13 +51,16 @@ w("- A kernel without local vectors is left as it is, and the report says so.")
 w("")
 w("## The cost table")
 w("")
-devices = list(dict.fromkeys(r["device"] for r in rows))
+devices = list(dict.fromkeys(f"`{r['target']}` on {r['device']}" for r in rows))
 runs = sorted({r["runs"] for r in rows})
 w(f"Measured on {'; '.join(devices)}: the probe kernels of `auto/src/probe.rs` (65,536 invocations x 64 loop")
-w(f"steps; per step one write and one or three reads of a `vec<u32, N>`, and the loop without the vector),")
+w(f"steps; per step one write and one or three reads of a `vec<u32, N>`; the loop carrying the vector")
+w(f"untouched, the fill; and the loop without any vector, the base), every probe lowered and simplified,")
 w(f"warm-up + {', '.join(runs)} timed runs each, medians. A read costs half the difference between the")
-w("three-read and the one-read loop; a write what the one-read loop adds to the loop without the vector,")
-w("less its read. Nanoseconds per access and invocation; a difference below the noise shows as 0.")
+w("three-read and the one-read loop; a write what the one-read loop adds to the fill, less its read.")
+w("Nanoseconds per access and invocation, as measured: a difference below the noise can come out negative")
+w("(the prediction counts it as zero). `refused`: the probe could not run there, and a kernel's cost that")
+w("rests on that length is not predicted.")
 w("")
 for t in targets:
     for p in patterns:
@@ -94,11 +98,8 @@ def name(lowering):
     return re.sub(r"\(\d+\)", "", lowering)
 
 
-def regret_section():
-    decisions = {}
-    for p in sorted(data.glob("decisions_*.csv")):
-        for r in csv.DictReader(open(p)):
-            decisions.setdefault((r["kernel"], int(r["stack"]), r["target"]), []).append(r)
+def measured_times():
+    """(kernel, N, cost target) -> lowering -> (median, min, max) ms, from `lalo bench run`'s CSVs."""
     measured = {}
     for p in sorted(data.glob("run_*.csv")):
         for r in csv.DictReader(open(p)):
@@ -109,6 +110,15 @@ def regret_section():
             if target:
                 measured.setdefault((r["kernel"], int(r["stack"]), target), {})[l] = (
                     float(r["median_ms"]), float(r["min_ms"]), float(r["max_ms"]))
+    return measured
+
+
+def regret_section():
+    decisions = {}
+    for p in sorted(data.glob("decisions_*.csv")):
+        for r in csv.DictReader(open(p)):
+            decisions.setdefault((r["kernel"], int(r["stack"]), r["target"]), []).append(r)
+    measured = measured_times()
     if not decisions:
         return []
     o = ["## Regret", ""]
@@ -200,15 +210,7 @@ def first_run_section():
                     out[(r["kernel"], int(r["stack"]), r["target"])] = name(r["lowering"])
         return out
     before, now = chosen_by(first), chosen_by(data)
-    measured = {}
-    for p in sorted(data.glob("run_*.csv")):
-        for r in csv.DictReader(open(p)):
-            if r["status"] != "ok":
-                continue
-            l = r["approach"] + (f"/{r['variant']}" if r["variant"] not in ("", "-") else "")
-            target = {"native": "native", "wgsl": "lavapipe"}.get(r["backend"])
-            if target:
-                measured.setdefault((r["kernel"], int(r["stack"]), target), {})[l] = float(r["median_ms"])
+    measured = {case: {l: t[0] for l, t in times.items()} for case, times in measured_times().items()}
     o = ["### Before negative costs counted as zero", ""]
     o.append("The first regret run used the table's costs as measured, negative ones included (`data/first/`, the")
     o.append("choices `lalo bench auto` made then, at commit 9fa0a5a, on the same measured times). Its worst cases")
