@@ -8,10 +8,11 @@ pub use lalo_cli as args;
 use crate::compile_time::{
     self as compile, CellResult, CellSpec, CompileConfig, KernelSource, Lowering, Worker,
 };
-use crate::render::{self, RayKind, RayOrder, RenderSweep, Robust, Row, StackElement};
+use crate::render::{self, Pick, RayKind, RayOrder, RenderSweep, Robust, Row, StackElement};
 use anyhow::{bail, Result};
 use args::{parse_robust, parse_stack, BuilderArg, Choice, FlagParser, SharedArgs, TraversalArg};
 use indicatif::{ProgressBar, ProgressStyle};
+use lalo_auto::CostTarget;
 use lalo_raytrace::pipeline::{Backend, StackSize};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -171,9 +172,14 @@ pub struct RenderArgs {
     #[arg(long, default_value = "stack", value_delimiter = ',',
           value_parser = Choice::<TraversalArg>::new("traversal"))]
     pub traversal: Vec<TraversalArg>,
-    /// Lowerings: `all`, an approach or APPROACH/VARIANT, comma-separated.
+    /// Lowerings: `all`, an approach, APPROACH/VARIANT or `auto` (the one `--approach auto` chooses, a
+    /// row per `--target`), comma-separated.
     #[arg(long, default_value = "all", value_parser = FlagParser::new(parse_lowerings))]
     pub approach: Lowerings,
+    /// The cost targets `auto` chooses for, comma-separated: native, lavapipe, sm_86, sm_90 (default:
+    /// each backend's own).
+    #[arg(long, value_delimiter = ',', value_parser = FlagParser::new(CostTarget::parse))]
+    pub target: Vec<CostTarget>,
     /// Backends: the targets of `lalo targets`, comma-separated.
     #[arg(long, default_value = "wgsl,spv", value_delimiter = ',',
           value_parser = FlagParser::new(parse_backend))]
@@ -221,12 +227,29 @@ pub struct RenderArgs {
     pub shared: SharedArgs,
 }
 
-/// `lalo bench render --approach`: the lowerings of the list, in order.
+/// `lalo bench render --approach`: the lowerings of the list, in order (`None`: `auto`).
 #[derive(Clone, Debug)]
-pub struct Lowerings(pub Vec<Lowering>);
+pub struct Lowerings(pub Vec<Option<Lowering>>);
 
 fn parse_lowerings(s: &str) -> Result<Lowerings> {
-    compile::parse_lowerings(s).map(Lowerings)
+    let mut out = Vec::new();
+    for item in s.split(',').map(str::trim).filter(|i| !i.is_empty()) {
+        if item == "auto" {
+            out.push(None);
+        } else {
+            out.extend(compile::parse_lowerings(item)?.into_iter().map(Some));
+        }
+    }
+    if out.is_empty() {
+        bail!("--approach: give at least one approach");
+    }
+    let mut distinct = Vec::new();
+    for l in out {
+        if !distinct.contains(&l) {
+            distinct.push(l);
+        }
+    }
+    Ok(Lowerings(distinct))
 }
 
 /// One backend of `lalo bench render --backend`: a target (the f64 reference is the peer `lalo-ref`).
@@ -444,13 +467,29 @@ impl render::Progress for RenderProgress {
     }
 }
 
+/// The sweep's lowerings: `auto` once per target (once, for each backend's own, without one).
+fn picks(list: &Lowerings, targets: &[CostTarget]) -> Result<Vec<Pick>> {
+    if !targets.is_empty() && !list.0.contains(&None) {
+        bail!("--target: it is the cost target of `--approach auto`; add auto to --approach");
+    }
+    Ok(list
+        .0
+        .iter()
+        .flat_map(|l| match l {
+            Some(l) => vec![Pick::Named(*l)],
+            None if targets.is_empty() => vec![Pick::Auto(None)],
+            None => targets.iter().map(|&t| Pick::Auto(Some(t))).collect(),
+        })
+        .collect())
+}
+
 fn run_render(a: &RenderArgs) -> Result<()> {
     let cfg = RenderSweep {
         scenes: a.scenes.clone(),
         size: a.shared.size,
         stacks: a.stack.clone(),
         traversals: a.traversal.iter().map(|t| t.0).collect(),
-        lowerings: a.approach.0.clone(),
+        lowerings: picks(&a.approach, &a.target)?,
         backends: distinct(&a.backend),
         builders: distinct(&a.builder)
             .iter()

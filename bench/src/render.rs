@@ -20,6 +20,8 @@ use crate::peers;
 use crate::schema;
 use crate::stats::Summary;
 use anyhow::{bail, Context, Result};
+use lalo_auto::table::CostTable;
+use lalo_auto::CostTarget;
 use lalo_backends::simt::model::PROFILES;
 use lalo_backends::target::Device;
 use lalo_raytrace::bvh::{self, Builder, SahParams};
@@ -52,8 +54,8 @@ pub struct RenderSweep {
     pub size: (u32, u32),
     /// Stack sizes.
     pub stacks: Vec<StackSize>,
-    /// Lowerings.
-    pub lowerings: Vec<Lowering>,
+    /// Lowerings, named or chosen by `--approach auto`.
+    pub lowerings: Vec<Pick>,
     /// Kernel backends (not [`Backend::CpuRef`]).
     pub backends: Vec<Backend>,
     /// BVH builders: `median`, `sah`.
@@ -82,6 +84,38 @@ pub struct RenderSweep {
     pub rays: Vec<RayKind>,
     /// Ray orders, each a configuration of its own.
     pub ray_orders: Vec<RayOrder>,
+}
+
+/// One lowering of a sweep's list: a named one, or the one `--approach auto` chooses for a cost target
+/// (`None`: the row's backend's own, [`CostTarget::for_backend`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pick {
+    /// This lowering.
+    Named(Lowering),
+    /// The lowering auto chooses for the built kernel.
+    Auto(Option<CostTarget>),
+}
+
+impl std::fmt::Display for Pick {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Pick::Named(l) => write!(f, "{l}"),
+            Pick::Auto(None) => f.write_str("auto"),
+            Pick::Auto(Some(t)) => write!(f, "auto:{t}"),
+        }
+    }
+}
+
+/// The chooser of `--approach auto` for `target`: the built-in cost table's choice on a CPU target, the
+/// SIMT model's on the render's inputs sample on a GPU one.
+pub fn auto_chooser(target: CostTarget) -> pipeline::Chooser {
+    pipeline::Chooser(std::sync::Arc::new(move |k, bounds, sample| {
+        let decision = match target {
+            CostTarget::Gpu(p) => lalo_auto::gpu::choose(k, p, &sample()?, bounds)?,
+            t => lalo_auto::choose_by_table(k, t, &CostTable::builtin(), bounds)?,
+        };
+        Ok(decision.chosen)
+    }))
 }
 
 /// Parses `median,sah` into builders with leaves of fewer than `leaf` triangles.
@@ -173,6 +207,8 @@ pub struct Row {
     pub robust_reason: BTreeMap<&'static str, String>,
     /// The `--robust` choice of the configuration (empty for a peer).
     pub robust_choice: String,
+    /// `auto:TARGET` where `--approach auto` chose the row's lowering for that cost target, else empty.
+    pub chosen_by: String,
     /// The rays traced and timed.
     pub rays: Option<pipeline::RaysReport>,
     /// Their comparison with the reference, ray by ray (a timed ray set only).
@@ -236,6 +272,7 @@ impl Row {
             robust: r.robust.clone(),
             robust_reason: r.robust_reason.clone(),
             robust_choice: String::new(),
+            chosen_by: String::new(),
             rays: Some(r.rays.clone()),
             ray_reference: r.ray_reference,
             stack_depth: r.stack_depth.clone(),
@@ -296,6 +333,7 @@ impl Row {
             out.push(self.robust_reason.get(f).cloned().unwrap_or_default());
         }
         out.push(self.robust_choice.clone());
+        out.push(self.chosen_by.clone());
         let (r, c, d) = (
             self.rays.as_ref(),
             self.ray_reference.as_ref(),
@@ -524,7 +562,7 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
 fn configuration(
     prep: &Prepared,
     cfg: &RenderSweep,
-    lowering: &Lowering,
+    pick: &Pick,
     (traversal, stack, element, (width, bound), robust): (
         Traversal,
         u32,
@@ -539,19 +577,32 @@ fn configuration(
     let what = format!(
         "{} {} {traversal} N={stack} ({element}, BVH{width}) --robust {} --rays {rays} {} on {}",
         prep.scene.name,
-        lowering,
+        pick,
         robust.label,
         ray_order.name(),
         backend.name()
     );
     progress.step(&what);
+    let (lowering, target) = match *pick {
+        Pick::Named(l) => (Some(l), None),
+        Pick::Auto(t) => (
+            None,
+            Some(t.or_else(|| CostTarget::for_backend(backend.name()))),
+        ),
+    };
+    let chosen_by = match target {
+        Some(Some(t)) => format!("auto:{t}"),
+        Some(None) => "auto".to_string(),
+        None => String::new(),
+    };
+    let choose = target.flatten().map(auto_chooser);
     let render = pipeline::RenderConfig {
         scene: prep.spec.to_string(),
         builder: Some(prep.bvh.builder),
         traversal,
         stack: StackSize::Fixed(stack),
-        lowering: Some(*lowering),
-        choose: None,
+        lowering,
+        choose,
         simplify: true,
         backend,
         width: cfg.size.0,
@@ -576,9 +627,16 @@ fn configuration(
         bvh: Some(&prep.bvh),
         reference: Some(&prep.reference),
     };
-    let outcome = pipeline::render_shared(&render, prep.scene, shared, &mut |step| {
-        progress.step(&format!("{what}: {step}"))
-    });
+    let outcome = if target == Some(None) {
+        Err(anyhow::anyhow!(
+            "--approach auto: the {} backend implies no cost target; give --target",
+            backend.name()
+        ))
+    } else {
+        pipeline::render_shared(&render, prep.scene, shared, &mut |step| {
+            progress.step(&format!("{what}: {step}"))
+        })
+    };
     match outcome {
         Ok(o) => {
             // Every CPU target runs on rayon's pool.
@@ -588,13 +646,18 @@ fn configuration(
             let threads = cpu.then(rayon::current_num_threads);
             Row {
                 robust_choice: robust.label.clone(),
+                chosen_by,
                 ..Row::from_report(&o.report, bound, cfg.repeat, threads)
             }
         }
         Err(e) => Row {
             robust_choice: robust.label.clone(),
-            approach: lowering.family().to_string(),
-            variant: lowering.variant().unwrap_or_default().to_string(),
+            chosen_by,
+            approach: lowering.map_or("auto", |l| l.family()).to_string(),
+            variant: lowering
+                .and_then(|l| l.variant())
+                .unwrap_or_default()
+                .to_string(),
             backend: backend.name().to_string(),
             traversal: traversal.name().to_string(),
             stack_element: element.name().to_string(),

@@ -13,6 +13,8 @@ use crate::compile_time::{KernelSource, Lowering};
 use crate::csv::{self, Table};
 use crate::stats::Summary;
 use anyhow::{anyhow, bail, Context, Result};
+use lalo_auto::table::CostTable;
+use lalo_auto::CostTarget;
 use lalo_backends::inputs::{random_inputs, BufferData, Inputs};
 use lalo_backends::interp::{run_kernel, InterpOptions};
 use lalo_ir::{BoundsPolicy, Kernel, Module, Scalar};
@@ -42,6 +44,7 @@ pub const COLUMNS: &[&str] = &[
     "matches_reference",
     "status",
     "error",
+    "chosen_by",
 ];
 
 /// Parses `--backend`: a comma-separated list of target names (`lalo targets`).
@@ -83,6 +86,9 @@ pub struct RunConfig {
     pub adapter: Option<String>,
     /// Longest wait for one GPU submission.
     pub timeout: Duration,
+    /// Whether each backend also gets a row of the lowering `--approach auto` chooses for its cost target
+    /// (the built-in cost table's choice, or the SIMT model's on the sweep's inputs).
+    pub auto: bool,
 }
 
 /// One measured cell.
@@ -106,6 +112,8 @@ pub struct RunRow {
     pub matches: Option<bool>,
     /// Empty, or why the cell failed or which output differs.
     pub error: String,
+    /// `auto:TARGET` where `--approach auto` chose the lowering for that cost target, else empty.
+    pub chosen_by: String,
 }
 
 impl RunRow {
@@ -225,9 +233,22 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
         let reference = run_kernel(&source, &inputs, &InterpOptions::default())
             .map_err(|e| anyhow!("N = {n}: the interpreter on the unlowered kernel: {e}"))?;
         let ulps = if is_inexact(&source) { INEXACT_ULPS } else { 0 };
+        let mut cells: Vec<(Lowering, &'static dyn Target, Result<Kernel>, String)> = Vec::new();
         for &l in &cfg.lowerings {
             let lowered = lower(&source, l);
             for &b in &cfg.backends {
+                let lowered = lowered.as_ref().map_err(|e| anyhow!("{e}")).cloned();
+                cells.push((l, b, lowered, String::new()));
+            }
+        }
+        if cfg.auto {
+            for &b in &cfg.backends {
+                let (l, lowered, by) = auto_cell(&source, b.info().name, &inputs);
+                cells.push((l, b, lowered, by));
+            }
+        }
+        for (l, b, lowered, chosen_by) in cells {
+            {
                 let mut row = RunRow {
                     lowering: l,
                     stack: n,
@@ -238,9 +259,10 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
                     timing: String::new(),
                     matches: None,
                     error: String::new(),
+                    chosen_by,
                 };
-                let measured = lowered.as_ref().map_err(|e| anyhow!("{e}")).and_then(|k| {
-                    let run = run_one(k, b, &inputs, cfg)?;
+                let measured = lowered.and_then(|k| {
+                    let run = run_one(&k, b, &inputs, cfg)?;
                     Ok((k, run))
                 });
                 match measured {
@@ -254,7 +276,7 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
                             runs: run.runs as usize,
                         });
                         row.timing = run.timing.to_string();
-                        match compare(k, &outputs, &reference, ulps) {
+                        match compare(&k, &outputs, &reference, ulps) {
                             Ok(()) => row.matches = Some(true),
                             Err(e) => {
                                 row.matches = Some(false);
@@ -270,6 +292,32 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
         }
     }
     Ok(rows)
+}
+
+/// The lowering `--approach auto` chooses for `source` on `backend`'s cost target, the kernel it lowers
+/// to (an error where auto cannot choose) and the row's `chosen_by`.
+fn auto_cell(
+    source: &Kernel,
+    backend: &str,
+    inputs: &Inputs,
+) -> (Lowering, Result<Kernel>, String) {
+    let Some(target) = CostTarget::for_backend(backend) else {
+        let why = anyhow!("--approach auto: the {backend} backend implies no cost target");
+        return (Lowering::VectorLocals, Err(why), "auto".into());
+    };
+    let by = format!("auto:{target}");
+    let table = CostTable::builtin();
+    match lalo_auto::choose(source, target, &table, inputs, BoundsPolicy::Restrict) {
+        Ok(d) => match d.chosen {
+            Some(l) => (l, lower(source, l), by),
+            None => (
+                Lowering::VectorLocals,
+                Err(anyhow!("auto: {}", d.reason)),
+                by,
+            ),
+        },
+        Err(e) => (Lowering::VectorLocals, Err(e), by),
+    }
 }
 
 /// Prepares `k` for target `t` and runs it: one warm-up, then `cfg.repeat` timed runs.
@@ -295,10 +343,16 @@ fn run_one(k: &Kernel, t: &dyn Target, inputs: &Inputs, cfg: &RunConfig) -> Resu
 pub fn table(kernel: &KernelSource, rows: &[RunRow]) -> Table {
     let mut t = Table::new(COLUMNS);
     for r in rows {
+        // An auto row that chose nothing names no lowering.
+        let (approach, variant) = if !r.chosen_by.is_empty() && r.time.is_none() {
+            ("auto", "-")
+        } else {
+            (r.lowering.family(), r.lowering.variant().unwrap_or("-"))
+        };
         t.push(vec![
             kernel.name(),
-            r.lowering.family().to_string(),
-            r.lowering.variant().unwrap_or("-").to_string(),
+            approach.to_string(),
+            variant.to_string(),
             r.stack.to_string(),
             r.backend.to_string(),
             r.adapter.clone().unwrap_or_default(),
@@ -312,6 +366,7 @@ pub fn table(kernel: &KernelSource, rows: &[RunRow]) -> Table {
             r.matches.map_or(String::new(), |m| m.to_string()),
             r.status().to_string(),
             r.error.clone(),
+            r.chosen_by.clone(),
         ]);
     }
     t
@@ -329,7 +384,11 @@ pub fn format_rows(rows: &[RunRow]) -> String {
         });
         out.push_str(&format!(
             "{:<26} {:>4} {:>6} {:>24}  {}{}\n",
-            r.lowering.to_string(),
+            if r.chosen_by.is_empty() {
+                r.lowering.to_string()
+            } else {
+                format!("{} ({})", r.lowering, r.chosen_by)
+            },
             r.stack,
             r.backend,
             t,
@@ -453,6 +512,8 @@ pub fn plot(t: &Table, out: &Path, name: &str) -> Result<Vec<PathBuf>> {
     for row in &t.rows {
         let b = t.get(row, "backend").to_string();
         let l = match t.get(row, "variant") {
+            // The rows auto chose are a line of their own.
+            _ if !t.get(row, "chosen_by").is_empty() => "auto".to_string(),
             "-" | "" => t.get(row, "approach").to_string(),
             v => format!("{}/{v}", t.get(row, "approach")),
         };
@@ -512,7 +573,8 @@ pub struct RunArgs {
     /// Sizes N.
     #[arg(long, default_value = "4,16,64")]
     pub stack: String,
-    /// Lowerings: `all`, an approach (all its variants) or APPROACH/VARIANT, comma-separated.
+    /// Lowerings: `all`, an approach (all its variants), APPROACH/VARIANT or `auto` (a row per backend
+    /// of the lowering `--approach auto` chooses for it), comma-separated.
     #[arg(long, default_value = "all")]
     pub approach: String,
     /// Targets (`lalo targets`), comma-separated: e.g. interp, wgsl, spv, native, simt.
@@ -563,11 +625,20 @@ pub fn run_main(a: &RunArgs) -> Result<()> {
             a.timeout_s
         );
     }
+    let items: Vec<&str> = a.approach.split(',').map(str::trim).collect();
+    let auto = items.contains(&"auto");
+    let named: Vec<&str> = items.into_iter().filter(|&i| i != "auto").collect();
+    let named = if auto && named.iter().all(|i| i.is_empty()) {
+        Vec::new()
+    } else {
+        crate::compile_time::parse_lowerings(&named.join(","))?
+    };
     let cfg = RunConfig {
         kernel: KernelSource::parse(&a.kernel),
-        lowerings: crate::compile_time::parse_lowerings(&a.approach)?,
+        lowerings: named,
         stacks: crate::compile_time::parse_stacks(&a.stack)?,
         backends: parse_backends(&a.backend)?,
+        auto,
         repeat: a.repeat,
         grid: a.grid.as_deref().map(parse_grid).transpose()?,
         seed: a.seed,

@@ -56,7 +56,7 @@ pub const HEAD: &[&str] = &[
 pub const HEAD_EXTRA: &[&str] = &["peer", "stack_bound", "runs", "threads"];
 
 /// The columns of the rays traced (the report's `rays`, `ray_reference` and `stack_depth`, flattened),
-/// after `robust_choice`.
+/// after `robust_choice` and `chosen_by`.
 pub const RAY_COLUMNS: &[&str] = &[
     "rays_kind",
     "rays_order",
@@ -183,6 +183,7 @@ pub static COLUMNS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
     out.extend(features.iter().map(|f| name(format!("robust_{f}"))));
     out.extend(features.iter().map(|f| name(format!("robust_reason_{f}"))));
     out.push("robust_choice");
+    out.push("chosen_by");
     out.extend(RAY_COLUMNS);
     out.extend(SIMT_COLUMNS.iter());
     out.extend(TAIL);
@@ -194,6 +195,7 @@ pub static COLUMNS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
 pub static EXTRA_COLUMNS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
     let mut out = HEAD_EXTRA.to_vec();
     out.push("robust_choice");
+    out.push("chosen_by");
     out.extend(SIMT_COLUMNS.iter());
     out.extend(TAIL);
     out

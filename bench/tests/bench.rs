@@ -324,7 +324,9 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
         size: (12, 9),
         stacks,
         traversals: vec![render::Traversal::Stack],
-        lowerings: compile::parse_lowerings("vector-locals").unwrap(),
+        lowerings: vec![render::Pick::Named(
+            lalo_passes::lower::Approach::VectorLocals,
+        )],
         backends: vec![Backend::Kernel(&lalo_targets::INTERP)],
         builders: vec!["median".into()],
         leaf: 2,
@@ -353,6 +355,64 @@ fn tiny_render(stack: StackSize) -> pipeline::RenderConfig {
     cfg.lowering = Some(lalo_passes::lower::Approach::VectorLocals);
     cfg.reference = true;
     cfg
+}
+
+#[test]
+fn a_sweep_row_of_auto_reports_the_lowering_the_cost_table_chose() {
+    let mut cfg = tiny_sweep(vec![StackSize::Auto]);
+    cfg.lowerings = vec![
+        render::Pick::Auto(Some(lalo_auto::CostTarget::Native)),
+        render::Pick::Auto(None),
+    ];
+    let rows = render::sweep(&cfg, &mut Quiet).unwrap();
+    assert_eq!(rows.len(), 2);
+    let mut want = tiny_render(StackSize::Auto);
+    want.lowering = None;
+    want.choose = Some(pipeline::Chooser(std::sync::Arc::new(|k, bounds, _| {
+        let table = lalo_auto::table::CostTable::builtin();
+        Ok(lalo_auto::choose_by_table(k, lalo_auto::CostTarget::Native, &table, bounds)?.chosen)
+    })));
+    let chosen = pipeline::resolve_lowering(&want)
+        .unwrap()
+        .expect("the kernel has a stack");
+    let (native, own) = (&rows[0], &rows[1]);
+    assert_eq!(native.status, "ok", "{}", native.error);
+    assert_eq!(native.chosen_by, "auto:native");
+    assert_eq!(
+        (native.approach.as_str(), native.variant.as_str()),
+        (chosen.family(), chosen.variant().unwrap_or_default())
+    );
+    // The interpreter implies no cost target: the row says so instead of choosing for another.
+    assert_eq!(own.status, "error");
+    assert_eq!(
+        (own.approach.as_str(), own.chosen_by.as_str()),
+        ("auto", "auto")
+    );
+    assert!(
+        own.error.contains("implies no cost target"),
+        "{}",
+        own.error
+    );
+}
+
+#[test]
+fn a_chooser_runs_on_a_sample_of_the_view_at_most_sample_rays_large() {
+    let mut cfg = tiny_render(StackSize::Auto);
+    (cfg.width, cfg.height) = (640, 480);
+    cfg.lowering = None;
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let into = seen.clone();
+    cfg.choose = Some(pipeline::Chooser(std::sync::Arc::new(
+        move |_, _, sample| {
+            *into.lock().unwrap() = Some(sample()?.grid);
+            Ok(None)
+        },
+    )));
+    assert_eq!(pipeline::resolve_lowering(&cfg).unwrap(), None);
+    let grid = seen.lock().unwrap().expect("the chooser was called");
+    // The largest 640/s x 480/s under the limit (160 x 120 is over it): s = 5, the aspect kept.
+    assert_eq!(grid, (128, 96));
+    assert!((grid.0 * grid.1) as usize <= pipeline::SAMPLE_RAYS);
 }
 
 #[test]

@@ -40,6 +40,7 @@ fn an_interpreter_sweep_checks_every_lowering_against_the_reference() {
         seed: 5,
         adapter: None,
         timeout: Duration::from_secs(10),
+        auto: false,
     };
     let mut seen = 0;
     let rows = sweep(&cfg, &mut |_| seen += 1).unwrap();
@@ -93,4 +94,46 @@ fn comparison_is_exact_for_integers_and_within_the_ulps_for_floats() {
         0
     )
     .is_ok());
+}
+
+#[test]
+fn an_auto_row_runs_the_lowering_the_cost_table_chose_for_the_backend() {
+    let kernel = KernelSource::parse(&example("knn.lalo"));
+    let native = lalo_targets::find("native").unwrap();
+    let cfg = RunConfig {
+        kernel: kernel.clone(),
+        lowerings: Vec::new(),
+        stacks: vec![5],
+        backends: vec![native, &lalo_targets::INTERP],
+        repeat: 1,
+        grid: Some((64, 1)),
+        seed: 5,
+        adapter: None,
+        timeout: Duration::from_secs(10),
+        auto: true,
+    };
+    let rows = sweep(&cfg, &mut |_| {}).unwrap();
+    assert_eq!(rows.len(), 2);
+    let k = kernel.build(5).unwrap();
+    let table = lalo_auto::table::CostTable::builtin();
+    let want = lalo_auto::choose_by_table(
+        &k,
+        lalo_auto::CostTarget::Native,
+        &table,
+        lalo_ir::BoundsPolicy::Restrict,
+    )
+    .unwrap();
+    assert_eq!(Some(rows[0].lowering), want.chosen);
+    assert_eq!(rows[0].chosen_by, "auto:native");
+    assert_eq!(rows[0].matches, Some(true), "{}", rows[0].error);
+    // The interpreter implies no cost target: an error row, named auto in the CSV.
+    assert_eq!(rows[1].chosen_by, "auto");
+    assert!(
+        rows[1].error.contains("no cost target"),
+        "{}",
+        rows[1].error
+    );
+    let t = table(&kernel, &rows);
+    assert_eq!(t.get(&t.rows[1], "approach"), "auto");
+    assert_eq!(t.get(&t.rows[0], "chosen_by"), "auto:native");
 }

@@ -19,6 +19,7 @@ use choices::{parse_robust_choices, Robust};
 use clap::builder::{PossibleValue, TypedValueParser};
 use clap::error::ErrorKind;
 use clap::ValueEnum;
+use lalo_auto::CostTarget;
 use lalo_ir::{BoundsPolicy, Module, MAX_VEC_LEN};
 use lalo_passes::lower::{Approach, LOWERINGS};
 use lalo_passes::manager::{self, PassTiming, Pipeline, RunOptions};
@@ -474,13 +475,19 @@ impl SceneArgs {
         }
         if let (Selection::Auto, Backend::Kernel(target)) = (selection, backend) {
             let args = self.approach.clone();
-            cfg.choose = Some(Chooser(std::sync::Arc::new(move |k, bounds| {
+            // The SIMT model chooses by running the kernel: on a sample of the render's rays.
+            let runs_kernel = matches!(
+                args.target.as_deref().map(CostTarget::parse).transpose()?,
+                Some(CostTarget::Gpu(_))
+            );
+            cfg.choose = Some(Chooser(std::sync::Arc::new(move |k, bounds, sample| {
                 let run_on = auto::RunOn {
                     target,
                     prepare: None,
                     runs: &lalo_targets::RunOptions::default(),
                 };
-                auto::lowering_for(&args, k, bounds, None, Some(run_on))
+                let inputs = runs_kernel.then(sample).transpose()?;
+                auto::lowering_for(&args, k, bounds, inputs.as_ref(), Some(run_on))
             })));
         }
         cfg.simplify = !self.approach.no_simplify;

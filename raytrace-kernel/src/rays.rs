@@ -446,6 +446,33 @@ impl RaySet {
         self.rays.is_empty()
     }
 
+    /// A set of at most `max` rays for a chooser to run: whole warps of 32 invocations, evenly spaced in
+    /// traced order, traced in that order (the set itself when it is small enough).
+    pub fn warp_sample(&self, max: usize) -> RaySet {
+        const WARP: usize = 32;
+        let warps = self.len().div_ceil(WARP);
+        let keep = (max / WARP).max(1);
+        if warps <= keep {
+            return self.clone();
+        }
+        let invocations: Vec<usize> = (0..keep)
+            .map(|i| i * warps / keep)
+            .flat_map(|w| w * WARP..((w + 1) * WARP).min(self.len()))
+            .collect();
+        let rays = invocations.iter().map(|&i| self.permutation[i] as usize);
+        let rays: Vec<usize> = rays.collect();
+        RaySet {
+            kind: self.kind,
+            order: self.order,
+            rays: rays.iter().map(|&r| self.rays[r]).collect(),
+            pixel: rays.iter().map(|&r| self.pixel[r]).collect(),
+            frame_origin: self.frame_origin,
+            skipped: 0,
+            cosine: rays.iter().map(|&r| self.cosine[r]).collect(),
+            permutation: (0..rays.len() as u32).collect(),
+        }
+    }
+
     /// The grid they are traced on: rows of `width` invocations, the last padded.
     pub fn grid(&self, width: u32) -> (u32, u32) {
         let w = width.max(1);

@@ -86,9 +86,20 @@ impl StackSize {
     }
 }
 
-/// The function of a [`Chooser`]: the lowering of a built kernel under a bounds policy, or `None`.
-pub type ChooseFn =
-    dyn Fn(&lalo_ir::Kernel, BoundsPolicy) -> Result<Option<Approach>> + Send + Sync;
+/// The function of a [`Chooser`]: the lowering of a built kernel under a bounds policy, or `None`. The
+/// third argument builds a sample of the kernel's inputs on demand ([`SAMPLE_RAYS`] rays at most), for a
+/// chooser that runs the kernel (the SIMT model's).
+pub type ChooseFn = dyn Fn(
+        &lalo_ir::Kernel,
+        BoundsPolicy,
+        &dyn Fn() -> Result<lalo_backends::inputs::Inputs>,
+    ) -> Result<Option<Approach>>
+    + Send
+    + Sync;
+
+/// The most rays of the inputs sample a [`Chooser`] is given: the camera's at a lower resolution (the same
+/// view), or whole warps of 32 of a ray set, evenly spaced in traced order.
+pub const SAMPLE_RAYS: usize = 16_384;
 
 /// Decides the lowering of a built traversal kernel under the render's bounds policy (`None`: leave it as
 /// it is), for `--approach auto`.

@@ -55,7 +55,31 @@ pub fn resolve_lowering(cfg: &RenderConfig) -> Result<Option<lalo_passes::Approa
     let camera = cfg.camera_for(&scene);
     let (config, _) = kernel_config(cfg, &scene, &bvh, &camera)?;
     let k = traversal_kernel(&config)?;
-    (choose.0)(&k, cfg.bounds_policy())
+    let sample = || camera_sample(&config, &bvh, &scene, &camera, cfg.width, cfg.height);
+    (choose.0)(&k, cfg.bounds_policy(), &sample)
+}
+
+/// The camera's inputs at the largest resolution of `width / s` x `height / s` (integer `s`) that has at
+/// most [`SAMPLE_RAYS`](super::config::SAMPLE_RAYS) pixels: the same view, for a chooser to run.
+pub(super) fn camera_sample(
+    config: &KernelConfig,
+    bvh: &Bvh,
+    scene: &Scene,
+    camera: &Camera,
+    width: u32,
+    height: u32,
+) -> Result<lalo_backends::inputs::Inputs> {
+    let (w, h) = sample_size(width, height);
+    kernel::view_inputs(config, bvh, scene, camera, w, h)
+}
+
+/// See [`camera_sample`].
+fn sample_size(width: u32, height: u32) -> (u32, u32) {
+    let (w, h) = (width.max(1), height.max(1));
+    let s = (1..)
+        .find(|s| (w / s).max(1) as usize * (h / s).max(1) as usize <= super::config::SAMPLE_RAYS)
+        .expect("s = max(w, h) leaves one pixel");
+    ((w / s).max(1), (h / s).max(1))
 }
 
 /// Builds, lowers and emits the traversal kernel of `cfg` (backend `wgsl` or `spv`) for `bvh` over `scene`,
@@ -68,7 +92,8 @@ pub fn gpu_kernel(
 ) -> Result<GpuKernel> {
     ensure_vulkan(cfg)?;
     let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
-    let compiled = lower_kernel(cfg, &config, &mut |_| {})?;
+    let sample = || camera_sample(&config, bvh, scene, camera, cfg.width, cfg.height);
+    let compiled = lower_kernel(cfg, &config, &sample, &mut |_| {})?;
     check_scratch(&compiled.kernel, &config, cfg.width, cfg.height)?;
     let inputs = kernel::view_inputs(&config, bvh, scene, camera, cfg.width, cfg.height)?;
     emit_gpu(cfg, camera, config, decisions, compiled, inputs)
@@ -92,7 +117,15 @@ pub fn gpu_ray_kernel(
         query: cfg.rays.query(),
         ..config
     };
-    let compiled = lower_kernel(cfg, &config, &mut |_| {})?;
+    // The view's rays stand in for the set's, which the caller makes later.
+    let sample = || {
+        let origin = frame_origin(&config, camera);
+        let (w, h) = sample_size(cfg.width, cfg.height);
+        let set = RaySet::primary(cfg.ray_order, camera, w, h, origin);
+        let base = kernel::view_inputs(&config, bvh, scene, camera, w, h)?;
+        Ok(set.inputs(base, w))
+    };
+    let compiled = lower_kernel(cfg, &config, &sample, &mut |_| {})?;
     let origin = frame_origin(&config, camera);
     let empty = RaySet::primary(cfg.ray_order, camera, 0, 0, origin);
     let rows = capacity.div_ceil(cfg.width.max(1) as usize).max(1);
@@ -160,10 +193,12 @@ fn emit_gpu(
     })
 }
 
-/// Builds the kernel with a stack of `stack` entries and runs the pass pipeline over it.
+/// Builds the kernel with a stack of `stack` entries and runs the pass pipeline over it; `sample` builds
+/// the inputs sample a chooser runs the kernel on.
 pub(super) fn lower_kernel(
     cfg: &RenderConfig,
     kcfg: &KernelConfig,
+    sample: &dyn Fn() -> Result<lalo_backends::inputs::Inputs>,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Compiled> {
     let stack = kcfg.stack;
@@ -174,7 +209,7 @@ pub(super) fn lower_kernel(
     let k = traversal_kernel(kcfg)?;
     let lowering = match (cfg.lowering, &cfg.choose) {
         (Some(l), _) => Some(l),
-        (None, Some(choose)) => (choose.0)(&k, cfg.bounds_policy())?,
+        (None, Some(choose)) => (choose.0)(&k, cfg.bounds_policy(), sample)?,
         (None, None) => None,
     };
     let Some(lowering) = lowering else {

@@ -33,7 +33,7 @@ mod ray_pass;
 mod report;
 mod run;
 
-pub use config::{Backend, ChooseFn, Chooser, RenderConfig, StackSize};
+pub use config::{Backend, ChooseFn, Chooser, RenderConfig, StackSize, SAMPLE_RAYS};
 pub use lower::{gpu_kernel, gpu_ray_kernel, resolve_lowering, GpuKernel};
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
@@ -54,7 +54,7 @@ use crate::robust::{self, Decisions};
 use crate::scene::Scene;
 use crate::wide::WideBvh;
 
-use lower::{check_scratch, lower_kernel};
+use lower::{camera_sample, check_scratch, lower_kernel};
 use ray_pass::{compare_hits, compare_rays, kernel_pass, reference_pass};
 use run::{run_on, run_reference};
 
@@ -211,7 +211,8 @@ pub fn render_shared(
             decisions = why;
             kcfg_used = Some(kcfg);
             let stack = kcfg.stack;
-            let compiled = lower_kernel(cfg, &kcfg, progress)?;
+            let sample = || camera_sample(&kcfg, bvh, scene, &camera, width, height);
+            let compiled = lower_kernel(cfg, &kcfg, &sample, progress)?;
             check_scratch(&compiled.kernel, &kcfg, width, height)?;
             let inputs = kernel::view_inputs(&kcfg, bvh, scene, &camera, width, height)?;
             let pixels = f64::from(width) * f64::from(height);

@@ -64,7 +64,11 @@ pub(super) fn kernel_pass(
         set.kind.name(),
         set.order.name()
     ));
-    let compiled = lower_kernel(cfg, &kcfg, progress)?;
+    let sample = || {
+        let base = kernel::view_inputs(&kcfg, bvh, scene, camera, cfg.width, cfg.height)?;
+        Ok(set.warp_sample(super::SAMPLE_RAYS).inputs(base, cfg.width))
+    };
+    let compiled = lower_kernel(cfg, &kcfg, &sample, progress)?;
     let (w, h) = set.grid(cfg.width);
     check_scratch(&compiled.kernel, &kcfg, w, h)?;
     let base = kernel::view_inputs(&kcfg, bvh, scene, camera, cfg.width, cfg.height)?;
