@@ -115,11 +115,11 @@ fn an_auto_row_runs_the_lowering_the_cost_table_chose_for_the_backend() {
     let rows = sweep(&cfg, &mut |_| {}).unwrap();
     assert_eq!(rows.len(), 2);
     let k = kernel.build(5).unwrap();
-    let table = lalo_auto::table::CostTable::builtin();
+    let costs = lalo_auto::table::CostTable::builtin();
     let want = lalo_auto::choose_by_table(
         &k,
         lalo_auto::CostTarget::Native,
-        &table,
+        &costs,
         lalo_ir::BoundsPolicy::Restrict,
     )
     .unwrap();
