@@ -176,6 +176,9 @@ impl Entry {
     }
 }
 
+/// The fewest timed runs `tune` makes of each candidate, after one warm-up, whatever `--repeat` says.
+pub const MIN_TUNE_RUNS: u32 = 3;
+
 /// Measures every lowering of `k` on `target` with `inputs` (`runs` timed runs after the warm-up),
 /// each checked against the interpreter's outputs of `k` itself; the fastest median is chosen.
 pub fn tune(

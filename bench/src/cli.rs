@@ -222,6 +222,11 @@ pub struct RenderArgs {
     #[arg(long, default_value = "coherent", value_delimiter = ',',
           value_parser = FlagParser::new(args::parse_ray_order))]
     pub ray_order: Vec<RayOrder>,
+    /// Refuse a scene that loses more than this fraction of its triangles as degenerate (1 never
+    /// refuses), as `lalo render` takes it.
+    #[arg(long, default_value_t = lalo_raytrace::scene::MAX_DROPPED_FRACTION,
+          value_parser = FlagParser::new(args::parse_fraction))]
+    pub max_dropped: f64,
     /// Image size, BVH leaves, adapter and GPU timeout, as `lalo render` takes them.
     #[command(flatten)]
     pub shared: SharedArgs,
@@ -505,6 +510,9 @@ fn run_render(a: &RenderArgs) -> Result<()> {
         bvh_widths: distinct(&a.bvh_width),
         rays: a.rays.clone(),
         ray_orders: a.ray_order.clone(),
+        load: lalo_raytrace::LoadOptions {
+            max_dropped_fraction: a.max_dropped,
+        },
     };
     let pb = ProgressBar::new_spinner();
     pb.enable_steady_tick(Duration::from_millis(200));

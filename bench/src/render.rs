@@ -84,6 +84,8 @@ pub struct RenderSweep {
     pub rays: Vec<RayKind>,
     /// Ray orders, each a configuration of its own.
     pub ray_orders: Vec<RayOrder>,
+    /// How scene files load (the most triangles a load may drop as degenerate).
+    pub load: lalo_raytrace::LoadOptions,
 }
 
 /// One lowering of a sweep's list: a named one, or the one `--approach auto` chooses for a cost target
@@ -458,7 +460,7 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
     let mut rows = Vec::new();
     for spec in &cfg.scenes {
         progress.step(&format!("loading {spec}"));
-        let (scene, _) = Scene::load(spec)?;
+        let (scene, _) = Scene::load_with(spec, &cfg.load)?;
         let camera = scene.view.unwrap_or_else(|| Camera::framing(&scene.bounds));
         let rays = if cfg.peers {
             peers::camera_rays(&camera, w, h)
@@ -611,7 +613,7 @@ fn configuration(
         repeat: cfg.repeat,
         reference: true,
         bounds: None,
-        load: lalo_raytrace::LoadOptions::default(),
+        load: cfg.load,
         robustness: robust.choice,
         adapter: cfg.adapter.clone(),
         timeout: cfg.timeout,

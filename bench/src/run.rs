@@ -89,6 +89,8 @@ pub struct RunConfig {
     /// Whether each backend also gets a row of the lowering `--approach auto` chooses for its cost target
     /// (the built-in cost table's choice, or the SIMT model's on the sweep's inputs).
     pub auto: bool,
+    /// Whether each backend also gets a row of `--approach tune`'s choice, timed by tune itself.
+    pub tune: bool,
 }
 
 /// One measured cell.
@@ -290,8 +292,79 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
                 rows.push(row);
             }
         }
+        if cfg.tune {
+            for &b in &cfg.backends {
+                let row = tune_row(&source, b, n, grid, &inputs, cfg);
+                progress(&row);
+                rows.push(row);
+            }
+        }
     }
     Ok(rows)
+}
+
+/// The row of `--approach tune` on `b`: every lowering measured (warm-up + at least
+/// [`MIN_TUNE_RUNS`](lalo_auto::plan::MIN_TUNE_RUNS) runs) and checked against the interpreter, the
+/// fastest median kept; its time is tune's own measurement of it.
+fn tune_row(
+    source: &Kernel,
+    b: &'static dyn Target,
+    n: u32,
+    grid: (u32, u32),
+    inputs: &Inputs,
+    cfg: &RunConfig,
+) -> RunRow {
+    let mut row = RunRow {
+        lowering: Lowering::VectorLocals,
+        stack: n,
+        backend: b.info().name,
+        adapter: None,
+        grid,
+        time: None,
+        timing: String::new(),
+        matches: None,
+        error: String::new(),
+        chosen_by: "tune".into(),
+    };
+    let prepare = PrepareOptions {
+        adapter: cfg.adapter.clone(),
+        ..PrepareOptions::default()
+    };
+    let runs = TargetRunOptions {
+        warmup: 1,
+        repeats: cfg.repeat.max(lalo_auto::plan::MIN_TUNE_RUNS),
+        timeout: cfg.timeout,
+    };
+    let tuned = lalo_auto::plan::tune(source, b, &prepare, inputs, &runs).and_then(|(d, entry)| {
+        let (Some(chosen), Some(entry)) = (d.chosen, entry) else {
+            bail!("tune: {}", d.reason);
+        };
+        let name = chosen.to_string();
+        let ms = entry
+            .candidates
+            .iter()
+            .find(|c| c.lowering == name)
+            .and_then(|c| c.ms)
+            .context("tune kept no time for its choice")?;
+        Ok((chosen, ms, entry))
+    });
+    match tuned {
+        Ok((chosen, (median, min, max), entry)) => {
+            row.lowering = chosen;
+            row.adapter = Some(entry.device);
+            row.time = Some(Summary {
+                median,
+                min,
+                max,
+                runs: entry.runs as usize,
+            });
+            row.timing = "tune".into();
+            // tune keeps only candidates whose outputs equal the interpreter's.
+            row.matches = Some(true);
+        }
+        Err(e) => row.error = format!("{e:#}").lines().next().unwrap_or("").to_string(),
+    }
+    row
 }
 
 /// The lowering `--approach auto` chooses for `source` on `backend`'s cost target, the kernel it lowers
@@ -573,8 +646,9 @@ pub struct RunArgs {
     /// Sizes N.
     #[arg(long, default_value = "4,16,64")]
     pub stack: String,
-    /// Lowerings: `all`, an approach (all its variants), APPROACH/VARIANT or `auto` (a row per backend
-    /// of the lowering `--approach auto` chooses for it), comma-separated.
+    /// Lowerings: `all`, an approach (all its variants), APPROACH/VARIANT, `auto` (a row per backend of
+    /// the lowering `--approach auto` chooses for it) or `tune` (a row per backend of tune's choice, timed
+    /// by tune), comma-separated.
     #[arg(long, default_value = "all")]
     pub approach: String,
     /// Targets (`lalo targets`), comma-separated: e.g. interp, wgsl, spv, native, simt.
@@ -626,9 +700,12 @@ pub fn run_main(a: &RunArgs) -> Result<()> {
         );
     }
     let items: Vec<&str> = a.approach.split(',').map(str::trim).collect();
-    let auto = items.contains(&"auto");
-    let named: Vec<&str> = items.into_iter().filter(|&i| i != "auto").collect();
-    let named = if auto && named.iter().all(|i| i.is_empty()) {
+    let (auto, tune) = (items.contains(&"auto"), items.contains(&"tune"));
+    let named: Vec<&str> = items
+        .into_iter()
+        .filter(|&i| i != "auto" && i != "tune")
+        .collect();
+    let named = if (auto || tune) && named.iter().all(|i| i.is_empty()) {
         Vec::new()
     } else {
         crate::compile_time::parse_lowerings(&named.join(","))?
@@ -639,6 +716,7 @@ pub fn run_main(a: &RunArgs) -> Result<()> {
         stacks: crate::compile_time::parse_stacks(&a.stack)?,
         backends: parse_backends(&a.backend)?,
         auto,
+        tune,
         repeat: a.repeat,
         grid: a.grid.as_deref().map(parse_grid).transpose()?,
         seed: a.seed,

@@ -339,6 +339,7 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
         bvh_widths: vec![2],
         rays: vec![render::RayKind::Primary],
         ray_orders: vec![render::RayOrder::Coherent],
+        load: lalo_raytrace::LoadOptions::default(),
     }
 }
 

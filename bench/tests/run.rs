@@ -41,6 +41,7 @@ fn an_interpreter_sweep_checks_every_lowering_against_the_reference() {
         adapter: None,
         timeout: Duration::from_secs(10),
         auto: false,
+        tune: false,
     };
     let mut seen = 0;
     let rows = sweep(&cfg, &mut |_| seen += 1).unwrap();
@@ -111,6 +112,7 @@ fn an_auto_row_runs_the_lowering_the_cost_table_chose_for_the_backend() {
         adapter: None,
         timeout: Duration::from_secs(10),
         auto: true,
+        tune: false,
     };
     let rows = sweep(&cfg, &mut |_| {}).unwrap();
     assert_eq!(rows.len(), 2);
@@ -136,4 +138,36 @@ fn an_auto_row_runs_the_lowering_the_cost_table_chose_for_the_backend() {
     let t = table(&kernel, &rows);
     assert_eq!(t.get(&t.rows[1], "approach"), "auto");
     assert_eq!(t.get(&t.rows[0], "chosen_by"), "auto:native");
+}
+
+#[test]
+fn a_tune_row_is_the_fastest_of_tunes_own_measurements_and_checked() {
+    let kernel = KernelSource::parse(&example("rpn.lalo"));
+    let cfg = RunConfig {
+        kernel,
+        lowerings: Vec::new(),
+        stacks: vec![6],
+        backends: vec![lalo_targets::find("native").unwrap()],
+        repeat: 1,
+        grid: Some((256, 1)),
+        seed: 5,
+        adapter: None,
+        timeout: Duration::from_secs(10),
+        auto: false,
+        tune: true,
+    };
+    let rows = sweep(&cfg, &mut |_| {}).unwrap();
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert_eq!(
+        (r.chosen_by.as_str(), r.matches),
+        ("tune", Some(true)),
+        "{}",
+        r.error
+    );
+    assert!(LOWERINGS.contains(&r.lowering));
+    let t = r.time.expect("tune's time of its choice");
+    // At least MIN_TUNE_RUNS runs whatever --repeat says.
+    assert!(t.runs >= lalo_auto::plan::MIN_TUNE_RUNS as usize, "{t:?}");
+    assert!(t.min <= t.median && t.median <= t.max);
 }

@@ -137,9 +137,6 @@ fn auto(
     lalo_auto::choose_by_table(k, target, &table, bounds)
 }
 
-/// The fewest timed runs `tune` makes of each candidate, after one warm-up, whatever `--repeat` says.
-pub const MIN_TUNE_RUNS: u32 = 3;
-
 fn tune(
     args: &ApproachArgs,
     k: &Kernel,
@@ -165,7 +162,7 @@ fn tune(
     }
     let runs = RunOptions {
         warmup: run_on.runs.warmup.max(1),
-        repeats: run_on.runs.repeats.max(MIN_TUNE_RUNS),
+        repeats: run_on.runs.repeats.max(plan::MIN_TUNE_RUNS),
         ..*run_on.runs
     };
     plan::tune(k, run_on.target, prepare, inputs, &runs)
