@@ -23,6 +23,9 @@
 //!   producer decides (lalo, every element in registers, LLVM), one line per decider, registers and the
 //!   stack's memory instructions (`LDL` + `STL` + generic `LD` + `ST`).
 //!
+//! - `regret_TARGET` per cost target, from `regret.csv` (paper/auto/table.py): each case's time under
+//!   `--approach auto`'s choice and under the best constant policy over the fastest lowering's.
+//!
 //! Text is drawn with DejaVu Sans, shipped in `bench/fonts/` (no system fonts are needed).
 
 use crate::csv::Table;
@@ -38,10 +41,12 @@ use std::sync::Once;
 mod errors;
 mod ptx;
 mod rays;
+mod regret;
 
 use errors::draw_errors;
 pub use errors::{error_points, render_points, robust_points, ErrorPoint, Executor, Walk};
 pub use ptx::{ptx_series, storage_series};
+pub use regret::regret_bars;
 
 const FONT: &[u8] = include_bytes!("../../fonts/DejaVuSans.ttf");
 const SIZE: (u32, u32) = (960, 600);
@@ -565,14 +570,16 @@ pub fn plot_all(data: &Path, out: &Path, budget_ms: f64) -> Result<Vec<PathBuf>>
         && !simt.exists()
         && !ptx_csv.exists()
         && !rays_csv.iter().any(|p| p.exists())
+        && !data.join("regret.csv").exists()
     {
         bail!(
-            "{}: none of compile.csv, render.csv, simt.csv, ptx.csv, rays_native.csv and rays_simt.csv is \
-             there",
+            "{}: none of compile.csv, render.csv, simt.csv, ptx.csv, rays_native.csv, rays_simt.csv and \
+             regret.csv is there",
             data.display()
         );
     }
     written.extend(rays::figures(data, out)?);
+    written.extend(regret::figures(data, out)?);
     if ptx_csv.exists() {
         written.extend(ptx::figures(&Table::read(&ptx_csv)?, out)?);
     }
