@@ -76,6 +76,7 @@ fn config(args: &RenderArgs) -> Result<RenderConfig> {
     cfg.warp_width = args.warp_width;
     cfg.simt_registers = args.simt_registers.0;
     cfg.robustness = robust_choice(args);
+    lalo_cli::auto::choose_walk(&args.scene.approach, &mut cfg)?;
     Ok(cfg)
 }
 

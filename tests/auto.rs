@@ -323,8 +323,38 @@ fn render_chooses_for_the_backend_it_runs_on() {
             "32x24",
             "--backend",
             "simt",
+            "--leaf",
+            "2",
         ])
-        .args(["--approach", "auto"]));
-    assert_eq!(code, Some(1));
-    assert!(err.contains("needs the kernel's inputs"), "{err}");
+        .args(["--approach", "auto", "--report", "simt.json"]));
+    assert_eq!(code, Some(0), "{err}");
+    // The SIMT backend's target is sm_86's model: it prices the exact stack and the short ones, each with
+    // its best lowering, on the render's rays, and renders with the cheapest.
+    let priced: Vec<(&str, f64)> = err
+        .lines()
+        .filter_map(|l| {
+            let walk = l.strip_prefix("auto: ")?.split(':').next()?;
+            let cost = l
+                .split(" at ")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()?;
+            Some((walk, cost))
+        })
+        .collect();
+    assert!(
+        priced.iter().any(|(w, _)| w.starts_with("stack N=")),
+        "{err}"
+    );
+    assert!(priced.iter().any(|(w, _)| *w == "short-stack N=4"), "{err}");
+    let cheapest = priced.iter().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap().0;
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("simt.json")).unwrap())
+            .unwrap();
+    let (traversal, n) = cheapest.split_once(" N=").unwrap();
+    assert_eq!(report["traversal"], traversal, "{report}");
+    assert_eq!(report["stack_size"].to_string(), n, "{report}");
+    assert!(err.contains(&format!("auto: {cheapest} with ")), "{err}");
 }

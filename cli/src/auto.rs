@@ -9,6 +9,8 @@ use lalo_auto::{Basis, CostTarget, Decision};
 use lalo_backends::inputs::Inputs;
 use lalo_ir::{BoundsPolicy, Kernel};
 use lalo_passes::Approach;
+use lalo_raytrace::kernel::{StackElement, Traversal};
+use lalo_raytrace::pipeline::{RenderConfig, StackSize};
 use lalo_targets::{PrepareOptions, RunOptions, Target};
 
 /// Where the kernel will run: the target `auto` defaults to, and what `tune` measures on.
@@ -174,4 +176,124 @@ fn target_names() -> String {
         .map(|t| t.name())
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+/// A walk's decision, the cost of its choice, its traversal and stack size.
+type PricedWalk = (Decision, f64, Traversal, u32);
+
+/// The short stacks `choose_walk` prices beside the exact stack, where shorter than the BVH's bound: the
+/// traversal study's fastest N was 8 or the bound for most lowerings and executors.
+pub const SHORT_STACKS: [u32; 2] = [4, 8];
+
+/// `lalo render --approach auto` for a GPU target with `--stack auto` and the stack traversal (index
+/// entries, binary BVH): chooses the walk with the lowering. The exact stack at the BVH's bound and a short
+/// stack of each of [`SHORT_STACKS`] entries (exact as well: it restarts instead of overflowing) are each
+/// priced by the SIMT model with their own best lowering, on a sample of the render's rays; `cfg` is set
+/// to the cheapest. On CPU targets the cost table cannot see a short stack's restarts: nothing changes.
+pub fn choose_walk(args: &ApproachArgs, cfg: &mut RenderConfig) -> Result<()> {
+    let target = match args.target.as_deref() {
+        Some(t) => Some(CostTarget::parse(t)?),
+        None => CostTarget::for_backend(cfg.backend.name()),
+    };
+    let (Selection::Auto, Some(CostTarget::Gpu(profile))) = (args.selection()?, target) else {
+        return Ok(());
+    };
+    if cfg.stack != StackSize::Auto
+        || cfg.traversal != Traversal::Stack
+        || cfg.stack_element != StackElement::Index
+        || cfg.bvh_width != 2
+        || args.plan.is_some()
+    {
+        return Ok(());
+    }
+    let mut candidates = vec![(Traversal::Stack, StackSize::Auto)];
+    candidates.extend(
+        SHORT_STACKS
+            .iter()
+            .map(|&n| (Traversal::ShortStack, StackSize::Fixed(n))),
+    );
+    let built = lalo_raytrace::pipeline::walks(cfg, &candidates)?;
+    let bounds = cfg.bounds_policy();
+    let mut priced: Vec<(String, Result<PricedWalk>)> = Vec::new();
+    let mut bound = None;
+    for ((traversal, _), walk) in candidates.iter().zip(built) {
+        let walk = match walk {
+            Ok(w) => w,
+            Err(e) => {
+                priced.push((traversal.name().to_string(), Err(e)));
+                continue;
+            }
+        };
+        let label = format!("{} N={}", walk.traversal.name(), walk.stack);
+        match bound {
+            None => bound = Some(walk.stack),
+            // A ring as long as the bound never restarts: the exact stack already covers it.
+            Some(b) if walk.stack >= b => {
+                let why = anyhow!("no shorter than the exact stack's {b} entries");
+                priced.push((label, Err(why)));
+                continue;
+            }
+            Some(_) => {}
+        }
+        let decided =
+            lalo_auto::gpu::choose(&walk.kernel, profile, &walk.sample, bounds).and_then(|d| {
+                let cost = d
+                    .candidates
+                    .iter()
+                    .find(|c| Some(c.approach) == d.chosen)
+                    .and_then(|c| c.cost.as_ref().ok())
+                    .map(|c| c.value)
+                    .ok_or_else(|| anyhow!("no lowering of it could be priced: {}", d.reason))?;
+                Ok((d, cost, walk.traversal, walk.stack))
+            });
+        priced.push((label, decided));
+    }
+    // Costs compare only in one unit (with the caches, or all without them).
+    let units: Vec<&str> = priced
+        .iter()
+        .filter_map(|(_, p)| p.as_ref().ok().map(|(d, ..)| d.unit.as_str()))
+        .collect();
+    let one_unit = units.windows(2).all(|w| w[0] == w[1]);
+    let best = priced
+        .iter()
+        .filter_map(|(_, p)| p.as_ref().ok())
+        .filter(|(_, _, t, _)| one_unit || *t == Traversal::Stack)
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    let Some((decision, cost, traversal, stack)) = best else {
+        bail!(
+            "--approach auto --target {}: no walk of the BVH could be priced",
+            CostTarget::Gpu(profile)
+        );
+    };
+    for (label, p) in &priced {
+        match p {
+            Ok((d, c, ..)) => eprintln!(
+                "auto: {label}: {} at {c:.4} {}",
+                d.chosen.map_or("-".to_string(), |a| a.to_string()),
+                d.unit
+            ),
+            Err(e) => eprintln!("auto: {label}: not priced: {e:#}"),
+        }
+    }
+    if args.explain {
+        eprint!("{}", decision.explain());
+    }
+    eprintln!(
+        "auto: {} N={stack} with {} for sm_{}: the lowest time the SIMT model gives over the walks priced \
+         ({cost:.4} {}){}",
+        traversal.name(),
+        decision.chosen.map_or("no lowering".to_string(), |a| a.to_string()),
+        profile.sm_arch,
+        decision.unit,
+        if one_unit { "" } else { "; the walks' costs were in different units, so the exact stack was kept" }
+    );
+    cfg.traversal = *traversal;
+    cfg.stack = if *traversal == Traversal::Stack {
+        StackSize::Auto
+    } else {
+        StackSize::Fixed(*stack)
+    };
+    cfg.lowering = decision.chosen;
+    cfg.choose = None;
+    Ok(())
 }

@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
-"""Writes paper/auto/README.md: the cost procedure of `--approach auto` and the cost table it is built with
-(paper/auto/data/costs.csv, made by `lalo bench costs` in paper/auto/regenerate). Every number is read from
-that CSV.
+"""Writes paper/auto/README.md: the cost procedure of `--approach auto`, the cost table it is built with
+(paper/auto/data/costs.csv, made by `lalo bench costs` in paper/auto/regenerate) and the regret tables (the
+workloads' run_*.csv and decisions_*.csv, the traversal kernel's traversal_*.csv). Every number is read from
+those CSVs. Also writes DATA_DIR/regret.csv (target, case, policy, ratio: each case's time under auto and
+under the best constant policies over the fastest lowering's), which `lalo bench plot` draws.
 
 Usage: python3 paper/auto/table.py [DATA_DIR] > paper/auto/README.md"""
 import csv
@@ -103,7 +105,8 @@ def measured_times():
     measured = {}
     for p in sorted(data.glob("run_*.csv")):
         for r in csv.DictReader(open(p)):
-            if r["status"] != "ok":
+            # auto's and tune's own rows are not candidates: they are compared with them below.
+            if r["status"] != "ok" or r.get("chosen_by"):
                 continue
             l = r["approach"] + (f"/{r['variant']}" if r["variant"] not in ("", "-") else "")
             target = {"native": "native", "wgsl": "lavapipe"}.get(r["backend"])
@@ -181,7 +184,301 @@ def regret_section():
             o.append(f"The best constant policy here is {bestp} (median {pct(median(sorted(const[bestp])))}); auto "
                      f"beats it in {len(beats)} of {len(rows)} cases and loses to it in {len(loses)}.")
             o.append("")
+            for r, c in zip(rows, const[bestp]):
+                label = f"{r[0][0]} N={r[0][1]}"
+                figure_rows.append((t, label, "auto", 1 + r[3]))
+                figure_rows.append((t, label, f"always {bestp}", 1 + c))
     return o
+
+
+figure_rows = []
+
+
+def own_rows():
+    """(kernel, N, cost target) -> {"auto"|"tune": (lowering, (median, min, max))}: the rows `lalo bench run`
+    made of auto's choice (timed again) and of tune's (timed by tune)."""
+    out = {}
+    for p in sorted(data.glob("run_*.csv")):
+        for r in csv.DictReader(open(p)):
+            by = r.get("chosen_by", "")
+            target = {"native": "native", "wgsl": "lavapipe"}.get(r["backend"])
+            if not by or not target or r["status"] != "ok":
+                continue
+            l = r["approach"] + (f"/{r['variant']}" if r["variant"] not in ("", "-") else "")
+            key = "tune" if by == "tune" else "auto"
+            out.setdefault((r["kernel"], int(r["stack"]), target), {})[key] = (
+                name(l), (float(r["median_ms"]), float(r["min_ms"]), float(r["max_ms"])))
+    return out
+
+
+def spread(t):
+    """A row's relative spread: (max - min) / median."""
+    return (t[2] - t[1]) / t[0]
+
+
+def tune_section():
+    """tune's choice against the side-by-side sweep, and where auto and tune disagree."""
+    own = own_rows()
+    measured = measured_times()
+    cases = sorted(k for k, v in own.items() if "tune" in v and k in measured)
+    if not cases:
+        return []
+    o = ["## tune", ""]
+    o.append("The same `lalo bench run` sweeps end with one row per backend of `--approach tune`: every lowering")
+    o.append("run again by tune itself (warm-up + 7 runs, outputs checked against the interpreter), the fastest")
+    o.append("median kept. Its choice is scored on the sweep's side-by-side rows, an independent measurement:")
+    o.append("*regret* as above, and *noise* the larger relative spread ((max - min) / median) of the two rows")
+    o.append("compared, the fastest's and tune's choice's. tune is within the noise where its regret is at most")
+    o.append("that.")
+    o.append("")
+    o.append("| kernel | N | target | tune chose | fastest | tune's regret | noise | within noise | tune's own ms |")
+    o.append("|---|---|---|---|---|---|---|---|---|")
+    verdicts = {}
+    for case in cases:
+        times = measured[case]
+        best_l = min(times, key=lambda l: times[l][0])
+        chosen, own_ms = own[case]["tune"]
+        if chosen not in times:
+            continue
+        reg = times[chosen][0] / times[best_l][0] - 1
+        noise = max(spread(times[best_l]), spread(times[chosen]))
+        ok = reg <= noise + 1e-12
+        verdicts.setdefault(case[2], []).append((ok, reg, noise, case, chosen, best_l))
+        o.append(f"| {case[0]} | {case[1]} | {case[2]} | {chosen} | {best_l} | {pct(reg)} | {pct(noise)} | "
+                 f"{'yes' if ok else 'no'} | {own_ms[0]:.3f} |")
+    o.append("")
+    for t, vs in verdicts.items():
+        within = sum(v[0] for v in vs)
+        worst = max(vs, key=lambda v: v[1] - v[2])
+        o.append(f"- {t}: tune within the noise in {within} of {len(vs)} cases; median regret "
+                 f"{pct(median([v[1] for v in vs]))}; the largest excess over the noise: {worst[3][0]} at N = "
+                 f"{worst[3][1]}, regret {pct(worst[1])} against noise {pct(worst[2])} (chose {worst[4]}, "
+                 f"fastest {worst[5]}).")
+    o.append("")
+    o.append("### Where auto and tune disagree")
+    o.append("")
+    o.append("auto's choice (the cost table's) against tune's (measured), both scored on the side-by-side rows;")
+    o.append("*auto / tune* is the time of auto's choice over that of tune's. *auto's own row* is the time of")
+    o.append("`lalo bench run`'s row of auto's choice, run a second time after the sweep, over the sweep's row")
+    o.append("of the same lowering: the measurement's own noise.")
+    o.append("")
+    o.append("| kernel | N | target | auto chose | tune chose | auto / tune | auto's own row |")
+    o.append("|---|---|---|---|---|---|---|")
+    agree = 0
+    total = 0
+    for case in cases:
+        times = measured[case]
+        if "auto" not in own[case]:
+            continue
+        a, a_ms = own[case]["auto"]
+        tn, _ = own[case]["tune"]
+        if a not in times or tn not in times:
+            continue
+        total += 1
+        if a == tn:
+            agree += 1
+            continue
+        o.append(f"| {case[0]} | {case[1]} | {case[2]} | {a} | {tn} | {times[a][0] / times[tn][0]:.2f}x | "
+                 f"{a_ms[0] / times[a][0]:.2f}x |")
+    o.append("")
+    o.append(f"auto and tune chose the same lowering in {agree} of {total} cases.")
+    o.append("")
+    return o
+
+
+def scene_name(s):
+    return s.split(":", 1)[1] if s.startswith("builtin:") else Path(s).stem
+
+
+def traversal_rows(path):
+    """(scene, ray kind) -> (named rows by lowering, auto rows by cost target), from a render CSV."""
+    out = {}
+    if not path.exists():
+        return out
+    for r in csv.DictReader(open(path)):
+        if r["status"] != "ok":
+            continue
+        l = r["approach"] + (f"/{r['variant']}" if r["variant"] not in ("", "-") else "")
+        case = (scene_name(r["scene"]), r["rays_kind"].split(":")[0])
+        named, auto = out.setdefault(case, ({}, {}))
+        by = r.get("chosen_by", "")
+        if by.startswith("auto:"):
+            auto[by[5:]] = (l, r)
+        elif not by:
+            named[l] = r
+    return out
+
+
+def traversal_section():
+    native = traversal_rows(data / "traversal_native.csv")
+    lavapipe = traversal_rows(data / "traversal_lavapipe.csv")
+    simt = traversal_rows(data / "traversal_simt.csv")
+    if not (native or lavapipe or simt):
+        return []
+    o = ["## Regret on the traversal kernel", ""]
+    o.append("The BVH traversal kernel (median BVH, the stack at the BVH's bound) on builtin:study and two meshes")
+    o.append("of assimp's test models (Wuson.ply, spider.obj), for primary, ambient-occlusion (4 rays per hit)")
+    o.append("and shadow rays: every lowering and auto's choice rendered by `lalo bench render --approach")
+    o.append("all,auto` (native 320x240, warm-up + 7 frames; lavapipe 160x120, warm-up + 3; medians of the timed")
+    o.append("rays' pass). Regret uses the side-by-side row of the lowering auto chose; *auto's own row* is the")
+    o.append("frame time of the render auto made itself over that row, the measurement's noise. The traversal")
+    o.append("kernel was in no cost sweep. Scenes:")
+    o.append("")
+    scenes = {}
+    for rows in (native, lavapipe, simt):
+        for (s, _), (named, _) in rows.items():
+            r = next(iter(named.values()), None)
+            if r:
+                scenes.setdefault(s, r)
+    for s, r in scenes.items():
+        o.append(f"- {s}: {int(r['triangles']):,} triangles ({r['dropped_triangles']} dropped at load), BVH of "
+                 f"{int(r['bvh_nodes']):,} nodes, stack bound {r['stack_bound']}.")
+    o.append("")
+    for t, rows, what in (("native", native, "native (measured)"), ("lavapipe", lavapipe, "lavapipe (measured)")):
+        if not rows:
+            continue
+        o.append(f"### {what}")
+        o.append("")
+        o.append("| scene | rays | auto chose | fastest | auto's regret | auto's own row |")
+        o.append("|---|---|---|---|---|---|")
+        regs = []
+        const = {}
+        for case in sorted(rows):
+            named, auto = rows[case]
+            if t not in auto or not named:
+                continue
+            times = {name(l): float(r["render_ms_median"]) for l, r in named.items()}
+            chosen, own = auto[t]
+            chosen = name(chosen)
+            best_l = min(times, key=times.get)
+            reg = times[chosen] / times[best_l] - 1 if chosen in times else float("inf")
+            regs.append((reg, case, chosen, best_l))
+            for l in times:
+                const.setdefault(l, {})[case] = times[l] / times[best_l] - 1
+            own_ratio = float(own["render_ms_median"]) / times[chosen] if chosen in times else float("nan")
+            o.append(f"| {case[0]} | {case[1]} | {chosen} | {best_l} | {pct(reg)} | {own_ratio:.2f}x |")
+        o.append("")
+        if not regs:
+            continue
+        worst = max(regs)
+        o.append(f"auto: median regret {pct(median([r[0] for r in regs]))}, worst {pct(worst[0])} ({worst[1][0]}, "
+                 f"{worst[1][1]} rays, chose {worst[2]}, fastest {worst[3]}), over {len(regs)} cases.")
+        o.append("")
+        cases = [r[1] for r in regs]
+        policies = {l: [c.get(k, float("inf")) for k in cases] for l, c in const.items()}
+        ranked = sorted(policies, key=lambda p: (median(policies[p]), max(policies[p])))
+        o.append("| constant policy | median regret | worst regret |")
+        o.append("|---|---|---|")
+        for p in ranked:
+            o.append(f"| {p} | {pct(median(policies[p]))} | {pct(max(policies[p]))} |")
+        o.append("")
+        bestp = ranked[0]
+        beats = sum(r[0] < c - 1e-12 for r, c in zip(regs, policies[bestp]))
+        loses = sum(r[0] > c + 1e-12 for r, c in zip(regs, policies[bestp]))
+        o.append(f"The best constant policy here is {bestp} (median {pct(median(policies[bestp]))}); auto beats it "
+                 f"in {beats} of {len(regs)} cases and loses to it in {loses}.")
+        o.append("")
+        for r, c in zip(regs, policies[bestp]):
+            label = f"{r[1][0]} {r[1][1]}"
+            figure_rows.append((t, label, "auto", 1 + r[0]))
+            figure_rows.append((t, label, f"always {bestp} (traversal)", 1 + c))
+    if simt:
+        o.append("### The SIMT model (modelled, not measured)")
+        o.append("")
+        o.append("At 96x72, one run per lowering; auto chose for each GPU profile by the model on a sample of at")
+        o.append("most 16,384 of the rays traced (here all of them), so its choice should be the model's fastest")
+        o.append("row: a check of the procedure, not a regret. The constant policies' modelled regret:")
+        o.append("")
+        for target, key in (("sm_86", "rtx3070_laptop"), ("sm_90", "h100_sxm")):
+            column = f"simt_cache_ms_{key}"
+            const = {}
+            same = 0
+            total = 0
+            missed = []
+            for case in sorted(simt):
+                named, auto = simt[case]
+                times = {name(l): float(r[column]) for l, r in named.items() if r.get(column)}
+                if not times:
+                    continue
+                best_l = min(times, key=times.get)
+                for l in times:
+                    const.setdefault(l, []).append(times[l] / times[best_l] - 1)
+                if target in auto:
+                    total += 1
+                    chosen = name(auto[target][0])
+                    if chosen == best_l:
+                        same += 1
+                    else:
+                        missed.append(f"{case[0]} {case[1]}: chose {chosen}, the rows' fastest {best_l} "
+                                      f"({pct(times.get(chosen, float('inf')) / times[best_l] - 1)})")
+            if not const:
+                continue
+            o.append(f"**{target}** ({key}): auto chose the model's fastest row in {same} of {total} cases"
+                     + (f"; elsewhere {'; '.join(missed)}." if missed else "."))
+            o.append("")
+            o.append("| constant policy | median regret | worst regret |")
+            o.append("|---|---|---|")
+            for p in sorted(const, key=lambda p: (median(const[p]), max(const[p]))):
+                o.append(f"| {p} | {pct(median(const[p]))} | {pct(max(const[p]))} |")
+            o.append("")
+    return o
+
+
+def walks_section():
+    """`lalo render --approach auto` on the SIMT model: the walk it chose (exact stack or short stack) with
+    its lowering, against the sweep's best exact-stack row of the same case."""
+    import json
+    folder = data / "walks"
+    reports = sorted(folder.glob("*.json")) if folder.is_dir() else []
+    if not reports:
+        return []
+    simt = traversal_rows(data / "traversal_simt.csv")
+    profiles = {"sm_86": "rtx3070_laptop", "sm_90": "h100_sxm"}
+    o = ["### The walk: exact stack or short stack (the SIMT model)", ""]
+    o.append("`lalo render --approach auto --target sm_86|sm_90` with `--stack auto` also chooses how the kernel")
+    o.append("walks the BVH: the exact stack at the BVH's bound, or a short stack of 4 or 8 entries (a ring that")
+    o.append("restarts from a trail instead of overflowing: exact too), each priced with its own best lowering by")
+    o.append("the model on the camera's rays at most 16,384 of them (for secondary rays a stand-in: the set is")
+    o.append("traced after the choice). Its render (96x72, `data/walks/`) against the sweep's fastest")
+    o.append("exact-stack row of the same case; below 1 the short stack beat every lowering of the exact one.")
+    o.append("")
+    o.append("| scene | rays | target | walks priced (modelled ms) | auto chose | its modelled ms | / best exact-stack row |")
+    o.append("|---|---|---|---|---|---|---|")
+    shorter = 0
+    for p in reports:
+        stem, kind, target = p.stem.rsplit("_", 2)
+        r = json.load(open(p))
+        key = profiles[target]
+        ms = next((m["cache"]["ms"] for m in r["simt"]["modelled"] if m["profile"] == key and m.get("cache")), None)
+        lowering = r["approach"] + (f"/{r['variant']}" if r.get("variant") else "")
+        chosen = f"{r['traversal']} N={r['stack_size']}, {lowering}"
+        priced = []
+        txt = p.with_suffix(".txt")
+        if txt.exists():
+            for line in open(txt):
+                head, _, rest = line.strip().partition(": ")
+                if head == "auto" and " at " in rest and rest.split(":")[0].count("N=") == 1 and " with " not in rest:
+                    walk = rest.split(":")[0]
+                    priced.append(f"{walk} {float(rest.split(' at ')[1].split()[0]):.4f}")
+        named, _ = simt.get((stem, kind), ({}, {}))
+        column = f"simt_cache_ms_{key}"
+        times = [float(x[column]) for x in named.values() if x.get(column)]
+        ratio = f"{ms / min(times):.2f}" if ms and times else "-"
+        shorter += r["traversal"] == "short-stack"
+        o.append(f"| {stem} | {kind} | {target} | {'; '.join(priced)} | {chosen} | "
+                 f"{ms:.4f} | {ratio} |" if ms else f"| {stem} | {kind} | {target} | {'; '.join(priced)} | {chosen} | - | - |")
+    o.append("")
+    o.append(f"auto chose a short stack in {shorter} of {len(reports)} cases.")
+    o.append("")
+    return o
+
+
+def write_figure_rows():
+    with open(data / "regret.csv", "w", newline="") as f:
+        w_ = csv.writer(f, lineterminator="\n")
+        w_.writerow(["target", "case", "policy", "ratio"])
+        for t, case, policy, ratio in figure_rows:
+            w_.writerow([t, case, policy, "inf" if ratio == float("inf") else f"{ratio:.6f}"])
 
 
 def median(xs):
@@ -238,4 +535,17 @@ def first_run_section():
 
 out.extend(regret_section())
 out.extend(first_run_section())
+out.extend(tune_section())
+out.extend(traversal_section())
+out.extend(walks_section())
+if figure_rows:
+    write_figure_rows()
+    out.append("## Figures")
+    out.append("")
+    out.append("Per measured target, each case's time under auto's choice and under the best constant policy")
+    out.append("over the fastest lowering's (1 = no regret; `lalo bench plot` from `data/regret.csv`):")
+    out.append("")
+    for t in dict.fromkeys(r[0] for r in figure_rows):
+        out.append(f"![regret on {t}](figures/regret_{t}.svg)")
+        out.append("")
 print("\n".join(out))

@@ -16,7 +16,7 @@ import statistics
 import sys
 
 KEY = ["scene", "width", "height", "bvh_builder", "approach", "variant", "backend", "peer", "traversal",
-       "stack_element", "bvh_width", "stack_size", "robust_choice", "rays_kind", "rays_order"]
+       "stack_element", "bvh_width", "stack_size", "robust_choice", "chosen_by", "rays_kind", "rays_order"]
 
 out_path, parts = sys.argv[1], sys.argv[2:]
 header = None

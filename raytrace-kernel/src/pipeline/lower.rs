@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use crate::bvh::Bvh;
 use crate::camera::Camera;
-use crate::kernel::{self, traversal_kernel, KernelConfig, RaySource};
+use crate::kernel::{self, traversal_kernel, KernelConfig, RaySource, Traversal};
 use crate::rays::RaySet;
 use crate::robust::Decisions;
 use crate::scene::Scene;
@@ -73,6 +73,80 @@ pub(super) fn camera_sample(
     kernel::view_inputs(config, bvh, scene, camera, w, h)
 }
 
+/// Inputs of a ray-set kernel (`config`'s rays from its `rays` input) holding the camera's rays at the
+/// resolution of [`camera_sample`], in `cfg`'s order: a stand-in for a set not yet traced.
+fn view_ray_sample(
+    cfg: &RenderConfig,
+    config: &KernelConfig,
+    bvh: &Bvh,
+    scene: &Scene,
+    camera: &Camera,
+) -> Result<lalo_backends::inputs::Inputs> {
+    let origin = frame_origin(config, camera);
+    let (w, h) = sample_size(cfg.width, cfg.height);
+    let set = RaySet::primary(cfg.ray_order, camera, w, h, origin);
+    let base = kernel::view_inputs(config, bvh, scene, camera, w, h)?;
+    Ok(set.inputs(base, w))
+}
+
+/// One way `cfg`'s render could walk the BVH, built for a chooser: the kernel its timed pass runs with
+/// this traversal and stack size (the ray set's kernel where it traces one), and a sample of its inputs.
+#[derive(Debug)]
+pub struct Walk {
+    /// The traversal.
+    pub traversal: Traversal,
+    /// Its stack's entries (the ring's for a short stack).
+    pub stack: u32,
+    /// The kernel, before any lowering.
+    pub kernel: Kernel,
+    /// Its inputs for at most [`SAMPLE_RAYS`](super::config::SAMPLE_RAYS) rays: the camera's at a lower
+    /// resolution (the same view), standing in for a ray set's.
+    pub sample: lalo_backends::inputs::Inputs,
+}
+
+/// The [`Walk`] of `cfg` for each (traversal, stack size) of `walks`, or why it cannot be built for this
+/// scene (a BVH deeper than a short stack's restart trail); the scene is loaded and the BVH built once.
+pub fn walks(
+    cfg: &RenderConfig,
+    walks: &[(Traversal, super::StackSize)],
+) -> Result<Vec<Result<Walk>>> {
+    let (scene, _) = Scene::load_with(&cfg.scene, &cfg.load)?;
+    let builder = cfg
+        .builder
+        .ok_or_else(|| anyhow!("--approach auto needs a BVH: give a builder"))?;
+    let bvh = crate::bvh::build(&scene, &builder)?;
+    let camera = cfg.camera_for(&scene);
+    Ok(walks
+        .iter()
+        .map(|&(traversal, stack)| {
+            let cfg = RenderConfig {
+                traversal,
+                stack,
+                ..cfg.clone()
+            };
+            let (config, _) = kernel_config(&cfg, &scene, &bvh, &camera)?;
+            let (config, sample) = if cfg.traces_ray_set() {
+                let config = KernelConfig {
+                    rays: RaySource::Buffer,
+                    query: cfg.rays.query(),
+                    ..config
+                };
+                let sample = view_ray_sample(&cfg, &config, &bvh, &scene, &camera)?;
+                (config, sample)
+            } else {
+                let sample = camera_sample(&config, &bvh, &scene, &camera, cfg.width, cfg.height)?;
+                (config, sample)
+            };
+            Ok(Walk {
+                traversal,
+                stack: config.stack,
+                kernel: traversal_kernel(&config)?,
+                sample,
+            })
+        })
+        .collect())
+}
+
 /// See [`camera_sample`].
 fn sample_size(width: u32, height: u32) -> (u32, u32) {
     let (w, h) = (width.max(1), height.max(1));
@@ -118,13 +192,7 @@ pub fn gpu_ray_kernel(
         ..config
     };
     // The view's rays stand in for the set's, which the caller makes later.
-    let sample = || {
-        let origin = frame_origin(&config, camera);
-        let (w, h) = sample_size(cfg.width, cfg.height);
-        let set = RaySet::primary(cfg.ray_order, camera, w, h, origin);
-        let base = kernel::view_inputs(&config, bvh, scene, camera, w, h)?;
-        Ok(set.inputs(base, w))
-    };
+    let sample = || view_ray_sample(cfg, &config, bvh, scene, camera);
     let compiled = lower_kernel(cfg, &config, &sample, &mut |_| {})?;
     let origin = frame_origin(&config, camera);
     let empty = RaySet::primary(cfg.ray_order, camera, 0, 0, origin);

@@ -34,7 +34,7 @@ mod report;
 mod run;
 
 pub use config::{Backend, ChooseFn, Chooser, RenderConfig, StackSize, SAMPLE_RAYS};
-pub use lower::{gpu_kernel, gpu_ray_kernel, resolve_lowering, GpuKernel};
+pub use lower::{gpu_kernel, gpu_ray_kernel, resolve_lowering, walks, GpuKernel, Walk};
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
     CacheReport, CompileMs, ModelledReport, RaysReport, ReferenceReport, RenderOutcome, Report,
