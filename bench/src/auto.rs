@@ -20,7 +20,8 @@ pub const COLUMNS: &[&str] = &[
 #[derive(clap::Args, Clone, Debug)]
 pub struct AutoArgs {
     /// Kernels, comma-separated: `raytrace` (the traversal kernel, compiled `unchecked` as `lalo render`
-    /// does; CPU targets only) or .lalo files sized as for `bench run`.
+    /// does; CPU targets only: `lalo bench render --approach auto` chooses for GPU ones on a scene's rays) or
+    /// .lalo files sized as for `bench run`.
     #[arg(long, value_delimiter = ',')]
     pub kernel: Vec<String>,
     /// Sizes N, comma-separated.
@@ -83,8 +84,8 @@ pub fn run(a: &AutoArgs) -> Result<()> {
             for &t in &targets {
                 let decided = match t {
                     CostTarget::Gpu(_) if raytrace => Err(anyhow::anyhow!(
-                        "the SIMT model needs the traversal kernel's scene inputs (lalo bench render \
-                         --backend simt)"
+                        "the SIMT model needs the traversal kernel's scene inputs: `lalo bench render \
+                         --approach auto --target sm_86,sm_90` chooses on them"
                     )),
                     _ => lalo_auto::choose(&k, t, &table, &inputs, bounds),
                 };

@@ -119,6 +119,28 @@ pub struct RunRow {
 }
 
 impl RunRow {
+    /// A row not yet run: no adapter, time or verdict.
+    fn pending(
+        lowering: Lowering,
+        stack: u32,
+        b: &'static dyn Target,
+        grid: (u32, u32),
+        chosen_by: String,
+    ) -> RunRow {
+        RunRow {
+            lowering,
+            stack,
+            backend: b.info().name,
+            adapter: None,
+            grid,
+            time: None,
+            timing: String::new(),
+            matches: None,
+            error: String::new(),
+            chosen_by,
+        }
+    }
+
     /// `ok`, `mismatch` or `error`.
     pub fn status(&self) -> &'static str {
         match self.matches {
@@ -251,18 +273,7 @@ pub fn sweep(cfg: &RunConfig, progress: &mut dyn FnMut(&RunRow)) -> Result<Vec<R
         }
         for (l, b, lowered, chosen_by) in cells {
             {
-                let mut row = RunRow {
-                    lowering: l,
-                    stack: n,
-                    backend: b.info().name,
-                    adapter: None,
-                    grid,
-                    time: None,
-                    timing: String::new(),
-                    matches: None,
-                    error: String::new(),
-                    chosen_by,
-                };
+                let mut row = RunRow::pending(l, n, b, grid, chosen_by);
                 let measured = lowered.and_then(|k| {
                     let run = run_one(&k, b, &inputs, cfg)?;
                     Ok((k, run))
@@ -314,18 +325,7 @@ fn tune_row(
     inputs: &Inputs,
     cfg: &RunConfig,
 ) -> RunRow {
-    let mut row = RunRow {
-        lowering: Lowering::VectorLocals,
-        stack: n,
-        backend: b.info().name,
-        adapter: None,
-        grid,
-        time: None,
-        timing: String::new(),
-        matches: None,
-        error: String::new(),
-        chosen_by: "tune".into(),
-    };
+    let mut row = RunRow::pending(Lowering::VectorLocals, n, b, grid, "tune".into());
     let prepare = PrepareOptions {
         adapter: cfg.adapter.clone(),
         ..PrepareOptions::default()

@@ -298,9 +298,23 @@ pub fn parse_robust(s: &str) -> Result<Robust> {
     }
 }
 
-/// `--camera`: the SPEC syntax of [`Camera::parse`].
-pub fn parse_camera(s: &str) -> Result<Camera> {
-    Camera::parse(s).map_err(|e| anyhow::anyhow!("--camera `{s}`: {e:#}"))
+/// `--camera`: a view, or the one `lalo bench render` takes for every scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CameraArg {
+    /// The SPEC syntax of [`Camera::parse`].
+    Spec(Camera),
+    /// `frame`: the scene's own view where it brings one, else one that frames it.
+    Frame,
+}
+
+/// `--camera`: `frame`, or the SPEC syntax of [`Camera::parse`].
+pub fn parse_camera(s: &str) -> Result<CameraArg> {
+    if s.trim() == "frame" {
+        return Ok(CameraArg::Frame);
+    }
+    Camera::parse(s)
+        .map(CameraArg::Spec)
+        .map_err(|e| anyhow::anyhow!("--camera `{s}`: {e:#}"))
 }
 
 /// `--timeout`: a positive number of seconds below a million.
@@ -402,10 +416,11 @@ pub struct SceneArgs {
     /// size) or `stackless` (a threaded BVH, no stack).
     #[arg(long, default_value = "stack", value_parser = Choice::<TraversalArg>::new("traversal"))]
     pub traversal: TraversalArg,
-    /// Camera: `eye=x,y,z;target=x,y,z;up=x,y,z;fov=DEG` or `ortho;eye=...;target=...;up=...;height=H`
-    /// (default: a view that frames the scene; for builtin:study, an overview of the field).
+    /// Camera: `eye=x,y,z;target=x,y,z;up=x,y,z;fov=DEG`, `ortho;eye=...;target=...;up=...;height=H` or
+    /// `frame` (the scene's own view, else one that frames it: what `lalo bench render` renders) (default:
+    /// `frame`; for builtin:study, an overview of the field).
     #[arg(long, value_name = "SPEC", value_parser = FlagParser::new(parse_camera))]
-    pub camera: Option<Camera>,
+    pub camera: Option<CameraArg>,
     /// What a stack entry holds (`--traversal stack`): `index` (the node's) or `node` (its whole record: box
     /// and children, eight words, pushed and popped together, so a popped node needs no memory read).
     #[arg(long, default_value = "index", value_parser = FlagParser::new(parse_stack_element))]
@@ -518,9 +533,10 @@ pub fn builder_of(arg: BuilderArg, leaf: u32) -> Builder {
 }
 
 /// The camera given, else the default view of [`DEFAULT_SCENE`], else none (the scene's own).
-pub fn camera_of(given: Option<Camera>, scene: &str) -> Result<Option<Camera>> {
+pub fn camera_of(given: Option<CameraArg>, scene: &str) -> Result<Option<Camera>> {
     Ok(match (given, scene) {
-        (Some(c), _) => Some(c),
+        (Some(CameraArg::Spec(c)), _) => Some(c),
+        (Some(CameraArg::Frame), _) => None,
         (None, DEFAULT_SCENE) => Some(Camera::parse(DEFAULT_SCENE_CAMERA)?),
         (None, _) => None,
     })
@@ -679,8 +695,17 @@ mod tests {
 
     #[test]
     fn the_default_scene_has_its_camera_and_others_none() {
-        let given = parse_camera("eye=0,0,5;target=0,0,0").unwrap();
-        assert_eq!(camera_of(Some(given), DEFAULT_SCENE).unwrap(), Some(given));
+        let CameraArg::Spec(given) = parse_camera("eye=0,0,5;target=0,0,0").unwrap() else {
+            panic!("a SPEC parses as a view");
+        };
+        assert_eq!(
+            camera_of(Some(CameraArg::Spec(given)), DEFAULT_SCENE).unwrap(),
+            Some(given)
+        );
+        assert_eq!(
+            camera_of(Some(CameraArg::Frame), DEFAULT_SCENE).unwrap(),
+            None
+        );
         assert!(camera_of(None, DEFAULT_SCENE).unwrap().is_some());
         assert_eq!(camera_of(None, "builtin:cornell").unwrap(), None);
     }

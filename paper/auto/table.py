@@ -28,9 +28,10 @@ w("")
 w("Written by `paper/auto/table.py` from `data/costs.csv` (`paper/auto/regenerate`); do not edit by hand.")
 w("")
 w("A user should not have to read this paper to pick one of nine lowerings. `lalo compile`, `lalo run` and")
-w("`lalo render` (CPU targets) take `--approach auto` (with `--target native|lavapipe|sm_86|sm_90`, by default")
-w("the one `--backend` runs on), `lalo view` uses it for its first frame, `lalo run` also takes `--approach")
-w("tune`, and `lalo bench auto` lists the choices; `--explain` prints every candidate's cost. The procedure")
+w("`lalo render` take `--approach auto` (with `--target native|lavapipe|sm_86|sm_90`, by default the one")
+w("`--backend` runs on), `lalo view` uses it for its first frame, `lalo run` also takes `--approach tune`,")
+w("`lalo bench auto` lists the choices, and `lalo bench render` and `lalo bench run` take `auto` (and `run`")
+w("`tune`) in their lists of lowerings; `--explain` prints every candidate's cost. The procedure")
 w("(`auto/src/lib.rs`):")
 w("")
 w("- **CPU targets** (`native`, `lavapipe`): the kernel's vector accesses are counted in its source IR: reads")
@@ -45,7 +46,11 @@ w("- **GPU targets** (`sm_86`, `sm_90`, the SIMT model's RTX 3070 Laptop and H10
 w("  candidate is lowered and run in the SIMT model on the kernel's inputs, with ptxas's registers for the")
 w("  architecture (the model's estimate where ptxas is absent, and the report says so), and priced by the")
 w("  cache-aware roofline. Nothing is measured: this is the model's choice, and its regret against the")
-w("  model is zero by construction.")
+w("  model is zero by construction. `lalo render` runs the model on a sample of at most 16,384 of its rays")
+w("  (the camera's at a lower resolution, or whole warps of a ray set) and, with `--stack auto` and the stack")
+w("  traversal, also chooses the walk: the exact stack at the BVH's bound, or a short stack of 4 or 8")
+w("  entries, each with its own best lowering (`cli/src/auto.rs`). On CPU targets the table cannot see a")
+w("  short stack's restarts, and the walk is left as given.")
 w("- **`tune`**: every candidate is run on the `--backend` with the run's inputs and checked against the")
 w("  interpreter; the fastest median wins and, with `--plan FILE`, is kept in a JSON plan file that")
 w("  `--approach auto --plan FILE` reuses for the same kernel, target and grid.")
@@ -154,6 +159,9 @@ def regret_section():
                 const[p].append(times[p] / best - 1 if p in times else float("inf"))
             reg = times[chosen] / best - 1 if chosen in times else float("inf")
             rows.append((case, chosen, best_l, reg))
+            if t in ("native", "lavapipe"):
+                summary_regrets.setdefault(t, []).append(reg)
+                summary_labels.setdefault(t, []).append(f"{case[0]} N={case[1]}")
         if not rows:
             continue
         modelled = t not in ("native", "lavapipe")
@@ -171,6 +179,9 @@ def regret_section():
             o.append(f"auto: median regret {pct(median(regs))}, worst {pct(worst[3])} ({worst[0][0]} at N = "
                      f"{worst[0][1]}, chose {worst[1]}, fastest {worst[2]}), over {len(rows)} cases.")
             o.append("")
+        if not modelled:
+            for p in policies:
+                summary_const.setdefault(t, {}).setdefault(p, []).extend(const[p])
         o.append("| constant policy | median regret | worst regret |")
         o.append("|---|---|---|")
         ranked = sorted(policies, key=lambda p: (median(sorted(const[p])), max(const[p])))
@@ -184,10 +195,6 @@ def regret_section():
             o.append(f"The best constant policy here is {bestp} (median {pct(median(sorted(const[bestp])))}); auto "
                      f"beats it in {len(beats)} of {len(rows)} cases and loses to it in {len(loses)}.")
             o.append("")
-            for r, c in zip(rows, const[bestp]):
-                label = f"{r[0][0]} N={r[0][1]}"
-                figure_rows.append((t, label, "auto", 1 + r[3]))
-                figure_rows.append((t, label, f"always {bestp}", 1 + c))
     return o
 
 
@@ -286,6 +293,45 @@ def tune_section():
     return o
 
 
+def pass_spread(r):
+    """The spread of a merged row's pass medians, (max - min) / median; 0 for a single pass."""
+    if not r.get("pass_median_min"):
+        return 0.0
+    return (float(r["pass_median_max"]) - float(r["pass_median_min"])) / float(r["render_ms_median"])
+
+
+summary_regrets = {}
+summary_const = {}
+summary_labels = {}
+
+
+def summary_section():
+    """auto's regret per measured target over every case of both tables."""
+    if not summary_regrets:
+        return []
+    o = ["## Summary", ""]
+    o.append("Measured regret over every case of the two tables below (the workloads and the traversal kernel),")
+    o.append("per CPU target, beside the best constant policy over the same cases (no GPU regret is claimed:")
+    o.append("nothing here ran on a GPU):")
+    o.append("")
+    for t, regs in summary_regrets.items():
+        const = {p: v for p, v in summary_const.get(t, {}).items() if len(v) == len(regs)}
+        line = (f"- {t}: auto's median regret {pct(median(regs))}, worst {pct(max(regs))}, "
+                f"{sum(r <= 0.05 for r in regs)} of {len(regs)} cases within 5 %")
+        if const:
+            best = min(const, key=lambda p: (median(const[p]), max(const[p])))
+            beats = sum(a < c - 1e-12 for a, c in zip(regs, const[best]))
+            loses = sum(a > c + 1e-12 for a, c in zip(regs, const[best]))
+            line += (f"; the best constant policy, always {best}: median {pct(median(const[best]))}, worst "
+                     f"{pct(max(const[best]))}; auto beats it in {beats} cases and loses to it in {loses}.")
+            for label, a, c in zip(summary_labels[t], regs, const[best]):
+                figure_rows.append((t, label, "auto", 1 + a))
+                figure_rows.append((t, label, f"always {best}", 1 + c))
+        o.append(line)
+    o.append("")
+    return o
+
+
 def scene_name(s):
     return s.split(":", 1)[1] if s.startswith("builtin:") else Path(s).stem
 
@@ -309,6 +355,15 @@ def traversal_rows(path):
     return out
 
 
+def sweep_of(name, rows):
+    """How a traversal sweep was run: its size, passes and frames per pass, from its rows."""
+    r = next((r for _, (named, _) in rows.items() for r in named.values()), None)
+    if r is None:
+        return f"{name}: not run"
+    passes = int(r.get("passes") or 1)
+    return f"{name} {r['width']}x{r['height']}, {passes} x (warm-up + {int(r['runs']) // passes} frames)"
+
+
 def traversal_section():
     native = traversal_rows(data / "traversal_native.csv")
     lavapipe = traversal_rows(data / "traversal_lavapipe.csv")
@@ -319,10 +374,11 @@ def traversal_section():
     o.append("The BVH traversal kernel (median BVH, the stack at the BVH's bound) on builtin:study and two meshes")
     o.append("of assimp's test models (Wuson.ply, spider.obj), for primary, ambient-occlusion (4 rays per hit)")
     o.append("and shadow rays: every lowering and auto's choice rendered by `lalo bench render --approach")
-    o.append("all,auto` (native 320x240, warm-up + 7 frames; lavapipe 160x120, warm-up + 3; medians of the timed")
-    o.append("rays' pass). Regret uses the side-by-side row of the lowering auto chose; *auto's own row* is the")
-    o.append("frame time of the render auto made itself over that row, the measurement's noise. The traversal")
-    o.append("kernel was in no cost sweep. Scenes:")
+    o.append(f"all,auto` ({sweep_of('native', native)};")
+    o.append(f"{sweep_of('lavapipe', lavapipe)}; the median of the pass medians of the timed rays' pass).")
+    o.append("Regret uses the side-by-side row of the lowering auto chose; *auto's own row* is the frame time")
+    o.append("of the render auto made itself over that row, the measurement's noise. The traversal kernel was")
+    o.append("in no cost sweep. Scenes:")
     o.append("")
     scenes = {}
     for rows in (native, lavapipe, simt):
@@ -339,10 +395,11 @@ def traversal_section():
             continue
         o.append(f"### {what}")
         o.append("")
-        o.append("| scene | rays | auto chose | fastest | auto's regret | auto's own row |")
-        o.append("|---|---|---|---|---|---|")
+        o.append("| scene | rays | auto chose | fastest | auto's regret | noise | auto's own row |")
+        o.append("|---|---|---|---|---|---|---|")
         regs = []
         const = {}
+        within = 0
         for case in sorted(rows):
             named, auto = rows[case]
             if t not in auto or not named:
@@ -356,16 +413,25 @@ def traversal_section():
             for l in times:
                 const.setdefault(l, {})[case] = times[l] / times[best_l] - 1
             own_ratio = float(own["render_ms_median"]) / times[chosen] if chosen in times else float("nan")
-            o.append(f"| {case[0]} | {case[1]} | {chosen} | {best_l} | {pct(reg)} | {own_ratio:.2f}x |")
+            rows_by = {name(l): r for l, r in named.items()}
+            noise = max(pass_spread(rows_by[best_l]), pass_spread(rows_by.get(chosen, rows_by[best_l])))
+            within += reg <= noise + 1e-12
+            o.append(f"| {case[0]} | {case[1]} | {chosen} | {best_l} | {pct(reg)} | {pct(noise)} | "
+                     f"{own_ratio:.2f}x |")
         o.append("")
         if not regs:
             continue
         worst = max(regs)
         o.append(f"auto: median regret {pct(median([r[0] for r in regs]))}, worst {pct(worst[0])} ({worst[1][0]}, "
-                 f"{worst[1][1]} rays, chose {worst[2]}, fastest {worst[3]}), over {len(regs)} cases.")
+                 f"{worst[1][1]} rays, chose {worst[2]}, fastest {worst[3]}), over {len(regs)} cases; within the "
+                 f"noise (the larger spread of the two rows' pass medians, (max - min) / median) in {within}.")
         o.append("")
+        summary_regrets.setdefault(t, []).extend(r[0] for r in regs)
+        summary_labels.setdefault(t, []).extend(f"{r[1][0]} {r[1][1]}" for r in regs)
         cases = [r[1] for r in regs]
         policies = {l: [c.get(k, float("inf")) for k in cases] for l, c in const.items()}
+        for p, values in policies.items():
+            summary_const.setdefault(t, {}).setdefault(p, []).extend(values)
         ranked = sorted(policies, key=lambda p: (median(policies[p]), max(policies[p])))
         o.append("| constant policy | median regret | worst regret |")
         o.append("|---|---|---|")
@@ -378,10 +444,6 @@ def traversal_section():
         o.append(f"The best constant policy here is {bestp} (median {pct(median(policies[bestp]))}); auto beats it "
                  f"in {beats} of {len(regs)} cases and loses to it in {loses}.")
         o.append("")
-        for r, c in zip(regs, policies[bestp]):
-            label = f"{r[1][0]} {r[1][1]}"
-            figure_rows.append((t, label, "auto", 1 + r[0]))
-            figure_rows.append((t, label, f"always {bestp} (traversal)", 1 + c))
     if simt:
         o.append("### The SIMT model (modelled, not measured)")
         o.append("")
@@ -446,7 +508,8 @@ def walks_section():
     o.append("|---|---|---|---|---|---|---|")
     shorter = 0
     for p in reports:
-        stem, kind, target = p.stem.rsplit("_", 2)
+        import re
+        stem, kind, target = re.fullmatch(r"(.+)_([a-z]+)_(sm_\d+)", p.stem).groups()
         r = json.load(open(p))
         key = profiles[target]
         ms = next((m["cache"]["ms"] for m in r["simt"]["modelled"] if m["profile"] == key and m.get("cache")), None)
@@ -457,7 +520,8 @@ def walks_section():
         if txt.exists():
             for line in open(txt):
                 head, _, rest = line.strip().partition(": ")
-                if head == "auto" and " at " in rest and rest.split(":")[0].count("N=") == 1 and " with " not in rest:
+                walk = rest.split(":")[0]
+                if head == "auto" and " at " in rest and walk.count("N=") == 1 and " with " not in walk:
                     walk = rest.split(":")[0]
                     priced.append(f"{walk} {float(rest.split(' at ')[1].split()[0]):.4f}")
         named, _ = simt.get((stem, kind), ({}, {}))
@@ -538,12 +602,14 @@ out.extend(first_run_section())
 out.extend(tune_section())
 out.extend(traversal_section())
 out.extend(walks_section())
+at = out.index("## The cost table")
+out[at:at] = summary_section()
 if figure_rows:
     write_figure_rows()
     out.append("## Figures")
     out.append("")
-    out.append("Per measured target, each case's time under auto's choice and under the best constant policy")
-    out.append("over the fastest lowering's (1 = no regret; `lalo bench plot` from `data/regret.csv`):")
+    out.append("Per measured target, each case's time under auto's choice and under the best constant policy of")
+    out.append("the summary over the fastest lowering's (1 = no regret; `lalo bench plot` from `data/regret.csv`):")
     out.append("")
     for t in dict.fromkeys(r[0] for r in figure_rows):
         out.append(f"![regret on {t}](figures/regret_{t}.svg)")

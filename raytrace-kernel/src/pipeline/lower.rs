@@ -41,18 +41,24 @@ pub struct GpuKernel {
     pub compile_ms: CompileMs,
 }
 
-/// The lowering `cfg` renders with: its `lowering`, else what its chooser decides for the kernel that the
-/// scene, BVH and camera of `cfg` give (the scene is loaded and the BVH built for it), else none.
-pub fn resolve_lowering(cfg: &RenderConfig) -> Result<Option<lalo_passes::Approach>> {
-    let (Some(choose), None) = (&cfg.choose, cfg.lowering) else {
-        return Ok(cfg.lowering);
-    };
+/// The scene of `cfg` loaded, its BVH built and its camera, for a choice made before the render.
+fn scene_for_auto(cfg: &RenderConfig) -> Result<(Scene, Bvh, Camera)> {
     let (scene, _) = Scene::load_with(&cfg.scene, &cfg.load)?;
     let builder = cfg
         .builder
         .ok_or_else(|| anyhow!("--approach auto needs a BVH: give a builder"))?;
     let bvh = crate::bvh::build(&scene, &builder)?;
     let camera = cfg.camera_for(&scene);
+    Ok((scene, bvh, camera))
+}
+
+/// The lowering `cfg` renders with: its `lowering`, else what its chooser decides for the kernel that the
+/// scene, BVH and camera of `cfg` give (the scene is loaded and the BVH built for it), else none.
+pub fn resolve_lowering(cfg: &RenderConfig) -> Result<Option<lalo_passes::Approach>> {
+    let (Some(choose), None) = (&cfg.choose, cfg.lowering) else {
+        return Ok(cfg.lowering);
+    };
+    let (scene, bvh, camera) = scene_for_auto(cfg)?;
     let (config, _) = kernel_config(cfg, &scene, &bvh, &camera)?;
     let k = traversal_kernel(&config)?;
     let sample = || camera_sample(&config, &bvh, &scene, &camera, cfg.width, cfg.height);
@@ -110,12 +116,7 @@ pub fn walks(
     cfg: &RenderConfig,
     walks: &[(Traversal, super::StackSize)],
 ) -> Result<Vec<Result<Walk>>> {
-    let (scene, _) = Scene::load_with(&cfg.scene, &cfg.load)?;
-    let builder = cfg
-        .builder
-        .ok_or_else(|| anyhow!("--approach auto needs a BVH: give a builder"))?;
-    let bvh = crate::bvh::build(&scene, &builder)?;
-    let camera = cfg.camera_for(&scene);
+    let (scene, bvh, camera) = scene_for_auto(cfg)?;
     Ok(walks
         .iter()
         .map(|&(traversal, stack)| {
