@@ -157,6 +157,7 @@ fn raytrace_module(args: &CompileArgs) -> Result<lalo_ir::Module> {
     let builder = match args.builder {
         BuilderArg::Median => Builder::Median { leaf_size: 30 },
         BuilderArg::Sah => Builder::Sah(SahParams::default()),
+        BuilderArg::Obvhs => Builder::Obvhs,
     };
     let bvh = bvh::build(&scene, &builder)?;
     let config = match args.stack.as_str() {

@@ -58,10 +58,10 @@ fn options(args: &ViewArgs) -> Result<ViewOptions> {
             backend.name()
         );
     }
-    // The builder key switches between the two builders, the one given first.
+    // The builder key switches between the builder given and another (median's other is SAH).
     let other = match args.scene.builder {
         BuilderArg::Median => BuilderArg::Sah,
-        BuilderArg::Sah => BuilderArg::Median,
+        BuilderArg::Sah | BuilderArg::Obvhs => BuilderArg::Median,
     };
     // The first frame's lowering: the one given, else auto's choice for the backend's target.
     let mut scene = args.scene.clone();

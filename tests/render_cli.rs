@@ -401,10 +401,13 @@ fn builders_and_brute_force_give_the_same_checksum() {
     ];
     let median = report(&dir, &base);
     let sah = report(&dir, &[&base[..], &["--builder", "sah"]].concat());
+    let obvhs = report(&dir, &[&base[..], &["--builder", "obvhs"]].concat());
     let brute = report(&dir, &[&base[..], &["--brute-force"]].concat());
     assert_eq!(median["hit_checksum"], sah["hit_checksum"]);
+    assert_eq!(median["hit_checksum"], obvhs["hit_checksum"]);
     assert_eq!(median["hit_checksum"], brute["hit_checksum"]);
     assert_eq!(sah["bvh_builder"], "sah");
+    assert_eq!(obvhs["bvh_builder"], "obvhs");
     assert!(brute["bvh_nodes"].is_null());
 }
 

@@ -187,7 +187,7 @@ pub struct RenderArgs {
     /// Add the CPU peers (bvh, obvhs BVH2 and CWBVH, lalo's f64 reference).
     #[arg(long)]
     pub peers: bool,
-    /// BVH builders: median, sah, comma-separated.
+    /// BVH builders: median, sah, obvhs (its PLOC tree), comma-separated.
     #[arg(long, default_value = "median", value_delimiter = ',',
           value_parser = Choice::<BuilderArg>::new("BVH builder"))]
     pub builder: Vec<BuilderArg>,

@@ -120,7 +120,8 @@ pub fn auto_chooser(target: CostTarget) -> pipeline::Chooser {
     }))
 }
 
-/// Parses `median,sah` into builders with leaves of fewer than `leaf` triangles.
+/// Parses `median`, `sah` or `obvhs` into a builder (the first two with leaves of fewer than `leaf`
+/// triangles).
 pub fn builder(name: &str, leaf: u32) -> Result<Builder> {
     match name {
         "median" => Ok(Builder::Median { leaf_size: leaf }),
@@ -128,7 +129,8 @@ pub fn builder(name: &str, leaf: u32) -> Result<Builder> {
             max_leaf: leaf.saturating_sub(1),
             ..SahParams::default()
         })),
-        other => bail!("--builder: unknown builder `{other}`; known: median, sah"),
+        "obvhs" => Ok(Builder::Obvhs),
+        other => bail!("--builder: unknown builder `{other}`; known: median, sah, obvhs"),
     }
 }
 

@@ -201,14 +201,17 @@ pub enum BuilderArg {
     Median,
     /// The surface area heuristic.
     Sah,
+    /// The `obvhs` crate's PLOC BVH2, the tree of its `obvhs-bvh2` peer (`--leaf` does not apply).
+    Obvhs,
 }
 
 impl BuilderArg {
-    /// The name on the command line, `median` or `sah`.
+    /// The name on the command line, `median`, `sah` or `obvhs`.
     pub fn name(self) -> &'static str {
         match self {
             BuilderArg::Median => "median",
             BuilderArg::Sah => "sah",
+            BuilderArg::Obvhs => "obvhs",
         }
     }
 }
@@ -529,6 +532,7 @@ pub fn builder_of(arg: BuilderArg, leaf: u32) -> Builder {
             max_leaf: leaf.saturating_sub(1),
             ..SahParams::default()
         }),
+        BuilderArg::Obvhs => Builder::Obvhs,
     }
 }
 

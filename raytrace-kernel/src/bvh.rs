@@ -1,4 +1,4 @@
-//! BVH builders (`median`, binned `sah`), the flat GPU layout, statistics, the validator and the exact
+//! BVH builders (`median`, binned `sah`, and `obvhs`'s PLOC tree in lalo's layout), the flat GPU layout, statistics, the validator and the exact
 //! traversal-stack bound.
 //!
 //! # GPU layout
@@ -26,6 +26,8 @@ use anyhow::{bail, ensure, Result};
 use std::time::Instant;
 
 use crate::scene::{Aabb, Scene};
+
+mod ploc;
 
 /// Words per node in [`Bvh::node_words`].
 pub const NODE_WORDS: usize = 8;
@@ -104,6 +106,9 @@ pub enum Builder {
     },
     /// Binned surface-area heuristic.
     Sah(SahParams),
+    /// The `obvhs` crate's PLOC BVH2 (`medium_build`), the tree its `obvhs-bvh2` peer traverses, in
+    /// lalo's layout with boxes that contain the f64 triangles.
+    Obvhs,
 }
 
 impl Builder {
@@ -112,6 +117,7 @@ impl Builder {
         match self {
             Builder::Median { .. } => "median",
             Builder::Sah(_) => "sah",
+            Builder::Obvhs => "obvhs",
         }
     }
 }
@@ -216,6 +222,7 @@ pub fn build(scene: &Scene, builder: &Builder) -> Result<Bvh> {
                 p.max_leaf
             );
         }
+        Builder::Obvhs => {}
     }
     ensure!(
         !scene.triangles.is_empty(),
@@ -227,6 +234,10 @@ pub fn build(scene: &Scene, builder: &Builder) -> Result<Bvh> {
         "{}: too many triangles for 31-bit indices",
         scene.name
     );
+    if let Builder::Obvhs = builder {
+        let (nodes, order) = ploc::build(scene)?;
+        return Ok(assemble(scene, nodes, order, builder, started));
+    }
 
     // Boxes that contain the f64 triangles (and so their f32 roundings) exactly.
     let bounds: Vec<Aabb> = (0..scene.triangles.len() as u32)
@@ -255,6 +266,7 @@ pub fn build(scene: &Scene, builder: &Builder) -> Result<Bvh> {
         let split = match builder {
             Builder::Median { leaf_size } => median_split(range, &prims, *leaf_size),
             Builder::Sah(p) => sah_split(range, &prims, p, &bounds),
+            Builder::Obvhs => None,
         };
         match split {
             None => {
@@ -286,6 +298,17 @@ pub fn build(scene: &Scene, builder: &Builder) -> Result<Bvh> {
             }
         }
     }
+    Ok(assemble(scene, nodes, order, builder, started))
+}
+
+/// The BVH of `nodes` over the scene's triangles in slot order `order`: vertices, threading, statistics.
+fn assemble(
+    scene: &Scene,
+    nodes: Vec<Node>,
+    order: Vec<u32>,
+    builder: &Builder,
+    started: Instant,
+) -> Bvh {
     let triangles = order
         .iter()
         .map(|&id| {
@@ -311,7 +334,7 @@ pub fn build(scene: &Scene, builder: &Builder) -> Result<Bvh> {
         },
     };
     bvh.stats = bvh.compute_stats(started.elapsed().as_secs_f64() * 1e3);
-    Ok(bvh)
+    bvh
 }
 
 /// The escape of every node of a tree rooted at node 0 (see the module documentation).

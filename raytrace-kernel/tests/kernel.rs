@@ -238,7 +238,12 @@ fn interpreter_matches_the_f64_reference_on_builtin_scenes() {
     let mut mismatch = 0;
     for (name, r) in [("cornell", 1.0), ("small", 20.0)] {
         let scene = builtin_scene(name);
-        for (bname, bvh) in [("median", median(&scene)), ("sah", sah(&scene))] {
+        let obvhs = bvh::build(&scene, &Builder::Obvhs).unwrap();
+        for (bname, bvh) in [
+            ("median", median(&scene)),
+            ("sah", sah(&scene)),
+            ("obvhs", obvhs),
+        ] {
             let k = traversal_kernel(&KernelConfig::for_bvh(&bvh)).unwrap();
             for (c, cam) in cameras(&scene, r).iter().enumerate() {
                 let f = run(&k, &scene_inputs(&bvh, cam, W, H).unwrap());

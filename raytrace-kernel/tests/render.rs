@@ -14,7 +14,8 @@ fn icosphere(level: u32) -> Scene {
         .0
 }
 
-const BUILDERS: [Builder; 3] = [
+const BUILDERS: [Builder; 4] = [
+    Builder::Obvhs,
     Builder::Median { leaf_size: 30 },
     Builder::Median { leaf_size: 2 },
     Builder::Sah(SahParams {
@@ -75,6 +76,66 @@ fn bvh_traversal_agrees_with_brute_force_on_every_pixel() {
             }
         }
     }
+}
+
+#[test]
+fn the_obvhs_builder_keeps_the_tree_obvhs_traverses() {
+    use glam34::Vec3A;
+    use obvhs::{bvh2::builder::build_bvh2_from_tris, triangle::Triangle, BvhBuildParams};
+    let scene = builtin::scene("small").unwrap().0;
+    let ours = bvh::build(&scene, &Builder::Obvhs).unwrap();
+    bvh::validate(&ours, &scene).unwrap();
+    let tris: Vec<Triangle> = (0..scene.triangles.len() as u32)
+        .map(|id| {
+            let [v0, v1, v2] = scene.triangle(id).map(Vec3A::from_array);
+            Triangle { v0, v1, v2 }
+        })
+        .collect();
+    let theirs = build_bvh2_from_tris(
+        &tris,
+        BvhBuildParams::medium_build(),
+        &mut Default::default(),
+    );
+    // The same leaves: each as its scene triangle ids in slot order, listed in the walk order of both
+    // trees (left child first).
+    fn leaves_of<N>(
+        root: N,
+        children: impl Fn(&N) -> Option<[N; 2]>,
+        ids: impl Fn(&N) -> Vec<u32>,
+    ) -> Vec<Vec<u32>> {
+        let (mut out, mut stack) = (Vec::new(), vec![root]);
+        while let Some(n) = stack.pop() {
+            match children(&n) {
+                Some([l, r]) => stack.extend([r, l]),
+                None => out.push(ids(&n)),
+            }
+        }
+        out
+    }
+    let mine = leaves_of(
+        0u32,
+        |&i| ours.nodes[i as usize].children(),
+        |&i| {
+            let r = ours.nodes[i as usize].leaf_range().unwrap();
+            ours.triangle_ids[r].to_vec()
+        },
+    );
+    let obvhs = leaves_of(
+        0usize,
+        |&i| {
+            let n = &theirs.nodes[i];
+            let f = n.first_index as usize;
+            (n.prim_count == 0).then_some([f, f + 1])
+        },
+        |&i| {
+            let n = &theirs.nodes[i];
+            let f = n.first_index as usize;
+            theirs.primitive_indices[f..f + n.prim_count as usize].to_vec()
+        },
+    );
+    assert!(mine.len() > 1, "a tree, not one leaf");
+    assert_eq!(mine, obvhs);
+    assert_eq!(ours.stats.nodes, 2 * mine.len() - 1);
 }
 
 #[test]
