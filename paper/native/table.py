@@ -8,6 +8,7 @@ render study's native rows come from them; without them those sentences are left
 
 Usage: python3 paper/native/table.py [paper/native/data [paper/render/data/render.csv]] > paper/native/README.md"""
 import csv
+import os
 import re
 import sys
 import textwrap
@@ -634,6 +635,45 @@ if hy:
 for b in bullets:
     p("- " + b)
 p("")
+
+# Compiler against library on one tree: lalo's kernel over obvhs's BVH2 against obvhs's own traversal.
+same = read(data / "same_tree.csv")
+if same:
+    p("## On the same tree: lalo native against obvhs's BVH2\n")
+    s0 = same[0]
+    p(f"`--builder obvhs`: the tree the `obvhs-bvh2` peer builds and traverses (PLOC, `medium_build`), loaded "
+      f"into lalo's layout, its boxes refit to the f64 triangles; {s0['width']}x{s0['height']} primary rays, "
+      f"the stack at the tree's bound, warm-up + {s0['runs']} frames, {s0['threads']} threads, in one run "
+      f"(`data/same_tree.csv`). Mrays/s at the median frame (min-max of the frames); *ratio* is lalo's best "
+      f"lowering over `obvhs-bvh2`; `obvhs-cwbvh` is obvhs's 8-wide tree, another tree, for scale. "
+      f"*Visits per ray* is lalo's kernel's own count (internal nodes whose children it tested, leaves whose "
+      f"triangles it tested), averaged over all pixels.\n")
+    p("| scene | triangles | nodes | lalo's best lowering | lalo Mrays/s | visits per ray | obvhs-bvh2 Mrays/s "
+      "| ratio | obvhs-cwbvh Mrays/s |")
+    p("|---|---|---|---|---|---|---|---|---|")
+    ratios = []
+    for scene in dict.fromkeys(r["scene"] for r in same):
+        rows = [r for r in same if r["scene"] == scene]
+        ours = [r for r in rows if not r["peer"] and is_ok(r)]
+        peer = {r["peer"]: r for r in rows if r["peer"] and is_ok(r)}
+        if not ours or "obvhs-bvh2" not in peer:
+            continue
+        best = max(ours, key=lambda r: f(r["mrays_per_s"]))
+        rays = int(best["width"]) * int(best["height"])
+
+        def mr(r):
+            lo, hi = rays / (f(r["render_ms_max"]) * 1e3), rays / (f(r["render_ms_min"]) * 1e3)
+            return f"{f(r['mrays_per_s']):.2f} ({lo:.2f}-{hi:.2f})"
+        ratio = f(best["mrays_per_s"]) / f(peer["obvhs-bvh2"]["mrays_per_s"])
+        ratios.append((os.path.basename(scene), ratio))
+        cw = mr(peer["obvhs-cwbvh"]) if "obvhs-cwbvh" in peer else "-"
+        p(f"| {os.path.basename(scene)} | {int(best['triangles']):,} | {int(best['bvh_nodes']):,} | {lowering(best)} | {mr(best)} "
+          f"| {f(best['nodes_visited_per_ray']):.1f} | {mr(peer['obvhs-bvh2'])} | {ratio:.2f}x | {cw} |")
+    p("")
+    if ratios:
+        met = [s for s, x in ratios if x >= 1.0]
+        p(f"lalo native reaches obvhs-bvh2 on its own tree in {len(met)} of {len(ratios)} scenes "
+          f"(ratio {min(x for _, x in ratios):.2f}-{max(x for _, x in ratios):.2f}x).\n")
 
 # Why the gap to obvhs: facts of the code, not measured here; and how close the lowerings lie at the bound.
 p("## Why the native kernel trails obvhs\n")
