@@ -675,6 +675,29 @@ if same:
         p(f"lalo native reaches obvhs-bvh2 on its own tree in {len(met)} of {len(ratios)} scenes "
           f"(ratio {min(x for _, x in ratios):.2f}-{max(x for _, x in ratios):.2f}x).\n")
 
+# The machine code per lowering on that tree: what Cranelift made of each (paper/native/breakdown.py).
+code = read(data / "breakdown.csv")
+if code:
+    p("## The machine code of the traversal kernel\n")
+    p("The kernel on obvhs's tree of builtin:study at the bound, per lowering, as Cranelift compiled it (x86-64; "
+      "`LALO_PERF_MAP=1` writes it, objdump disassembles it, `breakdown.py` counts; nothing is timed). *Frame "
+      "loads and stores* touch memory at `rsp`/`rbp`: spills and reloads, and the accesses of arrays kept in "
+      "stack slots (the listing cannot tell them apart). *FP* is float arithmetic on one lane (scalar) or four "
+      "(packed).\n")
+    p("| lowering | instructions | frame loads | frame stores | cmov | compares | branches | scalar FP | packed FP |")
+    p("|---|---|---|---|---|---|---|---|---|")
+    for r in code:
+        p(f"| {r['lowering']} | {r['instructions']} | {r['frame_loads']} | {r['frame_stores']} | {r['cmov']} "
+          f"| {r['compares']} | {r['branches']} | {r['scalar_fp']} | {r['packed_fp']} |")
+    p("")
+    vl = next((r for r in code if r["lowering"] == "vector-locals"), None)
+    if vl:
+        frame = int(vl["frame_loads"]) + int(vl["frame_stores"])
+        p(f"vector-locals: {frame} of its {vl['instructions']} instructions touch the frame "
+          f"({100 * frame / int(vl['instructions']):.0f} %), {vl['cmov']} are conditional moves, and "
+          f"{'no' if vl['packed_fp'] == '0' else vl['packed_fp']} float instruction works on more than one "
+          f"lane.\n")
+
 # Why the gap to obvhs: facts of the code, not measured here; and how close the lowerings lie at the bound.
 p("## Why the native kernel trails obvhs\n")
 txt = ("From the code, not measured by `regenerate`: the box test is 3 axes x 2 slabs of scalar "
