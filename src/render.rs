@@ -7,7 +7,10 @@
 mod summary;
 
 use anyhow::{bail, Context, Result};
-use lalo_cli::{parse_repeat, BoundsArg, Choice, FlagParser, SceneArgs, SimtRegistersArg};
+use lalo_cli::{
+    parse_repeat, BoundsArg, Choice, FlagParser, SceneArgs, ShadeArg, SimtRegistersArg,
+};
+use lalo_raytrace::heatmap::{self, Shade};
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, RobustChoice, Robustness};
 use lalo_raytrace::robust::Feature;
 use std::io::IsTerminal;
@@ -27,6 +30,11 @@ pub struct RenderArgs {
     /// Where to write the JSON report.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// What the PNG shows: `normal` (the shaded image), or a heatmap (viridis, the legend and the range
+    /// below the image) of a per-pixel counter of the kernel: `nodes` (nodes visited), `restarts`
+    /// (short-stack restarts). Heatmaps are of the camera's rays, on a kernel backend.
+    #[arg(long, default_value = "normal", value_parser = Choice::<ShadeArg>::new("shade"))]
+    shade: ShadeArg,
     /// Timed runs; GPU backends make one untimed warm-up run first.
     #[arg(long, default_value = "1", value_parser = FlagParser::new(parse_repeat))]
     repeat: u32,
@@ -113,14 +121,49 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             eprintln!("[{:6.1} s] {step}", started.elapsed().as_secs_f64());
         }
     };
-    let out = pipeline::render_with(&cfg, &mut progress)?;
-    out.write_png(&args.out)?;
+    let mut out = pipeline::render_with(&cfg, &mut progress)?;
+    let shade = args.shade.shade();
+    if shade == Shade::Normal {
+        out.write_png(&args.out)?;
+    } else {
+        let map = shaded(&out, shade, &args.scene.backend.0)?;
+        lalo_raytrace::reference::write_png(&args.out, map.width, map.height, &map.rgba)?;
+        out.report.shade = Some(pipeline::ShadeReport {
+            counter: shade.name(),
+            stats: map.stats,
+        });
+    }
     if let Some(path) = &args.report {
         std::fs::write(path, out.report.to_json())
             .with_context(|| format!("{}: cannot write the report", path.display()))?;
     }
     let summary = Summary::new(&out, cfg.repeat, &args.scene.robust.label, &args.out);
     print!("{summary}");
+    if let Some(s) = &out.report.shade {
+        println!(
+            "shade {}: per pixel min {}, median {}, max {} (viridis; the legend below the image)",
+            s.counter, s.stats.min, s.stats.median, s.stats.max
+        );
+    }
     eprint!("{}", summary.warnings());
     Ok(())
+}
+
+/// The heatmap of `shade`'s counter in `out`, or why the render has none.
+fn shaded(
+    out: &pipeline::RenderOutcome,
+    shade: Shade,
+    backend: &Backend,
+) -> Result<heatmap::Heatmap> {
+    let values = match (shade, &out.counters) {
+        (Shade::Nodes, Some((visits, _))) => visits,
+        (Shade::Restarts, Some((_, restarts))) => restarts,
+        _ => bail!(
+            "--shade {}: --backend {} leaves no per-pixel counters; the kernel's backends (interp, native, \
+             wgsl, spv, simt) write them for the camera's rays (not for --rays other than primary)",
+            shade.name(),
+            backend.name()
+        ),
+    };
+    heatmap::heatmap(values, out.report.width, out.report.height)
 }

@@ -500,3 +500,80 @@ fn errors_are_clear_and_exit_1() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// The size and RGBA8 pixels of a PNG.
+fn png_pixels(path: &std::path::Path) -> ((u32, u32), Vec<u8>) {
+    let file = std::fs::File::open(path).unwrap();
+    let mut dec = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; dec.output_buffer_size()];
+    let info = dec.next_frame(&mut buf).unwrap();
+    buf.truncate(info.buffer_size());
+    ((info.width, info.height), buf)
+}
+
+#[test]
+fn shade_draws_a_counters_heatmap_above_its_legend_and_normal_is_the_image() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("r.png");
+    let base = [
+        "--backend",
+        "native",
+        "--scene",
+        "builtin:small",
+        "--size",
+        "32x24",
+    ];
+    let plain = render(&dir, &base);
+    let (size, image) = png_pixels(&png);
+    assert_eq!(size, (32, 24));
+    assert!(plain.json.get("shade").is_none());
+    render(&dir, &[&base[..], &["--shade", "normal"]].concat());
+    assert_eq!(png_pixels(&png).1, image, "--shade normal is the image");
+    let nodes = render(&dir, &[&base[..], &["--shade", "nodes"]].concat());
+    let ((w, h), heat) = png_pixels(&png);
+    assert_eq!(w, 32);
+    assert_eq!(h, 24 + lalo_raytrace::heatmap::legend_height());
+    let shade = &nodes.json["shade"];
+    assert_eq!(shade["counter"], "nodes");
+    let (min, median, max) = (f(&shade["min"]), f(&shade["median"]), f(&shade["max"]));
+    assert!(min <= median && median < max, "{shade}");
+    // The pixels carry the map's colours of the range's ends somewhere, and the image is not the plain one.
+    let lo = lalo_raytrace::heatmap::viridis(0.0);
+    let hi = lalo_raytrace::heatmap::viridis(1.0);
+    let top = &heat[..32 * 24 * 4];
+    assert!(top.chunks(4).any(|p| p[..3] == lo) && top.chunks(4).any(|p| p[..3] == hi));
+    assert_ne!(top, &image[..]);
+    assert_eq!(nodes.json["hit_checksum"], plain.json["hit_checksum"]);
+    assert!(
+        nodes.stdout.contains("shade nodes: per pixel min"),
+        "{}",
+        nodes.stdout
+    );
+}
+
+#[test]
+fn shade_without_per_pixel_counters_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.png");
+    for (args, says) in [
+        (
+            &["--backend", "cpu-ref", "--shade", "nodes"][..],
+            "--backend cpu-ref leaves no per-pixel counters",
+        ),
+        (&["--shade", "heat"][..], "shade"),
+    ] {
+        let o = lalo()
+            .args(["render", "--scene", "builtin:cornell", "--size", "8x6"])
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

@@ -216,6 +216,29 @@ impl BuilderArg {
     }
 }
 
+/// `--shade`: the image, or a heatmap of one of the kernel's per-pixel counters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ShadeArg {
+    /// The shaded image.
+    Normal,
+    /// Nodes visited per pixel.
+    Nodes,
+    /// Short-stack restarts per pixel.
+    Restarts,
+}
+
+impl ShadeArg {
+    /// The heatmap shade it names.
+    pub fn shade(self) -> lalo_raytrace::heatmap::Shade {
+        use lalo_raytrace::heatmap::Shade;
+        match self {
+            ShadeArg::Normal => Shade::Normal,
+            ShadeArg::Nodes => Shade::Nodes,
+            ShadeArg::Restarts => Shade::Restarts,
+        }
+    }
+}
+
 /// The scene rendered when none is given.
 pub const DEFAULT_SCENE: &str = "builtin:study";
 

@@ -5,6 +5,7 @@
 pub mod builtin;
 pub mod bvh;
 pub mod camera;
+pub mod heatmap;
 pub mod kernel;
 pub mod metrics;
 mod obj;

@@ -38,7 +38,7 @@ pub use lower::{gpu_kernel, gpu_ray_kernel, resolve_lowering, walks, GpuKernel, 
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
     CacheReport, CompileMs, ModelledReport, RaysReport, ReferenceReport, RenderOutcome, Report,
-    SectorsReport, SimtReport,
+    SectorsReport, ShadeReport, SimtReport,
 };
 
 use anyhow::{bail, ensure, Context, Result};
@@ -230,6 +230,7 @@ pub fn render_shared(
 
     let mut ran = ran;
     let primary_ms = ran.times_ms.0;
+    let per_pixel = !cfg.traces_ray_set();
     let traced = if cfg.traces_ray_set() {
         let frame_origin = match kcfg_used {
             Some(k) if k.rebase => camera.eye,
@@ -445,6 +446,7 @@ pub fn render_shared(
         ray_reference,
         stack_depth,
         simt: ran.simt.take(),
+        shade: None,
     };
     Ok(RenderOutcome {
         report,
@@ -452,6 +454,7 @@ pub fn render_shared(
         depth: ran.depth,
         rgba: ran.rgba,
         overflow: ran.overflow,
+        counters: if per_pixel { ran.counters } else { None },
     })
 }
 

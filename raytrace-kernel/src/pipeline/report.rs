@@ -132,6 +132,19 @@ pub struct Report {
     /// The SIMT model's counters and modelled times; only for the `simt` backend (absent otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub simt: Option<SimtReport>,
+    /// The heatmap `--shade` drew in place of the image; absent for the normal shade.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shade: Option<ShadeReport>,
+}
+
+/// Which counter a heatmap shows and its range over the pixels.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ShadeReport {
+    /// The shade's name (`nodes`, `restarts`).
+    pub counter: &'static str,
+    /// Its min, median and max per pixel.
+    #[serde(flatten)]
+    pub stats: crate::heatmap::CounterStats,
 }
 
 /// Sectors of 32 bytes per ray, by kind, as reported.
@@ -327,6 +340,9 @@ pub struct RenderOutcome {
     pub rgba: Vec<u8>,
     /// Whether each pixel's traversal overflowed the stack.
     pub overflow: Vec<bool>,
+    /// Nodes visited and restarts per pixel, the kernel's counters; `None` where there is no kernel
+    /// (`cpu-ref`) or the timed pass traced a ray set rather than the camera's rays.
+    pub counters: Option<(Vec<u32>, Vec<u32>)>,
 }
 
 impl RenderOutcome {

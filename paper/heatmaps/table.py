@@ -1,0 +1,66 @@
+#!/usr/bin/env python3
+"""Writes paper/heatmaps/README.md from the reports of paper/heatmaps/regenerate.
+
+Usage: python3 paper/heatmaps/table.py paper/heatmaps/data > paper/heatmaps/README.md
+"""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+FIGURES = [
+    ("study_nodes", "builtin:study, the full stack: nodes visited"),
+    ("wuson_nodes_stack", "Wuson.ply, the full stack: nodes visited"),
+    ("wuson_nodes_short1", "Wuson.ply, a short stack of 1: nodes visited"),
+    ("wuson_restarts_short1", "Wuson.ply, a short stack of 1: restarts"),
+]
+
+
+def main():
+    data = Path(sys.argv[1] if len(sys.argv) > 1 else "paper/heatmaps/data")
+    reports = {n: json.load(open(data / f"{n}.json")) for n, _ in FIGURES if (data / f"{n}.json").exists()}
+    o = ["# Heatmaps: where the traversal's work goes", ""]
+    o.append("Written by `paper/heatmaps/table.py` from `data/*.json` (`paper/heatmaps/regenerate`); do not edit by "
+             "hand.")
+    o.append("")
+    o.append("`lalo render --shade nodes|restarts` draws one of the kernel's per-pixel counters instead of the "
+             "image: the viridis colour map from the smallest count (dark blue) to the largest (yellow), the bar "
+             "and the range's two ends below the image, and the counter's min, median and max in the report "
+             "(`shade`). Nodes visited are internal nodes whose children the kernel tested and leaves whose "
+             "triangles it tested; a restart is a short stack's walk starting again from the root's trail. Each "
+             "render here is native, 640x480, median BVH (leaves of fewer than 30 triangles); the image is "
+             "the same as without `--shade` (the hit checksum below).")
+    o.append("")
+    o.append("| figure | scene | triangles | traversal | stack | counter | min | median | max | mean nodes per "
+             "pixel | hit checksum |")
+    o.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, _ in FIGURES:
+        r = reports.get(name)
+        if r is None:
+            continue
+        s = r["shade"]
+        o.append(f"| `{name}.png` | {os.path.basename(r['scene'])} | {r['triangles']:,} | {r['traversal']} "
+                 f"| {r['stack_size']} | {s['counter']} | {s['min']} | {s['median']} | {s['max']} "
+                 f"| {r['nodes_visited_per_ray']:.1f} | {r['hit_checksum']} |")
+    o.append("")
+    full, short = reports.get("wuson_nodes_stack"), reports.get("wuson_nodes_short1")
+    if full and short:
+        ratio = short["nodes_visited_per_ray"] / full["nodes_visited_per_ray"]
+        same = "the same" if full["hit_checksum"] == short["hit_checksum"] else "a different"
+        o.append(f"On Wuson.ply a short stack of one entry visits {ratio:.2f}x the nodes of the full stack "
+                 f"({short['nodes_visited_per_ray']:.1f} against {full['nodes_visited_per_ray']:.1f} per "
+                 f"pixel, {short['restarts_per_ray']:.2f} restarts per pixel) and renders {same} image (hit "
+                 f"checksum).")
+        o.append("")
+    for name, caption in FIGURES:
+        if name in reports:
+            o.append(f"**{caption}**")
+            o.append("")
+            o.append(f"![{caption}](figures/{name}.png)")
+            o.append("")
+    print("\n".join(o).rstrip("\n"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,249 @@
+//! Heatmaps of a per-pixel counter (nodes visited, restarts): the viridis colour map over the counter's
+//! range, with a legend bar below the image and the range's two ends written under it.
+
+use anyhow::{ensure, Result};
+use serde::Serialize;
+
+/// What `--shade` draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shade {
+    /// The shaded image (grey by the surface's facing, the default).
+    Normal,
+    /// Nodes the kernel visited per pixel (internal nodes whose children it tested, leaves whose triangles
+    /// it tested).
+    Nodes,
+    /// Short-stack restarts per pixel.
+    Restarts,
+}
+
+impl Shade {
+    /// Every shade, in the order of the command line's list.
+    pub const ALL: [Shade; 3] = [Shade::Normal, Shade::Nodes, Shade::Restarts];
+
+    /// The shade's name on the command line.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Shade::Normal => "normal",
+            Shade::Nodes => "nodes",
+            Shade::Restarts => "restarts",
+        }
+    }
+
+    /// The shade named `s`, if any.
+    pub fn from_name(s: &str) -> Option<Shade> {
+        Shade::ALL.into_iter().find(|x| x.name() == s)
+    }
+}
+
+/// The counter's range and median, as the report gives them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CounterStats {
+    /// Smallest value.
+    pub min: u32,
+    /// Median (the lower middle value for an even count).
+    pub median: u32,
+    /// Largest value.
+    pub max: u32,
+}
+
+/// A heatmap image: the counter's pixels above, the legend below.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Heatmap {
+    /// RGBA8, `width * height * 4` bytes, top row first.
+    pub rgba: Vec<u8>,
+    /// Width of the image (the render's).
+    pub width: u32,
+    /// Height: the render's plus [`legend_height`] rows.
+    pub height: u32,
+    /// The counter's range and median.
+    pub stats: CounterStats,
+}
+
+/// Scale of the digits under the legend bar (each 3x5 pixels at scale 1).
+const DIGIT_SCALE: usize = 2;
+/// Rows of the legend: a gap, the bar, a gap, the digits, a gap.
+const GAP: usize = 2;
+const BAR: usize = 8;
+const DIGIT_ROWS: usize = 5 * DIGIT_SCALE;
+
+/// Rows the legend adds below the image.
+pub const fn legend_height() -> u32 {
+    (GAP + BAR + GAP + DIGIT_ROWS + GAP) as u32
+}
+
+/// The colour of `t` in `[0, 1]` on the viridis map.
+pub fn viridis(t: f64) -> [u8; 3] {
+    let c = colorous::VIRIDIS.eval_continuous(t.clamp(0.0, 1.0));
+    [c.r, c.g, c.b]
+}
+
+/// Where `v` falls in `stats`'s range, `[0, 1]` (0 when the range is one value).
+pub fn position(v: u32, stats: &CounterStats) -> f64 {
+    if stats.max == stats.min {
+        return 0.0;
+    }
+    f64::from(v.saturating_sub(stats.min)) / f64::from(stats.max - stats.min)
+}
+
+/// The counter's min, median and max.
+pub fn counter_stats(values: &[u32]) -> Option<CounterStats> {
+    let mut sorted = values.to_vec();
+    sorted.sort_unstable();
+    Some(CounterStats {
+        min: *sorted.first()?,
+        median: sorted[(sorted.len() - 1) / 2],
+        max: *sorted.last()?,
+    })
+}
+
+/// The heatmap of `values`, one per pixel of a `width` x `height` image (top row first).
+pub fn heatmap(values: &[u32], width: u32, height: u32) -> Result<Heatmap> {
+    let (w, h) = (width as usize, height as usize);
+    ensure!(
+        values.len() == w * h && !values.is_empty(),
+        "a heatmap needs one value per pixel of the {width}x{height} image, got {}",
+        values.len()
+    );
+    let stats = counter_stats(values).expect("values is not empty");
+    let total_h = h + legend_height() as usize;
+    let mut rgba = vec![0u8; w * total_h * 4];
+    let mut put = |x: usize, y: usize, c: [u8; 3]| {
+        if x < w && y < total_h {
+            let i = 4 * (y * w + x);
+            rgba[i..i + 4].copy_from_slice(&[c[0], c[1], c[2], 255]);
+        }
+    };
+    for (i, &v) in values.iter().enumerate() {
+        put(i % w, i / w, viridis(position(v, &stats)));
+    }
+    // The legend's background is black; the bar runs the colour map from left (min) to right (max).
+    for y in h..total_h {
+        for x in 0..w {
+            put(x, y, [0, 0, 0]);
+        }
+    }
+    let bar_top = h + GAP;
+    for x in 0..w {
+        let t = if w > 1 {
+            x as f64 / (w - 1) as f64
+        } else {
+            0.0
+        };
+        for y in bar_top..bar_top + BAR {
+            put(x, y, viridis(t));
+        }
+    }
+    let digits_top = bar_top + BAR + GAP;
+    let min_text = stats.min.to_string();
+    let max_text = stats.max.to_string();
+    // One pixel in from each edge; the max only where it does not run into the min.
+    draw_text(&mut put, &min_text, 1, digits_top);
+    let max_w = text_width(&max_text);
+    if w >= 2 + text_width(&min_text) + DIGIT_SCALE * 4 + max_w {
+        draw_text(&mut put, &max_text, w - 1 - max_w, digits_top);
+    }
+    Ok(Heatmap {
+        rgba,
+        width,
+        height: total_h as u32,
+        stats,
+    })
+}
+
+/// Each digit's five rows of three pixels, the top row first, the leftmost pixel the highest bit.
+const DIGITS: [[u8; 5]; 10] = [
+    [0b111, 0b101, 0b101, 0b101, 0b111],
+    [0b010, 0b110, 0b010, 0b010, 0b111],
+    [0b111, 0b001, 0b111, 0b100, 0b111],
+    [0b111, 0b001, 0b111, 0b001, 0b111],
+    [0b101, 0b101, 0b111, 0b001, 0b001],
+    [0b111, 0b100, 0b111, 0b001, 0b111],
+    [0b111, 0b100, 0b111, 0b101, 0b111],
+    [0b111, 0b001, 0b010, 0b010, 0b010],
+    [0b111, 0b101, 0b111, 0b101, 0b111],
+    [0b111, 0b101, 0b111, 0b001, 0b111],
+];
+
+/// Pixels `text` (decimal digits) takes across: 3 per digit and 1 between, times the scale.
+fn text_width(text: &str) -> usize {
+    (4 * text.len()).saturating_sub(1) * DIGIT_SCALE
+}
+
+/// Draws the decimal digits of `text` in white with its top-left corner at `(x0, y0)`.
+fn draw_text(put: &mut impl FnMut(usize, usize, [u8; 3]), text: &str, x0: usize, y0: usize) {
+    for (k, d) in text.bytes().filter(u8::is_ascii_digit).enumerate() {
+        let glyph = DIGITS[usize::from(d - b'0')];
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..3 {
+                if bits & (0b100 >> col) != 0 {
+                    for dy in 0..DIGIT_SCALE {
+                        for dx in 0..DIGIT_SCALE {
+                            let x = x0 + (4 * k + col) * DIGIT_SCALE + dx;
+                            put(x, y0 + row * DIGIT_SCALE + dy, [255, 255, 255]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_pixel_takes_its_values_place_on_the_map_and_the_legend_follows() {
+        let values = [0, 5, 10, 10, 2, 7];
+        let m = heatmap(&values, 3, 2).unwrap();
+        assert_eq!((m.width, m.height), (3, 2 + legend_height()));
+        assert_eq!(
+            m.stats,
+            CounterStats {
+                min: 0,
+                median: 5,
+                max: 10
+            }
+        );
+        for (i, &v) in values.iter().enumerate() {
+            let want = viridis(f64::from(v) / 10.0);
+            assert_eq!(m.rgba[4 * i..4 * i + 3], want, "pixel {i}");
+            assert_eq!(m.rgba[4 * i + 3], 255);
+        }
+        // The bar's left end is the map's start, its right end the map's end.
+        let bar = (2 + GAP) * 3;
+        assert_eq!(m.rgba[4 * bar..4 * bar + 3], viridis(0.0));
+        assert_eq!(m.rgba[4 * (bar + 2)..4 * (bar + 2) + 3], viridis(1.0));
+        assert_ne!(viridis(0.0), viridis(1.0));
+    }
+
+    #[test]
+    fn a_constant_counter_is_the_maps_start_and_the_min_is_written() {
+        let m = heatmap(&[4; 40 * 10], 40, 10).unwrap();
+        assert!(m.rgba[..40 * 10 * 4]
+            .chunks(4)
+            .all(|p| p[..3] == viridis(0.0)));
+        // The digit 4's top-left pixel is lit (white), under the bar, one pixel in from the left edge.
+        let y = 10 + GAP + BAR + GAP;
+        assert_eq!(
+            m.rgba[4 * (y * 40 + 1)..4 * (y * 40 + 1) + 3],
+            [255, 255, 255]
+        );
+        assert_eq!(m.rgba[4 * (y * 40)..4 * (y * 40) + 3], [0, 0, 0]);
+    }
+
+    #[test]
+    fn a_wrong_number_of_values_is_an_error() {
+        let e = heatmap(&[1, 2, 3], 2, 2).unwrap_err().to_string();
+        assert!(e.contains("2x2") && e.contains("got 3"), "{e}");
+        assert!(heatmap(&[], 0, 0).is_err());
+    }
+
+    #[test]
+    fn shades_round_trip_their_names() {
+        for s in Shade::ALL {
+            assert_eq!(Shade::from_name(s.name()), Some(s));
+        }
+        assert_eq!(Shade::from_name("heat"), None);
+    }
+}
