@@ -30,9 +30,12 @@ pub struct RenderArgs {
     /// Where to write the JSON report.
     #[arg(long)]
     report: Option<PathBuf>,
-    /// What the PNG shows: `normal` (the shaded image), or a heatmap (viridis, the legend and the range
-    /// below the image) of a per-pixel counter of the kernel: `nodes` (nodes visited), `restarts`
-    /// (short-stack restarts). Heatmaps are of the camera's rays, on a kernel backend.
+    /// What the PNG shows: `normal` (the shaded image); a heatmap (viridis, the legend and the range below
+    /// the image) of a per-pixel counter: the kernel's `nodes` (nodes visited) or `restarts` (short-stack
+    /// restarts), or `stack` (the deepest stack the f64 reference's walk reached); or `mismatch`: the image
+    /// with the pixels whose triangle differs from the f64 reference's marked (blue: a tie along an edge the
+    /// two triangles share, red: another mismatch, magenta: a hole). Of the camera's rays; `stack` and
+    /// `mismatch` imply `--reference`.
     #[arg(long, default_value = "normal", value_parser = Choice::<ShadeArg>::new("shade"))]
     shade: ShadeArg,
     /// Timed runs; GPU backends make one untimed warm-up run first.
@@ -79,7 +82,7 @@ fn config(args: &RenderArgs) -> Result<RenderConfig> {
         cfg.builder = None;
     }
     cfg.repeat = args.repeat;
-    cfg.reference = args.reference;
+    cfg.reference = args.reference || matches!(args.shade, ShadeArg::Stack | ShadeArg::Mismatch);
     cfg.bounds = args.bounds.map(|b| b.0);
     cfg.warp_width = args.warp_width;
     cfg.simt_registers = args.simt_registers.0;
@@ -121,17 +124,33 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             eprintln!("[{:6.1} s] {step}", started.elapsed().as_secs_f64());
         }
     };
-    let mut out = pipeline::render_with(&cfg, &mut progress)?;
     let shade = args.shade.shade();
-    if shade == Shade::Normal {
-        out.write_png(&args.out)?;
-    } else {
-        let map = shaded(&out, shade, &args.scene.backend.0)?;
-        lalo_raytrace::reference::write_png(&args.out, map.width, map.height, &map.rgba)?;
-        out.report.shade = Some(pipeline::ShadeReport {
-            counter: shade.name(),
-            stats: map.stats,
-        });
+    check_shade(shade, &cfg)?;
+    let mut out = pipeline::render_with(&cfg, &mut progress)?;
+    match shade {
+        Shade::Normal => out.write_png(&args.out)?,
+        Shade::Mismatch => {
+            let reference = reference_pixels(&out, shade)?;
+            let (scene, _) = lalo_raytrace::Scene::load_with(&cfg.scene, &cfg.load)?;
+            let (rgba, marked) =
+                heatmap::mismatch_overlay(&scene, &out.rgba, &reference.ids, &out.ids)?;
+            let (w, h) = (out.report.width, out.report.height);
+            lalo_raytrace::reference::write_png(&args.out, w, h, &rgba)?;
+            out.report.shade = Some(pipeline::ShadeReport {
+                counter: shade.name(),
+                stats: None,
+                marked: Some(marked),
+            });
+        }
+        _ => {
+            let map = shaded(&out, shade, &args.scene.backend.0)?;
+            lalo_raytrace::reference::write_png(&args.out, map.width, map.height, &map.rgba)?;
+            out.report.shade = Some(pipeline::ShadeReport {
+                counter: shade.name(),
+                stats: Some(map.stats),
+                marked: None,
+            });
+        }
     }
     if let Some(path) = &args.report {
         std::fs::write(path, out.report.to_json())
@@ -139,14 +158,54 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
     let summary = Summary::new(&out, cfg.repeat, &args.scene.robust.label, &args.out);
     print!("{summary}");
-    if let Some(s) = &out.report.shade {
-        println!(
-            "shade {}: per pixel min {}, median {}, max {} (viridis; the legend below the image)",
-            s.counter, s.stats.min, s.stats.median, s.stats.max
-        );
+    match out.report.shade.as_ref().map(|s| (s.counter, s.stats, s.marked)) {
+        Some((counter, Some(s), _)) => println!(
+            "shade {counter}: per pixel min {}, median {}, max {} (viridis; the legend below the image)",
+            s.min, s.median, s.max
+        ),
+        Some((counter, None, Some(m))) => println!(
+            "shade {counter}: {} ties along a shared edge (blue), {} other mismatches (red), {} holes \
+             (magenta)",
+            m.ties, m.mismatches, m.holes
+        ),
+        _ => {}
     }
     eprint!("{}", summary.warnings());
     Ok(())
+}
+
+/// Refuses, before the render, a shade the configuration cannot draw.
+fn check_shade(shade: Shade, cfg: &RenderConfig) -> Result<()> {
+    if shade == Shade::Normal {
+        return Ok(());
+    }
+    if cfg.traces_ray_set() {
+        bail!(
+            "--shade {}: heatmaps are of the camera's rays; --rays {} traces a ray set (no pixel per ray)",
+            shade.name(),
+            cfg.rays
+        );
+    }
+    if shade == Shade::Stack && (cfg.builder.is_none() || cfg.bvh_width != 2) {
+        bail!(
+            "--shade stack: the f64 reference walks the binary BVH; it needs a BVH (no --brute-force) and \
+             --bvh-width 2"
+        );
+    }
+    Ok(())
+}
+
+/// The f64 reference's pixels of `out` (the shade asked for them).
+fn reference_pixels(
+    out: &pipeline::RenderOutcome,
+    shade: Shade,
+) -> Result<&pipeline::ReferencePixels> {
+    out.reference_pixels.as_ref().with_context(|| {
+        format!(
+            "--shade {}: the render has no f64 reference pixels",
+            shade.name()
+        )
+    })
 }
 
 /// The heatmap of `shade`'s counter in `out`, or why the render has none.
@@ -155,6 +214,10 @@ fn shaded(
     shade: Shade,
     backend: &Backend,
 ) -> Result<heatmap::Heatmap> {
+    if shade == Shade::Stack {
+        let reference = reference_pixels(out, shade)?;
+        return heatmap::heatmap(&reference.stack_depth, out.report.width, out.report.height);
+    }
     let values = match (shade, &out.counters) {
         (Shade::Nodes, Some((visits, _))) => visits,
         (Shade::Restarts, Some((_, restarts))) => restarts,

@@ -577,3 +577,101 @@ fn shade_without_per_pixel_counters_is_an_error() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+#[test]
+fn the_mismatch_overlay_marks_exactly_the_pixels_the_report_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("r.png");
+    // Without the robustness measures the far sheet's shared edges tie and some rays slip through.
+    let base = [
+        "--backend",
+        "native",
+        "--scene",
+        "builtin:far-sheet",
+        "--robust",
+        "minimal",
+        "--size",
+        "64x48",
+    ];
+    render(&dir, &base);
+    let (_, plain) = png_pixels(&png);
+    let r = render(&dir, &[&base[..], &["--shade", "mismatch"]].concat());
+    let (size, marked) = png_pixels(&png);
+    assert_eq!(size, (64, 48), "the overlay keeps the image's size");
+    let shade = &r.json["shade"];
+    let n = |k: &str| shade[k].as_u64().unwrap_or_else(|| panic!("{shade}: {k}")) as usize;
+    let (ties, mismatches, holes) = (n("ties"), n("mismatches"), n("holes"));
+    let reference = &r.json["reference"];
+    assert_eq!(
+        ties + mismatches + holes,
+        reference["mismatch_pixels"].as_u64().unwrap() as usize
+    );
+    assert_eq!(holes, reference["holes"].as_u64().unwrap() as usize);
+    assert!(ties > 0 && mismatches > 0, "{shade}");
+    use lalo_raytrace::heatmap::PixelError;
+    let count = |e: PixelError| {
+        marked
+            .chunks(4)
+            .zip(plain.chunks(4))
+            .filter(|(m, p)| m[..3] == e.rgb() && m != p)
+            .count()
+    };
+    assert_eq!(count(PixelError::Tie), ties);
+    assert_eq!(count(PixelError::Mismatch), mismatches);
+    assert_eq!(count(PixelError::Hole), holes);
+    let changed = marked
+        .chunks(4)
+        .zip(plain.chunks(4))
+        .filter(|(m, p)| m != p)
+        .count();
+    assert_eq!(changed, ties + mismatches + holes, "no other pixel changes");
+}
+
+#[test]
+fn the_stack_shade_is_the_references_depth_and_refuses_what_it_cannot_draw() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = [
+        "--backend",
+        "native",
+        "--scene",
+        "builtin:small",
+        "--size",
+        "32x24",
+    ];
+    let r = render(&dir, &[&base[..], &["--shade", "stack"]].concat());
+    let shade = &r.json["shade"];
+    assert_eq!(shade["counter"], "stack");
+    assert_eq!(shade["max"], r.json["stack_depth"]["max"]);
+    assert!(shade["max"].as_u64().unwrap() <= r.json["stack_depth"]["bound"].as_u64().unwrap());
+    let out = dir.path().join("x.png");
+    for (args, says) in [
+        (
+            &["--shade", "stack", "--bvh-width", "4"][..],
+            "--bvh-width 2",
+        ),
+        (
+            &["--shade", "nodes", "--rays", "ao"][..],
+            "traces a ray set",
+        ),
+    ] {
+        let o = lalo()
+            .args([
+                "render",
+                "--backend",
+                "native",
+                "--scene",
+                "builtin:cornell",
+                "--size",
+                "8x6",
+            ])
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    assert!(!out.exists(), "a refused shade writes no image");
+}

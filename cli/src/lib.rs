@@ -225,6 +225,10 @@ pub enum ShadeArg {
     Nodes,
     /// Short-stack restarts per pixel.
     Restarts,
+    /// The deepest stack the f64 reference's walk reached per pixel.
+    Stack,
+    /// The image with the pixels whose triangle differs from the f64 reference's marked.
+    Mismatch,
 }
 
 impl ShadeArg {
@@ -235,6 +239,8 @@ impl ShadeArg {
             ShadeArg::Normal => Shade::Normal,
             ShadeArg::Nodes => Shade::Nodes,
             ShadeArg::Restarts => Shade::Restarts,
+            ShadeArg::Stack => Shade::Stack,
+            ShadeArg::Mismatch => Shade::Mismatch,
         }
     }
 }

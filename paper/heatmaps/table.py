@@ -14,6 +14,9 @@ FIGURES = [
     ("wuson_nodes_stack", "Wuson.ply, the full stack: nodes visited"),
     ("wuson_nodes_short1", "Wuson.ply, a short stack of 1: nodes visited"),
     ("wuson_restarts_short1", "Wuson.ply, a short stack of 1: restarts"),
+    ("wuson_stack", "Wuson.ply: the deepest stack of the f64 reference's walk"),
+    ("far_sheet_minimal", "builtin:far-sheet, --robust minimal: pixels unlike the f64 reference's"),
+    ("far_sheet_auto", "builtin:far-sheet, --robust auto: pixels unlike the f64 reference's"),
 ]
 
 
@@ -37,7 +40,7 @@ def main():
     o.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, _ in FIGURES:
         r = reports.get(name)
-        if r is None:
+        if r is None or "min" not in r["shade"]:
             continue
         s = r["shade"]
         o.append(f"| `{name}.png` | {os.path.basename(r['scene'])} | {r['triangles']:,} | {r['traversal']} "
@@ -52,6 +55,21 @@ def main():
                  f"({short['nodes_visited_per_ray']:.1f} against {full['nodes_visited_per_ray']:.1f} per "
                  f"pixel, {short['restarts_per_ray']:.2f} restarts per pixel) and renders {same} image (hit "
                  f"checksum).")
+        o.append("")
+    marked = [(n, reports[n]) for n, _ in FIGURES if n in reports and "ties" in reports[n]["shade"]]
+    if marked:
+        o.append("`--shade mismatch` paints, on the image, each pixel whose triangle differs from the f64 "
+                 "reference's: blue where the two triangles share an edge (a tie along it), red for another "
+                 "mismatch, magenta for a hole (the reference hits, the render misses).")
+        o.append("")
+        o.append("| figure | scene | robustness | ties (blue) | mismatches (red) | holes (magenta) | mismatching "
+                 "pixels in the report |")
+        o.append("|---|---|---|---|---|---|---|")
+        for name, r in marked:
+            s = r["shade"]
+            included = ", ".join(f for f, v in r["robust"].items() if v == "included") or "none"
+            o.append(f"| `{name}.png` | {r['scene']} | {included} | {s['ties']} | {s['mismatches']} | "
+                     f"{s['holes']} | {r['reference']['mismatch_pixels']} |")
         o.append("")
     for name, caption in FIGURES:
         if name in reports:

@@ -1,8 +1,13 @@
-//! Heatmaps of a per-pixel counter (nodes visited, restarts): the viridis colour map over the counter's
-//! range, with a legend bar below the image and the range's two ends written under it.
+//! Heatmaps of a per-pixel counter (nodes visited, restarts, stack depth): the viridis colour map over the
+//! counter's range, with a legend bar below the image and the range's two ends written under it; and the
+//! mismatch overlay, which marks on the shaded image the pixels whose triangle differs from the f64
+//! reference's.
 
 use anyhow::{ensure, Result};
 use serde::Serialize;
+
+use crate::reference::MISS;
+use crate::scene::Scene;
 
 /// What `--shade` draws.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -14,11 +19,22 @@ pub enum Shade {
     Nodes,
     /// Short-stack restarts per pixel.
     Restarts,
+    /// The deepest stack the f64 reference's walk of the pixel's ray reached, in the kernel's push order
+    /// (what `--stack auto` bounds).
+    Stack,
+    /// The shaded image with the pixels whose triangle differs from the f64 reference's marked.
+    Mismatch,
 }
 
 impl Shade {
     /// Every shade, in the order of the command line's list.
-    pub const ALL: [Shade; 3] = [Shade::Normal, Shade::Nodes, Shade::Restarts];
+    pub const ALL: [Shade; 5] = [
+        Shade::Normal,
+        Shade::Nodes,
+        Shade::Restarts,
+        Shade::Stack,
+        Shade::Mismatch,
+    ];
 
     /// The shade's name on the command line.
     pub const fn name(self) -> &'static str {
@@ -26,6 +42,8 @@ impl Shade {
             Shade::Normal => "normal",
             Shade::Nodes => "nodes",
             Shade::Restarts => "restarts",
+            Shade::Stack => "stack",
+            Shade::Mismatch => "mismatch",
         }
     }
 
@@ -148,6 +166,93 @@ pub fn heatmap(values: &[u32], width: u32, height: u32) -> Result<Heatmap> {
         height: total_h as u32,
         stats,
     })
+}
+
+/// How a pixel differs from the f64 reference's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PixelError {
+    /// Both hit, on two triangles that share an edge: a tie along it.
+    Tie,
+    /// Both hit, on triangles that share no edge, or this pixel hits where the reference misses.
+    Mismatch,
+    /// The reference hits and this pixel misses.
+    Hole,
+}
+
+impl PixelError {
+    /// The overlay's colour: blue for a tie, red for a mismatch, magenta for a hole.
+    pub const fn rgb(self) -> [u8; 3] {
+        match self {
+            PixelError::Tie => [0, 150, 255],
+            PixelError::Mismatch => [255, 40, 40],
+            PixelError::Hole => [255, 0, 255],
+        }
+    }
+}
+
+/// How the pixel whose reference triangle is `want` and whose own is `got` differs, if it does.
+pub fn classify(scene: &Scene, want: u32, got: u32) -> Option<PixelError> {
+    if want == got {
+        return None;
+    }
+    if got == MISS {
+        return Some(PixelError::Hole);
+    }
+    if want == MISS {
+        return Some(PixelError::Mismatch);
+    }
+    let bits = |v: [f64; 3]| v.map(f64::to_bits);
+    let a = scene.triangle_f64(want).map(bits);
+    let b = scene.triangle_f64(got).map(bits);
+    let shared = a.iter().filter(|v| b.contains(v)).count();
+    Some(if shared >= 2 {
+        PixelError::Tie
+    } else {
+        PixelError::Mismatch
+    })
+}
+
+/// Pixels of each kind the overlay marked.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Marked {
+    /// Ties along a shared edge.
+    pub ties: usize,
+    /// Other mismatches.
+    pub mismatches: usize,
+    /// Holes.
+    pub holes: usize,
+}
+
+/// `rgba` (one pixel per id) with every pixel whose id in `ids` differs from `reference`'s painted in its
+/// [`PixelError`]'s colour, and the counts.
+pub fn mismatch_overlay(
+    scene: &Scene,
+    rgba: &[u8],
+    reference: &[u32],
+    ids: &[u32],
+) -> Result<(Vec<u8>, Marked)> {
+    ensure!(
+        reference.len() == ids.len() && rgba.len() == 4 * ids.len(),
+        "the overlay needs one reference id and one RGBA pixel per pixel: {} ids, {} reference ids, {} bytes",
+        ids.len(),
+        reference.len(),
+        rgba.len()
+    );
+    let mut out = rgba.to_vec();
+    let mut marked = Marked::default();
+    for (i, (&want, &got)) in reference.iter().zip(ids).enumerate() {
+        let Some(e) = classify(scene, want, got) else {
+            continue;
+        };
+        match e {
+            PixelError::Tie => marked.ties += 1,
+            PixelError::Mismatch => marked.mismatches += 1,
+            PixelError::Hole => marked.holes += 1,
+        }
+        let [r, g, b] = e.rgb();
+        out[4 * i..4 * i + 4].copy_from_slice(&[r, g, b, 255]);
+    }
+    Ok((out, marked))
 }
 
 /// Each digit's five rows of three pixels, the top row first, the leftmost pixel the highest bit.

@@ -37,8 +37,8 @@ pub use config::{Backend, ChooseFn, Chooser, RenderConfig, StackSize, SAMPLE_RAY
 pub use lower::{gpu_kernel, gpu_ray_kernel, resolve_lowering, walks, GpuKernel, Walk};
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
-    CacheReport, CompileMs, ModelledReport, RaysReport, ReferenceReport, RenderOutcome, Report,
-    SectorsReport, ShadeReport, SimtReport,
+    CacheReport, CompileMs, ModelledReport, RaysReport, ReferencePixels, ReferenceReport,
+    RenderOutcome, Report, SectorsReport, ShadeReport, SimtReport,
 };
 
 use anyhow::{bail, ensure, Context, Result};
@@ -287,6 +287,7 @@ pub fn render_shared(
 
     let mut stack_depth = None;
     let mut ray_reference = None;
+    let mut reference_pixels = None;
     let reference = if cfg.reference {
         let rendered;
         let want = match shared.reference {
@@ -331,6 +332,10 @@ pub fn render_shared(
                 if bvh.is_some() && cfg.bvh_width == 2 {
                     stack_depth = Some(StackDepth::of(&want.stack_depth, bound));
                 }
+                reference_pixels = Some(ReferencePixels {
+                    ids: want.ids.clone(),
+                    stack_depth: want.stack_depth.clone(),
+                });
                 Some(compare_hits(
                     false,
                     (&want.ids, &want.depth),
@@ -455,6 +460,7 @@ pub fn render_shared(
         rgba: ran.rgba,
         overflow: ran.overflow,
         counters: if per_pixel { ran.counters } else { None },
+        reference_pixels,
     })
 }
 

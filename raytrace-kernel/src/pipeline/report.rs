@@ -140,11 +140,14 @@ pub struct Report {
 /// Which counter a heatmap shows and its range over the pixels.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ShadeReport {
-    /// The shade's name (`nodes`, `restarts`).
+    /// The shade's name (`nodes`, `restarts`, `stack`, `mismatch`).
     pub counter: &'static str,
-    /// Its min, median and max per pixel.
-    #[serde(flatten)]
-    pub stats: crate::heatmap::CounterStats,
+    /// A counter's min, median and max per pixel (not for `mismatch`).
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub stats: Option<crate::heatmap::CounterStats>,
+    /// The pixels `mismatch` marked, by kind.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub marked: Option<crate::heatmap::Marked>,
 }
 
 /// Sectors of 32 bytes per ray, by kind, as reported.
@@ -343,6 +346,17 @@ pub struct RenderOutcome {
     /// Nodes visited and restarts per pixel, the kernel's counters; `None` where there is no kernel
     /// (`cpu-ref`) or the timed pass traced a ray set rather than the camera's rays.
     pub counters: Option<(Vec<u32>, Vec<u32>)>,
+    /// The f64 reference's triangle id and deepest stack per pixel, with `reference` for the camera's rays.
+    pub reference_pixels: Option<ReferencePixels>,
+}
+
+/// The f64 reference's per-pixel results that the shades draw.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReferencePixels {
+    /// Triangle id per pixel, [`reference::MISS`] for a miss.
+    pub ids: Vec<u32>,
+    /// The deepest stack its walk of each pixel's ray reached (the kernel's push order).
+    pub stack_depth: Vec<u32>,
 }
 
 impl RenderOutcome {
