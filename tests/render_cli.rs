@@ -554,7 +554,7 @@ fn shade_draws_a_counters_heatmap_above_its_legend_and_normal_is_the_image() {
 }
 
 #[test]
-fn shade_without_per_pixel_counters_is_an_error() {
+fn a_shade_the_render_cannot_draw_is_an_error_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x.png");
     for (args, says) in [
@@ -563,6 +563,14 @@ fn shade_without_per_pixel_counters_is_an_error() {
             "--backend cpu-ref leaves no per-pixel counters",
         ),
         (&["--shade", "heat"][..], "shade"),
+        (
+            &["--shade", "stack", "--bvh-width", "4"][..],
+            "--bvh-width 2",
+        ),
+        (
+            &["--shade", "nodes", "--rays", "ao"][..],
+            "traces a ray set",
+        ),
     ] {
         let o = lalo()
             .args(["render", "--scene", "builtin:cornell", "--size", "8x6"])
@@ -575,6 +583,7 @@ fn shade_without_per_pixel_counters_is_an_error() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(says), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{err}");
+        assert!(!out.exists(), "{args:?}: a refused shade writes no image");
     }
 }
 
@@ -628,7 +637,7 @@ fn the_mismatch_overlay_marks_exactly_the_pixels_the_report_counts() {
 }
 
 #[test]
-fn the_stack_shade_is_the_references_depth_and_refuses_what_it_cannot_draw() {
+fn the_stack_shade_is_the_references_depth() {
     let dir = tempfile::tempdir().unwrap();
     let base = [
         "--backend",
@@ -643,35 +652,4 @@ fn the_stack_shade_is_the_references_depth_and_refuses_what_it_cannot_draw() {
     assert_eq!(shade["counter"], "stack");
     assert_eq!(shade["max"], r.json["stack_depth"]["max"]);
     assert!(shade["max"].as_u64().unwrap() <= r.json["stack_depth"]["bound"].as_u64().unwrap());
-    let out = dir.path().join("x.png");
-    for (args, says) in [
-        (
-            &["--shade", "stack", "--bvh-width", "4"][..],
-            "--bvh-width 2",
-        ),
-        (
-            &["--shade", "nodes", "--rays", "ao"][..],
-            "traces a ray set",
-        ),
-    ] {
-        let o = lalo()
-            .args([
-                "render",
-                "--backend",
-                "native",
-                "--scene",
-                "builtin:cornell",
-                "--size",
-                "8x6",
-            ])
-            .args(args)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert_eq!(o.status.code(), Some(1), "{args:?}");
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains(says), "{args:?}: {err}");
-    }
-    assert!(!out.exists(), "a refused shade writes no image");
 }
