@@ -187,6 +187,10 @@ pub struct RenderArgs {
     /// Add the CPU peers (bvh, obvhs BVH2 and CWBVH, lalo's f64 reference).
     #[arg(long)]
     pub peers: bool,
+    /// Write each kernel row's heatmaps into DIR, as `lalo render --shade` draws them: nodes visited,
+    /// restarts (a short stack) and the mismatch overlay against the f64 reference, named after the row.
+    #[arg(long, value_name = "DIR")]
+    pub heatmaps: Option<std::path::PathBuf>,
     /// BVH builders: median, sah, obvhs (its PLOC tree), comma-separated.
     #[arg(long, default_value = "median", value_delimiter = ',',
           value_parser = Choice::<BuilderArg>::new("BVH builder"))]
@@ -513,6 +517,7 @@ fn run_render(a: &RenderArgs) -> Result<()> {
         load: lalo_raytrace::LoadOptions {
             max_dropped_fraction: a.max_dropped,
         },
+        heatmaps: a.heatmaps.clone(),
     };
     let pb = ProgressBar::new_spinner();
     pb.enable_steady_tick(Duration::from_millis(200));

@@ -86,6 +86,9 @@ pub struct RenderSweep {
     pub ray_orders: Vec<RayOrder>,
     /// How scene files load (the most triangles a load may drop as degenerate).
     pub load: lalo_raytrace::LoadOptions,
+    /// Where to write each kernel row's heatmaps (nodes visited, restarts for a short stack, and the
+    /// mismatch overlay), if anywhere.
+    pub heatmaps: Option<std::path::PathBuf>,
 }
 
 /// One lowering of a sweep's list: a named one, or the one `--approach auto` chooses for a cost target
@@ -453,6 +456,10 @@ pub fn sweep(cfg: &RenderSweep, progress: &mut dyn Progress) -> Result<Vec<Row>>
     if cfg.backends.contains(&Backend::CpuRef) {
         bail!("the f64 reference runs no kernel; it is the peer `lalo-ref`");
     }
+    if let Some(dir) = &cfg.heatmaps {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--heatmaps {}: cannot create the folder", dir.display()))?;
+    }
     let builders = cfg
         .builders
         .iter()
@@ -648,11 +655,18 @@ fn configuration(
                 .target()
                 .is_some_and(|t| t.info().device == Device::Cpu);
             let threads = cpu.then(rayon::current_num_threads);
-            Row {
+            let mut row = Row {
                 robust_choice: robust.label.clone(),
                 chosen_by,
                 ..Row::from_report(&o.report, bound, cfg.repeat, threads)
+            };
+            if let Some(dir) = &cfg.heatmaps {
+                if let Err(e) = write_heatmaps(dir, &row, &o, prep.scene) {
+                    row.status = "error".into();
+                    row.error = format!("{e:#}").lines().next().unwrap_or("").to_string();
+                }
             }
+            row
         }
         Err(e) => Row {
             robust_choice: robust.label.clone(),
@@ -673,6 +687,75 @@ fn configuration(
             ..prep.base(cfg.size)
         },
     }
+}
+
+/// The file stem of a row's heatmaps: its configuration, one field after another.
+pub fn heatmap_stem(row: &Row) -> String {
+    let scene = match row.scene.strip_prefix("builtin:") {
+        Some(name) => name.to_string(),
+        None => std::path::Path::new(&row.scene)
+            .file_stem()
+            .map_or(row.scene.clone(), |s| s.to_string_lossy().into_owned()),
+    };
+    let lowering = if row.variant.is_empty() {
+        row.approach.clone()
+    } else {
+        format!("{}-{}", row.approach, row.variant)
+    };
+    let rays = row.rays.as_ref().map_or("primary", |r| r.kind.as_str());
+    let stem = format!(
+        "{scene}_{}_{}_{}_{}_{lowering}_{}_{}_{rays}",
+        row.bvh_builder,
+        row.traversal,
+        row.stack_element,
+        row.stack_size.map_or("-".to_string(), |n| n.to_string()),
+        row.backend,
+        row.robust_choice,
+    );
+    stem.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "_-".contains(c) {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect()
+}
+
+/// Writes `STEM_nodes.png` (and `STEM_restarts.png` for a short stack) and `STEM_mismatch.png` of a
+/// kernel row into `dir`, as `lalo render --shade` draws them; a ray set has no per-pixel counters, and
+/// gets the mismatch overlay only.
+fn write_heatmaps(
+    dir: &std::path::Path,
+    row: &Row,
+    o: &pipeline::RenderOutcome,
+    scene: &lalo_raytrace::Scene,
+) -> Result<()> {
+    use lalo_raytrace::heatmap;
+    use lalo_raytrace::reference::write_png;
+    let stem = heatmap_stem(row);
+    let (w, h) = (o.report.width, o.report.height);
+    if let Some((visits, restarts)) = &o.counters {
+        let mut maps = vec![("nodes", visits)];
+        if row.traversal == Traversal::ShortStack.name() {
+            maps.push(("restarts", restarts));
+        }
+        for (name, values) in maps {
+            let m = heatmap::heatmap(values, w, h)?;
+            write_png(
+                &dir.join(format!("{stem}_{name}.png")),
+                m.width,
+                m.height,
+                &m.rgba,
+            )?;
+        }
+    }
+    if let Some(reference) = &o.reference_pixels {
+        let (rgba, _) = heatmap::mismatch_overlay(scene, &o.rgba, &reference.ids, &o.ids)?;
+        write_png(&dir.join(format!("{stem}_mismatch.png")), w, h, &rgba)?;
+    }
+    Ok(())
 }
 
 /// The row of one peer on the prepared scene's camera rays.

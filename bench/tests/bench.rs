@@ -340,6 +340,7 @@ fn tiny_sweep(stacks: Vec<StackSize>) -> RenderSweep {
         rays: vec![render::RayKind::Primary],
         ray_orders: vec![render::RayOrder::Coherent],
         load: lalo_raytrace::LoadOptions::default(),
+        heatmaps: None,
     }
 }
 
@@ -945,4 +946,44 @@ fn the_render_columns_come_from_one_definition() {
     for c in render::SIMT_COLUMNS.iter() {
         assert!(render::EXTRA_COLUMNS.contains(c), "{c}");
     }
+}
+
+#[test]
+fn heatmaps_are_written_for_every_kernel_row_as_lalo_render_draws_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny_sweep(vec![StackSize::Fixed(2)]);
+    cfg.traversals = vec![render::Traversal::Stack, render::Traversal::ShortStack];
+    cfg.heatmaps = Some(dir.path().join("maps"));
+    let rows = render::sweep(&cfg, &mut Quiet).unwrap();
+    assert_eq!(rows.len(), 2);
+    for row in &rows {
+        assert_eq!(row.status, "ok", "{}", row.error);
+        let stem = render::heatmap_stem(row);
+        assert!(stem.starts_with("cornell_median_"), "{stem}");
+        let short = row.traversal == "short-stack";
+        for (name, want) in [("nodes", true), ("restarts", short), ("mismatch", true)] {
+            let path = dir.path().join("maps").join(format!("{stem}_{name}.png"));
+            assert_eq!(path.exists(), want, "{}", path.display());
+        }
+    }
+    // The nodes heatmap of the short-stack row is the one of the same render's counters.
+    let short = rows.iter().find(|r| r.traversal == "short-stack").unwrap();
+    let mut want = tiny_render(StackSize::Fixed(2));
+    want.traversal = render::Traversal::ShortStack;
+    let out = pipeline::render_with(&want, &mut |_| {}).unwrap();
+    let (visits, _) = out.counters.expect("the interpreter's counters");
+    let map = lalo_raytrace::heatmap::heatmap(&visits, 12, 9).unwrap();
+    let path = dir
+        .path()
+        .join("maps")
+        .join(format!("{}_nodes.png", render::heatmap_stem(short)));
+    let file = std::fs::File::open(&path).unwrap();
+    let mut dec = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; dec.output_buffer_size()];
+    let info = dec.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (map.width, map.height));
+    buf.truncate(info.buffer_size());
+    assert_eq!(buf, map.rgba);
 }
