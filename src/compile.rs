@@ -24,7 +24,7 @@ pub struct CompileArgs {
     /// `--kernel raytrace`: the scene whose BVH sizes the stack (`builtin:NAME` or an .obj/.ply file).
     #[arg(long, default_value = "builtin:study")]
     scene: String,
-    /// `--kernel raytrace`: the BVH builder, median or sah.
+    /// `--kernel raytrace`: the BVH builder, median, sah or obvhs.
     #[arg(long, default_value = "median", value_parser = Choice::<BuilderArg>::new("BVH builder"))]
     builder: BuilderArg,
     /// `--kernel raytrace`: stack entries, `auto` (the BVH's exact bound) or N.

@@ -4,13 +4,13 @@
 //! are [`SceneArgs`], which converts them into a [`RenderConfig`]. This module adds the render's own flags,
 //! shows progress on a terminal, writes the outputs and prints the [`Summary`].
 
+mod shade;
 mod summary;
 
 use anyhow::{bail, Context, Result};
 use lalo_cli::{
     parse_repeat, BoundsArg, Choice, FlagParser, SceneArgs, ShadeArg, SimtRegistersArg,
 };
-use lalo_raytrace::heatmap::{self, Shade};
 use lalo_raytrace::pipeline::{self, Backend, RenderConfig, RobustChoice, Robustness};
 use lalo_raytrace::robust::Feature;
 use std::io::IsTerminal;
@@ -124,34 +124,10 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             eprintln!("[{:6.1} s] {step}", started.elapsed().as_secs_f64());
         }
     };
-    let shade = args.shade.shade();
-    check_shade(shade, &cfg)?;
+    let shown = args.shade.shade();
+    shade::check(shown, &cfg)?;
     let mut out = pipeline::render_with(&cfg, &mut progress)?;
-    match shade {
-        Shade::Normal => out.write_png(&args.out)?,
-        Shade::Mismatch => {
-            let reference = reference_pixels(&out, shade)?;
-            let (scene, _) = lalo_raytrace::Scene::load_with(&cfg.scene, &cfg.load)?;
-            let (rgba, marked) =
-                heatmap::mismatch_overlay(&scene, &out.rgba, &reference.ids, &out.ids)?;
-            let (w, h) = (out.report.width, out.report.height);
-            lalo_raytrace::reference::write_png(&args.out, w, h, &rgba)?;
-            out.report.shade = Some(pipeline::ShadeReport {
-                counter: shade.name(),
-                stats: None,
-                marked: Some(marked),
-            });
-        }
-        _ => {
-            let map = shaded(&out, shade, &args.scene.backend.0)?;
-            lalo_raytrace::reference::write_png(&args.out, map.width, map.height, &map.rgba)?;
-            out.report.shade = Some(pipeline::ShadeReport {
-                counter: shade.name(),
-                stats: Some(map.stats),
-                marked: None,
-            });
-        }
-    }
+    shade::write(&mut out, shown, &cfg, &args.out)?;
     if let Some(path) = &args.report {
         std::fs::write(path, out.report.to_json())
             .with_context(|| format!("{}: cannot write the report", path.display()))?;
@@ -172,61 +148,4 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
     eprint!("{}", summary.warnings());
     Ok(())
-}
-
-/// Refuses, before the render, a shade the configuration cannot draw.
-fn check_shade(shade: Shade, cfg: &RenderConfig) -> Result<()> {
-    if shade == Shade::Normal {
-        return Ok(());
-    }
-    if cfg.traces_ray_set() {
-        bail!(
-            "--shade {}: heatmaps are of the camera's rays; --rays {} traces a ray set (no pixel per ray)",
-            shade.name(),
-            cfg.rays
-        );
-    }
-    if shade == Shade::Stack && (cfg.builder.is_none() || cfg.bvh_width != 2) {
-        bail!(
-            "--shade stack: the f64 reference walks the binary BVH; it needs a BVH (no --brute-force) and \
-             --bvh-width 2"
-        );
-    }
-    Ok(())
-}
-
-/// The f64 reference's pixels of `out` (the shade asked for them).
-fn reference_pixels(
-    out: &pipeline::RenderOutcome,
-    shade: Shade,
-) -> Result<&pipeline::ReferencePixels> {
-    out.reference_pixels.as_ref().with_context(|| {
-        format!(
-            "--shade {}: the render has no f64 reference pixels",
-            shade.name()
-        )
-    })
-}
-
-/// The heatmap of `shade`'s counter in `out`, or why the render has none.
-fn shaded(
-    out: &pipeline::RenderOutcome,
-    shade: Shade,
-    backend: &Backend,
-) -> Result<heatmap::Heatmap> {
-    if shade == Shade::Stack {
-        let reference = reference_pixels(out, shade)?;
-        return heatmap::heatmap(&reference.stack_depth, out.report.width, out.report.height);
-    }
-    let values = match (shade, &out.counters) {
-        (Shade::Nodes, Some((visits, _))) => visits,
-        (Shade::Restarts, Some((_, restarts))) => restarts,
-        _ => bail!(
-            "--shade {}: --backend {} leaves no per-pixel counters; the kernel's backends (interp, native, \
-             wgsl, spv, simt) write them for the camera's rays (not for --rays other than primary)",
-            shade.name(),
-            backend.name()
-        ),
-    };
-    heatmap::heatmap(values, out.report.width, out.report.height)
 }

@@ -782,7 +782,7 @@ fn single_render_and_sweep_flags_name_the_bad_value() {
         (&["--backend", "metal"], "unknown backend `metal`"),
         (
             &["--builder", "kd"],
-            "unknown BVH builder `kd`: median or sah",
+            "unknown BVH builder `kd`: median, sah or obvhs",
         ),
     ];
     for command in ["render", "view"] {

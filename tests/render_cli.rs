@@ -465,7 +465,7 @@ fn errors_are_clear_and_exit_1() {
         ),
         (
             vec!["--builder", "kd"],
-            "unknown BVH builder `kd`: median or sah",
+            "unknown BVH builder `kd`: median, sah or obvhs",
         ),
         (vec!["--variant", "binary"], "--variant needs --approach"),
         (vec!["--brute-force"], "cpu-ref"),

@@ -116,7 +116,7 @@ pub(super) fn reference_pass(
 ) -> Result<RayPass> {
     let Some(bvh) = bvh else {
         bail!(
-            "brute force traces camera rays only; --rays {} needs a BVH (--bvh median or sah)",
+            "brute force traces camera rays only; --rays {} needs a BVH (--builder median, sah or obvhs)",
             set.kind
         );
     };
