@@ -345,6 +345,41 @@ mod tests {
     }
 
     #[test]
+    fn a_tie_is_two_triangles_sharing_an_edge() {
+        // Triangles 0 and 1 share the edge (1, 2); triangle 2 touches them at a vertex only.
+        let positions = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [2.0, 1.0, 0.0],
+            [2.0, 2.0, 0.0],
+        ];
+        let faces = vec![[0, 1, 2], [1, 3, 2], [3, 4, 5]];
+        let (scene, _) = Scene::from_mesh("tie", positions, faces).unwrap();
+        assert_eq!(classify(&scene, 0, 0), None);
+        assert_eq!(classify(&scene, 0, 1), Some(PixelError::Tie));
+        assert_eq!(classify(&scene, 1, 2), Some(PixelError::Mismatch));
+        assert_eq!(classify(&scene, 0, MISS), Some(PixelError::Hole));
+        assert_eq!(classify(&scene, MISS, 0), Some(PixelError::Mismatch));
+        let rgba = vec![9u8; 4 * 4];
+        let (out, marked) =
+            mismatch_overlay(&scene, &rgba, &[0, 0, 1, 2], &[0, 1, MISS, 2]).unwrap();
+        assert_eq!(
+            marked,
+            Marked {
+                ties: 1,
+                mismatches: 0,
+                holes: 1
+            }
+        );
+        assert_eq!(out[..4], [9; 4]);
+        assert_eq!(out[4..7], PixelError::Tie.rgb());
+        assert_eq!(out[8..11], PixelError::Hole.rgb());
+        assert_eq!(out[12..], [9; 4]);
+    }
+
+    #[test]
     fn shades_round_trip_their_names() {
         for s in Shade::ALL {
             assert_eq!(Shade::from_name(s.name()), Some(s));
