@@ -31,11 +31,12 @@ pub struct RenderArgs {
     #[arg(long)]
     report: Option<PathBuf>,
     /// What the PNG shows: `normal` (the shaded image); a heatmap (viridis, the legend and the range below
-    /// the image) of a per-pixel counter: the kernel's `nodes` (nodes visited) or `restarts` (short-stack
-    /// restarts), or `stack` (the deepest stack the f64 reference's walk reached); or `mismatch`: the image
-    /// with the pixels whose triangle differs from the f64 reference's marked (blue: a tie along an edge the
-    /// two triangles share, red: another mismatch, magenta: a hole). Of the camera's rays; `stack` and
-    /// `mismatch` imply `--reference`.
+    /// the image) of a per-pixel counter: the instrumented kernel's `nodes` (nodes visited), `triangles`
+    /// (triangles tested) or `restarts` (short-stack restarts), `stack` (the deepest stack the f64
+    /// reference's walk reached) or `simt-efficiency` (the active-lane percentage of the pixel's warp under
+    /// the SIMT model, `--backend simt`); or `mismatch`: the image with the pixels whose triangle differs
+    /// from the f64 reference's marked (blue: a tie along an edge the two triangles share, red: another
+    /// mismatch, magenta: a hole). Of the camera's rays; `stack` and `mismatch` imply `--reference`.
     #[arg(long, default_value = "normal", value_parser = Choice::<ShadeArg>::new("shade"))]
     shade: ShadeArg,
     /// Timed runs; GPU backends make one untimed warm-up run first.
@@ -70,6 +71,10 @@ pub struct RenderArgs {
     /// Invert direction components as they are (no safe inverse).
     #[arg(long)]
     no_safe_inverse: bool,
+    /// Skip the instrumented kernel's untimed run: no per-ray counters (nodes visited, triangles tested,
+    /// restarts; the report's are null) and no counter shades. The timed kernel never has them.
+    #[arg(long)]
+    no_counters: bool,
 }
 
 /// The configuration the flags describe.
@@ -87,6 +92,7 @@ fn config(args: &RenderArgs) -> Result<RenderConfig> {
     cfg.warp_width = args.warp_width;
     cfg.simt_registers = args.simt_registers.0;
     cfg.robustness = robust_choice(args);
+    cfg.counters = !args.no_counters;
     lalo_cli::auto::choose_walk(&args.scene.approach, &mut cfg)?;
     Ok(cfg)
 }

@@ -551,6 +551,38 @@ fn shade_draws_a_counters_heatmap_above_its_legend_and_normal_is_the_image() {
         "{}",
         nodes.stdout
     );
+    // The counters come from the instrumented kernel, run beside the timed one with equal outputs.
+    let counted = &nodes.json["counters"];
+    assert_eq!(
+        counted["compiled_in"],
+        serde_json::json!(["visits", "triangle_tests", "restarts"])
+    );
+    assert_eq!(counted["timed_checksum"], counted["instrumented_checksum"]);
+    assert!(
+        nodes.stdout.contains("triangles tested"),
+        "{}",
+        nodes.stdout
+    );
+    let tris = render(&dir, &[&base[..], &["--shade", "triangles"]].concat());
+    assert_eq!(tris.json["shade"]["counter"], "triangles");
+    assert!(
+        f(&tris.json["shade"]["max"]) > max,
+        "more triangles than nodes somewhere"
+    );
+    let lean = render(&dir, &[&base[..], &["--no-counters"]].concat());
+    assert!(lean.json["counters"].is_null() && lean.json["nodes_visited_per_ray"].is_null());
+    assert_eq!(lean.json["hit_checksum"], plain.json["hit_checksum"]);
+    assert_eq!(png_pixels(&png).1, image, "--no-counters: the same image");
+    let simt = ["--backend", "simt", "--shade", "simt-efficiency"];
+    let eff = render(&dir, &[&base[2..], &simt[..]].concat());
+    let shade = &eff.json["shade"];
+    assert_eq!(shade["counter"], "simt-efficiency");
+    let (lo, hi) = (f(&shade["min"]), f(&shade["max"]));
+    let overall = 100.0 * f(&eff.json["simt"]["efficiency"]);
+    assert!(
+        lo <= overall.ceil() && overall.floor() <= hi && hi <= 100.0,
+        "{shade} {overall}"
+    );
 }
 
 #[test]
@@ -570,6 +602,14 @@ fn a_shade_the_render_cannot_draw_is_an_error_and_writes_nothing() {
         (
             &["--shade", "nodes", "--rays", "ao"][..],
             "traces a ray set",
+        ),
+        (
+            &["--shade", "triangles", "--no-counters"][..],
+            "--no-counters leaves out the instrumented kernel",
+        ),
+        (
+            &["--shade", "simt-efficiency", "--backend", "native"][..],
+            "give --backend simt",
         ),
     ] {
         let o = lalo()

@@ -152,6 +152,49 @@ fn a_loop_where_lanes_leave_early_loses_efficiency() {
     assert!(c.efficiency() < 0.8, "{}", c.efficiency());
 }
 
+/// Each invocation gets its own warp's efficiency: lane `x` loops `x` times, counted by hand per warp.
+#[test]
+fn each_invocation_gets_its_warps_efficiency() {
+    let k = kernel(
+        "kernel k dims(1) { output o: u32; let x = global_id.x; \
+         while s = 0u { lt(s, x) } do { add(s, 1u) } }",
+    );
+    let inputs = Inputs {
+        grid: (80, 1),
+        params: vec![],
+        buffers: vec![],
+    };
+    let run = simt_run(&k, &inputs, &SimtOptions::default());
+    assert_eq!(run.warp_efficiency.len(), 80);
+    // Warps of 32 lanes; the third holds x = 64..79 and 16 lanes past the grid, which take the entry's
+    // `return`, one more instruction.
+    for warp in 0..3u64 {
+        let xs: Vec<u64> = (warp * 32..(warp * 32 + 32).min(80)).collect();
+        let last = *xs.iter().max().unwrap();
+        let n = xs.len() as u64;
+        // The entry (all 32 lanes), the return (the lanes past the grid, if any) and the output.
+        let past = 32 - n;
+        let (mut instructions, mut lanes) =
+            (ENTRY + u64::from(past > 0) + 1, ENTRY * 32 + past + n);
+        for t in 0..=last {
+            instructions += 2;
+            lanes += 2 * xs.iter().filter(|&&x| t <= x).count() as u64;
+            let in_body = xs.iter().filter(|&&x| t < x).count() as u64;
+            if in_body > 0 {
+                instructions += 1;
+                lanes += in_body;
+            }
+        }
+        let want = lanes as f64 / (instructions * 32) as f64;
+        for &x in &xs {
+            let got = f64::from(run.warp_efficiency[x as usize]);
+            assert!((got - want).abs() < 1e-6, "x = {x}: {got}, by hand {want}");
+        }
+    }
+    // Warp 1's lanes loop together 32 times before the first leaves: better than warp 0's.
+    assert!(run.warp_efficiency[40] > run.warp_efficiency[0]);
+}
+
 /// A grid that ends inside a warp leaves lanes idle from the start.
 #[test]
 fn lanes_past_the_grid_return_at_the_entry() {

@@ -194,6 +194,8 @@ pub struct Row {
     pub overflow_pixels: Option<usize>,
     /// Mean BVH nodes visited per ray.
     pub nodes_visited_per_ray: Option<f64>,
+    /// Mean triangles tested per ray.
+    pub triangles_tested_per_ray: Option<f64>,
     /// Mean restarts from the root per ray.
     pub restarts_per_ray: Option<f64>,
     /// FNV-1a of the per-pixel ids.
@@ -268,6 +270,7 @@ impl Row {
             threads,
             overflow_pixels: Some(r.overflow_pixels),
             nodes_visited_per_ray: r.nodes_visited_per_ray,
+            triangles_tested_per_ray: r.triangles_tested_per_ray,
             restarts_per_ray: r.restarts_per_ray,
             hit_checksum: Some(r.hit_checksum),
             reference_mismatch_pixels: reference.map(|c| c.mismatch_pixels),
@@ -323,6 +326,7 @@ impl Row {
             csv::int(self.threads),
             csv::int(self.overflow_pixels),
             csv::float(self.nodes_visited_per_ray),
+            csv::float(self.triangles_tested_per_ray),
             csv::float(self.restarts_per_ray),
             csv::int(self.hit_checksum),
             csv::int(self.reference_mismatch_pixels),
@@ -633,6 +637,7 @@ fn configuration(
         bvh_width: width,
         rays,
         ray_order,
+        counters: true,
     };
     let shared = Shared {
         bvh: Some(&prep.bvh),
@@ -723,7 +728,7 @@ pub fn heatmap_stem(row: &Row) -> String {
         .collect()
 }
 
-/// Writes `STEM_nodes.png` (and `STEM_restarts.png` for a short stack) and `STEM_mismatch.png` of a
+/// Writes `STEM_nodes.png`, `STEM_triangles.png` (and `STEM_restarts.png` for a short stack) and `STEM_mismatch.png` of a
 /// kernel row into `dir`, as `lalo render --shade` draws them; a ray set has no per-pixel counters, and
 /// gets the mismatch overlay only.
 fn write_heatmaps(
@@ -736,10 +741,10 @@ fn write_heatmaps(
     use lalo_raytrace::reference::write_png;
     let stem = heatmap_stem(row);
     let (w, h) = (o.report.width, o.report.height);
-    if let Some((visits, restarts)) = &o.counters {
-        let mut maps = vec![("nodes", visits)];
+    if let Some(c) = &o.counters {
+        let mut maps = vec![("nodes", &c.visits), ("triangles", &c.triangles)];
         if row.traversal == Traversal::ShortStack.name() {
-            maps.push(("restarts", restarts));
+            maps.push(("restarts", &c.restarts));
         }
         for (name, values) in maps {
             let m = heatmap::heatmap(values, w, h)?;

@@ -43,6 +43,7 @@ pub const HEAD: &[&str] = &[
     "threads",
     "overflow_pixels",
     "nodes_visited_per_ray",
+    "triangles_tested_per_ray",
     "restarts_per_ray",
     "hit_checksum",
     "reference_mismatch_pixels",

@@ -961,7 +961,12 @@ fn heatmaps_are_written_for_every_kernel_row_as_lalo_render_draws_them() {
         let stem = render::heatmap_stem(row);
         assert!(stem.starts_with("cornell_median_"), "{stem}");
         let short = row.traversal == "short-stack";
-        for (name, want) in [("nodes", true), ("restarts", short), ("mismatch", true)] {
+        for (name, want) in [
+            ("nodes", true),
+            ("triangles", true),
+            ("restarts", short),
+            ("mismatch", true),
+        ] {
             let path = dir.path().join("maps").join(format!("{stem}_{name}.png"));
             assert_eq!(path.exists(), want, "{}", path.display());
         }
@@ -971,8 +976,8 @@ fn heatmaps_are_written_for_every_kernel_row_as_lalo_render_draws_them() {
     let mut want = tiny_render(StackSize::Fixed(2));
     want.traversal = render::Traversal::ShortStack;
     let out = pipeline::render_with(&want, &mut |_| {}).unwrap();
-    let (visits, _) = out.counters.expect("the interpreter's counters");
-    let map = lalo_raytrace::heatmap::heatmap(&visits, 12, 9).unwrap();
+    let counters = out.counters.expect("the interpreter's counters");
+    let map = lalo_raytrace::heatmap::heatmap(&counters.visits, 12, 9).unwrap();
     let path = dir
         .path()
         .join("maps")

@@ -223,12 +223,16 @@ pub enum ShadeArg {
     Normal,
     /// Nodes visited per pixel.
     Nodes,
+    /// Triangles tested per pixel.
+    Triangles,
     /// Short-stack restarts per pixel.
     Restarts,
     /// The deepest stack the f64 reference's walk reached per pixel.
     Stack,
     /// The image with the pixels whose triangle differs from the f64 reference's marked.
     Mismatch,
+    /// The active-lane fraction (percent) of each pixel's warp under the SIMT model (--backend simt).
+    SimtEfficiency,
 }
 
 impl ShadeArg {
@@ -238,9 +242,11 @@ impl ShadeArg {
         match self {
             ShadeArg::Normal => Shade::Normal,
             ShadeArg::Nodes => Shade::Nodes,
+            ShadeArg::Triangles => Shade::Triangles,
             ShadeArg::Restarts => Shade::Restarts,
             ShadeArg::Stack => Shade::Stack,
             ShadeArg::Mismatch => Shade::Mismatch,
+            ShadeArg::SimtEfficiency => Shade::SimtEfficiency,
         }
     }
 }

@@ -17,6 +17,8 @@ pub enum Shade {
     /// Nodes the kernel visited per pixel (internal nodes whose children it tested, leaves whose triangles
     /// it tested).
     Nodes,
+    /// Triangles the kernel tested per pixel.
+    Triangles,
     /// Short-stack restarts per pixel.
     Restarts,
     /// The deepest stack the f64 reference's walk of the pixel's ray reached, in the kernel's push order
@@ -24,16 +26,20 @@ pub enum Shade {
     Stack,
     /// The shaded image with the pixels whose triangle differs from the f64 reference's marked.
     Mismatch,
+    /// The active-lane fraction, in percent, of the pixel's warp under the SIMT model (backend `simt`).
+    SimtEfficiency,
 }
 
 impl Shade {
     /// Every shade, in the order of the command line's list.
-    pub const ALL: [Shade; 5] = [
+    pub const ALL: [Shade; 7] = [
         Shade::Normal,
         Shade::Nodes,
+        Shade::Triangles,
         Shade::Restarts,
         Shade::Stack,
         Shade::Mismatch,
+        Shade::SimtEfficiency,
     ];
 
     /// The shade's name on the command line.
@@ -41,9 +47,26 @@ impl Shade {
         match self {
             Shade::Normal => "normal",
             Shade::Nodes => "nodes",
+            Shade::Triangles => "triangles",
             Shade::Restarts => "restarts",
             Shade::Stack => "stack",
             Shade::Mismatch => "mismatch",
+            Shade::SimtEfficiency => "simt-efficiency",
+        }
+    }
+
+    /// Whether it draws one of the instrumented kernel's counters.
+    pub const fn is_counter(self) -> bool {
+        matches!(self, Shade::Nodes | Shade::Triangles | Shade::Restarts)
+    }
+
+    /// The counter of `c` it draws, for a counter shade.
+    pub fn counter_of(self, c: &crate::kernel::PixelCounters) -> Option<&[u32]> {
+        match self {
+            Shade::Nodes => Some(&c.visits),
+            Shade::Triangles => Some(&c.triangles),
+            Shade::Restarts => Some(&c.restarts),
+            _ => None,
         }
     }
 
@@ -103,6 +126,14 @@ pub fn position(v: u32, stats: &CounterStats) -> f64 {
     f64::from(v.saturating_sub(stats.min)) / f64::from(stats.max - stats.min)
 }
 
+/// Fractions in `[0, 1]` as whole percentages, rounded to nearest.
+pub fn percent(fractions: &[f32]) -> Vec<u32> {
+    fractions
+        .iter()
+        .map(|&f| (f64::from(f.clamp(0.0, 1.0)) * 100.0).round() as u32)
+        .collect()
+}
+
 /// The counter's min, median and max.
 pub fn counter_stats(values: &[u32]) -> Option<CounterStats> {
     let mut sorted = values.to_vec();
@@ -114,8 +145,20 @@ pub fn counter_stats(values: &[u32]) -> Option<CounterStats> {
     })
 }
 
-/// The heatmap of `values`, one per pixel of a `width` x `height` image (top row first).
+/// The heatmap of `values`, one per pixel of a `width` x `height` image (top row first), coloured over
+/// their own range.
 pub fn heatmap(values: &[u32], width: u32, height: u32) -> Result<Heatmap> {
+    heatmap_over(values, width, height, None)
+}
+
+/// As [`heatmap`], coloured over `range` (`min`, `max`: the legend's ends) where given, e.g. 0 to 100
+/// for a percentage, so that two images compare by colour; values outside it take the end colours.
+pub fn heatmap_over(
+    values: &[u32],
+    width: u32,
+    height: u32,
+    range: Option<(u32, u32)>,
+) -> Result<Heatmap> {
     let (w, h) = (width as usize, height as usize);
     ensure!(
         values.len() == w * h && !values.is_empty(),
@@ -123,6 +166,14 @@ pub fn heatmap(values: &[u32], width: u32, height: u32) -> Result<Heatmap> {
         values.len()
     );
     let stats = counter_stats(values).expect("values is not empty");
+    let scale = match range {
+        Some((min, max)) => CounterStats {
+            min,
+            median: min,
+            max,
+        },
+        None => stats,
+    };
     let total_h = h + legend_height() as usize;
     let mut rgba = vec![0u8; w * total_h * 4];
     let mut put = |x: usize, y: usize, c: [u8; 3]| {
@@ -132,7 +183,7 @@ pub fn heatmap(values: &[u32], width: u32, height: u32) -> Result<Heatmap> {
         }
     };
     for (i, &v) in values.iter().enumerate() {
-        put(i % w, i / w, viridis(position(v, &stats)));
+        put(i % w, i / w, viridis(position(v, &scale)));
     }
     // The legend's background is black; the bar runs the colour map from left (min) to right (max).
     for y in h..total_h {
@@ -152,8 +203,8 @@ pub fn heatmap(values: &[u32], width: u32, height: u32) -> Result<Heatmap> {
         }
     }
     let digits_top = bar_top + BAR + GAP;
-    let min_text = stats.min.to_string();
-    let max_text = stats.max.to_string();
+    let min_text = scale.min.to_string();
+    let max_text = scale.max.to_string();
     // One pixel in from each edge; the max only where it does not run into the min.
     draw_text(&mut put, &min_text, 1, digits_top);
     let max_w = text_width(&max_text);

@@ -91,12 +91,25 @@ pub fn compare(reference: Pixels, candidate: Pixels) -> Result<Comparison> {
 
 /// FNV-1a (32-bit) of the per-pixel triangle ids as little-endian u32 (a miss is 0xFFFFFFFF).
 pub fn hit_checksum(ids: &[u32]) -> u32 {
+    fnv1a(ids.iter().flat_map(|id| id.to_le_bytes()))
+}
+
+/// FNV-1a (32-bit) of a kernel's outputs: per pixel its id, its distance's bits, its RGBA and its overflow
+/// flag, as little-endian words.
+pub fn outputs_checksum(ids: &[u32], depth: &[f64], rgba: &[u8], overflow: &[bool]) -> u32 {
+    let words = ids
+        .iter()
+        .copied()
+        .chain(depth.iter().map(|&t| (t as f32).to_bits()))
+        .chain(overflow.iter().map(|&o| u32::from(o)));
+    fnv1a(words.flat_map(u32::to_le_bytes).chain(rgba.iter().copied()))
+}
+
+fn fnv1a(bytes: impl Iterator<Item = u8>) -> u32 {
     let mut h: u32 = 0x811c_9dc5;
-    for id in ids {
-        for byte in id.to_le_bytes() {
-            h ^= u32::from(byte);
-            h = h.wrapping_mul(0x0100_0193);
-        }
+    for byte in bytes {
+        h ^= u32::from(byte);
+        h = h.wrapping_mul(0x0100_0193);
     }
     h
 }

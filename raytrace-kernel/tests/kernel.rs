@@ -86,6 +86,10 @@ fn kernel_verifies_in_every_configuration() {
         KernelConfig::new(1024),
     ];
     configs.extend(each_original_feature_off(robust));
+    configs.push(KernelConfig {
+        counters: true,
+        ..robust
+    });
     for cfg in configs {
         let k = traversal_kernel(&cfg).unwrap();
         let info = verify_kernel(&k, &VerifyOptions::default())
@@ -103,7 +107,7 @@ fn kernel_verifies_in_every_configuration() {
                 ("triangle_ids", Scalar::U32)
             ]
         );
-        common::assert_kernel_outputs(&k);
+        common::assert_kernel_outputs(&k, cfg.counters);
         // Exactly one stack vector type occurs: vec<u32, max(N, 1)>.
         let want = Type::Vec {
             elem: Scalar::U32,
@@ -146,6 +150,7 @@ fn decode_rejects_bad_outputs() {
             BufferData::from_u32(&[pack_rgba([1, 2, 3, 255]), pack_rgba(BACKGROUND)]),
             BufferData::from_u32(&[0, 1]),
             BufferData::from_u32(&[3, 0]),
+            BufferData::from_u32(&[9, 0]),
             BufferData::from_u32(&[1, 0]),
         ]
     };
@@ -157,10 +162,25 @@ fn decode_rejects_bad_outputs() {
         (f.overflow.as_slice(), f.overflow_pixels),
         ([false, true].as_slice(), 1)
     );
+    let c = f
+        .counters
+        .expect("seven outputs: the instrumented kernel's");
     assert_eq!(
-        (f.visits.as_slice(), f.restarts.as_slice()),
-        (&[3, 0][..], &[1, 0][..])
+        (
+            c.visits.as_slice(),
+            c.triangles.as_slice(),
+            c.restarts.as_slice()
+        ),
+        (&[3, 0][..], &[9, 0][..], &[1, 0][..])
     );
+    // The timed kernel's four outputs: the same frame, no counters.
+    let timed = decode(&ok()[..4]).unwrap();
+    assert_eq!((timed.ids, timed.rgba), (f.ids, f.rgba));
+    assert_eq!(timed.counters, None);
+    assert!(decode(&ok()[..5])
+        .unwrap_err()
+        .to_string()
+        .contains("got 5"));
     assert!(decode(&ok()[..3])
         .unwrap_err()
         .to_string()

@@ -43,9 +43,10 @@ fn every_lowering_renders_the_interpreters_frame_with_deterministic_counters() {
         assert!(s.sectors_per_ray.nodes > 0.0 && s.sectors_per_ray.triangles > 0.0);
         // Each output word is written coalesced: a warp is 4 rows of 8 lanes, each row one aligned sector
         // (W is a multiple of 8, and lanes past the image's last row write nothing), so each of the
-        // kernel's 6 outputs (id, t, rgba, overflow, visits, restarts) costs 1/8 sector per ray.
+        // timed kernel's 4 outputs (id, t, rgba, overflow: the counters are the instrumented kernel's)
+        // costs 1/8 sector per ray.
         let outputs = s.sectors_per_ray.outputs * 8.0;
-        assert_eq!(outputs, 6.0, "{a}: {s:?}");
+        assert_eq!(outputs, 4.0, "{a}: {s:?}");
         let (scratch, local) = (s.sectors_per_ray.scratch, s.sectors_per_ray.local);
         match a {
             Approach::GlobalStack(_) => assert!(scratch > 0.0 && local == 0.0, "{a}: {s:?}"),

@@ -53,7 +53,7 @@ fn every_traversal_builds_a_kernel_that_verifies() {
                 want.push("escapes");
             }
             assert_eq!(inputs, want, "{cfg:?}");
-            common::assert_kernel_outputs(&k);
+            common::assert_kernel_outputs(&k, cfg.counters);
             let vecs: std::collections::HashSet<Type> = k
                 .exprs
                 .iter()
@@ -170,10 +170,14 @@ impl On<'_> {
     }
 }
 
-/// Builds the kernel of `cfg`, lowers and simplifies it with `lowering`, and runs it on `on` over the
-/// case's inputs, every access unchecked (the interpreter fails on one out of range).
+/// Builds the instrumented kernel of `cfg`, lowers and simplifies it with `lowering`, and runs it on `on`
+/// over the case's inputs, every access unchecked (the interpreter fails on one out of range).
 fn run(case: &Case, cfg: &KernelConfig, lowering: Approach, on: On) -> KernelFrame {
-    let k = traversal_kernel(cfg).unwrap();
+    let cfg = KernelConfig {
+        counters: true,
+        ..*cfg
+    };
+    let k = traversal_kernel(&cfg).unwrap();
     let m = Module { kernels: vec![k] };
     let (m, _) = run_pipeline(
         &lowering.pipeline(BoundsPolicy::Restrict),
@@ -263,17 +267,21 @@ fn every_size_in(case: &Case, executors: &[On], sizes: &[u32]) {
                     .filter(|(a, b)| a != b)
                     .count();
                 assert_eq!(off, 0, "{what}: {off} pixels off the f64 reference");
+                let c = f
+                    .counters
+                    .as_ref()
+                    .expect("the instrumented kernel's counters");
                 assert!(
                     f.ids
                         .iter()
-                        .zip(&f.visits)
+                        .zip(&c.visits)
                         .all(|(&i, &v)| i == MISS || v > 0),
                     "{what}: a hit without a visit"
                 );
                 if cfg.traversal == Traversal::ShortStack {
-                    restarts.push((cfg.stack, mean(&f.restarts)));
+                    restarts.push((cfg.stack, mean(&c.restarts)));
                 } else {
-                    assert!(f.restarts.iter().all(|&r| r == 0), "{what}: restarted");
+                    assert!(c.restarts.iter().all(|&r| r == 0), "{what}: restarted");
                 }
             }
             // The ring saves restarts: a ring as deep as the bound never restarts, one of 1 does.

@@ -54,11 +54,24 @@ pub(super) fn check(shade: Shade, cfg: &RenderConfig) -> Result<()> {
             cfg.rays
         );
     }
-    if matches!(shade, Shade::Nodes | Shade::Restarts) && cfg.backend == Backend::CpuRef {
+    if shade.is_counter() && cfg.backend == Backend::CpuRef {
         bail!(
             "--shade {}: --backend cpu-ref leaves no per-pixel counters; the kernel's backends (interp, \
              native, wgsl, spv, simt) write them",
             shade.name()
+        );
+    }
+    if shade.is_counter() && !cfg.counters {
+        bail!(
+            "--shade {}: --no-counters leaves out the instrumented kernel that counts",
+            shade.name()
+        );
+    }
+    if shade == Shade::SimtEfficiency && cfg.backend.name() != "simt" {
+        bail!(
+            "--shade simt-efficiency: the active lanes per warp are the SIMT model's; give --backend simt \
+             (not {})",
+            cfg.backend.name()
         );
     }
     if shade == Shade::Stack && (cfg.builder.is_none() || cfg.bvh_width != 2) {
@@ -85,17 +98,22 @@ fn reference_pixels(
 
 /// The heatmap of `shade`'s counter in `out`, or why the render has none.
 fn heatmap_of(out: &pipeline::RenderOutcome, shade: Shade) -> Result<heatmap::Heatmap> {
+    let (w, h) = (out.report.width, out.report.height);
     if shade == Shade::Stack {
         let reference = reference_pixels(out, shade)?;
-        return heatmap::heatmap(&reference.stack_depth, out.report.width, out.report.height);
+        return heatmap::heatmap(&reference.stack_depth, w, h);
     }
-    let values = match (shade, &out.counters) {
-        (Shade::Nodes, Some((visits, _))) => visits,
-        (Shade::Restarts, Some((_, restarts))) => restarts,
-        _ => bail!(
+    if shade == Shade::SimtEfficiency {
+        let Some(e) = &out.warp_efficiency else {
+            bail!("--shade simt-efficiency: the render has no SIMT model run");
+        };
+        return heatmap::heatmap_over(&heatmap::percent(e), w, h, Some((0, 100)));
+    }
+    let Some(values) = out.counters.as_ref().and_then(|c| shade.counter_of(c)) else {
+        bail!(
             "--shade {}: the render has no per-pixel counters",
             shade.name()
-        ),
+        );
     };
-    heatmap::heatmap(values, out.report.width, out.report.height)
+    heatmap::heatmap(values, w, h)
 }

@@ -96,6 +96,26 @@ impl<'a> Summary<'a> {
         )
     }
 
+    /// The counters' line: per ray, from the instrumented kernel, whose outputs equal the timed kernel's.
+    fn counters(&self, f: &mut Formatter) -> fmt::Result {
+        let r = self.report;
+        let (Some(c), Some(nodes), Some(tris), Some(restarts)) = (
+            &r.counters,
+            r.nodes_visited_per_ray,
+            r.triangles_tested_per_ray,
+            r.restarts_per_ray,
+        ) else {
+            return Ok(());
+        };
+        writeln!(
+            f,
+            "counters: {nodes:.1} nodes visited, {tris:.1} triangles tested, {restarts:.2} restarts per ray \
+             (an instrumented kernel, run once untimed; its outputs equal the timed kernel's, checksum \
+             {:#010x})",
+            c.instrumented_checksum
+        )
+    }
+
     /// The robustness line: which features the kernel included and which it left out.
     fn robust(&self, f: &mut Formatter) -> fmt::Result {
         let robust = &self.report.robust;
@@ -140,6 +160,7 @@ impl Display for Summary<'_> {
             )?;
         }
         self.rays(f)?;
+        self.counters(f)?;
         self.simt(f)?;
         self.robust(f)
     }

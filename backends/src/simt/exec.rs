@@ -105,6 +105,8 @@ struct Warp<'p, 'a> {
     c: Counters,
     /// `(output, element, word)` of each output write.
     writes: Vec<(u32, u32, u32)>,
+    /// `(invocation, active-lane fraction of its warp)` of each invocation in the grid.
+    efficiency: Vec<(u32, f32)>,
     sectors: Vec<u64>,
     /// Whether this warp records its trace.
     tracing: bool,
@@ -119,13 +121,17 @@ struct Warp<'p, 'a> {
 /// The traces of a run, or why there are none.
 pub(super) type TraceResult = Result<Traces, String>;
 
-/// Runs the warps of the whole grid; returns the outputs, the summed counters and the traces.
+/// What [`run`] returns: the outputs, the summed counters, the traces, and each invocation's warp
+/// efficiency (row-major over the grid).
+pub(super) type Ran = (Vec<BufferData>, Counters, TraceResult, Vec<f32>);
+
+/// Runs the warps of the whole grid.
 pub(super) fn run(
     k: &Kernel,
     f: &Function,
     inputs: &Inputs,
     opts: &SimtOptions,
-) -> Result<(Vec<BufferData>, Counters, TraceResult), SimtError> {
+) -> Result<Ran, SimtError> {
     let width = opts.warp_width as usize;
     let mut voff = Vec::with_capacity(f.values.len());
     let mut vwords = 0;
@@ -224,11 +230,15 @@ pub(super) fn run(
         .collect();
     // In group order, so that the error reported is the first group's whatever the threads.
     let mut traces = Traces { warps: Vec::new() };
+    let mut efficiency = vec![1.0f32; total];
     for r in results {
-        let (c, writes, t) = r?;
+        let (c, writes, t, e) = r?;
         counters.add(&c);
         for (o, i, w) in writes {
             outputs[o as usize].words[i as usize] = w;
+        }
+        for (i, e) in e {
+            efficiency[i as usize] = e;
         }
         traces.warps.extend(t);
     }
@@ -241,12 +251,21 @@ pub(super) fn run(
     } else {
         Ok(traces)
     };
-    Ok((outputs, counters, traces))
+    Ok((outputs, counters, traces, efficiency))
 }
 
-/// Runs workgroups `range` (linear, x first) warp by warp.
-type GroupsResult = Result<(Counters, Vec<(u32, u32, u32)>, Vec<(u32, Vec<Access>)>), SimtError>;
+/// What [`run_groups`] returns: its counters, output writes, traces and invocations' warp efficiencies.
+type GroupsResult = Result<
+    (
+        Counters,
+        Vec<(u32, u32, u32)>,
+        Vec<(u32, Vec<Access>)>,
+        Vec<(u32, f32)>,
+    ),
+    SimtError,
+>;
 
+/// Runs workgroups `range` (linear, x first) warp by warp.
 fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> GroupsResult {
     let w = p.width;
     let mut warp = Warp {
@@ -264,6 +283,7 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
             ..Default::default()
         },
         writes: Vec::new(),
+        efficiency: Vec::new(),
         sectors: Vec::with_capacity(w),
         tracing: false,
         warp_index: 0,
@@ -300,7 +320,21 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
             warp.c.warps += 1;
             warp.warp_index = g as u64 * warps_per_group + j as u64;
             warp.tracing = p.trace && !p.trace_full.load(Ordering::Relaxed);
+            let before = (warp.c.instructions, warp.c.lane_instructions);
             warp.block(&p.f.body, mask, scratch)?;
+            let issued = warp.c.instructions - before.0;
+            let active = warp.c.lane_instructions - before.1;
+            let e = if issued == 0 {
+                1.0
+            } else {
+                (active as f64 / (issued as f64 * w as f64)) as f32
+            };
+            for l in lanes(mask) {
+                let (x, y) = warp.gid[l];
+                if x < p.grid.0 && y < p.grid.1 {
+                    warp.efficiency.push((y * p.grid.0 + x, e));
+                }
+            }
             if warp.tracing {
                 let t = std::mem::take(&mut warp.trace);
                 let before = p.traced.fetch_add(t.len() as u64, Ordering::Relaxed);
@@ -313,7 +347,7 @@ fn run_groups(p: &Plan, range: std::ops::Range<usize>, scratch: &mut [u32]) -> G
             }
         }
     }
-    Ok((warp.c, warp.writes, warp.traces))
+    Ok((warp.c, warp.writes, warp.traces, warp.efficiency))
 }
 
 /// The lanes of `mask`, lowest first.

@@ -232,6 +232,8 @@ pub struct SimtRun {
     pub profiles: Vec<ProfileRegisters>,
     /// Every warp's sector trace, or why there is none.
     pub traces: Result<trace::Traces, String>,
+    /// Each invocation's warp's [`Counters::efficiency`], row-major over the grid (x first).
+    pub warp_efficiency: Vec<f32>,
 }
 
 impl SimtRun {
@@ -326,7 +328,7 @@ pub fn run_kernel(k: &Kernel, inputs: &Inputs, opts: &SimtOptions) -> Result<Sim
     }
     let f = structured::build(k, opts.bounds)?;
     let registers = registers(&f);
-    let (outputs, counters, traces) = exec::run(k, &f, inputs, opts)?;
+    let (outputs, counters, traces, warp_efficiency) = exec::run(k, &f, inputs, opts)?;
     let profiles =
         calibrate::profile_registers(k, &f, opts.bounds, &registers, opts.registers, &counters);
     Ok(SimtRun {
@@ -335,5 +337,6 @@ pub fn run_kernel(k: &Kernel, inputs: &Inputs, opts: &SimtOptions) -> Result<Sim
         registers,
         profiles,
         traces,
+        warp_efficiency,
     })
 }

@@ -194,6 +194,9 @@ pub struct KernelConfig {
     /// Children per BVH node: 2 (the binary BVH) or 4 ([`crate::wide`], `stack` traversal with index
     /// entries: an entry is a child and its entry distance).
     pub bvh_width: u32,
+    /// Compile in the per-ray counters (nodes visited, triangles tested, restarts) and their outputs: the
+    /// instrumented kernel. The timed kernel leaves them out.
+    pub counters: bool,
 }
 
 impl KernelConfig {
@@ -213,6 +216,7 @@ impl KernelConfig {
             query: Query::Closest,
             stack_element: StackElement::Index,
             bvh_width: 2,
+            counters: false,
         }
     }
 
@@ -448,10 +452,30 @@ pub struct KernelFrame {
     pub overflow: Vec<bool>,
     /// Number of pixels that overflowed.
     pub overflow_pixels: usize,
-    /// BVH nodes the pixel's traversal visited.
+    /// The instrumented kernel's counters; `None` for the timed kernel.
+    pub counters: Option<PixelCounters>,
+}
+
+/// The per-pixel (or per-ray) counters of an instrumented kernel.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct PixelCounters {
+    /// BVH nodes the traversal visited.
     pub visits: Vec<u32>,
-    /// Times the pixel's traversal restarted from the root.
+    /// Triangles it tested.
+    pub triangles: Vec<u32>,
+    /// Times it restarted from the root.
     pub restarts: Vec<u32>,
+}
+
+impl PixelCounters {
+    /// The counters in `order` (an index into these per entry, e.g. a ray set's permutation).
+    pub fn gather(&self, order: impl Fn(&[u32]) -> Result<Vec<u32>>) -> Result<PixelCounters> {
+        Ok(PixelCounters {
+            visits: order(&self.visits)?,
+            triangles: order(&self.triangles)?,
+            restarts: order(&self.restarts)?,
+        })
+    }
 }
 
 impl KernelFrame {
@@ -461,24 +485,37 @@ impl KernelFrame {
     }
 }
 
-/// Reads the kernel's six output buffers (`id`, `t`, `rgba`, `overflow`, `visits`, `restarts`) into a
-/// frame.
+/// Reads the kernel's output buffers into a frame: `id`, `t`, `rgba`, `overflow`, and the instrumented
+/// kernel's `visits`, `triangle_tests`, `restarts`.
 pub fn decode(outputs: &[BufferData]) -> Result<KernelFrame> {
-    let [id, t, rgba, overflow, visits, restarts] = outputs else {
-        bail!(
-            "the raytrace kernel has 6 outputs (id, t, rgba, overflow, visits, restarts), got {} buffers",
+    let (id, t, rgba, overflow, counters) = match outputs {
+        [id, t, rgba, overflow] => (id, t, rgba, overflow, None),
+        [id, t, rgba, overflow, visits, triangles, restarts] => {
+            (id, t, rgba, overflow, Some([visits, triangles, restarts]))
+        }
+        _ => bail!(
+            "the raytrace kernel has 4 outputs (id, t, rgba, overflow), or 7 with the counters ({}), got {} \
+             buffers",
+            super::COUNTER_NAMES.join(", "),
             outputs.len()
-        );
+        ),
     };
     let n = id.len();
+    let counted = counters.iter().flat_map(|c| {
+        super::COUNTER_NAMES
+            .iter()
+            .zip(c)
+            .map(|(name, buf)| (*name, *buf, Scalar::U32))
+    });
     for (name, buf, elem) in [
         ("id", id, Scalar::U32),
         ("t", t, Scalar::F32),
         ("rgba", rgba, Scalar::U32),
         ("overflow", overflow, Scalar::U32),
-        ("visits", visits, Scalar::U32),
-        ("restarts", restarts, Scalar::U32),
-    ] {
+    ]
+    .into_iter()
+    .chain(counted)
+    {
         ensure!(
             buf.elem == elem,
             "output `{name}` holds {} elements, expected {elem}",
@@ -497,7 +534,10 @@ pub fn decode(outputs: &[BufferData]) -> Result<KernelFrame> {
         rgba: rgba.to_le_bytes(),
         overflow_pixels: overflow.iter().filter(|&&o| o).count(),
         overflow,
-        visits: visits.words.clone(),
-        restarts: restarts.words.clone(),
+        counters: counters.map(|[visits, triangles, restarts]| PixelCounters {
+            visits: visits.words.clone(),
+            triangles: triangles.words.clone(),
+            restarts: restarts.words.clone(),
+        }),
     })
 }

@@ -23,8 +23,12 @@
 //! | output | `t` | `f32` | hit distance along the direction, `+inf` for a miss (a buffer ray's `tmax`) |
 //! | output | `rgba` | `u32` | packed RGBA8 (R in the low byte); [`OVERFLOW_RGBA`] where the stack overflowed |
 //! | output | `overflow` | `u32` | 1 if a push found the stack full |
-//! | output | `visits` | `u32` | nodes visited: internal nodes whose children were tested, leaves whose triangles were |
-//! | output | `restarts` | `u32` | restarts from the root (`short-stack`; else 0) |
+//! | output | `visits` | `u32` | nodes visited: internal nodes whose children were tested, leaves whose triangles were (instrumented kernel only) |
+//! | output | `triangle_tests` | `u32` | triangles tested (instrumented kernel only) |
+//! | output | `restarts` | `u32` | restarts from the root (`short-stack`; else 0; instrumented kernel only) |
+//!
+//! The counters are compiled in only with [`KernelConfig::counters`] (the instrumented kernel); the timed
+//! kernel carries `()` in their place and has the first four outputs only (`counters.rs`).
 //!
 //! The ray is [`Camera::ray_with`] in f32; why it is exact and symmetric is in
 //! `docs/robustness.md#the-camera-ray`. Built for [`RaySource::Buffer`], the kernel declares no camera
@@ -82,6 +86,7 @@
 //! [`Bvh::triangle_ids`]: crate::bvh::Bvh::triangle_ids
 //! [`Bvh::escapes`]: crate::bvh::Bvh::escapes
 
+mod counters;
 mod host;
 mod intersect;
 pub mod node_record;
@@ -94,6 +99,8 @@ use anyhow::{ensure, Result};
 use lalo_ir::builder::{Buf, Ex, KernelBuilder};
 use lalo_ir::{Kernel, MAX_VEC_LEN};
 
+pub use counters::COUNTER_NAMES;
+pub use host::PixelCounters;
 pub use host::{
     camera_params, camera_params_at, decode, pack_rgba, scene_inputs, traversal_inputs,
     view_inputs, KernelConfig, KernelFrame, Query, RaySource, SceneBuffers, StackElement,
@@ -171,9 +178,12 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
     b.output::<u32>("id")
         .output::<f32>("t")
         .output::<u32>("rgba")
-        .output::<u32>("overflow")
-        .output::<u32>("visits")
-        .output::<u32>("restarts");
+        .output::<u32>("overflow");
+    if cfg.counters {
+        for name in COUNTER_NAMES {
+            b.output::<u32>(name);
+        }
+    }
 
     let (origin, dir, tmax) = match source {
         Source::Camera(cam) => {
@@ -189,14 +199,16 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
     ray.tmax = tmax;
     let hit = g.trace(&mut b, &ray);
     let rgba = g.shade(&mut b, &ray, hit.best_id, hit.best_slot, hit.overflow);
-    let out = b.tuple((
-        hit.best_id,
-        hit.best_t,
-        rgba,
-        hit.overflow,
-        hit.visits,
-        hit.restarts,
-    ));
+    let mut parts = vec![
+        hit.best_id.id(),
+        hit.best_t.id(),
+        rgba.id(),
+        hit.overflow.id(),
+    ];
+    if cfg.counters {
+        parts.extend(g.counts_of(&mut b, hit.counts).map(|c| c.id()));
+    }
+    let out = Ex::<()>::from_id(b.raw(lalo_ir::Expr::Tuple(parts)));
     Ok(b.finish(out))
 }
 

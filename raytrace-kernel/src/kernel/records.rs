@@ -48,7 +48,7 @@ lalo_ir::fields! {
         best_id: u32,
         best_slot: u32,
         overflow: u32,
-        visits: u32,
+        counts: super::counters::Counts,
     }
 }
 
@@ -103,7 +103,7 @@ impl Discipline for RecordStack {
             best_id: miss,
             best_slot: miss,
             overflow: zero,
-            visits: zero,
+            counts: t.counts_start(b),
         }
     }
 
@@ -237,8 +237,8 @@ impl Discipline for RecordStack {
         }
     }
 
-    fn counters(&self, b: &mut KernelBuilder, hit: &RecordWalk) -> (Ex<u32>, Ex<u32>) {
-        (hit.overflow, b.lit(0u32))
+    fn overflow(&self, _: &mut KernelBuilder, hit: &RecordWalk) -> Ex<u32> {
+        hit.overflow
     }
 
     fn kind(

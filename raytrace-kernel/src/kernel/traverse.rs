@@ -4,6 +4,7 @@
 
 use lalo_ir::builder::{Buf, DynVector, Ex, Fields, KernelBuilder};
 
+use super::counters::{Counter, Counts};
 use super::intersect::Hit;
 use super::records::RecordStack;
 use super::wide_walk::WideStack;
@@ -27,10 +28,8 @@ pub(super) struct Traced {
     pub(super) best_slot: Ex<u32>,
     /// 1 if the walk may have missed a hit (a lost push, a BVH too deep for the trail).
     pub(super) overflow: Ex<u32>,
-    /// Nodes visited: internal nodes whose children were tested, leaves whose triangles were.
-    pub(super) visits: Ex<u32>,
-    /// Restarts from the root (`short-stack` only).
-    pub(super) restarts: Ex<u32>,
+    /// The counters of an instrumented kernel (`()` in the timed one).
+    pub(super) counts: Ex<Counts>,
 }
 
 lalo_ir::fields! {
@@ -50,8 +49,8 @@ lalo_ir::fields! {
         pub(super) best_slot: u32,
         /// 1 once a push has found the stack full.
         pub(super) overflow: u32,
-        /// Nodes visited so far.
-        pub(super) visits: u32,
+        /// The counters so far.
+        pub(super) counts: Counts,
     }
 }
 
@@ -101,8 +100,7 @@ lalo_ir::fields! {
         best_id: u32,
         best_slot: u32,
         overflow: u32,
-        visits: u32,
-        restarts: u32,
+        counts: Counts,
     }
 }
 
@@ -114,7 +112,7 @@ lalo_ir::fields! {
         trail: u32,
         top: u32,
         count: u32,
-        restarts: u32,
+        counts: Counts,
     }
 }
 
@@ -125,7 +123,7 @@ lalo_ir::fields! {
         best_t: f32,
         best_id: u32,
         best_slot: u32,
-        visits: u32,
+        counts: Counts,
     }
 }
 
@@ -145,10 +143,10 @@ pub(super) trait WalkState: Fields {
     fn best(&self) -> Best;
     /// The state with `node` to visit next and closest hit `best`.
     fn with(self, node: Ex<u32>, best: Best) -> Self;
-    /// Nodes visited so far.
-    fn visits(&self) -> Ex<u32>;
-    /// The state with one more node visited.
-    fn visited(self, b: &mut KernelBuilder) -> Self;
+    /// The counters so far.
+    fn counts(&self) -> Ex<Counts>;
+    /// The state with counters `counts`.
+    fn with_counts(self, counts: Ex<Counts>) -> Self;
 }
 
 macro_rules! walk_state {
@@ -163,11 +161,11 @@ macro_rules! walk_state {
             fn with(self, node: Ex<u32>, best: super::traverse::Best) -> Self {
                 $state { node, best_t: best.t, best_id: best.id, best_slot: best.slot, ..self }
             }
-            fn visits(&self) -> Ex<u32> {
-                self.visits
+            fn counts(&self) -> Ex<super::counters::Counts> {
+                self.counts
             }
-            fn visited(self, b: &mut KernelBuilder) -> Self {
-                $state { visits: b.add_lit(self.visits, 1u32), ..self }
+            fn with_counts(self, counts: Ex<super::counters::Counts>) -> Self {
+                $state { counts, ..self }
             }
         }
     )*};
@@ -202,8 +200,8 @@ pub(super) trait Discipline {
         left: Ex<u32>,
         right: Ex<u32>,
     ) -> Self::State;
-    /// The overflow flag and the restart count of the final state.
-    fn counters(&self, b: &mut KernelBuilder, hit: &Self::State) -> (Ex<u32>, Ex<u32>);
+    /// The overflow flag of the final state.
+    fn overflow(&self, b: &mut KernelBuilder, hit: &Self::State) -> Ex<u32>;
     /// Words 6 and 7 of the node to visit, bound, and whether it is a leaf: read from the node buffer.
     fn kind(
         &self,
@@ -266,15 +264,14 @@ impl Tracer {
             |b, s| d.step(self, b, r, s),
         );
         let hit: D::State = b.bind_fields("hit", walk);
-        let (overflow, restarts) = d.counters(b, &hit);
+        let overflow = d.overflow(b, &hit);
         let best = hit.best();
         Traced {
             best_t: best.t,
             best_id: best.id,
             best_slot: best.slot,
             overflow,
-            visits: hit.visits(),
-            restarts,
+            counts: hit.counts(),
         }
     }
 
@@ -289,10 +286,14 @@ impl Tracer {
         after_leaf: impl FnOnce(&mut KernelBuilder, Best) -> Ex<u32>,
     ) -> StateTuple<D> {
         let (a, w7, is_leaf) = d.kind(self, b, &s);
-        let s = s.visited(b);
+        let counts = self.count_one(b, s.counts(), Counter::Visit);
+        let s = s.with_counts(counts);
         b.if_(
             is_leaf,
             |b| {
+                let tested = b.and_lit(w7, !LEAF_FLAG);
+                let counts = self.count(b, s.counts(), Counter::Triangle, tested);
+                let s = s.with_counts(counts);
                 let best = self.leaf(b, r, a, w7, s.best());
                 let next = after_leaf(b, best);
                 s.with(next, best).pack(b)
@@ -482,7 +483,7 @@ impl Discipline for FullStack {
             best_id: miss,
             best_slot: miss,
             overflow: zero,
-            visits: zero,
+            counts: t.counts_start(b),
         }
     }
 
@@ -553,8 +554,8 @@ impl Discipline for FullStack {
         }
     }
 
-    fn counters(&self, b: &mut KernelBuilder, hit: &Walk) -> (Ex<u32>, Ex<u32>) {
-        (hit.overflow, b.lit(0u32))
+    fn overflow(&self, _: &mut KernelBuilder, hit: &Walk) -> Ex<u32> {
+        hit.overflow
     }
 }
 
@@ -580,8 +581,7 @@ impl Discipline for ShortStack {
             best_id: miss,
             best_slot: miss,
             overflow: zero,
-            visits: zero,
-            restarts: zero,
+            counts: t.counts_start(b),
         }
     }
 
@@ -603,7 +603,7 @@ impl Discipline for ShortStack {
             trail,
             top: v.top,
             count: v.count,
-            restarts: v.restarts,
+            counts: v.counts,
         };
         let popped = b.while_fields(
             "pop",
@@ -637,7 +637,7 @@ impl Discipline for ShortStack {
                                     node: b.lit(0u32),
                                     level: b.lit(ROOT_LEVEL),
                                     trail,
-                                    restarts: b.add_lit(p.restarts, 1u32),
+                                    counts: t.count_one(b, p.counts, Counter::Restart),
                                     ..p
                                 }
                                 .pack(b)
@@ -654,7 +654,7 @@ impl Discipline for ShortStack {
             trail: p.trail,
             top: p.top,
             count: p.count,
-            restarts: p.restarts,
+            counts: p.counts,
             ..v
         }
         .pack(b)
@@ -735,8 +735,8 @@ impl Discipline for ShortStack {
         }
     }
 
-    fn counters(&self, _: &mut KernelBuilder, hit: &Short) -> (Ex<u32>, Ex<u32>) {
-        (hit.overflow, hit.restarts)
+    fn overflow(&self, _: &mut KernelBuilder, hit: &Short) -> Ex<u32> {
+        hit.overflow
     }
 }
 
@@ -768,7 +768,7 @@ impl ShortStack {
             trail,
             top,
             count: b.sub_lit(p.count, 1u32),
-            restarts: p.restarts,
+            counts: p.counts,
         }
     }
 }
@@ -779,7 +779,7 @@ impl ShortStack {
 impl Discipline for Threaded {
     type State = Thread;
 
-    fn start(&self, _: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> Thread {
+    fn start(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> Thread {
         let zero = b.lit(0u32);
         let inf = r.tmax.unwrap_or_else(|| b.lit(f32::INFINITY));
         let miss = b.lit(MISS);
@@ -788,7 +788,7 @@ impl Discipline for Threaded {
             best_t: inf,
             best_id: miss,
             best_slot: miss,
-            visits: zero,
+            counts: t.counts_start(b),
         }
     }
 
@@ -826,7 +826,7 @@ impl Discipline for Threaded {
         Thread { node: left, ..s }
     }
 
-    fn counters(&self, b: &mut KernelBuilder, _: &Thread) -> (Ex<u32>, Ex<u32>) {
-        (b.lit(0u32), b.lit(0u32))
+    fn overflow(&self, b: &mut KernelBuilder, _: &Thread) -> Ex<u32> {
+        b.lit(0u32)
     }
 }

@@ -44,7 +44,7 @@ lalo_ir::fields! {
         best_id: u32,
         best_slot: u32,
         overflow: u32,
-        visits: u32,
+        counts: super::counters::Counts,
     }
 }
 
@@ -113,7 +113,7 @@ impl Discipline for WideStack {
 
     /// The walk starts at the wide root (node 0, an internal reference), without a box test of its own:
     /// its slots are tested at the first visit.
-    fn start(&self, _: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> WideWalk {
+    fn start(&self, t: &Tracer, b: &mut KernelBuilder, r: &RayVars) -> WideWalk {
         let zero = b.lit(0u32);
         let inf = r.tmax.unwrap_or_else(|| b.lit(f32::INFINITY));
         let miss = b.lit(MISS);
@@ -136,7 +136,7 @@ impl Discipline for WideStack {
             best_id: miss,
             best_slot: miss,
             overflow: zero,
-            visits: zero,
+            counts: t.counts_start(b),
         }
     }
 
@@ -281,8 +281,8 @@ impl Discipline for WideStack {
         }
     }
 
-    fn counters(&self, b: &mut KernelBuilder, hit: &WideWalk) -> (Ex<u32>, Ex<u32>) {
-        (hit.overflow, b.lit(0u32))
+    fn overflow(&self, _: &mut KernelBuilder, hit: &WideWalk) -> Ex<u32> {
+        hit.overflow
     }
 
     fn kind(

@@ -164,6 +164,9 @@ pub struct RenderConfig {
     pub rays: RayKind,
     /// The order they are traced in.
     pub ray_order: RayOrder,
+    /// Run the instrumented kernel once, untimed, beside the timed one, for the per-ray counters (nodes
+    /// visited, triangles tested, restarts) and their heatmaps; the timed kernel never has them.
+    pub counters: bool,
 }
 
 impl RenderConfig {
@@ -201,6 +204,7 @@ impl RenderConfig {
             bvh_width: 2,
             rays: RayKind::Primary,
             ray_order: RayOrder::Coherent,
+            counters: true,
         }
     }
 }

@@ -284,6 +284,7 @@ pub(super) fn lower_kernel(
     let Some(lowering) = lowering else {
         return Ok(Compiled {
             kernel: k,
+            lowering: None,
             approach: None,
             variant: None,
             lower_ms: None,
@@ -316,6 +317,7 @@ pub(super) fn lower_kernel(
     }
     Ok(Compiled {
         kernel,
+        lowering: Some(lowering),
         approach: Some(lowering.family().to_string()),
         variant: lowering.variant().map(str::to_string),
         lower_ms: lower,

@@ -37,8 +37,8 @@ pub use config::{Backend, ChooseFn, Chooser, RenderConfig, StackSize, SAMPLE_RAY
 pub use lower::{gpu_kernel, gpu_ray_kernel, resolve_lowering, walks, GpuKernel, Walk};
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
-    CacheReport, CompileMs, ModelledReport, RaysReport, ReferencePixels, ReferenceReport,
-    RenderOutcome, Report, SectorsReport, ShadeReport, SimtReport,
+    CacheReport, CompileMs, CountersReport, ModelledReport, RaysReport, ReferencePixels,
+    ReferenceReport, RenderOutcome, Report, SectorsReport, ShadeReport, SimtReport,
 };
 
 use anyhow::{bail, ensure, Context, Result};
@@ -47,7 +47,7 @@ use std::time::Instant;
 
 use crate::bvh::{self, Bvh};
 use crate::camera::Camera;
-use crate::kernel::{self, KernelConfig, StackElement, Traversal, OVERFLOW_RGBA};
+use crate::kernel::{self, KernelConfig, PixelCounters, StackElement, Traversal, OVERFLOW_RGBA};
 use crate::metrics::{compare, hit_checksum, Pixels};
 use crate::reference::{self, Accel, Frame};
 use crate::robust::{self, Decisions};
@@ -56,7 +56,7 @@ use crate::wide::WideBvh;
 
 use lower::{camera_sample, check_scratch, lower_kernel};
 use ray_pass::{compare_hits, compare_rays, kernel_pass, reference_pass};
-use run::{run_on, run_reference};
+use run::{instrument, run_on, run_reference};
 
 use crate::rays::{self, RayKind, RayOrder, RaySet};
 use crate::reference::MISS;
@@ -79,6 +79,8 @@ pub fn render_with(cfg: &RenderConfig, progress: &mut dyn FnMut(&str)) -> Result
 /// The kernel after the pass pipeline, with what the report says about it.
 struct Compiled {
     kernel: Kernel,
+    /// The lowering run, as resolved (`--approach auto`'s choice).
+    lowering: Option<lalo_passes::Approach>,
     approach: Option<String>,
     variant: Option<String>,
     lower_ms: Option<f64>,
@@ -91,8 +93,12 @@ struct Ran {
     depth: Vec<f64>,
     rgba: Vec<u8>,
     overflow: Vec<bool>,
-    /// Nodes visited and restarts per pixel, from the kernel's counters.
-    counters: Option<(Vec<u32>, Vec<u32>)>,
+    /// The instrumented kernel's counters per pixel (or per ray).
+    counters: Option<PixelCounters>,
+    /// The instrumented kernel beside the timed one.
+    instrumented: Option<CountersReport>,
+    /// The SIMT model's active-lane fraction of each invocation's warp (backend `simt`).
+    warp_efficiency: Option<Vec<f32>>,
     /// Median, min and max render time in milliseconds.
     times_ms: (f64, f64, f64),
     emit_ms: Option<f64>,
@@ -216,7 +222,7 @@ pub fn render_shared(
             check_scratch(&compiled.kernel, &kcfg, width, height)?;
             let inputs = kernel::view_inputs(&kcfg, bvh, scene, &camera, width, height)?;
             let pixels = f64::from(width) * f64::from(height);
-            let outputs = run_on(
+            let mut outputs = run_on(
                 target,
                 primary_cfg,
                 &compiled.kernel,
@@ -224,6 +230,13 @@ pub fn render_shared(
                 pixels,
                 progress,
             )?;
+            if cfg.counters && !cfg.traces_ray_set() {
+                let (counters, report) = instrument(
+                    target, cfg, &kcfg, &compiled, &inputs, pixels, &outputs, progress,
+                )?;
+                outputs.counters = Some(counters);
+                outputs.instrumented = Some(report);
+            }
             (outputs, Some(compiled), Some(stack))
         }
     };
@@ -373,6 +386,7 @@ pub fn render_shared(
             ran.adapter = std::mem::take(&mut pass.adapter);
             ran.simt = pass.simt.take();
             ran.counters = pass.counters.take();
+            ran.instrumented = pass.instrumented.take();
             let report = RaysReport {
                 kind: set.kind.to_string(),
                 order: set.order.name(),
@@ -441,8 +455,10 @@ pub fn render_shared(
         render_ms_max: times.2,
         mrays_per_s: rays_traced / (times.0 * 1e3),
         overflow_pixels,
-        nodes_visited_per_ray: ran.counters.as_ref().map(|c| mean(&c.0)),
-        restarts_per_ray: ran.counters.as_ref().map(|c| mean(&c.1)),
+        nodes_visited_per_ray: ran.counters.as_ref().map(|c| mean(&c.visits)),
+        triangles_tested_per_ray: ran.counters.as_ref().map(|c| mean(&c.triangles)),
+        restarts_per_ray: ran.counters.as_ref().map(|c| mean(&c.restarts)),
+        counters: ran.instrumented.take(),
         hit_checksum: hit_checksum(&ran.ids),
         reference,
         robust: decisions.iter().map(|(f, d)| (*f, d.status)).collect(),
@@ -460,6 +476,7 @@ pub fn render_shared(
         rgba: ran.rgba,
         overflow: ran.overflow,
         counters: if per_pixel { ran.counters } else { None },
+        warp_efficiency: if per_pixel { ran.warp_efficiency } else { None },
         reference_pixels,
     })
 }

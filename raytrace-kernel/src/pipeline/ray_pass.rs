@@ -8,11 +8,11 @@ use serde::Serialize;
 use std::time::Instant;
 
 use super::lower::{check_scratch, lower_kernel};
-use super::run::run_on;
-use super::{ms_since, stats, Compiled, RenderConfig, SimtReport};
+use super::run::{instrument, run_on};
+use super::{ms_since, stats, Compiled, CountersReport, RenderConfig, SimtReport};
 use crate::bvh::Bvh;
 use crate::camera::Camera;
-use crate::kernel::{self, KernelConfig, RaySource};
+use crate::kernel::{self, KernelConfig, PixelCounters, RaySource};
 use crate::rays::RaySet;
 use crate::reference::{self, TraceStats, MISS};
 use crate::scene::Scene;
@@ -25,8 +25,11 @@ pub(super) struct RayPass {
     pub(super) t: Vec<f64>,
     /// Whether the ray's walk overflowed the stack.
     pub(super) overflow: Vec<bool>,
-    /// Nodes visited and restarts per ray (the kernel's counters; `None` for the reference).
-    pub(super) counters: Option<(Vec<u32>, Vec<u32>)>,
+    /// The instrumented kernel's counters per ray, in ray order (`None` for the reference and without
+    /// counters).
+    pub(super) counters: Option<PixelCounters>,
+    /// The instrumented kernel beside the timed one.
+    pub(super) instrumented: Option<CountersReport>,
     /// The deepest stack each ray's walk reached (the reference only).
     pub(super) depth: Option<Vec<u32>>,
     /// Median, min and max time in milliseconds.
@@ -73,7 +76,7 @@ pub(super) fn kernel_pass(
     check_scratch(&compiled.kernel, &kcfg, w, h)?;
     let base = kernel::view_inputs(&kcfg, bvh, scene, camera, cfg.width, cfg.height)?;
     let inputs = set.inputs(base, cfg.width);
-    let ran = run_on(
+    let mut ran = run_on(
         target,
         cfg,
         &compiled.kernel,
@@ -81,6 +84,20 @@ pub(super) fn kernel_pass(
         set.len() as f64,
         progress,
     )?;
+    if cfg.counters {
+        let (counters, report) = instrument(
+            target,
+            cfg,
+            &kcfg,
+            &compiled,
+            &inputs,
+            set.len() as f64,
+            &ran,
+            progress,
+        )?;
+        ran.counters = Some(counters);
+        ran.instrumented = Some(report);
+    }
     let ids = set.unpermute(&ran.ids)?;
     // A miss reports the ray's tmax as its distance: +inf here, as for camera rays.
     let t = set
@@ -90,7 +107,7 @@ pub(super) fn kernel_pass(
         .map(|(t, &id)| if id == MISS { f64::INFINITY } else { t })
         .collect();
     let counters = match &ran.counters {
-        Some((v, r)) => Some((set.unpermute(v)?, set.unpermute(r)?)),
+        Some(c) => Some(c.gather(|v| set.unpermute(v))?),
         None => None,
     };
     Ok(RayPass {
@@ -98,6 +115,7 @@ pub(super) fn kernel_pass(
         ids,
         t,
         counters,
+        instrumented: ran.instrumented,
         depth: None,
         times_ms: ran.times_ms,
         emit_ms: ran.emit_ms,
@@ -132,6 +150,7 @@ pub(super) fn reference_pass(
         t: traced.iter().map(|r| r.1).collect(),
         overflow: vec![false; set.len()],
         counters: None,
+        instrumented: None,
         depth: Some(traced.iter().map(|r| r.2).collect()),
         times_ms: stats(&times),
         emit_ms: None,

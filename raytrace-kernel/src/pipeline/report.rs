@@ -109,10 +109,14 @@ pub struct Report {
     /// Pixels whose traversal overflowed the stack.
     pub overflow_pixels: usize,
     /// Mean BVH nodes visited per ray (internal nodes whose children were tested, leaves whose triangles
-    /// were); `null` for cpu-ref.
+    /// were), from the instrumented kernel; `null` for cpu-ref and without counters.
     pub nodes_visited_per_ray: Option<f64>,
-    /// Mean restarts from the root per ray (`short-stack`; 0 otherwise); `null` for cpu-ref.
+    /// Mean triangles tested per ray; as `nodes_visited_per_ray`.
+    pub triangles_tested_per_ray: Option<f64>,
+    /// Mean restarts from the root per ray (`short-stack`; 0 otherwise); as `nodes_visited_per_ray`.
     pub restarts_per_ray: Option<f64>,
+    /// The instrumented kernel that counted, beside the timed kernel; `null` without counters.
+    pub counters: Option<CountersReport>,
     /// FNV-1a of the per-pixel triangle ids ([`hit_checksum`]).
     pub hit_checksum: u32,
     /// The comparison with the f64 reference; `null` unless asked for.
@@ -135,6 +139,18 @@ pub struct Report {
     /// The heatmap `--shade` drew in place of the image; absent for the normal shade.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub shade: Option<ShadeReport>,
+}
+
+/// The instrumented kernel: the counters compiled into it, and the checksums of its outputs and of the
+/// timed kernel's, which the render has checked equal. The timed kernel has no counters.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct CountersReport {
+    /// The counters compiled into the instrumented kernel ([`crate::kernel::COUNTER_NAMES`]).
+    pub compiled_in: Vec<&'static str>,
+    /// FNV-1a of the timed kernel's outputs ([`crate::metrics::outputs_checksum`]).
+    pub timed_checksum: u32,
+    /// The same of the instrumented kernel's outputs.
+    pub instrumented_checksum: u32,
 }
 
 /// Which counter a heatmap shows and its range over the pixels.
@@ -343,9 +359,12 @@ pub struct RenderOutcome {
     pub rgba: Vec<u8>,
     /// Whether each pixel's traversal overflowed the stack.
     pub overflow: Vec<bool>,
-    /// Nodes visited and restarts per pixel, the kernel's counters; `None` where there is no kernel
+    /// The instrumented kernel's counters per pixel; `None` without counters, where there is no kernel
     /// (`cpu-ref`) or the timed pass traced a ray set rather than the camera's rays.
-    pub counters: Option<(Vec<u32>, Vec<u32>)>,
+    pub counters: Option<crate::kernel::PixelCounters>,
+    /// The SIMT model's active-lane fraction of each pixel's warp in the timed kernel (backend `simt`,
+    /// camera rays); `None` otherwise.
+    pub warp_efficiency: Option<Vec<f32>>,
     /// The f64 reference's triangle id and deepest stack per pixel, with `reference` for the camera's rays.
     pub reference_pixels: Option<ReferencePixels>,
 }

@@ -1,14 +1,16 @@
 //! Running the compiled kernel on a target, or the f64 reference renderer, into the reference's form.
 
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, ensure, Result};
 use lalo_backends::inputs::Inputs;
 use lalo_backends::target::{PrepareOptions, RunOptions as TargetRunOptions, Target};
 use lalo_ir::Kernel;
 use std::time::Instant;
 
-use super::{ms_since, stats, Ran, RenderConfig, SimtReport};
+use super::lower::lower_kernel;
+use super::{ms_since, stats, Compiled, CountersReport, Ran, RenderConfig, SimtReport};
 use crate::camera::Camera;
-use crate::kernel::{self};
+use crate::kernel::{self, KernelConfig, PixelCounters, COUNTER_NAMES};
+use crate::metrics::outputs_checksum;
 use crate::reference::{self, Accel};
 use crate::scene::Scene;
 
@@ -23,7 +25,9 @@ fn from_frame(
         ids: f.ids,
         rgba: f.rgba,
         overflow: f.overflow,
-        counters: Some((f.visits, f.restarts)),
+        counters: f.counters,
+        instrumented: None,
+        warp_efficiency: None,
         times_ms,
         emit_ms,
         adapter,
@@ -55,6 +59,8 @@ pub(super) fn run_reference(
     Ok(Ran {
         overflow: vec![false; f.ids.len()],
         counters: None,
+        instrumented: None,
+        warp_efficiency: None,
         ids: f.ids,
         depth: f.depth,
         rgba: f.rgba,
@@ -90,20 +96,32 @@ pub(super) fn run_on(
     rays: f64,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Ran> {
+    let warmup = u32::from(!target.info().interpreted);
+    run_with(target, cfg, k, inputs, rays, (warmup, cfg.repeat), progress)
+}
+
+/// As [`run_on`], with `runs` = (warm-ups, timed runs).
+fn run_with(
+    target: &dyn Target,
+    cfg: &RenderConfig,
+    k: &Kernel,
+    inputs: &Inputs,
+    rays: f64,
+    (warmup, repeats): (u32, u32),
+    progress: &mut dyn FnMut(&str),
+) -> Result<Ran> {
     let name = target.info().name;
     progress(&format!("preparing the kernel for {name}"));
     let prepared = target
         .prepare(k, &prepare_options(cfg))
         .map_err(|e| anyhow!("{name}: {e}"))?;
-    let warmup = u32::from(!target.info().interpreted);
     progress(&format!(
-        "rendering on {name}: {warmup} warm-up and {} timed run{}",
-        cfg.repeat,
-        if cfg.repeat == 1 { "" } else { "s" }
+        "rendering on {name}: {warmup} warm-up and {repeats} run{}",
+        if repeats == 1 { "" } else { "s" }
     ));
     let opts = TargetRunOptions {
         warmup,
-        repeats: cfg.repeat,
+        repeats,
         timeout: cfg.timeout,
     };
     let run = prepared
@@ -116,8 +134,55 @@ pub(super) fn run_on(
         (!target.info().interpreted).then(|| prepared.compile_ms()),
         run.device,
     );
-    if let Some(simt) = &run.simt {
-        ran.simt = Some(SimtReport::new(simt, k, rays));
+    if let Some(simt) = run.simt {
+        ran.simt = Some(SimtReport::new(&simt, k, rays));
+        ran.warp_efficiency = Some(simt.warp_efficiency);
     }
     Ok(ran)
+}
+
+/// Runs the instrumented kernel (`kcfg` with the counters compiled in, lowered as the timed kernel
+/// `compiled` was) once on `target` over the inputs the timed run `timed` had, and checks that its outputs
+/// equal the timed kernel's: the counters, and both kernels' checksums for the report.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn instrument(
+    target: &dyn Target,
+    cfg: &RenderConfig,
+    kcfg: &KernelConfig,
+    compiled: &Compiled,
+    inputs: &Inputs,
+    rays: f64,
+    timed: &Ran,
+    progress: &mut dyn FnMut(&str),
+) -> Result<(PixelCounters, CountersReport)> {
+    let kcfg = KernelConfig {
+        counters: true,
+        ..*kcfg
+    };
+    let cfg = RenderConfig {
+        lowering: compiled.lowering,
+        choose: None,
+        ..cfg.clone()
+    };
+    progress("counting: the instrumented kernel, once, untimed");
+    let k = lower_kernel(&cfg, &kcfg, &|| Ok(inputs.clone()), &mut |_| {})?.kernel;
+    let ran = run_with(target, &cfg, &k, inputs, rays, (0, 1), &mut |_| {})?;
+    let checksum = |r: &Ran| outputs_checksum(&r.ids, &r.depth, &r.rgba, &r.overflow);
+    let report = CountersReport {
+        compiled_in: COUNTER_NAMES.to_vec(),
+        timed_checksum: checksum(timed),
+        instrumented_checksum: checksum(&ran),
+    };
+    ensure!(
+        report.timed_checksum == report.instrumented_checksum,
+        "the instrumented kernel's outputs differ from the timed kernel's on {} (checksums {:#010x} and \
+         {:#010x}): the counters changed what the kernel computes, a bug in a lowering or backend",
+        target.info().name,
+        report.instrumented_checksum,
+        report.timed_checksum
+    );
+    let counters = ran
+        .counters
+        .ok_or_else(|| anyhow!("the instrumented kernel wrote no counters"))?;
+    Ok((counters, report))
 }

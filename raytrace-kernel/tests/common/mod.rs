@@ -6,12 +6,17 @@ use lalo_backends::gpu::Gpu;
 use lalo_ir::{Kernel, Scalar, Type};
 
 /// The traversal kernel's outputs, in order, as `lalo_raytrace::kernel`'s table gives them.
-pub const KERNEL_OUTPUTS: [(&str, Scalar); 6] = [
+pub const KERNEL_OUTPUTS: [(&str, Scalar); 4] = [
     ("id", Scalar::U32),
     ("t", Scalar::F32),
     ("rgba", Scalar::U32),
     ("overflow", Scalar::U32),
+];
+
+/// The counters' outputs, after [`KERNEL_OUTPUTS`] in the instrumented kernel.
+pub const COUNTER_OUTPUTS: [(&str, Scalar); 3] = [
     ("visits", Scalar::U32),
+    ("triangle_tests", Scalar::U32),
     ("restarts", Scalar::U32),
 ];
 
@@ -28,14 +33,18 @@ pub fn gpu(cpu_half: &str) -> bool {
     true
 }
 
-/// Asserts that `k` declares [`KERNEL_OUTPUTS`].
-pub fn assert_kernel_outputs(k: &Kernel) {
+/// Asserts that `k` declares [`KERNEL_OUTPUTS`], and then [`COUNTER_OUTPUTS`] if `counters`.
+pub fn assert_kernel_outputs(k: &Kernel, counters: bool) {
     let outputs: Vec<(&str, Scalar)> = k
         .outputs
         .iter()
         .map(|o| (o.name.as_str(), o.elem))
         .collect();
-    assert_eq!(outputs, KERNEL_OUTPUTS);
+    let mut want = KERNEL_OUTPUTS.to_vec();
+    if counters {
+        want.extend(COUNTER_OUTPUTS);
+    }
+    assert_eq!(outputs, want);
 }
 
 /// The vector types inside `t`.
