@@ -132,8 +132,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     };
     let shown = args.shade.shade();
     shade::check(shown, &cfg)?;
-    let mut out = pipeline::render_with(&cfg, &mut progress)?;
-    shade::write(&mut out, shown, &cfg, &args.out)?;
+    // The scene is loaded here rather than in the pipeline so that the shade can draw from it too.
+    progress(&format!("loading {}", cfg.scene));
+    let (scene, load) = lalo_raytrace::Scene::load_with(&cfg.scene, &cfg.load)?;
+    progress(&format!("loaded: {load}"));
+    let mut out = pipeline::render_scene(&cfg, &scene, &mut progress)?;
+    shade::write(&mut out, &scene, shown, &args.out)?;
     if let Some(path) = &args.report {
         std::fs::write(path, out.report.to_json())
             .with_context(|| format!("{}: cannot write the report", path.display()))?;

@@ -2,7 +2,7 @@
 //! [`ViewOptions`].
 
 use anyhow::{bail, Result};
-use lalo_cli::{builder_of, parse_frames, BuilderArg, FlagParser, SceneArgs};
+use lalo_cli::{builder_of, parse_frames, BuilderArg, Choice, FlagParser, SceneArgs, ShadeArg};
 use lalo_viewer::{Key, ViewOptions, KEYS_HELP};
 use std::path::PathBuf;
 
@@ -37,6 +37,10 @@ pub struct ViewArgs {
     /// Where the `p` key writes its PNG and JSON.
     #[arg(long, default_value = ".")]
     out_dir: PathBuf,
+    /// What the first frame shows, as `lalo render --shade` draws it (the `v` key cycles normal, nodes,
+    /// triangles, restarts, stack, mismatch, simt-efficiency); a heatmap's legend takes the window's bottom rows.
+    #[arg(long, default_value = "normal", value_parser = Choice::<ShadeArg>::new("shade"))]
+    shade: ShadeArg,
 }
 
 /// `--keys`: the key presses of a script.
@@ -84,6 +88,7 @@ fn options(args: &ViewArgs) -> Result<ViewOptions> {
         screenshots: args.screenshots.clone(),
         report: args.report.clone(),
         out_dir: args.out_dir.clone(),
+        shade: args.shade.shade(),
     })
 }
 

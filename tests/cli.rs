@@ -820,8 +820,9 @@ fn single_render_and_sweep_flags_name_the_bad_value() {
     );
 }
 
-/// `lalo render` prints its summary: the headline, the reference comparison and the robustness line, the
-/// last naming the `--robust` choice as given (`full-LIST` as bench render takes it).
+/// `lalo render` prints its summary: the headline, the reference comparison, the stack depth, the counters
+/// and the robustness line, the last naming the `--robust` choice as given (`full-LIST` as bench render
+/// takes it).
 #[test]
 fn render_prints_a_summary_line_per_part() {
     let dir = tempfile::tempdir().unwrap();
@@ -848,7 +849,7 @@ fn render_prints_a_summary_line_per_part() {
     assert!(out.status.success(), "{}", stderr_of(&out));
     let text = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines.len(), 4, "{text}");
+    assert_eq!(lines.len(), 5, "{text}");
     assert!(lines[0].starts_with("builtin:cornell: 8x6, "), "{text}");
     assert!(lines[0].contains("median of 1"), "{text}");
     assert!(
@@ -864,10 +865,14 @@ fn render_prints_a_summary_line_per_part() {
         "{text}"
     );
     assert!(
-        lines[3].starts_with("robust (full-ize): included "),
+        lines[3].starts_with("counters: ") && lines[3].contains("triangles tested"),
         "{text}"
     );
-    let left_out = lines[3].split("left out ").nth(1).unwrap();
+    assert!(
+        lines[4].starts_with("robust (full-ize): included "),
+        "{text}"
+    );
+    let left_out = lines[4].split("left out ").nth(1).unwrap();
     assert!(left_out.split(", ").any(|f| f == "ize"), "{text}");
 }
 

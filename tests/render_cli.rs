@@ -24,7 +24,7 @@ fn gpu_tests() -> bool {
 const SMALL_VIEW: &str = "eye=24,19,30;target=-1.2,0,-2.4;fov=40";
 
 /// The keys of the report, in the order README.md gives them.
-const KEYS: [&str; 32] = [
+const KEYS: [&str; 34] = [
     "scene",
     "triangles",
     "dropped_triangles",
@@ -49,7 +49,9 @@ const KEYS: [&str; 32] = [
     "mrays_per_s",
     "overflow_pixels",
     "nodes_visited_per_ray",
+    "triangles_tested_per_ray",
     "restarts_per_ray",
+    "counters",
     "hit_checksum",
     "reference",
     "robust",

@@ -320,7 +320,8 @@ fn a_ray_set_is_made_from_each_frames_hits() {
                 assert_eq!(f["rays"]["hit_checksum"], first["rays"]["hit_checksum"]);
             }
             // Up: the camera's uniform block, a full ray buffer (7 floats a ray, room for every pixel's
-            // rays) and the image; down: every output of both kernels (six 4-byte words per invocation).
+            // rays) and the image; down: every output of both kernels (four 4-byte words per invocation:
+            // the timed kernels have no counters).
             let per_hit = if rays.starts_with("ao") { 2 } else { 1 };
             let capacity = 96 * 72 * per_hit;
             assert_eq!(
@@ -328,9 +329,76 @@ fn a_ray_set_is_made_from_each_frames_hits() {
                 80 + capacity * 28 + 96 * 72 * 4,
                 "{f}"
             );
-            assert_eq!(f["readout_bytes_down"], 6 * 4 * (96 * 72 + capacity), "{f}");
+            assert_eq!(f["readout_bytes_down"], 4 * 4 * (96 * 72 + capacity), "{f}");
         }
     }
+}
+
+/// The `v` key cycles the shades live: each presented frame is `lalo render --shade`'s PNG of the same view,
+/// a heatmap's kernel rendering the window's height less the legend's, and the frame's report has the
+/// render's `shade`.
+#[test]
+fn the_shade_key_draws_what_lalo_render_shade_draws() {
+    if skip() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let shots = dir.path().join("shots");
+    let rep = dir.path().join("view.json");
+    // One lowering for both, so that the SIMT model's warps run the same code.
+    let lowering = ["--approach", "vector-locals"];
+    let more = [&lowering[..], &["--report", rep.to_str().unwrap()]].concat();
+    view_keys("7", "vvvvvv", &shots, &more);
+    let r = json(&rep);
+    let frames = r["frames"].as_array().unwrap();
+    let legend = lalo_raytrace::heatmap::legend_height();
+    let shades = [
+        "normal",
+        "nodes",
+        "triangles",
+        "restarts",
+        "stack",
+        "mismatch",
+        "simt-efficiency",
+    ];
+    for (i, shade) in shades.iter().enumerate() {
+        let f = &frames[i];
+        let rows = match *shade {
+            "normal" | "mismatch" => 72,
+            _ => 72 - legend,
+        };
+        let size = format!("96x{rows}");
+        let scene = [
+            "--scene",
+            "builtin:small",
+            "--size",
+            &size,
+            "--camera",
+            CAMERA,
+        ];
+        // The SIMT model's efficiency is `lalo render --backend simt`'s; the view runs the model on its kernel.
+        let backend = if *shade == "simt-efficiency" {
+            "simt"
+        } else {
+            "wgsl"
+        };
+        let flags = [&lowering[..], &["--backend", backend, "--shade", shade]].concat();
+        let (want, report) = render_with(dir.path(), shade, &scene, &flags);
+        assert_eq!(
+            differing(&screenshot(&shots, i), &want),
+            0,
+            "frame {i}, {shade}: {f}"
+        );
+        assert_eq!(f["height"], rows, "{f}");
+        match *shade {
+            "normal" => assert!(f["shade"].is_null() && f["kernel_ms"].is_number(), "{f}"),
+            _ => assert_eq!(f["shade"], report["shade"], "frame {i}"),
+        }
+        // The instrumented kernel's frames have no time.
+        let counter = matches!(*shade, "nodes" | "triangles" | "restarts");
+        assert_eq!(f["kernel_ms"].is_null(), counter, "{f}");
+    }
+    assert_eq!(r["timing"], "host");
 }
 
 #[test]
@@ -362,6 +430,7 @@ fn bad_flags_are_refused_before_a_window_opens() {
         ),
         (vec!["--screenshot", "x.png"], "give --frames"),
         (vec!["--frames", "0"], "at least 1"),
+        (vec!["--shade", "nodes", "--rays", "ao"], "traces a ray set"),
     ] {
         let out = Command::new(cargo_bin("lalo"))
             .args(["view", "--scene", "builtin:small"])

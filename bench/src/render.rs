@@ -198,6 +198,8 @@ pub struct Row {
     pub triangles_tested_per_ray: Option<f64>,
     /// Mean restarts from the root per ray.
     pub restarts_per_ray: Option<f64>,
+    /// The instrumented kernel that counted: what it compiled in and both kernels' checksums.
+    pub counters: Option<pipeline::CountersReport>,
     /// FNV-1a of the per-pixel ids.
     pub hit_checksum: Option<u32>,
     /// Pixels whose id differs from the reference.
@@ -272,6 +274,7 @@ impl Row {
             nodes_visited_per_ray: r.nodes_visited_per_ray,
             triangles_tested_per_ray: r.triangles_tested_per_ray,
             restarts_per_ray: r.restarts_per_ray,
+            counters: r.counters.clone(),
             hit_checksum: Some(r.hit_checksum),
             reference_mismatch_pixels: reference.map(|c| c.mismatch_pixels),
             reference_mismatch_fraction: reference.map(|c| c.mismatch_fraction),
@@ -328,6 +331,11 @@ impl Row {
             csv::float(self.nodes_visited_per_ray),
             csv::float(self.triangles_tested_per_ray),
             csv::float(self.restarts_per_ray),
+            self.counters
+                .as_ref()
+                .map_or(String::new(), |c| c.compiled_in.join(" ")),
+            csv::int(self.counters.as_ref().map(|c| c.timed_checksum)),
+            csv::int(self.counters.as_ref().map(|c| c.instrumented_checksum)),
             csv::int(self.hit_checksum),
             csv::int(self.reference_mismatch_pixels),
             csv::float(self.reference_mismatch_fraction),

@@ -11,6 +11,8 @@ from pathlib import Path
 
 FIGURES = [
     ("study_nodes", "builtin:study, the full stack: nodes visited"),
+    ("study_triangles", "builtin:study, the full stack: triangles tested"),
+    ("study_simt_efficiency", "builtin:study, the SIMT model: active lanes of each pixel's warp (%)"),
     ("wuson_nodes_stack", "Wuson.ply, the full stack: nodes visited"),
     ("wuson_nodes_short1", "Wuson.ply, a short stack of 1: nodes visited"),
     ("wuson_restarts_short1", "Wuson.ply, a short stack of 1: restarts"),
@@ -27,25 +29,43 @@ def main():
     o.append("Written by `paper/heatmaps/table.py` from `data/*.json` (`paper/heatmaps/regenerate`); do not edit by "
              "hand.")
     o.append("")
-    o.append("`lalo render --shade nodes|restarts` draws one of the kernel's per-pixel counters instead of the "
-             "image: the viridis colour map from the smallest count (dark blue) to the largest (yellow), the bar "
-             "and the range's two ends below the image, and the counter's min, median and max in the report "
-             "(`shade`). Nodes visited are internal nodes whose children the kernel tested and leaves whose "
-             "triangles it tested; a restart is a short stack's walk starting again from the root's trail. Each "
-             "render here is native, 640x480, median BVH (leaves of fewer than 30 triangles); the image is "
-             "the same as without `--shade` (the hit checksum below).")
+    o.append("`lalo render --shade nodes|triangles|restarts` draws one of the kernel's per-pixel counters instead "
+             "of the image: the viridis colour map from the smallest count (dark blue) to the largest (yellow), "
+             "the bar and the range's two ends below the image, and the counter's min, median and max in the "
+             "report (`shade`). Nodes visited are internal nodes whose children the kernel tested and leaves "
+             "whose triangles it tested; a restart is a short stack's walk starting again from the root's trail. "
+             "The counters come from an instrumented kernel run once beside the timed one, whose outputs must "
+             "equal the timed kernel's (both checksums below); the timed kernel has none. `--shade "
+             "simt-efficiency` (`--backend simt`) colours each pixel by the active-lane percentage of its warp "
+             "of 8 x 4 pixels, over a fixed 0-100 range. Each render here is native (the SIMT model's on the "
+             "simt backend), 640x480, median BVH (leaves of fewer than 30 triangles); the image is the same as "
+             "without `--shade` (the hit checksum below).")
     o.append("")
-    o.append("| figure | scene | triangles | traversal | stack | counter | min | median | max | mean nodes per "
-             "pixel | hit checksum |")
-    o.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    o.append("| figure | scene | triangles | backend | traversal | stack | counter | min | median | max | mean "
+             "nodes per pixel | mean triangles per pixel | hit checksum | timed / instrumented checksum |")
+    o.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+
+    def num(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
     for name, _ in FIGURES:
         r = reports.get(name)
         if r is None or "min" not in r["shade"]:
             continue
         s = r["shade"]
-        o.append(f"| `{name}.png` | {os.path.basename(r['scene'])} | {r['triangles']:,} | {r['traversal']} "
-                 f"| {r['stack_size']} | {s['counter']} | {s['min']} | {s['median']} | {s['max']} "
-                 f"| {r['nodes_visited_per_ray']:.1f} | {r['hit_checksum']} |")
+        c = r.get("counters")
+        sums = "-" if c is None else f"{c['timed_checksum']} / {c['instrumented_checksum']}"
+        o.append(f"| `{name}.png` | {os.path.basename(r['scene'])} | {r['triangles']:,} | {r['backend']} "
+                 f"| {r['traversal']} | {r['stack_size']} | {s['counter']} | {s['min']} | {s['median']} "
+                 f"| {s['max']} | {num(r['nodes_visited_per_ray'], '.1f')} "
+                 f"| {num(r.get('triangles_tested_per_ray'), '.1f')} | {r['hit_checksum']} | {sums} |")
+    eff = reports.get("study_simt_efficiency")
+    if eff and eff.get("simt"):
+        o.append("")
+        o.append(f"The SIMT model's run of builtin:study (warps of 32 lanes) has an overall efficiency of "
+                 f"{100 * eff['simt']['efficiency']:.1f} % (active lanes over issued instructions); per warp it "
+                 f"runs from {eff['shade']['min']} % to {eff['shade']['max']} %, median "
+                 f"{eff['shade']['median']} % (the figure: warps whose rays all miss at the top, the mesh's below).")
     o.append("")
     full, short = reports.get("wuson_nodes_stack"), reports.get("wuson_nodes_short1")
     if full and short:

@@ -306,6 +306,100 @@ pub fn mismatch_overlay(
     Ok((out, marked))
 }
 
+/// What a shade is drawn from: one render's pixels and what the shade needs beside them.
+#[derive(Clone, Copy)]
+pub struct ShadeSource<'a> {
+    /// The scene (the mismatch overlay compares triangles' vertices).
+    pub scene: &'a Scene,
+    /// The render's size.
+    pub width: u32,
+    /// See `width`.
+    pub height: u32,
+    /// Its image, RGBA8.
+    pub rgba: &'a [u8],
+    /// Its triangle id per pixel.
+    pub ids: &'a [u32],
+    /// The instrumented kernel's counters, for the counter shades.
+    pub counters: Option<&'a crate::kernel::PixelCounters>,
+    /// The f64 reference's pixels, for `stack` and `mismatch`.
+    pub reference: Option<&'a crate::pipeline::ReferencePixels>,
+    /// The SIMT model's warp efficiency per pixel, for `simt-efficiency`.
+    pub warp_efficiency: Option<&'a [f32]>,
+}
+
+/// A drawn shade: the image (a heatmap is the render's height plus [`legend_height`]) and what the report
+/// says of it (`None` for `normal`).
+pub struct Drawn {
+    /// Width of the image.
+    pub width: u32,
+    /// Height of the image.
+    pub height: u32,
+    /// RGBA8, top row first.
+    pub rgba: Vec<u8>,
+    /// The report's `shade`.
+    pub report: Option<crate::pipeline::ShadeReport>,
+}
+
+/// Draws `shade` of `src`, or says what the render lacks for it.
+pub fn draw(shade: Shade, src: &ShadeSource) -> Result<Drawn> {
+    let (w, h) = (src.width, src.height);
+    let name = shade.name();
+    let reference = || {
+        src.reference.ok_or_else(|| {
+            anyhow::anyhow!("--shade {name}: the render has no f64 reference pixels")
+        })
+    };
+    let map = match shade {
+        Shade::Normal => {
+            return Ok(Drawn {
+                width: w,
+                height: h,
+                rgba: src.rgba.to_vec(),
+                report: None,
+            })
+        }
+        Shade::Mismatch => {
+            let (rgba, marked) = mismatch_overlay(src.scene, src.rgba, &reference()?.ids, src.ids)?;
+            return Ok(Drawn {
+                width: w,
+                height: h,
+                rgba,
+                report: Some(crate::pipeline::ShadeReport {
+                    counter: name,
+                    stats: None,
+                    marked: Some(marked),
+                }),
+            });
+        }
+        Shade::Stack => heatmap(&reference()?.stack_depth, w, h)?,
+        Shade::SimtEfficiency => {
+            let e = src.warp_efficiency.ok_or_else(|| {
+                anyhow::anyhow!("--shade {name}: the render has no SIMT model run")
+            })?;
+            heatmap_over(&percent(e), w, h, Some((0, 100)))?
+        }
+        Shade::Nodes | Shade::Triangles | Shade::Restarts => {
+            let values = src
+                .counters
+                .and_then(|c| shade.counter_of(c))
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--shade {name}: the render has no per-pixel counters")
+                })?;
+            heatmap(values, w, h)?
+        }
+    };
+    Ok(Drawn {
+        width: map.width,
+        height: map.height,
+        rgba: map.rgba,
+        report: Some(crate::pipeline::ShadeReport {
+            counter: name,
+            stats: Some(map.stats),
+            marked: None,
+        }),
+    })
+}
+
 /// Each digit's five rows of three pixels, the top row first, the leftmost pixel the highest bit.
 const DIGITS: [[u8; 5]; 10] = [
     [0b111, 0b101, 0b101, 0b101, 0b111],

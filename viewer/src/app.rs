@@ -4,10 +4,12 @@ use crate::orbit::Orbit;
 use crate::present::{self, Bound, Presenter, Traffic};
 use crate::rays::{output_bytes, RayStage};
 use crate::report::{median, FrameRecord, ViewReport};
+use crate::shade::{self, ShadeStage};
 use anyhow::{anyhow, bail, Context, Result};
 use lalo_backends::gpu::{self, Gpu, GpuRunOptions, ResidentKernel};
 use lalo_passes::lower::Approach;
 use lalo_raytrace::bvh::{self, Builder, Bvh};
+use lalo_raytrace::heatmap::Shade;
 use lalo_raytrace::kernel::{self, Traversal};
 use lalo_raytrace::pipeline::{self, Backend, GpuKernel, RenderConfig, StackSize};
 use lalo_raytrace::rays::RayKind;
@@ -44,6 +46,8 @@ pub struct ViewOptions {
     pub report: Option<PathBuf>,
     /// Where the screenshot key writes its image and report.
     pub out_dir: PathBuf,
+    /// What the first frame shows (the `v` key cycles [`Shade::ALL`]).
+    pub shade: Shade,
 }
 
 /// What a key does; [`Key::from_char`] gives the keyboard's (and `--keys`') letters.
@@ -79,6 +83,8 @@ pub enum Key {
     ZoomOut,
     /// Back to the first camera.
     Reset,
+    /// The next shade of [`shade::CYCLE`].
+    Shade,
     /// Write the current frame and its report.
     Screenshot,
     /// Close the window.
@@ -89,8 +95,8 @@ pub enum Key {
 
 /// The keys, for `--help` and the terminal.
 pub const KEYS_HELP: &str = "l/L next/previous lowering, b WGSL<->SPIR-V, h BVH builder, t traversal, \
-[ and ] stack size, 0 stack auto, w/a/s/d or arrows orbit (or drag), z/x zoom (or wheel), right-drag pan, \
-r reset camera, p screenshot (PNG + JSON), q or Esc quit, . nothing (in --keys)";
+[ and ] stack size, 0 stack auto, v shade (normal, nodes, triangles, restarts, stack, mismatch, simt-efficiency), \
+w/a/s/d or arrows orbit (or drag), z/x zoom (or wheel), right-drag pan, r reset camera, p screenshot (PNG + JSON), q or Esc quit, . nothing (in --keys)";
 
 /// Radians per orbit key press.
 const ORBIT_STEP: f64 = 0.15;
@@ -118,6 +124,7 @@ impl Key {
             'z' => Key::ZoomIn,
             'x' => Key::ZoomOut,
             'r' => Key::Reset,
+            'v' => Key::Shade,
             'p' => Key::Screenshot,
             'q' => Key::Quit,
             '.' => Key::Nothing,
@@ -159,6 +166,13 @@ pub fn run(opts: ViewOptions) -> Result<ViewReport> {
     }
     if opts.builders.is_empty() {
         bail!("no BVH builder given");
+    }
+    if opts.shade != Shade::Normal && opts.render.traces_ray_set() {
+        bail!(
+            "--shade {}: heatmaps are of the camera's rays; --rays {} traces a ray set",
+            opts.shade.name(),
+            opts.render.rays
+        );
     }
     let no_display = std::env::var_os("DISPLAY").is_none_or(|d| d.is_empty());
     if no_display {
@@ -207,7 +221,7 @@ fn headless_message(why: &str) -> String {
     )
 }
 
-/// The lowering, backend, builder, traversal and stack the keys change.
+/// The lowering, backend, builder, traversal, stack and shade the keys change.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Setup {
     lowering: Approach,
@@ -215,6 +229,7 @@ struct Setup {
     builder: usize,
     traversal: Traversal,
     stack: StackSize,
+    shade: Shade,
 }
 
 /// Everything that exists once the window does.
@@ -229,6 +244,8 @@ struct Live {
     kernel: Option<(GpuKernel, ResidentKernel, Bound)>,
     /// The kernel that traces a ray set from the camera kernel's hits (`--rays`, `--ray-order shuffled`).
     rays: Option<RayStage>,
+    /// The shade drawn on the host, for any but `normal`.
+    shade: Option<ShadeStage>,
     /// A setup to build before the next frame (a key changed it, or the window was resized).
     pending: Option<Setup>,
     /// The last error from a switch, shown in the title.
@@ -313,6 +330,7 @@ impl App {
             builder: 0,
             traversal: r.traversal,
             stack: r.stack,
+            shade: self.opts.shade,
         };
         let a = gpu.adapter();
         eprintln!(
@@ -328,6 +346,7 @@ impl App {
             setup,
             kernel: None,
             rays: None,
+            shade: None,
             pending: Some(setup),
             note: None,
         })
@@ -337,7 +356,8 @@ impl App {
     /// milliseconds and the bytes written to the device (the kernel's buffers and the present pass's size).
     fn prepare(&mut self, setup: Setup) -> Result<(f64, u64)> {
         let live = self.live.as_ref().expect("window open");
-        let (w, h) = (live.config.width, live.config.height);
+        let window = (live.config.width, live.config.height);
+        let (w, h) = shade::grid(setup.shade, window)?;
         let camera = self.orbit.camera();
         let cfg = RenderConfig {
             lowering: Some(setup.lowering),
@@ -357,7 +377,13 @@ impl App {
             &self.opts.builders,
             setup.builder,
         )?;
-        let gk = pipeline::gpu_kernel(&cfg, &self.scene, bvh, &camera)?;
+        if setup.shade != Shade::Normal && cfg.traces_ray_set() {
+            bail!(
+                "--shade {}: heatmaps are of the camera's rays, not a ray set",
+                setup.shade.name()
+            );
+        }
+        let gk = pipeline::gpu_kernel(&cfg, &self.scene, bvh, &camera, setup.shade.is_counter())?;
         let compile_ms = start.elapsed().as_secs_f64() * 1e3;
         let live = self.live.as_mut().expect("window open");
         let opts = GpuRunOptions {
@@ -373,6 +399,7 @@ impl App {
             down: 0,
         };
         let bound = live.presenter.bind(&live.gpu, &rk, &mut t)?;
+        let how = (setup.shade, cfg.warp_width, cfg.bounds_policy());
         live.rays = match cfg.traces_ray_set() {
             true => {
                 let cfg = RenderConfig {
@@ -384,6 +411,8 @@ impl App {
             }
             false => None,
         };
+        live.shade = (setup.shade != Shade::Normal)
+            .then(|| ShadeStage::new(&live.gpu, &live.presenter, how, window, &mut t));
         live.kernel = Some((gk, rk, bound));
         live.setup = setup;
         Ok((compile_ms, t.up))
@@ -429,6 +458,7 @@ impl App {
             Key::ZoomIn => self.orbit.zoom(0.8),
             Key::ZoomOut => self.orbit.zoom(1.25),
             Key::Reset => self.orbit.reset(),
+            Key::Shade => s.shade = shade::next(s.shade),
             Key::Screenshot => self.shoot_next = true,
             Key::Quit => el.exit(),
             Key::Nothing => {}
@@ -517,6 +547,21 @@ impl App {
             )?),
             None => None,
         };
+        // So does a shade: the kernel's outputs come back and the picture goes up.
+        let shaded = match &live.shade {
+            Some(stage) => {
+                let bvh = bvh_of(
+                    &mut self.bvhs,
+                    &self.scene,
+                    &self.opts.builders,
+                    live.setup.builder,
+                )?;
+                let at = (&self.scene, bvh, &camera);
+                let k = (&*gk, &*rk);
+                Some(stage.frame(&live.gpu, &live.presenter, k, at, timeout, &mut frame)?)
+            }
+            None => None,
+        };
         let texture = match live.surface.get_current_texture() {
             wgpu::CurrentSurfaceTexture::Success(t)
             | wgpu::CurrentSurfaceTexture::Suboptimal(t) => t,
@@ -544,9 +589,10 @@ impl App {
         if last {
             shot_paths.extend(self.opts.screenshot.clone());
         }
-        let (kernel, shown) = match &live.rays {
-            Some(stage) => (None, stage.bound()),
-            None => (Some(&*rk), &*bound),
+        let (kernel, shown) = match (&live.rays, &live.shade) {
+            (Some(stage), _) => (None, stage.bound()),
+            (None, Some(stage)) => (None, stage.bound()),
+            (None, None) => (Some(&*rk), &*bound),
         };
         let (index, capture) = live.presenter.frame(
             &live.gpu,
@@ -557,12 +603,16 @@ impl App {
         )?;
         live.window.pre_present_notify();
         live.gpu.queue().present(texture);
-        let stats = match &traced {
-            Some(t) => present::FrameStats {
+        let stats = match (&traced, &shaded) {
+            (Some(t), _) => present::FrameStats {
                 kernel_ms: Some(t.kernel_ms),
                 overflow_pixels: t.overflow_pixels,
             },
-            None => live
+            (None, Some(s)) => present::FrameStats {
+                kernel_ms: s.kernel_ms,
+                overflow_pixels: s.overflow_pixels,
+            },
+            (None, None) => live
                 .presenter
                 .stats(&live.gpu, index, timeout, &mut frame)?,
         };
@@ -613,6 +663,7 @@ impl App {
             upload_bytes,
             screenshot_bytes_down: shot.down,
             screenshot,
+            shade: shaded.map(|s| s.report),
         };
         live.window
             .set_title(&title(&self.scene.name, &record, live.note.as_deref()));
@@ -656,7 +707,10 @@ impl App {
             surface_format: format!("{:?}", live.config.format),
             present_mode: format!("{:?}", live.config.present_mode),
             // A ray set's passes run alone, timed on the host ([`Presenter::run_waited`]).
-            timing: if live.gpu.has_timestamps() && live.rays.is_none() {
+            timing: if live.gpu.has_timestamps()
+                && live.rays.is_none()
+                && self.frames.iter().all(|f| f.shade.is_none())
+            {
                 "timestamp"
             } else {
                 "host"

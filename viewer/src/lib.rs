@@ -8,7 +8,8 @@
 //!
 //! Keys switch the lowering, backend, builder, traversal and stack size without restarting (the kernel is
 //! recompiled and uploaded again, the compile time shown); the mouse and keys move the camera ([`orbit`]).
-//! `--frames K` renders K frames and exits; `--keys` scripts key presses, one per frame, so tests can switch
+//! `--shade` and the `v` key draw the frame as a heatmap of a counter or the mismatch overlay instead
+//! ([`shade`]), composed on the host as `lalo render --shade` composes it. `--frames K` renders K frames and exits; `--keys` scripts key presses, one per frame, so tests can switch
 //! the lowering mid-run. Screenshots are read back from the presented surface texture, not the kernel's
 //! buffer.
 
@@ -17,6 +18,7 @@ pub mod orbit;
 pub mod present;
 pub mod rays;
 mod report;
+pub mod shade;
 
 pub use app::{run, Key, ViewOptions, KEYS_HELP};
 pub use report::{FrameRecord, ViewReport};

@@ -51,6 +51,10 @@ pub struct FrameRecord {
     pub screenshot_bytes_down: u64,
     /// Where the screenshot of this frame was written.
     pub screenshot: Option<String>,
+    /// The shade drawn on the host instead of the image (its name and range, or the pixels the mismatch
+    /// overlay marked), as `lalo render`'s report gives it; `null` for the normal image. The kernel of a
+    /// counter shade is the instrumented one, whose time is no timing: its `kernel_ms` is `null`.
+    pub shade: Option<lalo_raytrace::pipeline::ShadeReport>,
 }
 
 /// The run of `lalo view`: where it ran and every frame.

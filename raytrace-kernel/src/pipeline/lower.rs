@@ -158,15 +158,18 @@ fn sample_size(width: u32, height: u32) -> (u32, u32) {
 }
 
 /// Builds, lowers and emits the traversal kernel of `cfg` (backend `wgsl` or `spv`) for `bvh` over `scene`,
-/// with its inputs for `camera`.
+/// with its inputs for `camera`: the timed kernel, or with `counters` the instrumented one
+/// ([`KernelConfig::counters`]).
 pub fn gpu_kernel(
     cfg: &RenderConfig,
     scene: &Scene,
     bvh: &Bvh,
     camera: &Camera,
+    counters: bool,
 ) -> Result<GpuKernel> {
     ensure_vulkan(cfg)?;
     let (config, decisions) = kernel_config(cfg, scene, bvh, camera)?;
+    let config = KernelConfig { counters, ..config };
     let sample = || camera_sample(&config, bvh, scene, camera, cfg.width, cfg.height);
     let compiled = lower_kernel(cfg, &config, &sample, &mut |_| {})?;
     check_scratch(&compiled.kernel, &config, cfg.width, cfg.height)?;
