@@ -646,11 +646,12 @@ if same:
       f"the stack at the tree's bound, warm-up + {s0['runs']} frames, {s0['threads']} threads, in one run "
       f"(`data/same_tree.csv`). Mrays/s at the median frame (min-max of the frames); *ratio* is lalo's best "
       f"lowering over `obvhs-bvh2`; `obvhs-cwbvh` is obvhs's 8-wide tree, another tree, for scale. "
-      f"*Visits per ray* is lalo's kernel's own count (internal nodes whose children it tested, leaves whose "
-      f"triangles it tested), averaged over all pixels.\n")
-    p("| scene | triangles | nodes | lalo's best lowering | lalo Mrays/s | visits per ray | obvhs-bvh2 Mrays/s "
-      "| ratio | obvhs-cwbvh Mrays/s |")
-    p("|---|---|---|---|---|---|---|---|---|")
+      f"*Visits* and *triangles per ray* are lalo's kernel's own counts (internal nodes whose children it tested, "
+      f"leaves whose triangles it tested; triangles tested), averaged over all pixels, from the instrumented "
+      f"kernel run once beside the timed one (`-` in data from before it counted triangles).\n")
+    p("| scene | triangles | nodes | lalo's best lowering | lalo Mrays/s | visits per ray | triangles per ray "
+      "| obvhs-bvh2 Mrays/s | ratio | obvhs-cwbvh Mrays/s |")
+    p("|---|---|---|---|---|---|---|---|---|---|")
     ratios = []
     for scene in dict.fromkeys(r["scene"] for r in same):
         rows = [r for r in same if r["scene"] == scene]
@@ -667,8 +668,9 @@ if same:
         ratio = f(best["mrays_per_s"]) / f(peer["obvhs-bvh2"]["mrays_per_s"])
         ratios.append((os.path.basename(scene), ratio))
         cw = mr(peer["obvhs-cwbvh"]) if "obvhs-cwbvh" in peer else "-"
+        tris = f"{f(best['triangles_tested_per_ray']):.1f}" if best.get("triangles_tested_per_ray") else "-"
         p(f"| {os.path.basename(scene)} | {int(best['triangles']):,} | {int(best['bvh_nodes']):,} | {lowering(best)} | {mr(best)} "
-          f"| {f(best['nodes_visited_per_ray']):.1f} | {mr(peer['obvhs-bvh2'])} | {ratio:.2f}x | {cw} |")
+          f"| {f(best['nodes_visited_per_ray']):.1f} | {tris} | {mr(peer['obvhs-bvh2'])} | {ratio:.2f}x | {cw} |")
     p("")
     if ratios:
         met = [s for s, x in ratios if x >= 1.0]
