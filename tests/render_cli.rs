@@ -24,7 +24,7 @@ fn gpu_tests() -> bool {
 const SMALL_VIEW: &str = "eye=24,19,30;target=-1.2,0,-2.4;fov=40";
 
 /// The keys of the report, in the order README.md gives them.
-const KEYS: [&str; 34] = [
+const KEYS: [&str; 35] = [
     "scene",
     "triangles",
     "dropped_triangles",
@@ -52,6 +52,7 @@ const KEYS: [&str; 34] = [
     "triangles_tested_per_ray",
     "restarts_per_ray",
     "counters",
+    "reads_in_range",
     "hit_checksum",
     "reference",
     "robust",

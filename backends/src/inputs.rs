@@ -231,6 +231,21 @@ pub enum InputError {
         /// The first declared input that has no buffer, if any.
         missing: Option<String>,
     },
+    /// A buffer shorter than its declaration's `min_len`, a fact the kernel's code relies on.
+    #[error(
+        "kernel `{kernel}`: input `{name}` has {len} elements, but the kernel declares at least {min_len} \
+         (`min_len`: its reads rely on it and are not bounds-checked)"
+    )]
+    TooShort {
+        /// The kernel.
+        kernel: String,
+        /// The input.
+        name: String,
+        /// Elements of the buffer given.
+        len: usize,
+        /// The declared minimum.
+        min_len: u32,
+    },
     /// A buffer of the wrong element type.
     #[error(
         "kernel `{kernel}`: input `{name}` holds {expected}, but the buffer given holds {found}"
@@ -328,6 +343,14 @@ pub fn check_inputs(k: &Kernel, inp: &Inputs) -> Result<(), InputError> {
                 name: decl.name.clone(),
                 expected: decl.elem,
                 found: buf.elem,
+            });
+        }
+        if (buf.len() as u64) < u64::from(decl.min_len) {
+            return Err(InputError::TooShort {
+                kernel: kernel(),
+                name: decl.name.clone(),
+                len: buf.len(),
+                min_len: decl.min_len,
             });
         }
     }

@@ -154,9 +154,12 @@ fn from_inexact(k: &Kernel) -> Vec<bool> {
             use lalo_ir::Expr as E;
             let leaf = |b| Taint::Leaf(b);
             match self.k.expr(e) {
-                E::Const(_) | E::Param(_) | E::GlobalId(_) | E::GridSize(_) | E::TokenStart => {
-                    leaf(false)
-                }
+                E::Const(_)
+                | E::Param(_)
+                | E::GlobalId(_)
+                | E::GridSize(_)
+                | E::Len(_)
+                | E::TokenStart => leaf(false),
                 E::Var(v) => self.vars.get(v).cloned().unwrap_or(Taint::Leaf(false)),
                 E::Let { var, value, body } => {
                     let t = self.eval(*value);

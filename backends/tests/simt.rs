@@ -713,3 +713,37 @@ fn line_info_leaves_ptxas_decisions_as_they_are() {
         }
     }
 }
+
+/// A read proven in range by `min_len` (`lalo_ir::range`) loses its bounds check in the structured form,
+/// and reads what the interpreter reads; a buffer shorter than `min_len` is refused before any lane runs.
+#[test]
+fn a_read_proven_in_range_drops_its_check_and_keeps_its_value() {
+    let src = "kernel k dims(1) { input a: [u32] min_len 4; output o: u32; \
+               let c = min(global_id.x, sub(div(len(a), 4u), 1u)); a[add(mul(c, 4u), 3u)] }";
+    let k = kernel(src);
+    let f = lalo_backends::structured::build(&k, BoundsPolicy::Restrict).unwrap();
+    let text = format!("{f}");
+    assert!(text.contains("in range"), "{text}");
+    // 10 elements: rows 0 and 1 (the 2 left over are past the last row); lanes past row 1 read row 1.
+    let inputs = Inputs {
+        grid: (5, 1),
+        params: vec![],
+        buffers: vec![iota(10)],
+    };
+    let run = simt_run(&k, &inputs, &SimtOptions::default());
+    let want = run_kernel(&k, &inputs, &InterpOptions::default()).unwrap();
+    assert_eq!(run.outputs, want);
+    assert_eq!(want[0].words, [3, 7, 7, 7, 7]);
+    let short = Inputs {
+        buffers: vec![iota(3)],
+        ..inputs
+    };
+    let e = simt::run_kernel(&k, &short, &SimtOptions::default()).unwrap_err();
+    let says = e.to_string();
+    assert!(
+        says.contains("input `a` has 3 elements") && says.contains("at least 4"),
+        "{says}"
+    );
+    let e = run_kernel(&k, &short, &InterpOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("input `a` has 3 elements"), "{e}");
+}

@@ -977,6 +977,7 @@ impl Gen {
                     name: format!("in_{s}"),
                     elem: s,
                     default_len: None,
+                    min_len: 0,
                 });
                 k.outputs.push(Output {
                     name: format!("out_{s}"),

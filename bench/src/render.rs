@@ -200,6 +200,8 @@ pub struct Row {
     pub restarts_per_ray: Option<f64>,
     /// The instrumented kernel that counted: what it compiled in and both kernels' checksums.
     pub counters: Option<pipeline::CountersReport>,
+    /// The kernel's reads proven in range.
+    pub reads_in_range: Option<pipeline::ReadsReport>,
     /// FNV-1a of the per-pixel ids.
     pub hit_checksum: Option<u32>,
     /// Pixels whose id differs from the reference.
@@ -275,6 +277,7 @@ impl Row {
             triangles_tested_per_ray: r.triangles_tested_per_ray,
             restarts_per_ray: r.restarts_per_ray,
             counters: r.counters.clone(),
+            reads_in_range: r.reads_in_range.clone(),
             hit_checksum: Some(r.hit_checksum),
             reference_mismatch_pixels: reference.map(|c| c.mismatch_pixels),
             reference_mismatch_fraction: reference.map(|c| c.mismatch_fraction),
@@ -336,6 +339,11 @@ impl Row {
                 .map_or(String::new(), |c| c.compiled_in.join(" ")),
             csv::int(self.counters.as_ref().map(|c| c.timed_checksum)),
             csv::int(self.counters.as_ref().map(|c| c.instrumented_checksum)),
+            csv::int(self.reads_in_range.as_ref().map(|r| r.reads)),
+            csv::int(self.reads_in_range.as_ref().map(|r| r.proven)),
+            self.reads_in_range
+                .as_ref()
+                .map_or(String::new(), |r| r.by_buffer.clone()),
             csv::int(self.hit_checksum),
             csv::int(self.reference_mismatch_pixels),
             csv::float(self.reference_mismatch_fraction),

@@ -246,6 +246,8 @@ pub enum Expr {
     GlobalId(Axis),
     /// The grid's size along an axis (`u32`).
     GridSize(Axis),
+    /// The number of elements of an input buffer (`u32`), by index into the kernel's inputs.
+    Len(u32),
     /// A vector of `len` copies of `value`.
     VecFill {
         /// Element count.
@@ -309,6 +311,7 @@ impl Expr {
             Expr::Param(_) => "parameter",
             Expr::GlobalId(_) => "global_id",
             Expr::GridSize(_) => "grid_size",
+            Expr::Len(_) => "len",
             Expr::VecFill { .. } => "vec_fill",
             Expr::VecIndex { .. } => "vec_index",
             Expr::VecWrite { .. } => "vec_write",
@@ -333,6 +336,7 @@ impl Expr {
             | Expr::Param(_)
             | Expr::GlobalId(_)
             | Expr::GridSize(_)
+            | Expr::Len(_)
             | Expr::TokenStart => {}
             Expr::Let { value, body, .. } => {
                 f(*value);
@@ -389,6 +393,7 @@ impl Expr {
             | Expr::Param(_)
             | Expr::GlobalId(_)
             | Expr::GridSize(_)
+            | Expr::Len(_)
             | Expr::TokenStart => self.clone(),
             Expr::Let { var, value, body } => Expr::Let {
                 var: *var,

@@ -11,6 +11,7 @@ pub mod expr;
 pub mod linearity;
 pub mod module;
 pub mod random;
+pub mod range;
 pub mod span;
 pub mod stack;
 pub mod text;

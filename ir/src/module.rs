@@ -32,6 +32,9 @@ pub struct Input {
     pub elem: Scalar,
     /// Element count used for generated inputs when none is given.
     pub default_len: Option<u32>,
+    /// The fewest elements a buffer bound to it may have: a fact the kernel may rely on (a read proven in
+    /// range by it needs no bounds check), checked when inputs are bound; 0 declares nothing.
+    pub min_len: u32,
 }
 
 /// An output buffer: one element per invocation, at the invocation's linear index `y * width + x`.

@@ -215,6 +215,7 @@ impl Generator<'_> {
             let elem = self.rng.pick(&BUFFER_ELEMS);
             let default_len = self.rng.percent(50).then(|| 1 + self.rng.below(64) as u32);
             self.k.inputs.push(Input {
+                min_len: 0,
                 name: format!("in{i}"),
                 elem,
                 default_len,

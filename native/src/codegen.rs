@@ -578,6 +578,14 @@ impl Translator<'_, '_> {
                 let addr = self.elem_addr(*l, *i);
                 sc(self.b.ins().load(cl_type(d.ty.elem()), TRUSTED, addr, 0))
             }
+            Inst::InputLoadInRange(buf, i) => {
+                let (ptr, _, _) = self.inputs[*buf as usize];
+                let addr = self.word_addr(ptr, s(i));
+                sc(self
+                    .b
+                    .ins()
+                    .load(cl_type(d.ty.elem()), TRUSTED.with_readonly(), addr, 0))
+            }
             Inst::InputLoad(buf, i) => {
                 let (ptr, _, last) = self.inputs[*buf as usize];
                 // The structured form clamps to `len - 1`, which is no bound for an empty buffer: clamp

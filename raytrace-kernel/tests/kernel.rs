@@ -440,3 +440,33 @@ fn each_original_feature_off(robust: KernelConfig) -> [KernelConfig; 3] {
         },
     ]
 }
+
+/// The kernel declares a node, a triangle and an id per table (`min_len`): every read of them is proven in
+/// range, and inputs without one are refused when bound, naming the buffer.
+#[test]
+fn every_table_read_is_proven_in_range_and_a_table_without_a_row_is_refused() {
+    use lalo_ir::range::Prover;
+    for cfg in [
+        KernelConfig::new(8),
+        KernelConfig {
+            traversal: lalo_raytrace::kernel::Traversal::Stackless,
+            ..KernelConfig::new(0)
+        },
+    ] {
+        let k = traversal_kernel(&cfg).unwrap();
+        for r in Prover::new(&k).reads() {
+            assert_eq!(r.proven, r.reads, "{cfg:?}: {r:?}");
+        }
+    }
+    let k = traversal_kernel(&KernelConfig::new(8)).unwrap();
+    let scene = builtin::scene("cornell").unwrap().0;
+    let cam = Camera::framing(&scene.bounds);
+    let mut inputs = scene_inputs(&median(&scene), &cam, 4, 3).unwrap();
+    inputs.buffers[0] = lalo_backends::inputs::BufferData::from_u32(&[0; 7]);
+    let e = run_kernel(&k, &inputs, &InterpOptions::default()).unwrap_err();
+    let says = e.to_string();
+    assert!(
+        says.contains("input `nodes` has 7 elements, but the kernel declares at least 8"),
+        "{says}"
+    );
+}

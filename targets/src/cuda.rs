@@ -111,6 +111,7 @@ impl Prepared for Ready {
 
     fn run(&self, inputs: &Inputs, o: &RunOptions) -> Result<TargetRun, TargetError> {
         let k = &self.fuelled;
+        lalo_backends::inputs::check_inputs(k, inputs)?;
         let stream = self.ctx.default_stream();
         let up = Instant::now();
         let mut uniform = vec![inputs.grid.0, inputs.grid.1, 0, 0, 0];

@@ -272,7 +272,8 @@ pub fn run_kernel(
     opts: &InterpOptions,
 ) -> Result<Vec<BufferData>, InterpError> {
     check_inputs(k, inputs)?;
-    let prog = node_form::compile(k, &inputs.params, inputs.grid)
+    let lens: Vec<u32> = inputs.buffers.iter().map(|b| b.len() as u32).collect();
+    let prog = node_form::compile(k, &inputs.params, inputs.grid, &lens)
         .map_err(|f| f.into_error(k, None, opts.fuel))?;
     let var_names: Vec<String> = k.vars.iter().map(|(_, v)| v.name.clone()).collect();
     let (width, height) = inputs.grid;

@@ -156,12 +156,18 @@ pub(crate) struct Program {
     pub cache_vars: Vec<Option<Box<[u32]>>>,
 }
 
-/// Compiles `k`'s body with the parameter values and grid size of one run.
-pub(crate) fn compile(k: &Kernel, params: &[Literal], grid: (u32, u32)) -> Result<Program, Fault> {
+/// Compiles `k`'s body with the parameter values, grid size and input lengths of one run.
+pub(crate) fn compile(
+    k: &Kernel,
+    params: &[Literal],
+    grid: (u32, u32),
+    lens: &[u32],
+) -> Result<Program, Fault> {
     let mut c = Compiler {
         k,
         params,
         grid,
+        lens,
         memo: vec![UNSEEN; k.exprs.len()],
         nodes: Vec::with_capacity(k.exprs.len()),
     };
@@ -186,6 +192,8 @@ struct Compiler<'a> {
     k: &'a Kernel,
     params: &'a [Literal],
     grid: (u32, u32),
+    /// Each input buffer's length.
+    lens: &'a [u32],
     /// Node of each already compiled expression (not for variable uses), or a marker.
     memo: Vec<u32>,
     nodes: Vec<Node>,
@@ -360,6 +368,18 @@ impl Compiler<'_> {
             Expr::GlobalId(axis) => Op::GlobalId(*axis),
             Expr::GridSize(Axis::X) => Op::Const(Literal::U32(self.grid.0)),
             Expr::GridSize(Axis::Y) => Op::Const(Literal::U32(self.grid.1)),
+            Expr::Len(buffer) => match self.lens.get(*buffer as usize) {
+                Some(&n) => Op::Const(Literal::U32(n)),
+                None => {
+                    return Err(Fault::internal(
+                        e,
+                        format!(
+                            "`len` of input buffer {buffer}, but the run has {}",
+                            self.lens.len()
+                        ),
+                    ))
+                }
+            },
             Expr::VecFill { len, value } => Op::VecFill {
                 len: *len,
                 value: self.compile(*value)?,

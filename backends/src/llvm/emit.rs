@@ -388,7 +388,7 @@ impl<'a> Printer<'a> {
                 format!("extractelement {lt} {whole}, i32 {}", self.v(i))
             }
             Inst::InputLen(b) => format!("bitcast i32 %in{b}_len to i32"),
-            Inst::InputLoad(b, i) => {
+            Inst::InputLoad(b, i) | Inst::InputLoadInRange(b, i) => {
                 let i = self.v(i);
                 let p = self.element_ptr(&format!("%in{b}"), &i);
                 if out.elem() == Scalar::Bool {

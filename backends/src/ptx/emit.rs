@@ -505,7 +505,7 @@ impl<'a> Printer<'a> {
                 self.line(&format!("mov.b32 {d}, {len};"));
                 vec![d]
             }
-            Inst::InputLoad(b, i) => {
+            Inst::InputLoad(b, i) | Inst::InputLoadInRange(b, i) => {
                 let (base, i) = (self.inputs[b as usize].0.clone(), self.r(i));
                 let a = self.word_addr(&base, &i);
                 let d = self.reg();

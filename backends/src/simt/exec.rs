@@ -751,7 +751,7 @@ impl Warp<'_, '_> {
                     self.set(v, 0, l, n);
                 }
             }
-            Inst::InputLoad(b, i) => {
+            Inst::InputLoad(b, i) | Inst::InputLoadInRange(b, i) => {
                 let buf = &self.p.inputs[b as usize].words;
                 for l in lanes(m) {
                     let x = buf.get(self.val(i, 0, l) as usize).copied().unwrap_or(0);

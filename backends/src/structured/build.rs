@@ -179,6 +179,8 @@ struct FormBuilder<'k> {
     size: [ValueId; 2],
     /// The dispatch's first scratch word, when the kernel has a scratch buffer.
     scratch_base: Option<ValueId>,
+    /// Which buffer reads the kernel's facts prove in range.
+    proven: lalo_ir::range::Prover<'k>,
 }
 
 impl<'k> FormBuilder<'k> {
@@ -207,6 +209,7 @@ impl<'k> FormBuilder<'k> {
             coord: [ValueId(0); 2],
             size: [ValueId(0); 2],
             scratch_base: None,
+            proven: lalo_ir::range::Prover::new(k),
         }
     }
 
@@ -424,6 +427,11 @@ impl<'k> FormBuilder<'k> {
                 cond,
                 body,
             } => self.while_(*state, *init, *cond, *body)?,
+            Expr::Load { buffer, index } if self.proven.in_range(*buffer, *index) => {
+                let elem = k.inputs[*buffer as usize].elem;
+                let i = self.scalar(*index)?;
+                Val::Scalar(self.scalar_def(Inst::InputLoadInRange(*buffer, i), elem))
+            }
             Expr::Load { buffer, index } => {
                 let elem = k.inputs[*buffer as usize].elem;
                 let i = self.scalar(*index)?;
@@ -451,6 +459,7 @@ impl<'k> FormBuilder<'k> {
             // constant index that `unchecked` would have to reject.
             Expr::GlobalId(axis) => Val::Scalar(self.coord[axis_index(*axis)]),
             Expr::GridSize(axis) => Val::Scalar(self.size[axis_index(*axis)]),
+            Expr::Len(buffer) => Val::Scalar(self.scalar_def(Inst::InputLen(*buffer), Scalar::U32)),
             Expr::VecFill { len, value } => self.vec_fill(*len, *value)?,
             Expr::VecIndex { vec, index } => self.vec_index(e, *vec, *index)?,
             Expr::VecWrite { vec, index, value } => self.vec_write(e, *vec, *index, *value)?,

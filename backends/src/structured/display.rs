@@ -61,6 +61,7 @@ impl Function {
             Inst::LoadElem(l, i) => format!("load %l{}[{}]", l.0, o(i)),
             Inst::InputLen(b) => format!("input_len {b}"),
             Inst::InputLoad(b, i) => format!("input {b}[{}]", o(i)),
+            Inst::InputLoadInRange(b, i) => format!("input {b}[{}] in range", o(i)),
             Inst::Uniform(w) => format!("uniform {w}"),
             Inst::InvocationId(a) => format!("invocation_id.{}", a.name()),
             Inst::ScratchLoad(i) => format!("scratch[{}]", o(i)),

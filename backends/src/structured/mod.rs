@@ -161,6 +161,9 @@ pub enum Inst {
     InputLen(u32),
     /// Element `index` of an input buffer, below its length when that is not 0.
     InputLoad(u32, ValueId),
+    /// Element `index` of an input buffer, proven below its length from the kernel's declared facts
+    /// ([`lalo_ir::range`]): a backend reads it with no bounds check of its own.
+    InputLoadInRange(u32, ValueId),
     /// Word `index` of the uniform block, as this value's type (`u32`, `i32` or `f32`).
     Uniform(u32),
     /// The invocation's built-in id along an axis (`u32`), before the dispatch's offset.
@@ -193,6 +196,7 @@ impl Inst {
             | Inst::Splat(_, a)
             | Inst::LoadElem(_, a)
             | Inst::InputLoad(_, a)
+            | Inst::InputLoadInRange(_, a)
             | Inst::ScratchLoad(a) => f(a),
             Inst::Bin(_, a, b) | Inst::UMin(a, b) | Inst::Extract(a, b) => {
                 f(a);
@@ -213,6 +217,7 @@ impl Inst {
             Inst::Load(_)
                 | Inst::LoadElem(..)
                 | Inst::InputLoad(..)
+                | Inst::InputLoadInRange(..)
                 | Inst::ScratchLoad(_)
                 | Inst::Uniform(_)
                 | Inst::InputLen(_)

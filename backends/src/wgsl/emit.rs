@@ -686,7 +686,7 @@ impl<'f> Printer<'f> {
                 let base = self.global(Some(self.inputs[b as usize]));
                 self.expr(E::ArrayLength(base))
             }
-            Inst::InputLoad(b, i) => {
+            Inst::InputLoad(b, i) | Inst::InputLoadInRange(b, i) => {
                 let index = self.get(i);
                 let base = self.global(Some(self.inputs[b as usize]));
                 let pointer = self.expr(E::Access { base, index });

@@ -155,11 +155,23 @@ impl KernelBuilder {
             name: name.into(),
             elem: T::SCALAR,
             default_len,
+            min_len: 0,
         });
         Buf {
             index,
             marker: PhantomData,
         }
+    }
+
+    /// Declares that a buffer bound to `buf` has at least `min_len` elements: a fact checked when inputs
+    /// are bound, which proves reads in range ([`crate::range`]).
+    pub fn require_len<T>(&mut self, buf: Buf<T>, min_len: u32) {
+        self.kernel.inputs[buf.index as usize].min_len = min_len;
+    }
+
+    /// The number of elements of the buffer bound to `buf`.
+    pub fn len<T>(&mut self, buf: Buf<T>) -> Ex<u32> {
+        self.node(Expr::Len(buf.index))
     }
 
     /// Declares the next output buffer.

@@ -287,10 +287,18 @@ impl<'s> Parser<'s> {
                             None
                         };
                         self.expect_punct(']', &format!("after the element type of `{name}`"))?;
+                        let min_len = if matches!(self.tok().kind, TokenKind::Word("min_len")) {
+                            self.bump();
+                            self.uint(&format!("the fewest elements of `{name}` after `min_len`"))?
+                                .0
+                        } else {
+                            0
+                        };
                         self.kernel.inputs.push(Input {
                             name: name.to_string(),
                             elem,
                             default_len,
+                            min_len,
                         });
                     } else {
                         let elem = self.scalar(&format!("for output `{name}`"))?;
@@ -561,6 +569,23 @@ impl<'s> Parser<'s> {
                 } else {
                     Expr::GridSize(axis)
                 }
+            }
+            // `len(b)` is the length of input `b`; `len` alone stays a name (no value can be called).
+            "len"
+                if matches!(
+                    self.tokens.get(self.pos + 1).map(|t| &t.kind),
+                    Some(TokenKind::Punct('('))
+                ) =>
+            {
+                self.bump();
+                self.expect_punct('(', "after `len`")?;
+                let (name, at) = self.ident("an input buffer's name in `len(..)`")?;
+                let buffer = self
+                    .kernel
+                    .input_index(name)
+                    .ok_or_else(|| ParseError::new(format!("unknown input buffer `{name}`"), at))?;
+                self.expect_punct(')', &format!("after `len({name}`"))?;
+                Expr::Len(buffer)
             }
             "cast" | "bitcast" => {
                 self.bump();

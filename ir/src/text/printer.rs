@@ -38,9 +38,17 @@ pub fn print_kernel(k: &Kernel) -> String {
     }
     p.out.push_str(" {\n");
     for input in &k.inputs {
+        let fact = match input.min_len {
+            0 => String::new(),
+            n => format!(" min_len {n}"),
+        };
         let _ = match input.default_len {
-            Some(n) => writeln!(p.out, "  input {}: [{}; {n}];", input.name, input.elem),
-            None => writeln!(p.out, "  input {}: [{}];", input.name, input.elem),
+            Some(n) => writeln!(
+                p.out,
+                "  input {}: [{}; {n}]{fact};",
+                input.name, input.elem
+            ),
+            None => writeln!(p.out, "  input {}: [{}]{fact};", input.name, input.elem),
         };
     }
     for param in &k.params {
@@ -294,6 +302,14 @@ impl<'k> Printer<'k> {
             Expr::GridSize(a) => {
                 let _ = write!(self.out, "grid_size.{}", a.name());
             }
+            Expr::Len(buffer) => match k.inputs.get(*buffer as usize) {
+                Some(input) => {
+                    let _ = write!(self.out, "len({})", input.name);
+                }
+                None => {
+                    let _ = write!(self.out, "len(<missing input {buffer}>)");
+                }
+            },
             Expr::VecFill { len, value } => self.call(&format!("vec_fill<{len}>"), &[*value]),
             Expr::VecIndex { vec, index } => self.call("vec_index", &[*vec, *index]),
             Expr::VecWrite { vec, index, value } => self.call("vec_write", &[*vec, *index, *value]),

@@ -336,6 +336,10 @@ impl<'k> Checker<'k> {
                 "buffer read of input #{buffer}, but the kernel declares {}",
                 count(k.inputs.len(), "input")
             ),
+            Expr::Len(buffer) if *buffer as usize >= k.inputs.len() => format!(
+                "`len` of input #{buffer}, but the kernel declares {}",
+                count(k.inputs.len(), "input")
+            ),
             Expr::Param(p) if *p as usize >= k.params.len() => format!(
                 "parameter #{p} does not exist; the kernel declares {}",
                 count(k.params.len(), "parameter")
@@ -469,7 +473,7 @@ impl<'k> Checker<'k> {
                 )
             }
             (Expr::Param(p), _) => return Some(Type::Scalar(k.params[*p as usize].ty)),
-            (Expr::GlobalId(_) | Expr::GridSize(_), _) => return Some(Type::U32),
+            (Expr::GlobalId(_) | Expr::GridSize(_) | Expr::Len(_), _) => return Some(Type::U32),
             (Expr::VecFill { len, .. }, [t]) => match t {
                 Type::Scalar(elem) => {
                     return Some(Type::Vec {

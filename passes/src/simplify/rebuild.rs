@@ -82,6 +82,7 @@ impl Hash for NodeKey {
             Expr::Load { buffer, .. } => buffer.hash(h),
             Expr::Param(i) => i.hash(h),
             Expr::GlobalId(a) | Expr::GridSize(a) => a.hash(h),
+            Expr::Len(b) => b.hash(h),
             Expr::VecFill { len, .. } => len.hash(h),
             _ => {}
         }
@@ -223,7 +224,7 @@ impl<'a> Round<'a> {
                 Some(p) => t.scalar(p.ty),
                 None => t.unknown(),
             },
-            Expr::GlobalId(_) | Expr::GridSize(_) => t.scalar(Scalar::U32),
+            Expr::GlobalId(_) | Expr::GridSize(_) | Expr::Len(_) => t.scalar(Scalar::U32),
             Expr::VecFill { len, value } => t.vec(ty[value.index()], *len),
             Expr::VecIndex { vec, .. } => t.elem(ty[vec.index()]),
             Expr::VecWrite { vec, .. } => ty[vec.index()],
@@ -374,9 +375,11 @@ impl<'a> Round<'a> {
     fn trivial(&self, e: ExprId) -> Option<Meaning> {
         match self.out.exprs[e] {
             Expr::Var(w) => Some(Meaning::Var(w)),
-            Expr::Const(_) | Expr::Param(_) | Expr::GlobalId(_) | Expr::GridSize(_) => {
-                Some(Meaning::Node(e))
-            }
+            Expr::Const(_)
+            | Expr::Param(_)
+            | Expr::GlobalId(_)
+            | Expr::GridSize(_)
+            | Expr::Len(_) => Some(Meaning::Node(e)),
             _ => None,
         }
     }

@@ -1,6 +1,6 @@
 //! The ray/box (slab) and ray/triangle (watertight or Möller-Trumbore) tests.
 
-use lalo_ir::builder::{Ex, Fields, KernelBuilder};
+use lalo_ir::builder::{Buf, Ex, Fields, KernelBuilder};
 
 use super::{bind_n, cross, dot, pick, sub3, v3, RayVars, Tracer, IZE_PAD, PLANE_WORDS, V3};
 use crate::bvh::{NODE_WORDS, TRIANGLE_WORDS};
@@ -21,6 +21,7 @@ pub(super) type HitTuple = <Hit as Fields>::Tuple;
 impl Tracer {
     /// Word `word` of node `node` (a bound variable or a constant).
     pub(super) fn node_word(&self, b: &mut KernelBuilder, node: Ex<u32>, word: u32) -> Ex<u32> {
+        let node = row(b, self.nodes, node, NODE_WORDS as u32);
         let base = b.mul_lit(node, NODE_WORDS as u32);
         let i = b.add_lit(base, word);
         b.load(self.nodes, i)
@@ -28,6 +29,7 @@ impl Tracer {
 
     /// The three vertices of triangle slot `slot` (a bound variable), bound.
     pub(super) fn vertices(&self, b: &mut KernelBuilder, slot: Ex<u32>) -> [V3; 3] {
+        let slot = row(b, self.tris, slot, TRIANGLE_WORDS as u32);
         let base = b.mul_lit(slot, TRIANGLE_WORDS as u32);
         let base = b.bind("base", base);
         let coords: [Ex<f32>; 9] = std::array::from_fn(|w| {
@@ -124,6 +126,7 @@ impl Tracer {
             let v = self.vertices(b, slot);
             if self.cfg.watertight {
                 let plane = self.planes.map(|buf| {
+                    let slot = row(b, buf, slot, PLANE_WORDS as u32);
                     let base = b.mul_lit(slot, PLANE_WORDS as u32);
                     let base = b.bind("plane_base", base);
                     let words: [Ex<f32>; PLANE_WORDS] = std::array::from_fn(|w| {
@@ -423,4 +426,17 @@ fn moller_trumbore(b: &mut KernelBuilder, r: &RayVars, v: [V3; 3], tmax: Ex<f32>
         ok = b.and(ok, c);
     }
     Hit { hit: ok, t }.pack(b)
+}
+
+/// Row `index` of `buf`, a table of rows of `words` elements, clamped to its last row:
+/// `min(index, len(buf) / words - 1)`. With the input's `min_len` of at least `words` (`traversal_kernel`
+/// declares it, the host's buffers have it) every read of the row is proven in range ([`lalo_ir::range`])
+/// and needs no bounds check; an index past the table, which a valid BVH never holds, reads the last row
+/// rather than zeros.
+pub(super) fn row<T>(b: &mut KernelBuilder, buf: Buf<T>, index: Ex<u32>, words: u32) -> Ex<u32> {
+    let len = b.len(buf);
+    let words = b.lit(words);
+    let rows = b.div(len, words);
+    let last = b.sub_lit(rows, 1u32);
+    b.min(index, last)
 }

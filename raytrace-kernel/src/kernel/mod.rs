@@ -159,6 +159,21 @@ pub fn traversal_kernel(cfg: &KernelConfig) -> Result<Kernel> {
         escapes: (cfg.traversal == Traversal::Stackless).then(|| b.input::<u32>("escapes", None)),
         planes: (cfg.plane_distance && cfg.watertight).then(|| b.input::<f32>("planes", None)),
     };
+    // Facts the reads rely on (checked when the inputs are bound): every table has a row.
+    let node_words = if cfg.bvh_width == 4 {
+        crate::wide::WIDE_NODE_WORDS
+    } else {
+        crate::bvh::NODE_WORDS
+    };
+    b.require_len(g.nodes, node_words as u32);
+    b.require_len(g.tris, crate::bvh::TRIANGLE_WORDS as u32);
+    b.require_len(g.ids, 1);
+    if let Some(e) = g.escapes {
+        b.require_len(e, 1);
+    }
+    if let Some(p) = g.planes {
+        b.require_len(p, PLANE_WORDS as u32);
+    }
     let source = match cfg.rays {
         RaySource::Camera => {
             let p: Vec<Ex<f32>> = CAMERA_PARAMS[..12]

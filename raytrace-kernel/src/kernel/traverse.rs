@@ -451,7 +451,8 @@ pub(super) fn keep_closer(
     hit: Ex<bool>,
     t: Ex<f32>,
 ) -> Tris {
-    let id = b.load(ids, q.slot);
+    let slot = super::intersect::row(b, ids, q.slot, 1);
+    let id = b.load(ids, slot);
     let id = b.bind("id", id);
     let nearer = b.lt(t, q.best_t);
     let same = b.eq(t, q.best_t);
@@ -797,7 +798,8 @@ impl Discipline for Threaded {
         let test = t.slab(b, r, s.node, cull);
         let enter = Hit::unpack(b, test).hit;
         let enter = b.bind("enter", enter);
-        let escape = b.load(self.escapes, s.node);
+        let node = super::intersect::row(b, self.escapes, s.node, 1);
+        let escape = b.load(self.escapes, node);
         let escape = b.bind("escape", escape);
         b.if_(
             enter,

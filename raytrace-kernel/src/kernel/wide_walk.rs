@@ -72,6 +72,7 @@ struct Child {
 impl Tracer {
     /// Word `word` of slot `slot` of wide node `node` (a bound variable).
     fn wide_word(&self, b: &mut KernelBuilder, node: Ex<u32>, slot: usize, word: usize) -> Ex<u32> {
+        let node = super::intersect::row(b, self.nodes, node, WIDE_NODE_WORDS as u32);
         let base = b.mul_lit(node, WIDE_NODE_WORDS as u32);
         let i = b.add_lit(base, (slot * NODE_WORDS + word) as u32);
         b.load(self.nodes, i)

@@ -37,8 +37,9 @@ pub use config::{Backend, ChooseFn, Chooser, RenderConfig, StackSize, SAMPLE_RAY
 pub use lower::{gpu_kernel, gpu_ray_kernel, resolve_lowering, walks, GpuKernel, Walk};
 pub use ray_pass::{RaysReference, StackDepth};
 pub use report::{
-    CacheReport, CompileMs, CountersReport, ModelledReport, RaysReport, ReferencePixels,
-    ReferenceReport, RenderOutcome, Report, SectorsReport, ShadeReport, SimtReport,
+    CacheReport, CompileMs, CountersReport, ModelledReport, RaysReport, ReadsReport,
+    ReferencePixels, ReferenceReport, RenderOutcome, Report, SectorsReport, ShadeReport,
+    SimtReport,
 };
 
 use anyhow::{bail, ensure, Context, Result};
@@ -419,6 +420,7 @@ pub fn render_shared(
         }
     };
     let times = ran.times_ms;
+    let reads = compiled.as_ref().map(|c| reads_in_range(&c.kernel));
     let (approach, variant, compile_ms) = match compiled {
         None => (None, None, None),
         Some(c) => (
@@ -459,6 +461,7 @@ pub fn render_shared(
         triangles_tested_per_ray: ran.counters.as_ref().map(|c| mean(&c.triangles)),
         restarts_per_ray: ran.counters.as_ref().map(|c| mean(&c.restarts)),
         counters: ran.instrumented.take(),
+        reads_in_range: reads,
         hit_checksum: hit_checksum(&ran.ids),
         reference,
         robust: decisions.iter().map(|(f, d)| (*f, d.status)).collect(),
@@ -479,6 +482,27 @@ pub fn render_shared(
         warp_efficiency: if per_pixel { ran.warp_efficiency } else { None },
         reference_pixels,
     })
+}
+
+/// The reads in `k` and how many its inputs' facts prove in range.
+fn reads_in_range(k: &Kernel) -> ReadsReport {
+    let reads = lalo_ir::range::Prover::new(k).reads();
+    let by_buffer: Vec<String> = reads
+        .iter()
+        .zip(&k.inputs)
+        .filter(|(r, _)| r.reads > 0)
+        .map(|(r, i)| {
+            format!(
+                "{} {}/{} (min_len {})",
+                r.buffer, r.proven, r.reads, i.min_len
+            )
+        })
+        .collect();
+    ReadsReport {
+        reads: reads.iter().map(|r| r.reads).sum(),
+        proven: reads.iter().map(|r| r.proven).sum(),
+        by_buffer: by_buffer.join(", "),
+    }
 }
 
 /// Median, min and max of at least one sample.

@@ -117,6 +117,9 @@ pub struct Report {
     pub restarts_per_ray: Option<f64>,
     /// The instrumented kernel that counted, beside the timed kernel; `null` without counters.
     pub counters: Option<CountersReport>,
+    /// The timed kernel's buffer reads after its passes and how many the inputs' declared `min_len` proves
+    /// in range, which are read with no bounds check (docs/ir.md); `null` for cpu-ref.
+    pub reads_in_range: Option<ReadsReport>,
     /// FNV-1a of the per-pixel triangle ids ([`hit_checksum`]).
     pub hit_checksum: u32,
     /// The comparison with the f64 reference; `null` unless asked for.
@@ -151,6 +154,17 @@ pub struct CountersReport {
     pub timed_checksum: u32,
     /// The same of the instrumented kernel's outputs.
     pub instrumented_checksum: u32,
+}
+
+/// A kernel's buffer reads, and how many are proven in range and read with no bounds check.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct ReadsReport {
+    /// Buffer reads in the kernel.
+    pub reads: usize,
+    /// Of them, proven in range: their bounds checks are dropped.
+    pub proven: usize,
+    /// Per input, `NAME PROVEN/READS (min_len M)`, the fact each proof rests on; `, `-separated.
+    pub by_buffer: String,
 }
 
 /// Which counter a heatmap shows and its range over the pixels.

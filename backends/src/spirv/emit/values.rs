@@ -106,7 +106,7 @@ impl Printer<'_> {
                 );
                 id
             }
-            Inst::InputLoad(b, i) => {
+            Inst::InputLoad(b, i) | Inst::InputLoadInRange(b, i) => {
                 let (var, i, zero) = (self.inputs[b as usize], self.get(i), self.u32c(0));
                 let p = self.access(StorageClass::StorageBuffer, def.ty.elem(), var, &[zero, i]);
                 self.op(Op::Load, ty, &[p])

@@ -106,12 +106,16 @@ impl Checker<'_> {
                 self.in_range(i, n, "load")?;
             }
             Inst::InputLen(_) | Inst::InvocationId(_) => self.result(v, u, "the built-in")?,
-            Inst::InputLoad(buffer, i) => {
+            Inst::InputLoad(buffer, i) | Inst::InputLoadInRange(buffer, i) => {
                 self.want(i, u, "an input load's index")?;
                 if !matches!(self.ty(v), Ty::Scalar(_)) {
                     return Err(self.type_error(format!("input load %{} is not a scalar", v.0)));
                 }
-                self.input_index(buffer, i)?;
+                // A load in range was proven so on the IR, from the kernel's facts (lalo_ir::range); the
+                // form does not carry them to prove it again.
+                if matches!(self.f.value(v).inst, Inst::InputLoad(..)) {
+                    self.input_index(buffer, i)?;
+                }
             }
             Inst::Uniform(_) => {
                 if !matches!(self.ty(v), Ty::Scalar(s) if number(s)) {
