@@ -704,9 +704,11 @@ if code:
 p("## Why the native kernel trails obvhs\n")
 txt = ("From the code, not measured by `regenerate`: the box test is 3 axes x 2 slabs of scalar "
        "arithmetic, where `obvhs` tests with SIMD vectors (`Vec3A`) and a node layout built for it, and Cranelift "
-       "does not vectorise; and every buffer read follows the IR's load semantics, `select(i < len, "
-       "buf[min(i, len - 1)], 0)` (docs/ir.md), a compare, a clamp and a conditional move per load, which a "
-       "kernel that knew its node indices in range would not need. None of this depends on the lowering")
+       "does not vectorise. The buffer reads no longer carry the IR's load semantics, `select(i < len, "
+       "buf[min(i, len - 1)], 0)`, a compare, a clamp and a conditional move per load: the kernel clamps each node "
+       "and triangle index once to its table's last row, and its inputs' declared `min_len` proves every read of "
+       "the row in range (docs/ir.md, *Reads proven in range*; the report's `reads_in_range`). None of this "
+       "depends on the lowering")
 ran = sorted((c.med, l) for l, c in at_bound.items() if c.ok)
 if ran:
     near = [(t, l) for t, l in ran if t <= 1.10 * ran[0][0]]

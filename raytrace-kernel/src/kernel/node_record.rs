@@ -484,6 +484,6 @@ impl RecordTracer {
         let hit = b.and(hit, c3);
         let hit = b.and(hit, c4);
         let hit = b.and(hit, c5);
-        keep_closer(b, self.ids, q, hit, t)
+        keep_closer(b, (self.ids, q.slot), q, hit, t)
     }
 }

@@ -400,7 +400,8 @@ impl Tracer {
     fn test_triangle(&self, b: &mut KernelBuilder, r: &RayVars, q: Tris) -> Tris {
         let test = self.triangle(b, r, q.slot, q.best_t);
         let test: Hit = b.bind_fields("test", test);
-        keep_closer(b, self.ids, q, test.hit, test.t)
+        let id_slot = super::intersect::row(b, self.ids, q.slot, 1);
+        keep_closer(b, (self.ids, id_slot), q, test.hit, test.t)
     }
 
     /// The slab tests of both children of an internal node against the closest hit `best_t`, bound.
@@ -443,16 +444,16 @@ impl Tracer {
 }
 
 /// The loop over a leaf's triangles after testing slot `q.slot` (`hit` at distance `t`): the next slot
-/// and the least `(t, scene id)`, with the scene id from `ids`.
+/// and the least `(t, scene id)`, with the scene id read from `ids` at `id_slot` (`q.slot`, or it clamped
+/// to the table).
 pub(super) fn keep_closer(
     b: &mut KernelBuilder,
-    ids: Buf<u32>,
+    (ids, id_slot): (Buf<u32>, Ex<u32>),
     q: Tris,
     hit: Ex<bool>,
     t: Ex<f32>,
 ) -> Tris {
-    let slot = super::intersect::row(b, ids, q.slot, 1);
-    let id = b.load(ids, slot);
+    let id = b.load(ids, id_slot);
     let id = b.bind("id", id);
     let nearer = b.lt(t, q.best_t);
     let same = b.eq(t, q.best_t);
