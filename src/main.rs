@@ -169,6 +169,13 @@ fn main() -> ExitCode {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
         std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
     }
+    // A reader that closes its end (`lalo render | head -1`) ends the process as it ends other Unix tools,
+    // rather than `print!` panicking on the broken pipe (Rust ignores SIGPIPE by default).
+    #[cfg(unix)]
+    // SAFETY: sets the default disposition of one signal before any thread starts; no handler runs.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli: Cli = match lalo_cli::parse_command_line() {
         Ok(cli) => cli,
         Err(code) => return code,

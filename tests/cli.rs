@@ -1236,3 +1236,23 @@ fn run_hybrid_at_any_window_length_gives_the_source_outputs() {
         }
     }
 }
+
+/// Output into a pipe whose reader is gone (`lalo passes | true`) ends `lalo` as it ends other Unix tools: no
+/// panic of `print!` on the broken pipe.
+#[cfg(unix)]
+#[test]
+fn a_closed_pipe_on_standard_output_is_no_panic() {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = std::process::Command::new(assert_cmd::cargo::cargo_bin("lalo"))
+        .arg("passes")
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    // Killed by SIGPIPE (13 on Linux), as `cat` would be.
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(out.status.signal(), Some(13), "{:?}", out.status);
+}
