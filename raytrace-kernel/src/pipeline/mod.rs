@@ -232,11 +232,10 @@ pub fn render_shared(
                 progress,
             )?;
             if cfg.counters && !cfg.traces_ray_set() {
-                let (counters, report) = instrument(
-                    target, cfg, &kcfg, &compiled, &inputs, pixels, &outputs, progress,
+                let run = &mut outputs;
+                instrument(
+                    target, cfg, &kcfg, &compiled, &inputs, pixels, run, progress,
                 )?;
-                outputs.counters = Some(counters);
-                outputs.instrumented = Some(report);
             }
             (outputs, Some(compiled), Some(stack))
         }

@@ -85,18 +85,10 @@ pub(super) fn kernel_pass(
         progress,
     )?;
     if cfg.counters {
-        let (counters, report) = instrument(
-            target,
-            cfg,
-            &kcfg,
-            &compiled,
-            &inputs,
-            set.len() as f64,
-            &ran,
-            progress,
+        let rays = set.len() as f64;
+        instrument(
+            target, cfg, &kcfg, &compiled, &inputs, rays, &mut ran, progress,
         )?;
-        ran.counters = Some(counters);
-        ran.instrumented = Some(report);
     }
     let ids = set.unpermute(&ran.ids)?;
     // A miss reports the ray's tmax as its distance: +inf here, as for camera rays.

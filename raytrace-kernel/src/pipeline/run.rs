@@ -9,7 +9,7 @@ use std::time::Instant;
 use super::lower::lower_kernel;
 use super::{ms_since, stats, Compiled, CountersReport, Ran, RenderConfig, SimtReport};
 use crate::camera::Camera;
-use crate::kernel::{self, KernelConfig, PixelCounters, COUNTER_NAMES};
+use crate::kernel::{self, KernelConfig, COUNTER_NAMES};
 use crate::metrics::outputs_checksum;
 use crate::reference::{self, Accel};
 use crate::scene::Scene;
@@ -142,8 +142,8 @@ fn run_with(
 }
 
 /// Runs the instrumented kernel (`kcfg` with the counters compiled in, lowered as the timed kernel
-/// `compiled` was) once on `target` over the inputs the timed run `timed` had, and checks that its outputs
-/// equal the timed kernel's: the counters, and both kernels' checksums for the report.
+/// `compiled` was) once on `target` over the inputs the timed run `timed` had, checks that its outputs
+/// equal the timed kernel's, and puts its counters and both kernels' checksums into `timed`.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn instrument(
     target: &dyn Target,
@@ -152,9 +152,9 @@ pub(super) fn instrument(
     compiled: &Compiled,
     inputs: &Inputs,
     rays: f64,
-    timed: &Ran,
+    timed: &mut Ran,
     progress: &mut dyn FnMut(&str),
-) -> Result<(PixelCounters, CountersReport)> {
+) -> Result<()> {
     let kcfg = KernelConfig {
         counters: true,
         ..*kcfg
@@ -184,5 +184,7 @@ pub(super) fn instrument(
     let counters = ran
         .counters
         .ok_or_else(|| anyhow!("the instrumented kernel wrote no counters"))?;
-    Ok((counters, report))
+    timed.counters = Some(counters);
+    timed.instrumented = Some(report);
+    Ok(())
 }
